@@ -1,0 +1,36 @@
+"""DGEM vs explicit DEM reference harness: native solvers, scenes, observables."""
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+__version__ = "0.1.0"
+
+
+def _numba_cache_dir() -> str:
+    """A numba cache folder keyed by a hash of this package's sources.
+
+    numba's on-disk cache only checks the timestamp of the file that defines a
+    kernel, not of the kernels it calls from other files, so an edited
+    integrator could run inside a stale compiled loop.  Keying the folder on
+    every source file makes any change start a fresh cache.
+    """
+    h = hashlib.sha256()
+    root = Path(__file__).parent
+    for p in sorted(root.rglob("*.py")):
+        h.update(p.relative_to(root).as_posix().encode())
+        h.update(p.read_bytes())
+    base = os.environ.get("DGEM_NUMBA_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "dgem-numba")
+    return os.path.join(base, h.hexdigest()[:16])
+
+
+def _configure_numba() -> None:
+    import numba
+
+    if not os.environ.get("NUMBA_CACHE_DIR"):
+        numba.config.CACHE_DIR = _numba_cache_dir()
+
+
+_configure_numba()

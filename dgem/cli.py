@@ -1,0 +1,172 @@
+"""Command line: ``dgem scene ...``, ``dgem run ...``, ``dgem compare``, ``dgem test``.
+
+The forms ``dgem scene paper-A|paper-B --packing P --rate G [--strain S]
+[--seed N] [--law L]``, ``dgem scene two-discs --d1 D --d2 D --speed V --angle
+DEG [--spin1 W] [--spin2 W] [--friction-deg F] [--law L]`` and ``dgem run
+SCENE.toml --method dgem|verlet [--dt S] [--tol X] --out DIR`` are a contract
+(other tools and tests call them).  Errors print one line naming the field and
+the allowed range, and exit with status 2 (bad input) or 3 (run unstable).
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from . import config
+
+EXIT_INPUT, EXIT_UNSTABLE = 2, 3
+
+
+def _fail(msg: str, code: int = EXIT_INPUT) -> None:
+    click.echo(f"error: {msg}", err=True)
+    sys.exit(code)
+
+
+class _Group(click.Group):
+    """Turns the package's input errors into one-line messages, no traceback."""
+
+    def invoke(self, ctx):
+        from .run import RunError, RunFailed
+        from .scene import SceneError
+
+        try:
+            return super().invoke(ctx)
+        except (SceneError, RunError) as e:
+            _fail(str(e))
+        except RunFailed as e:
+            _fail(str(e), EXIT_UNSTABLE)
+
+
+@click.group(cls=_Group)
+@click.version_option(package_name="dgem-harness")
+def main() -> None:
+    """DGEM vs explicit DEM harness (Kishino, Tomiyama and Tsuchikura's sheared cells)."""
+
+
+# ---------------------------------------------------------------- scene ----
+@main.group(cls=_Group)
+def scene() -> None:
+    """Print a scene TOML on stdout (or to -o FILE)."""
+
+
+_law = click.option("--law", type=click.Choice(config.LAWS), default=config.DEFAULT_LAW, show_default=True,
+                    help="contact law")
+_output = click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
+                       help="write the TOML here instead of stdout")
+_dt = click.option("--dt", type=float, default=config.DT, show_default=True, help="time step stored in the scene (s)")
+
+
+def _emit(sc, output: Path | None) -> None:
+    from .scene import save
+
+    if output is None:
+        click.echo(sc.to_toml(), nl=False)
+    else:
+        save(sc, output)
+
+
+def _paper_command(model: str):
+    @scene.command(model, help=f"The paper's {model} shear cell (Table 1); h is solved from the packing.")
+    @click.option("--packing", type=float, required=True, help=f"packing fraction, (0, {config.PACKING_MAX}]")
+    @click.option("--rate", type=float, required=True, help="shear rate gammadot (1/s), > 0")
+    @click.option("--strain", type=float, default=config.DEFAULT_STRAIN, show_default=True,
+                  help="run length as shear strain")
+    @click.option("--sample-strain", type=float, default=config.DEFAULT_SAMPLE_STRAIN, show_default=True,
+                  help="averaging interval as shear strain")
+    @click.option("--seed", type=int, default=config.DEFAULT_SEED, show_default=True, help="packing seed")
+    @_law
+    @_dt
+    @_output
+    def cmd(packing, rate, strain, sample_strain, seed, law, dt, output):
+        from .builders import paper_cell
+
+        _emit(paper_cell(model, packing, rate, strain=strain, sample_strain=sample_strain, seed=seed, law=law,
+                         dt=dt), output)
+
+    return cmd
+
+
+for _m in config.PRESETS:
+    _paper_command(_m)
+
+
+@scene.command("two-discs")
+@click.option("--d1", type=float, required=True, help="diameter of disc 0 (m)")
+@click.option("--d2", type=float, required=True, help="diameter of disc 1 (m)")
+@click.option("--speed", type=float, required=True, help="relative approach speed (m/s)")
+@click.option("--angle", type=float, required=True, help="impact angle from the line of centres (deg), [0, 90)")
+@click.option("--spin1", type=float, default=0.0, show_default=True, help="spin of disc 0 (rad/s)")
+@click.option("--spin2", type=float, default=0.0, show_default=True, help="spin of disc 1 (rad/s)")
+@click.option("--friction-deg", type=float, default=config.FRICTION_DEG, show_default=True,
+              help="friction angle (deg), [0, 90)")
+@_law
+@_dt
+@_output
+def two_discs_cmd(d1, d2, speed, angle, spin1, spin2, friction_deg, law, dt, output):
+    """Two free discs a small gap apart; the run ends once they separate."""
+    from .builders import two_discs
+
+    _emit(two_discs(d1, d2, speed, angle, spin1=spin1, spin2=spin2, friction_deg=friction_deg, law=law, dt=dt),
+          output)
+
+
+# ------------------------------------------------------------------ run ----
+@main.command("run")
+@click.argument("scene_file", type=click.Path(path_type=Path))
+@click.option("--method", required=True, help="dgem or verlet")
+@click.option("--dt", type=float, default=None, help="time step (s); default the scene's run.dt")
+@click.option("--tol", type=float, default=None, help=f"DGEM tolerance, (0, 1); default {config.DGEM_TOL:g}")
+@click.option("--max-iter", type=int, default=None, help=f"DGEM force evaluations per step; default {config.DGEM_MAX_ITER}")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True, help="run folder")
+@click.option("--allow-unstable-dt", is_flag=True, help="run even above the stability estimate")
+@click.option("--force", is_flag=True, help="recompute even if OUT holds this finished run")
+@click.option("--no-resume", is_flag=True, help="ignore a checkpoint in OUT")
+@click.option("-q", "--quiet", is_flag=True, help="no progress bar or summary")
+def run_cmd(scene_file, method, dt, tol, max_iter, out, allow_unstable_dt, force, no_resume, quiet):
+    """Run SCENE_FILE with a native method; write series.csv, states and meta.json to OUT."""
+    from .run import run
+    from .scene import load
+
+    sc = load(scene_file)
+    res = run(sc, method, out, dt=dt, tol=tol, max_iter=max_iter, allow_unstable_dt=allow_unstable_dt,
+              progress=not quiet, resume=not no_resume, force=force)
+    if not quiet:
+        m = res.meta
+        click.echo(f"{m['method']} {m['status']}: {m['steps']} steps, {m['particles']} discs, "
+                   f"wall {m['wall_s']:.3f} s, setup {m['setup_s']:.2f} s -> {out}")
+        if m.get("unconverged_steps"):
+            click.echo(f"warning: {m['unconverged_steps']} DGEM steps reached max_iter without converging", err=True)
+
+
+# -------------------------------------------------------------- compare ----
+@main.command("compare")
+@click.option("--profile", default="quick", show_default=True, help="campaign profile (quick)")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/compare"),
+              show_default=True)
+def compare_cmd(profile, out):
+    """Run the paper's shear cells with every available method and tabulate the stresses."""
+    from comparisons.quick import run_quick
+
+    if profile != "quick":
+        _fail(f"profile = {profile!r}: unknown profile (allowed: quick)")
+    click.echo(run_quick(out))
+
+
+# ----------------------------------------------------------------- test ----
+@main.command("test", context_settings={"ignore_unknown_options": True})
+@click.argument("pytest_args", nargs=-1, type=click.UNPROCESSED)
+def test_cmd(pytest_args):
+    """Run the test suite (pytest) of this checkout."""
+    import pytest
+
+    root = Path(__file__).resolve().parents[1]
+    tests = root / "tests"
+    if not tests.is_dir():
+        _fail(f"tests folder not found at {tests} (run from a source checkout)")
+    sys.exit(pytest.main([str(tests), "-q", *pytest_args]))
+
+
+if __name__ == "__main__":
+    main()

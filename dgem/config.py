@@ -1,0 +1,123 @@
+"""Every numerical default of the harness, in one place.
+
+Values marked *paper* are Table 1 / section 4.1 of Kishino, Tomiyama and
+Tsuchikura (../shared/paper); the others are this project's choices, each with
+the reason it was made.  Nothing else in the package hard-codes a number that a
+user might want to change: builders, validators, solvers and the CLI read them
+from here.
+"""
+from __future__ import annotations
+
+import math
+
+# --------------------------------------------------------------------------
+# Material (paper, Table 1 notes and section 4.1)
+# --------------------------------------------------------------------------
+DENSITY = 1000.0  # kg/m^3
+KN = 5.0e4  # N/m, normal spring
+KT = 3.5e4  # N/m, tangential spring
+CN = 0.5  # N s/m, normal dashpot
+CT = 0.35  # N s/m, tangential dashpot
+FRICTION_DEG = 15.0  # deg, interparticle friction angle
+DT = 1.0e-5  # s, time step
+
+LAWS = ("kishino", "lammps", "liggghts")
+DEFAULT_LAW = "kishino"
+METHODS = ("dgem", "verlet")
+
+# --------------------------------------------------------------------------
+# Paper cells (DESIGN.md section 1, Table 1)
+# --------------------------------------------------------------------------
+BOUNDARY_DIAMETER = 0.01  # m
+#: Interior composition per model: ((count, diameter m), ...).
+#: Model B's composition is illegible in the paper; this is the project's
+#: documented assumption (DESIGN.md, footnote to Table 1).
+PRESETS = {
+    "paper-A": {"per_row": 9, "interior": ((15, 0.010), (11, 0.014), (8, 0.006))},
+    "paper-B": {
+        "per_row": 14,
+        "interior": ((48, 0.006), (40, 0.008), (72, 0.010), (47, 0.014)),
+    },
+}
+#: Packing fractions the builder accepts (open at 0).  Above about 0.8 a
+#: polydisperse 2D set between bumpy walls approaches jamming and no
+#: overlap-free state can be generated reliably.
+PACKING_MAX = 0.80
+#: Interior initial horizontal velocity = this fraction of the imposed
+#: profile gammadot * y (paper 4.1: "sufficiently small compared with the
+#: boundary speed").
+INITIAL_PROFILE_FRACTION = 0.1
+DEFAULT_STRAIN = 20.0  # shear strain of a default paper run
+DEFAULT_SAMPLE_STRAIN = 0.05  # shear strain per sample (averaging interval)
+DEFAULT_SEED = 1
+
+# Packing generator (soft-disc overlap relaxation, see builders.py)
+#: Largest overlap a generated packing may keep, as a fraction of the
+#: smallest diameter (the issue's acceptance bound is 1e-3; we aim far lower).
+PACK_OVERLAP_TOL = 1.0e-6
+PACK_MAX_SWEEPS = 200_000
+#: Discs are relaxed with radii inflated by this factor so that the final
+#: state keeps a small positive gap instead of exact contact.
+PACK_INFLATE = 1.0 + 1.0e-5
+
+# --------------------------------------------------------------------------
+# Two-disc scene
+# --------------------------------------------------------------------------
+TWO_DISC_GAP_FRACTION = 1.0e-3  # initial normal gap / smaller diameter
+#: Safety bound on a two-disc run: this many analytic contact times after
+#: the expected first contact; the run normally stops at separation.
+TWO_DISC_MAX_CONTACT_TIMES = 20.0
+
+# --------------------------------------------------------------------------
+# Neighbour search
+# --------------------------------------------------------------------------
+#: Verlet-list skin as a fraction of the smallest diameter.  0.2 d keeps
+#: rebuilds rare (walls move <= ~1e-4 m per step at the paper's rates) while
+#: the list stays short.  LIGGGHTS' stale shear history depends on it, so the
+#: engine decks use the same value.
+SKIN_FRACTION = 0.2
+#: Pair capacity per particle allocated up front; the list grows (by
+#: NEIGHBOUR_GROWTH) when a rebuild fills more than NEIGHBOUR_FILL of it.
+NEIGHBOUR_CAPACITY_PER_PARTICLE = 8
+NEIGHBOUR_FILL = 0.75
+NEIGHBOUR_GROWTH = 2.0
+
+# --------------------------------------------------------------------------
+# Integrators
+# --------------------------------------------------------------------------
+#: DGEM (paper 2.2): stop the eq. 36-38 iteration when the largest residual
+#: component is below tol times the largest particle force scale
+#: (|M A| + sum of |contact forces| on that particle).
+DGEM_TOL = 1.0e-8
+DGEM_MAX_ITER = 100
+#: Stability limits in units of 1/omega_max (DESIGN.md section 3): explicit
+#: central difference w dt < 2; eq. 38 fixed point (mass-only update) about
+#: w dt < sqrt(6).
+STABILITY_FACTOR = {"verlet": 2.0, "dgem": math.sqrt(6.0)}
+
+# --------------------------------------------------------------------------
+# Run guards (instability detection)
+# --------------------------------------------------------------------------
+#: A contact overlap above this fraction of the smaller radius is a failure.
+MAX_OVERLAP_FRACTION = 0.5
+#: Kinetic + elastic energy above this factor times (initial energy + boundary
+#: work done so far) is unphysical growth: the run is unstable.
+ENERGY_GROWTH_FACTOR = 2.0
+#: Checkpoint for resume at least this often (wall seconds).
+CHECKPOINT_EVERY_S = 30.0
+#: Show a progress bar only for runs that last longer than this (s).
+PROGRESS_DELAY_S = 3.0
+#: Initial overlaps allowed in an explicit particle list (fraction of the
+#: smallest diameter): round-off only.
+INITIAL_OVERLAP_TOL = 1.0e-9
+
+# --------------------------------------------------------------------------
+# Observables
+# --------------------------------------------------------------------------
+#: Observables a scene may ask for.  "reynolds" costs a pass of its own and
+#: "trajectory" (every disc's x, y, vx, vy, omega at each sample, written to
+#: trajectory.npz) costs memory; the others are reductions of the force pass
+#: and of the energy guard, so leaving them out only blanks their columns.
+#: The energy ledger, momentum and overlap columns are always reported.
+OBSERVABLES = ("stress", "reynolds", "kinetic", "coordination", "trajectory")
+DEFAULT_OBSERVABLES = ("stress", "reynolds", "kinetic", "coordination")

@@ -1,0 +1,235 @@
+"""Contact laws, each written once and shared by both integrators.
+
+A law maps one touching pair's geometry, relative motion and history to the
+contact force, torques, new history and energy terms.  It sees two kinds of
+relative motion:
+
+* *dashpot velocities* ``(vr, wi, wj)``: the velocities the dashpots act on
+  (Verlet: the half-step velocities, as LAMMPS; DGEM: the end-of-step
+  velocities of eq. 30);
+* *increment velocities* ``(br, bwi, bwj)``: the step's mean velocities, so
+  that ``dt * b`` is the displacement increment the tangential spring takes
+  (Verlet: the same half-step velocities; DGEM: ``dX / dt``, eq. 10).
+
+Geometry: ``n = (x_i - x_j) / |x_i - x_j|`` (from j to i), ``t = (-n_y, n_x)``,
+overlap ``delta = r_i + r_j - |x_i - x_j| > 0``, ``vr = v_i - v_j``.  The
+normal force on i is ``fn * n``; the tangential force on i is ``(ftx, fty)``;
+j gets the opposite; torques ``ti``, ``tj`` are given separately because the
+lever arms differ between laws.
+
+Laws (DESIGN.md section 4; ENGINES.md for the engines' exact steps):
+
+``kishino``  the paper's: normal spring ``kn delta`` (>= 0 by construction) +
+    dashpot ``cn``; incremental tangential spring force ``p_t`` (eq. 12, a
+    scalar in the rotating contact frame) capped at ``tan(phi) kn delta``
+    (eq. 22, spring part only) + separate dashpot ``ct``; lever arms ``r``.
+``lammps``   ``pair granular hooke / linear_history / damping velocity``:
+    history vector rotated and rescaled, ``h += dt v_tr`` with full radii,
+    Coulomb on spring + damper against ``mu |F_n,tot|``; lever ``r - delta/2``.
+``liggghts`` ``hooke/stiffness, tangential history, absolute_damping on``:
+    contact radii ``r - delta/2`` in ``v_tr`` and as levers, shear projected
+    without rescale, Coulomb on the spring part only, no tangential damping
+    while sliding, stale history kept after opening until the next rebuild.
+
+Energy terms returned by every law: elastic energy ``U`` of the contact
+(``kn delta^2 / 2 + spring^2 / 2 kt``), viscous power ``Pv`` of the damping
+actually applied, and the frictional dissipation ``dDf`` of this step's
+slip, ``kt (s_old + s_new) / 2 . (s_trial - s_new)``: the trapezoid-rule work
+of the relative displacement on the spring-slider minus the change of its
+elastic energy (mean spring force times slip when the slip opposes the
+spring).  It is written as a dot product because in the ``lammps`` law a
+dashpot force above the Coulomb limit leaves the rescaled history pointing
+along the motion, where the split between spring and slider turns negative
+while their sum stays dissipative.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+KISHINO, LAMMPS, LIGGGHTS = 0, 1, 2
+LAW_IDS = {"kishino": KISHINO, "lammps": LAMMPS, "liggghts": LIGGGHTS}
+
+# parameter vector layout
+P_KN, P_KT, P_CN, P_CT, P_MU = 0, 1, 2, 3, 4
+#: LAMMPS' threshold for re-projecting the history onto the tangent plane
+LAMMPS_EPSILON = 1e-10
+
+
+def law_params(material) -> np.ndarray:
+    """Parameter vector (kn, kt, cn, ct, mu) from a :class:`scene.Material`."""
+    return np.array([material.kn, material.kt, material.cn, material.ct, material.mu], dtype=np.float64)
+
+
+def law_id(name: str) -> int:
+    return LAW_IDS[name]
+
+
+def keeps_stale_history(law: int) -> bool:
+    """Whether a law keeps a contact's history after it opens (LIGGGHTS)."""
+    return law == LIGGGHTS
+
+
+@njit(cache=True)
+def _kishino(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
+    kn = prm[P_KN]
+    kt = prm[P_KT]
+    cn = prm[P_CN]
+    ct = prm[P_CT]
+    mu = prm[P_MU]
+    tx = -ny
+    ty = nx
+    vn = vrx * nx + vry * ny  # < 0 while approaching
+    pn = kn * delta  # spring part, never negative for a touching pair
+    fn = pn - cn * vn
+    # tangential velocity of i's contact point relative to j's (full radii)
+    vt = vrx * tx + vry * ty - (ri * wi + rj * wj)
+    pt_old = h0
+    pt = pt_old
+    if update:
+        pt = pt_old + kt * dt * (brx * tx + bry * ty - (ri * bwi + rj * bwj))
+    cap = mu * pn
+    ddf = 0.0
+    if abs(pt) > cap:
+        trial = pt
+        pt = math.copysign(cap, trial)
+        ddf = 0.5 * (pt_old + pt) * (trial - pt) / kt
+    ft = -(pt + ct * vt)  # along t, on i
+    u = 0.5 * pn * delta + 0.5 * pt * pt / kt
+    pv = cn * vn * vn + ct * vt * vt
+    return fn, ft * tx, ft * ty, -ri * ft, -rj * ft, pt, 0.0, u, pv, ddf
+
+
+@njit(cache=True)
+def _lammps(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
+    kn = prm[P_KN]
+    kt = prm[P_KT]
+    cn = prm[P_CN]
+    ct = prm[P_CT]
+    mu = prm[P_MU]
+    vn = vrx * nx + vry * ny
+    fn = kn * delta - cn * vn  # hooke + damping velocity, no clamp
+    fscrit = mu * abs(fn)
+    # v_tr = v_t - (r_i w_i + r_j w_j) z x n, full radii
+    wr = ri * wi + rj * wj
+    vtrx = (vrx - vn * nx) - (-wr * ny)
+    vtry = (vry - vn * ny) - (wr * nx)
+    hx = h0
+    hy = h1
+    if update:
+        rsht = hx * nx + hy * ny
+        if abs(rsht) * kt > LAMMPS_EPSILON * fscrit:
+            shrmag = math.sqrt(hx * hx + hy * hy)
+            hx -= rsht * nx
+            hy -= rsht * ny
+            prjmag = math.sqrt(hx * hx + hy * hy)
+            s = shrmag / prjmag if prjmag > 0 else 0.0
+            hx *= s
+            hy *= s
+        hpx = hx
+        hpy = hy
+        bn = brx * nx + bry * ny
+        bwr = ri * bwi + rj * bwj
+        hx += dt * ((brx - bn * nx) - (-bwr * ny))
+        hy += dt * ((bry - bn * ny) - (bwr * nx))
+    else:
+        hpx = hx
+        hpy = hy
+    fdx = -ct * vtrx
+    fdy = -ct * vtry
+    fsx = -kt * hx + fdx
+    fsy = -kt * hy + fdy
+    magfs = math.sqrt(fsx * fsx + fsy * fsy)
+    ddf = 0.0
+    pv = cn * vn * vn + ct * (vtrx * vtrx + vtry * vtry)
+    if magfs > fscrit:
+        shrmag = math.sqrt(hx * hx + hy * hy)
+        if shrmag != 0.0:
+            sc = fscrit / magfs
+            fsx *= sc
+            fsy *= sc
+            nhx = (fsx - fdx) * (-1.0 / kt)
+            nhy = (fsy - fdy) * (-1.0 / kt)
+            ddf = 0.5 * kt * ((hpx + nhx) * (hx - nhx) + (hpy + nhy) * (hy - nhy))
+            hx = nhx
+            hy = nhy
+        else:
+            # LAMMPS zeroes the force when the history is exactly zero
+            fsx = 0.0
+            fsy = 0.0
+            pv = cn * vn * vn
+    lev_i = ri - 0.5 * delta
+    lev_j = rj - 0.5 * delta
+    ncf = nx * fsy - ny * fsx  # z of n x f_t
+    u = 0.5 * kn * delta * delta + 0.5 * kt * (hx * hx + hy * hy)
+    return fn, fsx, fsy, -lev_i * ncf, -lev_j * ncf, hx, hy, u, pv, ddf
+
+
+@njit(cache=True)
+def _liggghts(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
+    kn = prm[P_KN]
+    kt = prm[P_KT]
+    cn = prm[P_CN]
+    ct = prm[P_CT]
+    mu = prm[P_MU]
+    ci = ri - 0.5 * delta
+    cj = rj - 0.5 * delta
+    vn = vrx * nx + vry * ny
+    fn = kn * delta - cn * vn
+    wr = ci * wi + cj * wj
+    vtrx = (vrx - vn * nx) + wr * ny
+    vtry = (vry - vn * ny) - wr * nx
+    sx = h0
+    sy = h1
+    if update:
+        bn = brx * nx + bry * ny
+        bwr = ci * bwi + cj * bwj
+        sx += dt * ((brx - bn * nx) + bwr * ny)
+        sy += dt * ((bry - bn * ny) - bwr * nx)
+        sn = sx * nx + sy * ny
+        sx -= sn * nx
+        sy -= sn * ny
+    ftmax = mu * abs(fn)
+    ftsx = -kt * sx
+    ftsy = -kt * sy
+    mag = math.sqrt(ftsx * ftsx + ftsy * ftsy)
+    ddf = 0.0
+    if mag > ftmax:
+        sc = ftmax / mag
+        ftx = ftsx * sc
+        fty = ftsy * sc
+        nsx = -ftx / kt
+        nsy = -fty / kt
+        ddf = 0.5 * kt * ((h0 + nsx) * (sx - nsx) + (h1 + nsy) * (sy - nsy))
+        sx = nsx
+        sy = nsy
+        pv = cn * vn * vn  # no tangential damping while sliding
+    else:
+        ftx = ftsx - ct * vtrx
+        fty = ftsy - ct * vtry
+        pv = cn * vn * vn + ct * (vtrx * vtrx + vtry * vtry)
+    ncf = nx * fty - ny * ftx
+    u = 0.5 * kn * delta * delta + 0.5 * kt * (sx * sx + sy * sy)
+    return fn, ftx, fty, -ci * ncf, -cj * ncf, sx, sy, u, pv, ddf
+
+
+@njit(cache=True)
+def _contact(law, prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
+    """Dispatch to one law; returns (fn, ftx, fty, ti, tj, h0, h1, U, Pv, dDf)."""
+    if law == KISHINO:
+        return _kishino(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
+    elif law == LAMMPS:
+        return _lammps(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
+    return _liggghts(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
+
+
+@njit(cache=True)
+def _released_energy(law, prm, h0, h1):
+    """Spring energy a contact held when it opened (counted as frictional
+    dissipation: as the normal force vanishes the Coulomb cap bleeds it)."""
+    kt = prm[P_KT]
+    if law == KISHINO:
+        return 0.5 * h0 * h0 / kt
+    return 0.5 * kt * (h0 * h0 + h1 * h1)

@@ -1,0 +1,135 @@
+"""Pair loop: contact forces on every disc from the pair list and a contact law.
+
+Shared by both integrators; the law is chosen by its integer id and never
+known to the caller beyond that.  Also reduces, in the same pass, what the
+observables and the energy ledger need, into ``sums`` (indices ``S_*``).
+"""
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from .contact import LIGGGHTS, _contact, _released_energy
+
+# indices of the per-evaluation reductions
+S_U = 0  # elastic energy of touching contacts (J)
+S_PV = 1  # viscous power of the applied damping (W)
+S_DF = 2  # frictional dissipation of this step's slip (J)
+S_NC = 3  # touching contacts
+S_OVL = 4  # largest overlap / smaller radius
+S_FXU = 5  # x force on interior discs exerted by the upper row (N)
+S_FYU = 6
+S_FXL = 7  # ... by the lower row
+S_FYL = 8
+S_PB = 9  # power the rows put in: sum F(row -> interior) . v_row (W)
+S_NCI = 10  # touching contacts between two interior discs
+N_SUMS = 11
+
+
+@njit(cache=True)
+def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
+                 pi, pj, poff, npairs, hist_in, touch_in, hist_out, touch_out,
+                 fx, fy, tq, fscale, need_scale, sums):
+    """Contact forces and torques of all pairs.
+
+    Parameters
+    ----------
+    law : int, contact law id; prm : (5,) law parameters (contact.law_params).
+    x, y, r : (N,) positions and radii (m); kind : (N,) -1/0/+1.
+    vx, vy, w : (N,) dashpot velocities; bx, by, bw : (N,) increment
+        velocities (see contact.py); dt : step (s); update : advance history.
+    pi, pj, poff, npairs : pair list (state.Pairs).
+    hist_in, touch_in : (C, 2), (C,) history at the start of the step;
+    hist_out, touch_out : where the new history goes (may be the same arrays).
+    fx, fy, tq : (N,) outputs, overwritten.  fscale : (N,) sum of contact
+        force magnitudes per disc, filled when need_scale.
+    sums : (N_SUMS,) reductions, overwritten.
+    """
+    n = x.shape[0]
+    for q in range(n):
+        fx[q] = 0.0
+        fy[q] = 0.0
+        tq[q] = 0.0
+    if need_scale:
+        for q in range(n):
+            fscale[q] = 0.0
+    for s in range(sums.shape[0]):
+        sums[s] = 0.0
+    stale = law == LIGGGHTS
+    for k in range(npairs):
+        i = pi[k]
+        j = pj[k]
+        dx = x[i] - (x[j] + poff[k])
+        dy = y[i] - y[j]
+        rsq = dx * dx + dy * dy
+        radsum = r[i] + r[j]
+        if rsq >= radsum * radsum:
+            if touch_in[k] != 0 and update:
+                # a contact that just opened
+                sums[S_DF] += _released_energy(law, prm, hist_in[k, 0], hist_in[k, 1])
+            touch_out[k] = 0
+            if stale:
+                hist_out[k, 0] = hist_in[k, 0]
+                hist_out[k, 1] = hist_in[k, 1]
+            else:
+                hist_out[k, 0] = 0.0
+                hist_out[k, 1] = 0.0
+            continue
+        dist = math.sqrt(rsq)
+        rinv = 1.0 / dist
+        nx = dx * rinv
+        ny = dy * rinv
+        delta = radsum - dist
+        h0 = hist_in[k, 0]
+        h1 = hist_in[k, 1]
+        if touch_in[k] == 0 and not stale:
+            # a new contact starts from zero history
+            h0 = 0.0
+            h1 = 0.0
+        fn, ftx, fty, ti, tj, nh0, nh1, u, pv, ddf = _contact(
+            law, prm, nx, ny, delta, r[i], r[j],
+            vx[i] - vx[j], vy[i] - vy[j], w[i], w[j],
+            bx[i] - bx[j], by[i] - by[j], bw[i], bw[j], dt, h0, h1, update)
+        hist_out[k, 0] = nh0
+        hist_out[k, 1] = nh1
+        touch_out[k] = 1
+        fxk = fn * nx + ftx
+        fyk = fn * ny + fty
+        fx[i] += fxk
+        fy[i] += fyk
+        tq[i] += ti
+        fx[j] -= fxk
+        fy[j] -= fyk
+        tq[j] += tj
+        if need_scale:
+            fm = math.sqrt(fxk * fxk + fyk * fyk)
+            fscale[i] += fm
+            fscale[j] += fm
+        sums[S_U] += u
+        sums[S_PV] += pv
+        sums[S_DF] += ddf
+        sums[S_NC] += 1.0
+        ovl = delta / min(r[i], r[j])
+        if ovl > sums[S_OVL]:
+            sums[S_OVL] = ovl
+        ki = kind[i]
+        kj = kind[j]
+        if ki == 0 and kj == 0:
+            sums[S_NCI] += 1.0
+        elif kj != 0:
+            # j is a boundary disc, i interior: force on i by the row
+            _row_force(sums, kj, fxk, fyk, vx[j], vy[j])
+        else:
+            _row_force(sums, ki, -fxk, -fyk, vx[i], vy[i])
+
+
+@njit(cache=True)
+def _row_force(sums, row, fxi, fyi, vxb, vyb):
+    if row > 0:
+        sums[S_FXU] += fxi
+        sums[S_FYU] += fyi
+    else:
+        sums[S_FXL] += fxi
+        sums[S_FYL] += fyi
+    sums[S_PB] += fxi * vxb + fyi * vyb

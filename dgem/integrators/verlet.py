@@ -1,0 +1,70 @@
+"""Velocity Verlet in the order of LAMMPS ``fix nve/sphere`` (ENGINES.md):
+
+1. half kick ``v += dt/2 f/m``, drift ``x += dt v``, half spin kick
+   ``w += dt/2 tq / (0.4 m r^2)`` (sphere inertia); rows placed at ``x0 + v t``;
+2. neighbour check and rebuild;
+3. forces from the full-step positions and the **half-step** velocities;
+4. second half kick of ``v`` and ``w``.
+
+The arithmetic follows LAMMPS' rounding order (``dtf / m``, then
+``(dtf / 0.4) / (r r m)``) so that, with the ``lammps`` law, trajectories can
+be compared with LAMMPS step by step.
+"""
+from __future__ import annotations
+
+from numba import njit
+
+from ..boundary import _move_rows
+from ..forces import _pair_forces
+from ..neighbours import _needs_rebuild, _rebuild
+from ..state import Pairs, State, Work
+from . import OK, OVERFLOW
+
+#: sphere inertia factor I / (m r^2) (eq. 25), as fix nve/sphere's default
+INERTIA_FACTOR = 0.4
+
+
+@njit(cache=True)
+def _forces(st: State, nb: Pairs, wk: Work, law, prm, dt, update, sums):
+    _pair_forces(law, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, st.vx, st.vy, st.w, dt, update,
+                 nb.i, nb.j, nb.off, nb.n[0], nb.hist, nb.touch, nb.hist, nb.touch,
+                 st.fx, st.fy, st.tq, wk.fscale, False, sums)
+
+
+@njit(cache=True)
+def _init(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, sums):
+    """Build the pair list and evaluate the set-up forces (full-step
+    velocities, no history update, as LAMMPS' ``setup``).  Returns a status."""
+    npairs = _rebuild(st, nb, L, skin)
+    if npairs > nb.i.shape[0]:
+        return OVERFLOW
+    _forces(st, nb, wk, law, prm, dt, False, sums)
+    return OK
+
+
+@njit(cache=True)
+def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, sums):
+    """Advance from step-1 to ``step`` (time step*dt).  Returns a status."""
+    n = st.x.shape[0]
+    dtf = 0.5 * dt
+    dtfrot = dtf / INERTIA_FACTOR
+    for i in range(n):
+        if st.kind[i] == 0:
+            dtfm = dtf / st.m[i]
+            st.vx[i] += dtfm * st.fx[i]
+            st.vy[i] += dtfm * st.fy[i]
+            st.x[i] += dt * st.vx[i]
+            st.y[i] += dt * st.vy[i]
+            st.w[i] += dtfrot / (st.r[i] * st.r[i] * st.m[i]) * st.tq[i]
+    _move_rows(st, step * dt, L)
+    if _needs_rebuild(st.x, st.y, nb.xref, nb.yref, skin):
+        if _rebuild(st, nb, L, skin) > nb.i.shape[0]:
+            return OVERFLOW
+    _forces(st, nb, wk, law, prm, dt, True, sums)
+    for i in range(n):
+        if st.kind[i] == 0:
+            dtfm = dtf / st.m[i]
+            st.vx[i] += dtfm * st.fx[i]
+            st.vy[i] += dtfm * st.fy[i]
+            st.w[i] += dtfrot / (st.r[i] * st.r[i] * st.m[i]) * st.tq[i]
+    return OK

@@ -1,0 +1,76 @@
+"""The stepping loop: one compiled call advances an integrator over many steps,
+accumulating observables every step and guarding against instability.
+
+No Python runs per step; the driver (``run.py``) calls :func:`_advance` once
+per sample interval (or less often) and handles output between calls.
+"""
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from .forces import S_NC, S_OVL
+from .integrators import DGEM, OK, OVERFLOW, VERLET
+from .integrators import dgem as _dgem
+from .integrators import verlet as _verlet
+from .observables import L_K, L_K0, L_TOUCHED, L_U, L_U0, L_W, _accumulate
+from .state import Pairs, State, Work
+
+# loop status codes (integrator codes pass through)
+SEPARATED = 1  # two-body run: every contact made has opened again
+GROW = 2  # the pair list is nearly full: grow it and call again
+NONFINITE = 11
+OVERLAP = 12
+ENERGY = 13
+
+STATUS_TEXT = {
+    OVERFLOW: "neighbour list overflow (pair count jumped past the capacity between rebuilds)",
+    NONFINITE: "non-finite position, velocity or energy",
+    OVERLAP: "contact overlap above the allowed fraction of a radius",
+    ENERGY: "kinetic + elastic energy grew beyond the energy put in",
+}
+
+
+@njit(cache=True)
+def _init(method, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, sums):
+    if method == VERLET:
+        return _verlet._init(st, nb, wk, law, prm, dt, L, skin, sums)
+    return _dgem._init(st, nb, wk, law, prm, dt, L, skin, sums)
+
+
+@njit(cache=True)
+def _advance(method, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, tol, max_iter,
+             step0, nsteps, rate, reynolds, stop_at_separation, max_overlap, growth, fill,
+             sums, acc, led):
+    """Advance ``nsteps`` steps from step ``step0``.
+
+    Returns ``(status, steps_done)``: status 0 when all steps were done,
+    ``GROW`` / ``SEPARATED`` after a complete step, or an error code, in which
+    case the state is that of the failing step (not usable).
+    """
+    cap = nb.i.shape[0]
+    for s in range(nsteps):
+        step = step0 + s + 1
+        if method == VERLET:
+            code = _verlet._step(st, nb, wk, law, prm, dt, L, skin, step, sums)
+            its = 1
+            conv = True
+            ratio = 0.0
+        else:
+            code, its, conv, ratio = _dgem._step(st, nb, wk, law, prm, dt, L, skin, step, tol, max_iter, sums)
+        if code != OK:
+            return code, s
+        _accumulate(st, sums, dt, rate, reynolds, its, conv, ratio, acc, led)
+        energy = led[L_K] + led[L_U]
+        if not math.isfinite(energy):
+            return NONFINITE, s
+        if sums[S_OVL] > max_overlap:
+            return OVERLAP, s
+        if energy > growth * (led[L_K0] + led[L_U0] + max(led[L_W], 0.0)) + 1e-300:
+            return ENERGY, s
+        if stop_at_separation and led[L_TOUCHED] > 0 and sums[S_NC] == 0:
+            return SEPARATED, s + 1
+        if nb.n[0] > fill * cap:
+            return GROW, s + 1
+    return OK, nsteps

@@ -1,0 +1,244 @@
+"""Neighbour search: cell lists with a skin (Verlet list), periodic in x, O(N).
+
+The list holds every pair closer than ``r_i + r_j + skin`` (boundary-boundary
+pairs excluded: the rows are prescribed and touch each other).  It is rebuilt
+only when some disc has moved more than ``skin / 2`` since the last build, so
+no contact can be missed in between.  At a rebuild positions are wrapped into
+``[0, L)``, each pair records which periodic image of ``j`` it sees, and the
+contact history of pairs that were touching is carried over (pairs that were
+not touching lose it: LAMMPS and LIGGGHTS both do this at reneighbouring).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .boundary import _wrap
+from .state import Pairs, State
+
+
+@njit(cache=True)
+def _sort_segment(pj, poff, a, b):
+    """Insertion sort of pj[a:b] (carrying poff): lists per disc are short."""
+    for k in range(a + 1, b):
+        jj = pj[k]
+        oo = poff[k]
+        m = k - 1
+        while m >= a and pj[m] > jj:
+            pj[m + 1] = pj[m]
+            poff[m + 1] = poff[m]
+            m -= 1
+        pj[m + 1] = jj
+        poff[m + 1] = oo
+
+
+@njit(cache=True)
+def _build(x, y, r, kind, L, skin, pi, pj, poff):
+    """Fill (pi, pj, poff) with all pairs i < j closer than r_i + r_j + skin.
+
+    Parameters: x, y, r, kind (N,); L period (m, 0 = free); skin (m);
+    pi, pj, poff (C,) outputs.  Returns the number of pairs found, which may
+    exceed C: then only the first C were written and the caller must grow.
+    """
+    n = x.shape[0]
+    cap = pi.shape[0]
+    rmax = 0.0
+    for i in range(n):
+        rmax = max(rmax, r[i])
+    cs = 2.0 * rmax + skin
+    ymin = y[0]
+    ymax = y[0]
+    for i in range(n):
+        ymin = min(ymin, y[i])
+        ymax = max(ymax, y[i])
+    periodic = L > 0.0
+    if periodic:
+        xmin = 0.0
+        ncx = int(L / cs)
+    else:
+        xmin = x[0]
+        xmax = x[0]
+        for i in range(n):
+            xmin = min(xmin, x[i])
+            xmax = max(xmax, x[i])
+        ncx = int((xmax - xmin) / cs) + 1
+    ncy = int((ymax - ymin) / cs) + 1
+    # a sparse cloud must not allocate a huge grid: coarsen instead
+    while ncx * ncy > 4 * n + 64:
+        ncx = max(1, ncx // 2)
+        ncy = max(1, ncy // 2)
+    npairs = 0
+    if periodic and ncx < 3:
+        # too few cells for a distinct 3-cell stencil: all pairs, minimum image
+        for i in range(n):
+            start = npairs
+            for j in range(i + 1, n):
+                if kind[i] != 0 and kind[j] != 0:
+                    continue
+                dx = x[i] - x[j]
+                s = np.floor(dx / L + 0.5)
+                off = s * L
+                dx = x[i] - (x[j] + off)
+                dy = y[i] - y[j]
+                cut = r[i] + r[j] + skin
+                if dx * dx + dy * dy < cut * cut:
+                    if npairs < cap:
+                        pi[npairs] = i
+                        pj[npairs] = j
+                        poff[npairs] = off
+                    npairs += 1
+            if npairs <= cap:
+                _sort_segment(pj, poff, start, npairs)
+        return npairs
+    csx = (L / ncx) if periodic else cs
+    csy = cs
+    ncell = ncx * ncy
+    head = -np.ones(ncell, np.int64)
+    nxt = -np.ones(n, np.int64)
+    cx = np.empty(n, np.int64)
+    cy = np.empty(n, np.int64)
+    for i in range(n):
+        a = int((x[i] - xmin) / csx)
+        b = int((y[i] - ymin) / csy)
+        a = min(max(a, 0), ncx - 1)
+        b = min(max(b, 0), ncy - 1)
+        cx[i] = a
+        cy[i] = b
+        c = b * ncx + a
+        nxt[i] = head[c]
+        head[c] = i
+    for i in range(n):
+        start = npairs
+        for ddy in range(-1, 2):
+            b = cy[i] + ddy
+            if b < 0 or b >= ncy:
+                continue
+            for ddx in range(-1, 2):
+                a = cx[i] + ddx
+                off = 0.0
+                if periodic:
+                    if a < 0:
+                        a += ncx
+                        off = -L
+                    elif a >= ncx:
+                        a -= ncx
+                        off = L
+                elif a < 0 or a >= ncx:
+                    continue
+                j = head[b * ncx + a]
+                while j >= 0:
+                    if j > i and not (kind[i] != 0 and kind[j] != 0):
+                        dx = x[i] - (x[j] + off)
+                        dy = y[i] - y[j]
+                        cut = r[i] + r[j] + skin
+                        if dx * dx + dy * dy < cut * cut:
+                            if npairs < cap:
+                                pi[npairs] = i
+                                pj[npairs] = j
+                                poff[npairs] = off
+                            npairs += 1
+                    j = nxt[j]
+        if npairs <= cap:
+            _sort_segment(pj, poff, start, npairs)
+    return npairs
+
+
+@njit(cache=True)
+def _transfer(nb: Pairs, nold: int, nnew: int) -> None:
+    """Carry history of touching pairs from the old list to the new (both sorted)."""
+    k = 0
+    for q in range(nnew):
+        iq = nb.i[q]
+        jq = nb.j[q]
+        while k < nold and (nb.i_old[k] < iq or (nb.i_old[k] == iq and nb.j_old[k] < jq)):
+            k += 1
+        if k < nold and nb.i_old[k] == iq and nb.j_old[k] == jq and nb.touch_old[k] != 0:
+            nb.hist[q, 0] = nb.hist_old[k, 0]
+            nb.hist[q, 1] = nb.hist_old[k, 1]
+            nb.touch[q] = 1
+        else:
+            nb.hist[q, 0] = 0.0
+            nb.hist[q, 1] = 0.0
+            nb.touch[q] = 0
+
+
+@njit(cache=True)
+def _rebuild(st: State, nb: Pairs, L: float, skin: float) -> int:
+    """Wrap, rebuild the list at the current positions and transfer history.
+
+    Returns the number of pairs; a value above the capacity means the list
+    overflowed and is unusable.
+    """
+    nold = nb.n[0]
+    for k in range(nold):
+        nb.i_old[k] = nb.i[k]
+        nb.j_old[k] = nb.j[k]
+        nb.hist_old[k, 0] = nb.hist[k, 0]
+        nb.hist_old[k, 1] = nb.hist[k, 1]
+        nb.touch_old[k] = nb.touch[k]
+    _wrap(st, L)
+    npairs = _build(st.x, st.y, st.r, st.kind, L, skin, nb.i, nb.j, nb.off)
+    if npairs > nb.i.shape[0]:
+        # overflow: the list is now unusable; the caller stops the run (a
+        # jump past the capacity between two rebuilds only happens in a
+        # blow-up, since lists are grown early at NEIGHBOUR_FILL)
+        return npairs
+    _transfer(nb, nold, npairs)
+    nb.n[0] = npairs
+    for q in range(st.x.shape[0]):
+        nb.xref[q] = st.x[q]
+        nb.yref[q] = st.y[q]
+    nb.nbuild[0] += 1
+    return npairs
+
+
+@njit(cache=True)
+def _needs_rebuild(x, y, xref, yref, skin: float) -> bool:
+    """True when some disc moved more than skin/2 since the last build."""
+    lim = 0.25 * skin * skin
+    for q in range(x.shape[0]):
+        dx = x[q] - xref[q]
+        dy = y[q] - yref[q]
+        if dx * dx + dy * dy > lim:
+            return True
+    return False
+
+
+def pairs_within(x, y, r, wall, L: float, skin: float = 0.0):
+    """All pairs closer than r_i + r_j + skin (boundary-boundary excluded).
+
+    A thin wrapper for set-up code and tests: wraps copies of the positions,
+    returns (i, j, off) arrays sorted by (i, j).
+    """
+    x = np.array(x, dtype=np.float64)
+    if L > 0:
+        x = np.mod(x, L)
+        x[x >= L] -= L
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    r = np.ascontiguousarray(r, dtype=np.float64)
+    kind = np.ascontiguousarray(wall, dtype=np.int64)
+    cap = max(16, 8 * len(x))
+    while True:
+        pi = np.zeros(cap, np.int64)
+        pj = np.zeros(cap, np.int64)
+        off = np.zeros(cap)
+        n = _build(x, y, r, kind, float(L), float(skin), pi, pj, off)
+        if n <= cap:
+            return pi[:n], pj[:n], off[:n]
+        cap = 2 * n
+
+
+def max_overlap(x, y, r, wall, L: float):
+    """Largest overlap r_i + r_j - |x_i - x_j| (m) over all pairs (boundary-boundary
+    excluded) and the pair (i, j) that has it; (0.0, -1, -1) when none overlap."""
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    r = np.asarray(r, dtype=np.float64)
+    pi, pj, off = pairs_within(x, y, r, wall, L, 0.0)
+    if len(pi) == 0:
+        return 0.0, -1, -1
+    xw = np.mod(x, L) if L > 0 else x
+    dist = np.hypot(xw[pi] - xw[pj] - off, y[pi] - y[pj])
+    ovl = r[pi] + r[pj] - dist
+    k = int(np.argmax(ovl))
+    return float(ovl[k]), int(pi[k]), int(pj[k])

@@ -1,0 +1,161 @@
+"""Plain-NumPy reference implementations that the compiled kernels must match.
+
+Written independently of the kernels: full 3D vector algebra (np.cross) for
+the engine laws, brute-force all-pairs search, and straightforward loops for
+one integrator step.  Slow, obvious, and only for the tests.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+Z = np.array([0.0, 0.0, 1.0])
+
+
+def _v3(x, y):
+    return np.array([x, y, 0.0])
+
+
+def pairs_bruteforce(x, y, r, kind, L, skin):
+    """All (i, j, off) with i < j, not both boundary, |d| < r_i + r_j + skin."""
+    out = []
+    n = len(x)
+    for i in range(n):
+        for j in range(i + 1, n):
+            if kind[i] != 0 and kind[j] != 0:
+                continue
+            best = None
+            for s in ((-1, 0, 1) if L > 0 else (0,)):
+                off = s * L
+                d = np.hypot(x[i] - x[j] - off, y[i] - y[j])
+                if d < r[i] + r[j] + skin:
+                    best = off
+            if best is not None:
+                out.append((i, j, best))
+    return out
+
+
+def law_ref(name, prm, n2, delta, ri, rj, vr2, wi, wj, br2, bwi, bwj, dt, h, update=True):
+    """One contact, returns dict with force on i (3-vector), torques, history, energies."""
+    kn, kt, cn, ct, mu = prm
+    n = _v3(*n2)
+    vr = _v3(*vr2)
+    br = _v3(*br2)
+    vn = vr @ n
+    if name == "kishino":
+        t = np.cross(Z, n)  # (-ny, nx)
+        pn = kn * delta
+        vt = vr @ t - (ri * wi + rj * wj)
+        p_old = h[0]
+        p = p_old + (kt * dt * (br @ t - (ri * bwi + rj * bwj)) if update else 0.0)
+        cap = mu * pn
+        ddf = 0.0
+        if abs(p) > cap:
+            pc = np.sign(p) * cap
+            ddf = 0.5 * (p_old + pc) * (p - pc) / kt
+            p = pc
+        ft = -(p + ct * vt)
+        F = (pn - cn * vn) * n + ft * t
+        # torque = lever (from the centre to the contact point) x force
+        ti = np.cross(-ri * n, ft * t)[2]
+        tj = np.cross(rj * n, -ft * t)[2]
+        return dict(F=F, ti=ti, tj=tj, h=np.array([p, 0.0]),
+                    U=0.5 * kn * delta**2 + 0.5 * p * p / kt, Pv=cn * vn**2 + ct * vt**2, dDf=ddf)
+    if name == "lammps":
+        fn = kn * delta - cn * vn
+        fscrit = mu * abs(fn)
+        vt = vr - vn * n
+        vtr = vt - np.cross((ri * wi + rj * wj) * Z, n)
+        hh = _v3(*h)
+        if update:
+            rsht = hh @ n
+            if abs(rsht) * kt > 1e-10 * fscrit:
+                mag = np.linalg.norm(hh)
+                hh = hh - rsht * n
+                pm = np.linalg.norm(hh)
+                hh = hh * (mag / pm if pm > 0 else 0.0)
+            hp = hh.copy()
+            bt = br - (br @ n) * n
+            hh = hh + dt * (bt - np.cross((ri * bwi + rj * bwj) * Z, n))
+        else:
+            hp = hh.copy()
+        fd = -ct * vtr
+        fs = -kt * hh + fd
+        ddf = 0.0
+        pv = cn * vn**2 + ct * vtr @ vtr
+        if np.linalg.norm(fs) > fscrit:
+            if np.linalg.norm(hh) != 0:
+                fs = fs * fscrit / np.linalg.norm(fs)
+                nh = -(fs - fd) / kt
+                ddf = 0.5 * kt * (hp + nh) @ (hh - nh)
+                hh = nh
+            else:
+                fs = np.zeros(3)
+                pv = cn * vn**2
+        F = fn * n + fs
+        ti = (-(ri - delta / 2) * np.cross(n, fs))[2]
+        tj = (-(rj - delta / 2) * np.cross(n, fs))[2]
+        return dict(F=F, ti=ti, tj=tj, h=hh[:2], U=0.5 * kn * delta**2 + 0.5 * kt * hh @ hh, Pv=pv, dDf=ddf)
+    if name == "liggghts":
+        ci, cj = ri - delta / 2, rj - delta / 2
+        fn = kn * delta - cn * vn
+        vt = vr - vn * n
+        vtr = vt - np.cross((ci * wi + cj * wj) * Z, n)
+        s0 = _v3(*h)
+        s = s0.copy()
+        if update:
+            bt = br - (br @ n) * n
+            s = s + dt * (bt - np.cross((ci * bwi + cj * bwj) * Z, n))
+            s = s - (s @ n) * n
+        fts = -kt * s
+        ddf = 0.0
+        if np.linalg.norm(fts) > mu * abs(fn):
+            ft = fts * mu * abs(fn) / np.linalg.norm(fts)
+            ns = -ft / kt
+            ddf = 0.5 * kt * (s0 + ns) @ (s - ns)
+            s = ns
+            pv = cn * vn**2
+        else:
+            ft = fts - ct * vtr
+            pv = cn * vn**2 + ct * vtr @ vtr
+        F = fn * n + ft
+        ti = (-ci * np.cross(n, ft))[2]
+        tj = (-cj * np.cross(n, ft))[2]
+        return dict(F=F, ti=ti, tj=tj, h=s[:2], U=0.5 * kn * delta**2 + 0.5 * kt * s @ s, Pv=pv, dDf=ddf)
+    raise ValueError(name)
+
+
+def pair_forces_ref(name, prm, x, y, r, kind, v, w, b, bw, dt, pairs, hist, touch, update=True):
+    """Forces (N, 2), torques (N,), new history {pair: h}, touch, and sums."""
+    n = len(x)
+    F = np.zeros((n, 2))
+    T = np.zeros(n)
+    newh, newt = {}, {}
+    tot = dict(U=0.0, Pv=0.0, dDf=0.0, nc=0, fu=np.zeros(2), fl=np.zeros(2), pb=0.0)
+    for k, (i, j, off) in enumerate(pairs):
+        d = np.array([x[i] - x[j] - off, y[i] - y[j]])
+        dist = np.linalg.norm(d)
+        if dist >= r[i] + r[j]:
+            if touch[k] and update:
+                h = hist[k]
+                tot["dDf"] += 0.5 * h[0] ** 2 / prm[1] if name == "kishino" else 0.5 * prm[1] * h @ h
+            newt[k] = 0
+            newh[k] = hist[k].copy() if name == "liggghts" else np.zeros(2)
+            continue
+        h = hist[k] if (touch[k] or name == "liggghts") else np.zeros(2)
+        c = law_ref(name, prm, d / dist, r[i] + r[j] - dist, r[i], r[j], v[i] - v[j], w[i], w[j],
+                    b[i] - b[j], bw[i], bw[j], dt, h, update)
+        F[i] += c["F"][:2]
+        F[j] -= c["F"][:2]
+        T[i] += c["ti"]
+        T[j] += c["tj"]
+        newh[k] = c["h"]
+        newt[k] = 1
+        for key in ("U", "Pv", "dDf"):
+            tot[key] += c[key]
+        tot["nc"] += 1
+        for a, bb, sign in ((i, j, 1.0), (j, i, -1.0)):
+            if kind[a] == 0 and kind[bb] != 0:
+                f = sign * c["F"][:2]
+                tot["fu" if kind[bb] > 0 else "fl"] += f
+                tot["pb"] += f @ v[bb]
+    return F, T, newh, newt, tot

@@ -1,0 +1,286 @@
+"""Every compiled kernel against its plain-NumPy reference (tests/reference.py).
+
+Tolerances: the kernels and references do the same arithmetic in a different
+order (2D scalar forms vs 3D cross products), so they agree to a few ulp;
+rtol 1e-12 on O(1) quantities leaves room for that and nothing else.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dgem import builders, contact, forces, neighbours, observables
+from dgem.builders import _relax
+from dgem.integrators import dgem as dgem_int
+from dgem.integrators import verlet
+from dgem.scene import Material
+from dgem.state import make_pairs, make_state, make_work
+
+from . import reference as ref
+
+LAWS = ("kishino", "lammps", "liggghts")
+PRM = contact.law_params(Material())
+
+
+def _cloud(rng, n, L, nwall=0):
+    x = rng.uniform(0, L, n)
+    y = rng.uniform(0, 0.05, n)
+    r = rng.uniform(0.003, 0.007, n)
+    kind = np.zeros(n, np.int64)
+    kind[:nwall] = rng.choice([-1, 1], nwall)
+    return x, y, r, kind
+
+
+@pytest.mark.parametrize("L", [0.0, 0.09, 0.035])  # 0.035: fewer than 3 cells, all-pairs path
+def test_neighbour_build_matches_bruteforce(L):
+    rng = np.random.default_rng(7)
+    x, y, r, kind = _cloud(rng, 120, L if L > 0 else 0.2, nwall=20)
+    skin = 0.002
+    pi, pj, off = neighbours.pairs_within(x, y, r, kind, L, skin)
+    got = {(int(a), int(b)): float(o) for a, b, o in zip(pi, pj, off)}
+    want = {(i, j): o for i, j, o in ref.pairs_bruteforce(x, y, r, kind, L, skin)}
+    assert got == want
+    assert all((pi[k], pj[k]) < (pi[k + 1], pj[k + 1]) for k in range(len(pi) - 1)), "pairs not sorted"
+
+
+def _random_contacts(rng, m):
+    for _ in range(m):
+        ang = rng.uniform(0, 2 * np.pi)
+        ri, rj = rng.uniform(0.003, 0.007, 2)
+        delta = rng.uniform(1e-7, 0.05) * min(ri, rj)
+        yield dict(n2=np.array([np.cos(ang), np.sin(ang)]), delta=delta, ri=ri, rj=rj,
+                   vr2=rng.normal(0, 0.5, 2), wi=rng.normal(0, 50), wj=rng.normal(0, 50),
+                   br2=rng.normal(0, 0.5, 2), bwi=rng.normal(0, 50), bwj=rng.normal(0, 50),
+                   h=rng.normal(0, 1e-4, 2) * rng.choice([0.0, 0.01, 1.0, 10.0]))
+
+
+@pytest.mark.parametrize("law", LAWS)
+@pytest.mark.parametrize("update", [True, False])
+def test_contact_law_matches_reference(law, update):
+    rng = np.random.default_rng(11)
+    lid = contact.law_id(law)
+    slid = stuck = 0
+    for c in _random_contacts(rng, 400):
+        h = c["h"].copy()
+        if law == "kishino":
+            h[1] = 0.0
+            h[0] *= 5e4
+        want = ref.law_ref(law, PRM, c["n2"], c["delta"], c["ri"], c["rj"], c["vr2"], c["wi"], c["wj"],
+                           c["br2"], c["bwi"], c["bwj"], 1e-5, h, update)
+        fn, ftx, fty, ti, tj, h0, h1, u, pv, ddf = contact._contact(
+            lid, PRM, c["n2"][0], c["n2"][1], c["delta"], c["ri"], c["rj"], c["vr2"][0], c["vr2"][1],
+            c["wi"], c["wj"], c["br2"][0], c["br2"][1], c["bwi"], c["bwj"], 1e-5, h[0], h[1], update)
+        F = fn * c["n2"] + np.array([ftx, fty])
+        scale = np.abs(want["F"]).max() + 1e-30
+        np.testing.assert_allclose(F, want["F"][:2], rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose([ti, tj], [want["ti"], want["tj"]], rtol=0, atol=1e-12 * scale * 0.01)
+        np.testing.assert_allclose([h0, h1], want["h"], rtol=0, atol=1e-12 * (np.abs(want["h"]).max() + 1e-30))
+        np.testing.assert_allclose([u, pv], [want["U"], want["Pv"]], rtol=1e-11)
+        np.testing.assert_allclose(ddf, want["dDf"], rtol=1e-9, atol=1e-22)
+        if want["dDf"] != 0:
+            slid += 1
+        else:
+            stuck += 1
+    if update:
+        # the random set exercises both branches of the Coulomb limit
+        assert slid > 20 and stuck > 20
+
+
+def _cell(law="kishino", seed=3, packing=0.6):
+    sc = builders.paper_cell("paper-A", packing, 10.0, strain=1.0, seed=seed, law=law)
+    st = make_state(sc)
+    rng = np.random.default_rng(seed)
+    # push the discs into overlap so that every branch is exercised
+    inner = st.kind == 0
+    st.x[inner] += rng.normal(0, 4e-4, inner.sum())
+    st.y[inner] += rng.normal(0, 4e-4, inner.sum())
+    st.vx[inner] += rng.normal(0, 0.3, inner.sum())
+    st.vy[inner] += rng.normal(0, 0.3, inner.sum())
+    st.w[inner] = rng.normal(0, 30, inner.sum())
+    return sc, st
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_pair_forces_match_reference(law):
+    sc, st = _cell(law)
+    L = sc.domain.length
+    nb = make_pairs(len(st.x))
+    assert neighbours._rebuild(st, nb, L, 0.001) <= nb.i.shape[0]
+    k = int(nb.n[0])
+    rng = np.random.default_rng(5)
+    nb.hist[:k] = rng.normal(0, 2e-5, (k, 2)) * (5e4 if law == "kishino" else 1.0)
+    if law == "kishino":
+        nb.hist[:k, 1] = 0
+    nb.touch[:k] = rng.integers(0, 2, k)
+    hist0, touch0 = nb.hist[:k].copy(), nb.touch[:k].copy()
+    pairs = list(zip(nb.i[:k], nb.j[:k], nb.off[:k]))
+    v = np.stack([st.vx, st.vy], 1)
+    b = v * 0.9
+    bw = st.w * 1.1
+    F, T, newh, newt, tot = ref.pair_forces_ref(law, PRM, st.x, st.y, st.r, st.kind, v, st.w, b, bw, 1e-5, pairs,
+                                                hist0, touch0)
+    wk = make_work(len(st.x), nb.i.shape[0])
+    sums = np.zeros(forces.N_SUMS)
+    hist_out = np.zeros_like(nb.hist)
+    touch_out = np.zeros_like(nb.touch)
+    forces._pair_forces(contact.law_id(law), PRM, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w,
+                        b[:, 0].copy(), b[:, 1].copy(), bw, 1e-5, True, nb.i, nb.j, nb.off, k, nb.hist, nb.touch,
+                        hist_out, touch_out, st.fx, st.fy, st.tq, wk.fscale, True, sums)
+    assert tot["nc"] > 20
+    fs = np.abs(F).max()
+    np.testing.assert_allclose(np.stack([st.fx, st.fy], 1), F, atol=1e-12 * fs)
+    np.testing.assert_allclose(st.tq, T, atol=1e-12 * fs * 0.01)
+    np.testing.assert_allclose(hist_out[:k], np.array([newh[q] for q in range(k)]), atol=1e-16)
+    np.testing.assert_array_equal(touch_out[:k], [newt[q] for q in range(k)])
+    np.testing.assert_allclose([sums[forces.S_U], sums[forces.S_PV], sums[forces.S_DF], sums[forces.S_NC]],
+                               [tot["U"], tot["Pv"], tot["dDf"], tot["nc"]], rtol=1e-10)
+    np.testing.assert_allclose([sums[forces.S_FXU], sums[forces.S_FYU], sums[forces.S_FXL], sums[forces.S_FYL]],
+                               [*tot["fu"], *tot["fl"]], atol=1e-12 * fs)
+    np.testing.assert_allclose(sums[forces.S_PB], tot["pb"], rtol=1e-10, atol=1e-14)
+
+
+def _one_step_setup(law, method):
+    sc, st = _cell(law, seed=4, packing=0.55)
+    # relax the artificial overlaps a little so that the step is an ordinary one
+    L = sc.domain.length
+    nb = make_pairs(len(st.x))
+    wk = make_work(len(st.x), nb.i.shape[0])
+    sums = np.zeros(forces.N_SUMS)
+    lid = contact.law_id(law)
+    skin = 0.002
+    init = verlet._init if method == "verlet" else dgem_int._init
+    assert init(st, nb, wk, lid, PRM, 1e-5, L, skin, sums) == 0
+    return sc, st, nb, wk, sums, lid, L, skin
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_verlet_step_matches_reference(law):
+    sc, st, nb, wk, sums, lid, L, skin = _one_step_setup(law, "verlet")
+    dt = 1e-5
+    k = int(nb.n[0])
+    x, y, vx, vy, w = (a.copy() for a in (st.x, st.y, st.vx, st.vy, st.w))
+    F0 = np.stack([st.fx, st.fy], 1).copy()
+    T0 = st.tq.copy()
+    hist0, touch0 = nb.hist[:k].copy(), nb.touch[:k].copy()
+    pairs = list(zip(nb.i[:k], nb.j[:k], nb.off[:k]))
+    inner = st.kind == 0
+    m, inertia = st.m, st.inertia
+    # reference: half kick, drift, rows moved, forces at half-step velocities, half kick
+    v = np.stack([vx, vy], 1)
+    v[inner] += 0.5 * dt * F0[inner] / m[inner, None]
+    w = w.copy()
+    w[inner] += 0.5 * dt * T0[inner] / inertia[inner]
+    xx = x.copy()
+    yy = y.copy()
+    xx[inner] += dt * v[inner, 0]
+    yy[inner] += dt * v[inner, 1]
+    xx[~inner] = st.xw0[~inner] + st.vwall[~inner] * dt - st.img[~inner] * L
+    F, T, newh, newt, tot = ref.pair_forces_ref(law, PRM, xx, yy, st.r, st.kind, v, w, v, w, dt, pairs, hist0, touch0)
+    v[inner] += 0.5 * dt * F[inner] / m[inner, None]
+    w[inner] += 0.5 * dt * T[inner] / inertia[inner]
+    assert not neighbours._needs_rebuild(xx, yy, nb.xref, nb.yref, skin)
+    assert verlet._step(st, nb, wk, lid, PRM, dt, L, skin, 1, sums) == 0
+    np.testing.assert_allclose(st.x, xx, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(st.y, yy, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(np.stack([st.vx, st.vy], 1), v, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(st.w, w, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(nb.hist[:k], np.array([newh[q] for q in range(k)]), atol=1e-16)
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_dgem_step_matches_reference(law):
+    """One DGEM step against a NumPy transcription of eqs. 30, 31, 36 and 38."""
+    sc, st, nb, wk, sums, lid, L, skin = _one_step_setup(law, "dgem")
+    dt, tol, max_iter = 1e-5, 1e-10, 200
+    k = int(nb.n[0])
+    inner = st.kind == 0
+    X0 = np.stack([st.x, st.y], 1).copy()
+    V0 = np.stack([st.vx, st.vy], 1).copy()
+    A0 = np.stack([st.ax, st.ay], 1).copy()
+    w0, aw0 = st.w.copy(), st.aw.copy()
+    hist0, touch0 = nb.hist[:k].copy(), nb.touch[:k].copy()
+    pairs = list(zip(nb.i[:k], nb.j[:k], nb.off[:k]))
+    m, inertia = st.m, st.inertia
+    dX = V0 * dt + 0.5 * A0 * dt**2
+    dth = w0 * dt + 0.5 * aw0 * dt**2
+    xw = st.xw0 + st.vwall * dt - st.img * L  # rows prescribed
+    dX[~inner, 0] = xw[~inner] - X0[~inner, 0]
+    dX[~inner, 1] = 0.0
+    dth[~inner] = 0.0
+    code, its, conv, ratio = dgem_int._step(st, nb, wk, lid, PRM, dt, L, skin, 1, tol, max_iter, sums)
+    assert code == 0 and conv
+    assert 2 <= its < 50
+    # the reference takes exactly the kernel's number of force evaluations
+    for it in range(1, its + 1):
+        V = 3 * dX / dt - 2 * V0 - 0.5 * dt * A0
+        A = 6 * dX / dt**2 - 6 * V0 / dt - 2 * A0
+        wv = 3 * dth / dt - 2 * w0 - 0.5 * dt * aw0
+        aw = 6 * dth / dt**2 - 6 * w0 / dt - 2 * aw0
+        V[~inner] = V0[~inner]
+        A[~inner] = 0.0
+        wv[~inner] = 0.0
+        aw[~inner] = 0.0
+        X = X0 + dX
+        F, T, newh, newt, tot = ref.pair_forces_ref(law, PRM, X[:, 0], X[:, 1], st.r, st.kind, V, wv, dX / dt,
+                                                    dth / dt, dt, pairs, hist0, touch0)
+        R = F - m[:, None] * A  # eq. 36
+        Rt = T - inertia * aw
+        if it == its:
+            break
+        dX[inner] += dt**2 / 6 * R[inner] / m[inner, None]  # eq. 38
+        dth[inner] += dt**2 / 6 * Rt[inner] / inertia[inner]
+    # converged: the residual is below tol of the largest contact load
+    assert np.abs(R[inner]).max() <= 1e-9 * np.abs(F[inner]).max() * 10
+    np.testing.assert_allclose(np.stack([st.x, st.y], 1), X, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(np.stack([st.vx, st.vy], 1), V, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(st.w, wv, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(nb.hist[:k], np.array([newh[q] for q in range(k)]), atol=1e-12)
+
+
+def test_relax_matches_reference_sweeps():
+    """The packing relaxation's Jacobi sweep against a NumPy transcription."""
+    rng = np.random.default_rng(2)
+    n, L = 40, 0.1
+    x = rng.uniform(0, L, n)
+    y = rng.uniform(-0.02, 0.02, n)
+    r = rng.uniform(0.004, 0.006, n)
+    kind = np.zeros(n, np.int64)
+    xr, yr = x.copy(), y.copy()
+    for _ in range(3):
+        dd = np.zeros((n, 2))
+        cnt = np.zeros(n)
+        for i, j, off in ref.pairs_bruteforce(xr, yr, r, kind, L, 0.0):
+            d = np.array([xr[i] - xr[j] - off, yr[i] - yr[j]])
+            dist = np.linalg.norm(d)
+            o = r[i] + r[j] - dist
+            dd[i] += 0.5 * o * d / dist
+            dd[j] -= 0.5 * o * d / dist
+            cnt[i] += 1
+            cnt[j] += 1
+        f = np.where(cnt > 1, 1.2 / np.maximum(cnt, 1), 1.0)
+        xr += f * dd[:, 0]
+        yr += f * dd[:, 1]
+    cap = 4096
+    pi, pj, po = np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros(cap)
+    xk, yk = x.copy(), y.copy()
+    _relax(xk, yk, r, kind, L, 0.5 * r.min(), 3, 0.0, pi, pj, po)
+    np.testing.assert_allclose(yk, yr, atol=1e-15)
+    np.testing.assert_allclose(np.mod(xk, L), np.mod(xr, L), atol=1e-15)
+
+
+def test_accumulate_matches_numpy():
+    sc, st = _cell()
+    sums = np.arange(forces.N_SUMS, dtype=float) + 1.0
+    acc = np.zeros(observables.N_ACC)
+    led = np.zeros(observables.N_LED)
+    rate, dt = 10.0, 1e-5
+    observables._accumulate(st, sums, dt, rate, True, 3, False, 0.25, acc, led)
+    inner = st.kind == 0
+    m = st.m[inner]
+    np.testing.assert_allclose(acc[observables.A_RS], np.sum(m * (st.vx[inner] - rate * st.y[inner]) * st.vy[inner]))
+    np.testing.assert_allclose(acc[observables.A_RST], np.sum(m * st.vx[inner] * st.vy[inner]))
+    np.testing.assert_allclose(acc[observables.A_KT], 0.5 * np.sum(m * (st.vx[inner] ** 2 + st.vy[inner] ** 2)))
+    np.testing.assert_allclose(acc[observables.A_KR], 0.5 * np.sum(st.inertia[inner] * st.w[inner] ** 2))
+    assert acc[observables.A_UNCONV] == 1 and acc[observables.A_IT] == 3 and acc[observables.A_RES] == 0.25
+    np.testing.assert_allclose(led[observables.L_W], 0.5 * dt * sums[forces.S_PB])
+    np.testing.assert_allclose(led[observables.L_DF], sums[forces.S_DF])
