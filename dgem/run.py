@@ -243,7 +243,7 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
         try:
             old = json.loads(meta_path.read_text())
             if old.get("key") == key and old.get("status") in ("completed", "separated") and (out / "series.csv").exists():
-                return RunResult(out, old["status"], pd.read_csv(out / "series.csv"), old)
+                return RunResult(out, old["status"], read_series(out / "series.csv"), old)
         except (OSError, ValueError):
             pass
     out.mkdir(parents=True, exist_ok=True)
@@ -274,11 +274,13 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     last_ckpt = time.perf_counter()
     bar = _progress(total, R.step, progress)
     cols = SERIES_COLUMNS
+    at_boundary = True  # the arrays match ``rows`` (a checkpoint may be taken)
     try:
         while R.step < total:
             n = min(per_sample, total - R.step)
             R.acc[:] = 0.0
             done = 0
+            at_boundary = False
             while done < n:
                 t0 = time.perf_counter()
                 code, k = R.advance(n - done)
@@ -303,6 +305,7 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
             if want_traj:
                 traj.append(_snapshot(scene, R.st))
             good = _copy_state(R.st)
+            at_boundary = True
             if bar is not None:
                 bar.update(done)
             if status == "separated":
@@ -311,7 +314,10 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
                 R.save(ckpt, key, rows, traj, wall_s)
                 last_ckpt = time.perf_counter()
     except KeyboardInterrupt:
-        R.save(ckpt, key, rows, traj, wall_s)
+        # keep the last consistent point: now if at a sample boundary, else
+        # the last periodic checkpoint stands
+        if at_boundary:
+            R.save(ckpt, key, rows, traj, wall_s)
         raise
     finally:
         if bar is not None:
@@ -351,6 +357,12 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     if ckpt.exists():
         ckpt.unlink()
     return RunResult(out, meta["status"], series, meta)
+
+
+def read_series(path: str | Path) -> pd.DataFrame:
+    """Read a series.csv with the dtypes it was written with (step int64, rest float64)."""
+    df = pd.read_csv(path)
+    return df.astype({c: (np.int64 if c == "step" else np.float64) for c in df.columns})
 
 
 def _series_frame(rows: list, scene: Scene) -> pd.DataFrame:

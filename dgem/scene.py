@@ -364,10 +364,10 @@ def _validate_particles(scene: Scene, e: list[str]) -> None:
     for k in ("x", "y", "vx", "vy", "omega"):
         bad = np.flatnonzero(~np.isfinite(p[k]))
         if bad.size:
-            e.append(f"particles.{k}[{bad[0]}] = {p[k][bad[0]]!r}: must be finite")
+            e.append(f"particles.{k}[{bad[0]}] = {float(p[k][bad[0]])!r}: must be finite")
     bad = np.flatnonzero(~(np.isfinite(p["d"]) & (p["d"] > 0)))
     if bad.size:
-        e.append(f"particles.d[{bad[0]}] = {p['d'][bad[0]]!r}: diameters must be finite and > 0")
+        e.append(f"particles.d[{bad[0]}] = {float(p['d'][bad[0]])!r}: diameters must be finite and > 0")
     bad = np.flatnonzero(~np.isin(p["wall"], (-1, 0, 1)))
     if bad.size:
         e.append(f"particles.wall[{bad[0]}] = {p['wall'][bad[0]]}: must be -1 (lower row), 0 (interior) or 1 (upper row)")
@@ -380,11 +380,11 @@ def _validate_particles(scene: Scene, e: list[str]) -> None:
     if L > 0:
         bad = np.flatnonzero((p["x"] < 0) | (p["x"] >= L))
         if bad.size:
-            e.append(f"particles.x[{bad[0]}] = {p['x'][bad[0]]!r}: must lie in [0, domain.length = {L!r})")
+            e.append(f"particles.x[{bad[0]}] = {float(p['x'][bad[0]])!r}: must lie in [0, domain.length = {L!r})")
         # minimum-image interactions need the period to exceed twice the
         # largest interaction range
         if L <= 2.0 * float(p["d"].max()):
-            e.append(f"domain.length = {L!r}: must exceed twice the largest diameter ({2 * p['d'].max()!r})")
+            e.append(f"domain.length = {L!r}: must exceed twice the largest diameter ({float(2 * p['d'].max())!r})")
     if (wall != 0).any():
         b = scene.boundary
         if b.height <= 0:
@@ -397,14 +397,14 @@ def _validate_particles(scene: Scene, e: list[str]) -> None:
             ylo, yhi = -0.5 * b.height, 0.5 * b.height
             bad = np.flatnonzero((wall == 0) & ((p["y"] <= ylo) | (p["y"] >= yhi)))
             if bad.size:
-                e.append(f"particles.y[{bad[0]}] = {p['y'][bad[0]]!r}: interior discs must lie between the rows ({ylo!r}, {yhi!r})")
+                e.append(f"particles.y[{bad[0]}] = {float(p['y'][bad[0]])!r}: interior discs must lie between the rows ({ylo!r}, {yhi!r})")
         vw = wall * scene.wall_speed
         sel = wall != 0
         dv = np.abs(p["vx"][sel] - vw[sel]) + np.abs(p["vy"][sel]) + np.abs(p["omega"][sel])
         if dv.size and dv.max() > 1e-12 * max(1.0, abs(scene.wall_speed)):
             i = np.flatnonzero(sel)[np.argmax(dv)]
             e.append(f"particles.vx[{i}]: boundary discs move at vx = wall * boundary.rate * boundary.height / 2 "
-                     f"= {vw[i]!r} with vy = omega = 0")
+                     f"= {float(vw[i])!r} with vy = omega = 0")
     if e:
         return
     # overlaps (interior-interior and interior-boundary): round-off only

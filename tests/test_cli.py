@@ -1,0 +1,93 @@
+"""The CLI contract: the documented forms work, bad input gives one line."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from dgem import scene
+
+DGEM = [sys.executable, "-m", "dgem.cli"]
+
+
+def _dgem(*args, cwd=None):
+    return subprocess.run([*DGEM, *map(str, args)], capture_output=True, text=True, cwd=cwd,
+                          env=os.environ | {"PYTHONWARNINGS": "ignore"})
+
+
+def test_scene_paper_and_run(tmp_path):
+    p = _dgem("scene", "paper-A", "--packing", 0.55, "--rate", 5, "--strain", 0.2, "--seed", 2, "--law", "lammps")
+    assert p.returncode == 0, p.stderr
+    sc = scene.loads(p.stdout)
+    assert sc.law == "lammps" and dict(sc.build)["seed"] == 2 and abs(sc.packing - 0.55) < 1e-12
+    f = tmp_path / "a.toml"
+    f.write_text(p.stdout)
+    r = _dgem("run", f, "--method", "verlet", "--dt", 5e-6, "--out", tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((tmp_path / "out" / "meta.json").read_text())
+    assert meta["dt"] == 5e-6 and meta["method"] == "verlet" and meta["law"] == "lammps"
+    r = _dgem("run", f, "--method", "dgem", "--tol", 1e-6, "--out", tmp_path / "dg", "-q")
+    assert r.returncode == 0 and r.stdout == ""
+    assert json.loads((tmp_path / "dg" / "meta.json").read_text())["tol"] == 1e-6
+
+
+def test_scene_paper_b_and_two_discs():
+    p = _dgem("scene", "paper-B", "--packing", 0.7, "--rate", 40)
+    assert p.returncode == 0, p.stderr
+    assert scene.loads(p.stdout).particles.n == 207 + 28
+    p = _dgem("scene", "two-discs", "--d1", 0.006, "--d2", 0.01, "--speed", 1, "--angle", 30, "--spin1", 5,
+              "--spin2", -3, "--friction-deg", 20, "--law", "liggghts")
+    assert p.returncode == 0, p.stderr
+    sc = scene.loads(p.stdout)
+    assert sc.particles.omega == (5.0, -3.0) and sc.material.friction_deg == 20.0 and sc.run.stop_at_separation
+
+
+@pytest.mark.parametrize("args,message", [
+    (("scene", "paper-A", "--packing", 0.9, "--rate", 1), "error: packing = 0.9: must be in (0, 0.8]"),
+    (("scene", "paper-A", "--packing", 0.5, "--rate", -1), "error: rate = -1.0: must be > 0"),
+    (("scene", "two-discs", "--d1", 0.006, "--d2", 0.006, "--speed", 1, "--angle", 95),
+     "error: angle = 95.0: must be in [0, 90) degrees"),
+    (("scene", "two-discs", "--d1", 0.006, "--d2", 0.006, "--speed", 1, "--angle", 0, "--friction-deg", 90),
+     "error: invalid scene:\n  material.friction_deg = 90.0: must be in [0, 90)"),
+])
+def test_bad_scene_arguments(args, message):
+    p = _dgem(*args)
+    assert p.returncode == 2
+    assert p.stderr.startswith(message), p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_bad_run_input(tmp_path):
+    good = _dgem("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--strain", 0.1).stdout
+    f = tmp_path / "a.toml"
+    f.write_text(good)
+    cases = [
+        (("run", f, "--method", "euler", "--out", tmp_path / "o"), "method = 'euler': unknown method"),
+        (("run", f, "--method", "verlet", "--dt", 1e-4, "--out", tmp_path / "o"), "above the verlet stability estimate"),
+        (("run", tmp_path / "none.toml", "--method", "verlet", "--out", tmp_path / "o"), "cannot read"),
+    ]
+    bad = tmp_path / "bad.toml"
+    bad.write_text(good.replace("kn = 50000.0", "kn = -5.0"))
+    cases.append((("run", bad, "--method", "dgem", "--out", tmp_path / "o"), "material.kn = -5.0: must be a finite number > 0"))
+    broken = tmp_path / "broken.toml"
+    broken.write_text(good[:200] + "\n[[[")
+    cases.append((("run", broken, "--method", "dgem", "--out", tmp_path / "o"), "malformed TOML"))
+    for args, message in cases:
+        p = _dgem(*args)
+        assert p.returncode == 2, (args, p.stderr)
+        assert message in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert not (tmp_path / "o" / "series.csv").exists()
+
+
+def test_unstable_run_exit_status(tmp_path):
+    good = _dgem("scene", "paper-A", "--packing", 0.6, "--rate", 10, "--strain", 0.2).stdout
+    f = tmp_path / "a.toml"
+    f.write_text(good)
+    p = _dgem("run", f, "--method", "verlet", "--dt", 1.5e-4, "--allow-unstable-dt", "--out", tmp_path / "o")
+    assert p.returncode == 3, p.stderr
+    assert "error: run unstable at step" in p.stderr and "Traceback" not in p.stderr
+    assert (tmp_path / "o" / "last_good_state.csv").exists()

@@ -1,0 +1,111 @@
+"""Run outputs, instability handling, checkpoint/resume and the run cache."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from dgem import builders, config, run
+from dgem import run as run_mod
+from dgem.observables import SERIES_COLUMNS
+
+REQUIRED = ("t", "strain", "tau", "sigma_yy", "tau_R", "tau_R_total", "ke_trans", "ke_rot", "work", "elastic",
+            "diss_viscous", "diss_friction", "energy_residual", "iterations_mean", "iterations_max")
+
+
+@pytest.fixture(scope="module")
+def cell():
+    return builders.paper_cell("paper-A", 0.5, 10.0, strain=0.5, seed=2)
+
+
+@pytest.mark.parametrize("method", ["verlet", "dgem"])
+def test_outputs(tmp_path, cell, method):
+    res = run.run(cell, method, tmp_path, progress=False)
+    s = pd.read_csv(tmp_path / "series.csv")
+    assert set(REQUIRED) <= set(s.columns) and list(s.columns) == list(SERIES_COLUMNS)
+    assert len(s) == round(cell.run.duration / cell.run.sample_interval)
+    np.testing.assert_allclose(s["strain"], 10.0 * s["t"])
+    for name in ("initial_state.csv", "final_state.csv"):
+        st = pd.read_csv(tmp_path / name)
+        assert list(st.columns)[:9] == ["id", "x", "y", "vx", "vy", "omega", "d", "m", "boundary"]
+        assert len(st) == cell.particles.n and st["boundary"].sum() == cell.n_boundary
+        assert ((st["x"] >= 0) & (st["x"] < cell.domain.length)).all()
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    for k in ("scene", "method", "dt", "tol", "versions", "steps", "particles", "wall_s", "setup_s"):
+        assert k in meta
+    assert meta["particles"] == 52 and meta["steps"] == 5000 and meta["status"] == "completed"
+    assert meta["wall_s"] > 0 and meta["setup_s"] >= 0
+    if method == "verlet":
+        assert (s["iterations_mean"] == 1).all() and meta["tol"] is None
+    else:
+        assert (s["iterations_mean"] > 1).all() and meta["tol"] == config.DGEM_TOL
+        assert meta["unconverged_steps"] == s["unconverged"].sum()
+    assert not list(tmp_path.glob(".*.tmp")), "temporary files left behind"
+    assert not (tmp_path / "checkpoint.npz").exists()
+    assert (s["coordination"] >= 0).all() and (s["overlap_max"] < config.MAX_OVERLAP_FRACTION).all()
+
+
+def test_unobserved_columns_are_blank(tmp_path, cell):
+    sc = cell.replace(observables=("stress",))
+    s = run.run(sc, "verlet", tmp_path, progress=False).series
+    assert s["tau_R"].isna().all() and s["coordination"].isna().all()
+    assert s["tau"].notna().all() and s["energy_residual"].notna().all()
+
+
+@pytest.mark.parametrize("method", ["verlet", "dgem"])
+def test_unstable_run_stops_and_keeps_what_it_had(tmp_path, cell, method):
+    from dgem.stability import dt_limit
+
+    dt = 4.0 * dt_limit(cell, method)
+    with pytest.raises(run.RunFailed) as e:
+        run.run(cell, method, tmp_path, dt=dt, allow_unstable_dt=True, progress=False, max_iter=20)
+    assert f"run unstable at step {e.value.step}" in str(e.value)
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    assert meta["status"] == "unstable" and meta["failure"]["step"] == e.value.step
+    good = pd.read_csv(tmp_path / "last_good_state.csv")
+    assert np.isfinite(good[["x", "y", "vx", "vy", "omega"]].to_numpy()).all()
+    s = pd.read_csv(tmp_path / "series.csv")
+    assert (s["step"] < e.value.step).all()
+    assert not (tmp_path / "final_state.csv").exists()
+
+
+def test_interrupted_run_resumes_to_the_same_result(tmp_path, cell, monkeypatch):
+    ref = run.run(cell, "dgem", tmp_path / "ref", progress=False).series
+    monkeypatch.setattr(config, "CHECKPOINT_EVERY_S", -1.0)  # checkpoint every sample
+    calls = {"n": 0}
+    real = run_mod.finish_sample
+
+    def interrupt_after_5(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 6:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(run_mod, "finish_sample", interrupt_after_5)
+    with pytest.raises(KeyboardInterrupt):
+        run.run(cell, "dgem", tmp_path / "b", progress=False)
+    assert (tmp_path / "b" / "checkpoint.npz").exists()
+    monkeypatch.setattr(run_mod, "finish_sample", real)
+    res = run.run(cell, "dgem", tmp_path / "b", progress=False)
+    assert res.meta["resumed"]
+    # the resumed run is the uninterrupted one, bit for bit
+    pd.testing.assert_frame_equal(res.series, ref)
+
+
+def test_damaged_checkpoint_is_not_used(tmp_path, cell):
+    (tmp_path / "checkpoint.npz").write_bytes(b"not a checkpoint")
+    res = run.run(cell, "verlet", tmp_path, progress=False)
+    assert not res.meta["resumed"] and res.status == "completed"
+
+
+def test_finished_run_is_not_recomputed(tmp_path, cell):
+    first = run.run(cell, "verlet", tmp_path, progress=False)
+    stamp = (tmp_path / "series.csv").stat().st_mtime_ns
+    again = run.run(cell, "verlet", tmp_path, progress=False)
+    assert (tmp_path / "series.csv").stat().st_mtime_ns == stamp
+    pd.testing.assert_frame_equal(again.series, first.series)
+    # a different dt is a different run
+    other = run.run(cell, "verlet", tmp_path, dt=5e-6, progress=False)
+    assert other.meta["dt"] == 5e-6 and (tmp_path / "series.csv").stat().st_mtime_ns != stamp

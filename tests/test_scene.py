@@ -1,0 +1,170 @@
+"""Scenes: TOML round trip, builders, and every bad-input message."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from dgem import builders, config, run, scene
+from dgem.neighbours import max_overlap
+from dgem.scene import SceneError
+
+PACKINGS = np.round(np.arange(0.30, 0.7001, 0.05), 2)
+
+
+@pytest.fixture(scope="module")
+def paper_a():
+    return builders.paper_cell("paper-A", 0.5, 10.0, strain=2.0, seed=4)
+
+
+def test_toml_round_trip_is_identical(paper_a, tmp_path):
+    scene.save(paper_a, tmp_path / "a.toml")
+    back = scene.load(tmp_path / "a.toml")
+    assert back == paper_a
+    assert back.to_toml() == paper_a.to_toml()
+    two = builders.two_discs(0.006, 0.01, 1.0, 30.0, spin1=5.0)
+    assert scene.loads(two.to_toml()) == two
+
+
+@pytest.mark.parametrize("model", list(config.PRESETS))
+@pytest.mark.parametrize("packing", PACKINGS)
+def test_packing_builder_hits_packing_without_overlap(model, packing):
+    sc = builders.paper_cell(model, float(packing), 10.0, seed=1)
+    assert abs(sc.packing - packing) <= 1e-3
+    p = sc.particles.arrays()
+    ovl, _, _ = max_overlap(p["x"], p["y"], 0.5 * p["d"], p["wall"], sc.domain.length)
+    assert ovl <= 1e-3 * p["d"].min()
+    counts = {d: int(np.sum(p["d"][p["wall"] == 0] == d)) for _, d in config.PRESETS[model]["interior"]}
+    assert counts == {d: c for c, d in config.PRESETS[model]["interior"]}
+    inner = p["wall"] == 0
+    # interior initial velocity: a small fraction of the imposed profile
+    np.testing.assert_allclose(p["vx"][inner], config.INITIAL_PROFILE_FRACTION * 10.0 * p["y"][inner])
+
+
+def test_builder_is_deterministic_and_seeded():
+    a = builders.paper_cell("paper-B", 0.65, 5.0, seed=3)
+    b = builders.paper_cell("paper-B", 0.65, 5.0, seed=3)
+    c = builders.paper_cell("paper-B", 0.65, 5.0, seed=4)
+    assert a == b
+    assert a.particles.x != c.particles.x
+
+
+def test_geometry_follows_the_conventions(paper_a):
+    """L = rows x d_b, V = L (h - d_b), rows at -+h/2 moving at -+gammadot h/2."""
+    p = paper_a.particles.arrays()
+    assert paper_a.domain.length == pytest.approx(9 * 0.01)
+    h = paper_a.boundary.height
+    assert paper_a.region_area == pytest.approx(0.09 * (h - 0.01))
+    lower, upper = p["wall"] == -1, p["wall"] == 1
+    assert lower.sum() == upper.sum() == 9
+    np.testing.assert_allclose(p["y"][lower], -h / 2)
+    np.testing.assert_allclose(p["vx"][upper], 10.0 * h / 2)
+    np.testing.assert_allclose(p["vx"][lower], -10.0 * h / 2)
+    assert paper_a.run.duration == pytest.approx(0.2)
+
+
+def _bad(sc, **changes):
+    d = sc.to_dict()
+    for path, v in changes.items():
+        sec, key = path.split(".")
+        if v is KeyError:
+            d[sec].pop(key)
+        else:
+            d[sec][key] = v
+    return d
+
+
+@pytest.mark.parametrize("field,value,message", [
+    ("material.kn", -1.0, "material.kn = -1.0: must be a finite number > 0"),
+    ("material.kt", 0.0, "material.kt = 0.0: must be a finite number > 0"),
+    ("material.density", 0.0, "material.density = 0.0: must be a finite number > 0"),
+    ("material.cn", -0.1, "material.cn = -0.1: must be a finite number >= 0"),
+    ("material.ct", -0.1, "material.ct = -0.1: must be a finite number >= 0"),
+    ("material.friction_deg", 90.0, "material.friction_deg = 90.0: must be in [0, 90)"),
+    ("material.friction_deg", -1.0, "material.friction_deg = -1.0: must be in [0, 90)"),
+    ("material.kn", "stiff", "material.kn = 'stiff': must be a number"),
+    ("scene.law", "hertz", "scene.law = 'hertz': unknown contact law (allowed: kishino, lammps, liggghts)"),
+    ("run.dt", -1e-5, "run.dt = -1e-05: must be a finite number > 0"),
+    ("run.duration", 0.0, "run.duration = 0.0: must be a finite number > 0"),
+    ("material.color", 1.0, "material.color: unknown field"),
+])
+def test_bad_scene_values_are_named(paper_a, field, value, message):
+    with pytest.raises(SceneError) as e:
+        scene.from_dict(_bad(paper_a, **{field: value}))
+    assert message in str(e.value)
+
+
+def test_bad_particles_are_named(paper_a):
+    d = paper_a.to_dict()
+    d["particles"]["d"][20] = -0.01
+    with pytest.raises(SceneError, match=r"particles.d\[20\] = -0.01: diameters must be finite and > 0"):
+        scene.from_dict(d)
+    d = paper_a.to_dict()
+    inner = [k for k, w in enumerate(d["particles"]["wall"]) if w == 0]
+    a, b = inner[0], inner[1]
+    d["particles"]["x"][b] = d["particles"]["x"][a]
+    d["particles"]["y"][b] = d["particles"]["y"][a] + 0.001
+    with pytest.raises(SceneError, match=r"discs \d+ and \d+ overlap by .* m \(allowed <= .* of the smallest diameter\)"):
+        scene.from_dict(d)
+    d = paper_a.to_dict()
+    d["particles"]["x"].pop()
+    with pytest.raises(SceneError, match="arrays differ in length"):
+        scene.from_dict(d)
+
+
+def test_malformed_toml_is_reported(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[material]\nkn = = 3\n")
+    with pytest.raises(SceneError, match=r"bad.toml: malformed TOML: .*line 2"):
+        scene.load(bad)
+    with pytest.raises(SceneError, match="cannot read"):
+        scene.load(tmp_path / "missing.toml")
+
+
+@pytest.mark.parametrize("kw,message", [
+    (dict(packing=0.0), r"packing = 0.0: must be in \(0, 0.8\]"),
+    (dict(packing=0.95), r"packing = 0.95: must be in \(0, 0.8\]"),
+    (dict(rate=0.0), r"rate = 0.0: must be > 0"),
+    (dict(strain=-1.0), r"strain = -1.0: must be > 0"),
+])
+def test_bad_builder_arguments(kw, message):
+    args = dict(packing=0.5, rate=10.0) | kw
+    with pytest.raises(SceneError, match=message):
+        builders.paper_cell("paper-A", args.pop("packing"), args.pop("rate"), **args)
+
+
+def test_unattainable_packing_is_refused():
+    """A composition that jams below the requested packing gets a clear error."""
+    with pytest.raises(SceneError, match="no overlap-free state found"):
+        builders.paper_cell("paper-A", 0.8, 10.0, seed=1)
+
+
+def test_bad_run_arguments(paper_a, tmp_path):
+    with pytest.raises(run.RunError, match=r"method = 'rk4': unknown method \(allowed: verlet, dgem\)"):
+        run.run(paper_a, "rk4", tmp_path)
+    with pytest.raises(run.RunError, match=r"dt = 0.0001 s: above the verlet stability estimate .* allowed range is"):
+        run.run(paper_a, "verlet", tmp_path, dt=1e-4)
+    with pytest.raises(run.RunError, match=r"tol = 2: must be in \(0, 1\)"):
+        run.run(paper_a, "dgem", tmp_path, tol=2)
+    assert not (tmp_path / "series.csv").exists(), "refused before any work"
+
+
+def test_stability_estimate_is_the_stiffest_contact(paper_a):
+    """omega_max: two smallest spheres' tangential mode, kt (1/m + r^2/I) * 2 = 7 kt / m."""
+    from dgem.stability import dt_limit, omega_max
+
+    m = 4 / 3 * np.pi * 1000 * 0.003**3
+    assert omega_max(paper_a) == pytest.approx(np.sqrt(7 * 3.5e4 / m))
+    assert dt_limit(paper_a, "verlet") == pytest.approx(2 / np.sqrt(7 * 3.5e4 / m))
+    assert dt_limit(paper_a, "dgem") == pytest.approx(np.sqrt(6) / np.sqrt(7 * 3.5e4 / m))
+    # the paper's dt is inside both limits
+    assert 1e-5 < dt_limit(paper_a, "verlet") < dt_limit(paper_a, "dgem")
+
+
+def test_replace_validates(paper_a):
+    with pytest.raises(SceneError):
+        paper_a.replace(material={"kn": -5.0})
+    sc = paper_a.replace(law="lammps", run={"dt": 5e-6})
+    assert sc.law == "lammps" and sc.run.dt == 5e-6
+    assert dataclasses.replace(paper_a) == paper_a
