@@ -35,7 +35,7 @@ def _check(cond: bool, msg: str) -> None:
 
 
 @njit(cache=True)
-def _relax(x, y, r, kind, L, skin, max_sweeps, tol, pi, pj, poff):
+def _relax(x, y, r, kind, L, skin, max_sweeps, tol, over_relax, pi, pj, poff):
     """Remove overlaps by Jacobi projection; rows fixed.  Arrays (N,), modified.
 
     Returns (sweeps used, largest overlap left in m); sweeps = -1 when the
@@ -95,7 +95,7 @@ def _relax(x, y, r, kind, L, skin, max_sweeps, tol, pi, pj, poff):
         for q in range(n):
             if kind[q] == 0 and cnt[q] > 0:
                 # over-relaxed Jacobi: a disc with several overlaps takes the mean push
-                f = 1.2 / cnt[q] if cnt[q] > 1 else 1.0
+                f = over_relax / cnt[q] if cnt[q] > 1 else 1.0
                 x[q] += f * ddx[q]
                 y[q] += f * ddy[q]
         for q in range(n):
@@ -132,7 +132,8 @@ def relax_overlaps(x, y, r, wall, L: float, *, tol: float, max_sweeps: int) -> t
         pi = np.zeros(cap, np.int64)
         pj = np.zeros(cap, np.int64)
         off = np.zeros(cap)
-        sweeps, worst = _relax(x, y, r, wall, float(L), skin, int(max_sweeps), float(tol), pi, pj, off)
+        sweeps, worst = _relax(x, y, r, wall, float(L), skin, int(max_sweeps), float(tol), config.PACK_OVER_RELAX,
+                               pi, pj, off)
         if sweeps >= 0:
             return int(sweeps), float(worst)
         cap *= 2
@@ -182,17 +183,17 @@ def paper_cell(model: str, packing: float, rate: float, *, strain: float = confi
     wall = np.concatenate([np.full(per_row, -1), np.full(per_row, 1), np.zeros(nI, dtype=np.int64)]).astype(np.int64)
     inner = slice(2 * per_row, None)
     # growth: random placement at a reduced scale, then relax while growing
-    lam0 = min(0.5, 0.9 * math.sqrt(0.3 / packing))
+    lam0 = min(config.PACK_SCALE0_MAX, config.PACK_SCALE0 * math.sqrt(0.3 / packing))
     half = 0.5 * (h - d_b)
     x[inner] = rng.uniform(0.0, L, nI)
     y[inner] = rng.uniform(-1.0, 1.0, nI) * (half - 0.5 * lam0 * d_in)
     r_full = 0.5 * d
     dmin = float(d.min())
     eps = config.PACK_INFLATE - 1.0
-    for lam in np.linspace(lam0, 1.0, 12)[:-1]:
+    for lam in np.linspace(lam0, 1.0, config.PACK_STAGES)[:-1]:
         r = r_full.copy()
         r[inner] *= lam
-        relax_overlaps(x, y, r, wall, L, tol=1e-3 * dmin * lam, max_sweeps=config.PACK_MAX_SWEEPS)
+        relax_overlaps(x, y, r, wall, L, tol=config.PACK_STAGE_TOL * dmin * lam, max_sweeps=config.PACK_MAX_SWEEPS)
     # final stage: full size, radii inflated by eps, relaxed until every
     # inflated overlap is below half the inflation, so true gaps are positive
     r = r_full.copy()
@@ -208,12 +209,11 @@ def paper_cell(model: str, packing: float, rate: float, *, strain: float = confi
     _check(bool(np.all(np.abs(y[inner]) < 0.5 * h)), f"packing = {packing!r}: a disc escaped the band (builder fault)")
     vx = np.where(wall != 0, wall * 0.5 * rate * h, config.INITIAL_PROFILE_FRACTION * rate * y)
     parts = Particles.from_arrays(x=x, y=y, d=d, vx=vx, vy=np.zeros_like(x), omega=np.zeros_like(x), wall=wall)
-    duration = strain / rate
     scene = Scene(
         name=f"{model} packing={packing:g} rate={rate:g}",
         law=law, material=material or Material(), domain=Domain(length=L),
         boundary=Boundary(rate=float(rate), height=float(h)),
-        run=Run(duration=float(duration), dt=float(dt), sample_interval=float(sample_strain / rate)),
+        run=Run(strain=float(strain), dt=float(dt), sample_strain=float(sample_strain)),
         particles=parts,
         build=tuple(sorted({"builder": model, "packing": float(packing), "rate": float(rate),
                             "strain": float(strain), "seed": int(seed)}.items())),

@@ -59,6 +59,18 @@ PACK_MAX_SWEEPS = 200_000
 #: Discs are relaxed with radii inflated by this factor so that the final
 #: state keeps a small positive gap instead of exact contact.
 PACK_INFLATE = 1.0 + 1.0e-5
+#: Growth stages from the initial scale to full size (each relaxed), and the
+#: initial scale: lam0 = min(PACK_SCALE0_MAX, PACK_SCALE0 sqrt(0.3 / packing)),
+#: small enough that random placement is nearly overlap-free.
+PACK_STAGES = 12
+PACK_SCALE0 = 0.9
+PACK_SCALE0_MAX = 0.5
+#: Intermediate stages are relaxed to this overlap (fraction of the smallest
+#: diameter times the stage scale); only the last stage is relaxed fully.
+PACK_STAGE_TOL = 1.0e-3
+#: Over-relaxation of the Jacobi push for a disc with several overlaps (the
+#: mean push times this); 1.2 converges fastest in trials at packing 0.7-0.8.
+PACK_OVER_RELAX = 1.2
 
 # --------------------------------------------------------------------------
 # Two-disc scene
@@ -90,6 +102,9 @@ NEIGHBOUR_GROWTH = 2.0
 #: (|M A| + sum of |contact forces| on that particle).
 DGEM_TOL = 1.0e-8
 DGEM_MAX_ITER = 100
+#: Round-off floor of the DGEM residual, in units of the inertial terms that
+#: eq. 31 cancels (a free disc's residual is that noise and nothing else).
+DGEM_ROUNDOFF = 64.0 * 2.220446049250313e-16
 #: Stability limits in units of 1/omega_max (DESIGN.md section 3): explicit
 #: central difference w dt < 2; eq. 38 fixed point (mass-only update) about
 #: w dt < sqrt(6).

@@ -32,6 +32,22 @@ def _sort_segment(pj, poff, a, b):
         poff[m + 1] = oo
 
 
+@njit(cache=True, inline="always")
+def _try_pair(x, y, r, i, j, off, skin, pi, pj, poff, npairs):
+    """Append (i, j, off) when closer than r_i + r_j + skin; returns the count
+    (which keeps counting past the capacity)."""
+    dx = x[i] - (x[j] + off)
+    dy = y[i] - y[j]
+    cut = r[i] + r[j] + skin
+    if dx * dx + dy * dy < cut * cut:
+        if npairs < pi.shape[0]:
+            pi[npairs] = i
+            pj[npairs] = j
+            poff[npairs] = off
+        npairs += 1
+    return npairs
+
+
 @njit(cache=True)
 def _build(x, y, r, kind, L, skin, pi, pj, poff):
     """Fill (pi, pj, poff) with all pairs i < j closer than r_i + r_j + skin.
@@ -75,18 +91,8 @@ def _build(x, y, r, kind, L, skin, pi, pj, poff):
             for j in range(i + 1, n):
                 if kind[i] != 0 and kind[j] != 0:
                     continue
-                dx = x[i] - x[j]
-                s = np.floor(dx / L + 0.5)
-                off = s * L
-                dx = x[i] - (x[j] + off)
-                dy = y[i] - y[j]
-                cut = r[i] + r[j] + skin
-                if dx * dx + dy * dy < cut * cut:
-                    if npairs < cap:
-                        pi[npairs] = i
-                        pj[npairs] = j
-                        poff[npairs] = off
-                    npairs += 1
+                off = np.floor((x[i] - x[j]) / L + 0.5) * L
+                npairs = _try_pair(x, y, r, i, j, off, skin, pi, pj, poff, npairs)
             if npairs <= cap:
                 _sort_segment(pj, poff, start, npairs)
         return npairs
@@ -128,15 +134,7 @@ def _build(x, y, r, kind, L, skin, pi, pj, poff):
                 j = head[b * ncx + a]
                 while j >= 0:
                     if j > i and not (kind[i] != 0 and kind[j] != 0):
-                        dx = x[i] - (x[j] + off)
-                        dy = y[i] - y[j]
-                        cut = r[i] + r[j] + skin
-                        if dx * dx + dy * dy < cut * cut:
-                            if npairs < cap:
-                                pi[npairs] = i
-                                pj[npairs] = j
-                                poff[npairs] = off
-                            npairs += 1
+                        npairs = _try_pair(x, y, r, i, j, off, skin, pi, pj, poff, npairs)
                     j = nxt[j]
         if npairs <= cap:
             _sort_segment(pj, poff, start, npairs)

@@ -96,8 +96,8 @@ def resolve(scene: Scene, method: str, *, dt: float | None = None, tol: float | 
             f"dt = {dt:g} s: above the {method} stability estimate {lim:.4g} s "
             f"({config.STABILITY_FACTOR[method]:.4g} / omega_max, omega_max = {omega_max(scene):.4g} rad/s of the "
             "stiffest contact); allowed range is (0, {:.4g}] s, or pass --allow-unstable-dt".format(lim))
-    if scene.run.duration < dt:
-        raise RunError(f"run.duration = {scene.run.duration:g} s: shorter than one step (dt = {dt:g} s)")
+    if scene.duration < dt:
+        raise RunError(f"run length {scene.duration:g} s: shorter than one step (dt = {dt:g} s)")
     return RunConfig(method, float(dt), float(tol), int(max_iter), float(lim), float(omega_max(scene)),
                      bool(allow_unstable_dt))
 
@@ -251,8 +251,8 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     R = _Runner(scene, rc)
     R.init()
     atomic_write_csv(out / "initial_state.csv", state_frame(scene, R.st))
-    total = int(round(scene.run.duration / rc.dt))
-    per_sample = max(1, int(round(scene.run.sample_interval / rc.dt)))
+    total = int(round(scene.duration / rc.dt))
+    per_sample = max(1, int(round(scene.sample_interval / rc.dt)))
     rows: list[list[float]] = []
     traj: list[np.ndarray] = []
     want_traj = "trajectory" in scene.observables

@@ -9,7 +9,9 @@ make scenes; ``dgem run`` and the engine baselines read them.
 Conventions (DESIGN.md section 2): SI units; ``x`` periodic with period
 ``domain.length`` (0 = free, not periodic); ``y = 0`` is the mid-plane; the
 boundary rows are the particles with ``wall = -1`` (lower) and ``+1`` (upper),
-moved at ``vx = wall * boundary.rate * boundary.height / 2``.
+moved at ``vx = wall * boundary.rate * boundary.height / 2``: [boundary] is
+the one source of their motion, and loading a scene sets their entries in
+[particles] from it.
 
 TOML layout (same field names as the dataclasses)::
 
@@ -80,15 +82,22 @@ class Boundary:
 
 @dataclass(frozen=True)
 class Run:
-    """Run length and sampling, in seconds.
+    """Run length and sampling.
 
-    ``sample_interval`` 0 means one sample per step.  ``stop_at_separation``
-    ends the run once every contact made has opened again (two-disc tests).
+    The length is given either as ``duration`` (s) or as shear ``strain``
+    (gammadot t, needs ``boundary.rate > 0``), exactly one of them non-zero;
+    the averaging interval likewise as ``sample_interval`` (s) or
+    ``sample_strain``, both 0 meaning one sample per step.  A paper scene
+    stores strains, so that editing its rate keeps its strain.
+    ``stop_at_separation`` ends the run once every contact made has opened
+    again (two-disc tests).  ``dt`` is the default step (s).
     """
 
-    duration: float = 1.0
+    duration: float = 0.0
+    strain: float = 0.0
     dt: float = config.DT
     sample_interval: float = 0.0
+    sample_strain: float = 0.0
     stop_at_separation: bool = False
 
 
@@ -153,6 +162,19 @@ class Scene:
     def wall_speed(self) -> float:
         """Speed of the upper row (m/s); the lower row moves at minus this."""
         return 0.5 * self.boundary.rate * self.boundary.height
+
+    @property
+    def duration(self) -> float:
+        """Run length in seconds."""
+        r = self.run
+        return r.duration if r.duration > 0 else r.strain / self.boundary.rate
+
+    @property
+    def sample_interval(self) -> float:
+        """Averaging interval in seconds; 0 = every step."""
+        r = self.run
+        return r.sample_interval if r.sample_interval > 0 else (
+            r.sample_strain / self.boundary.rate if r.sample_strain > 0 else 0.0)
 
     @property
     def region_area(self) -> float:
@@ -279,6 +301,7 @@ def from_dict(data: dict[str, Any]) -> Scene:
         raise SceneError("invalid scene:\n  " + "\n  ".join(errors))
     obs = head.get("observables", list(config.DEFAULT_OBSERVABLES))
     build = head.get("build", {})
+    particles = _prescribe_rows(particles, boundary)
     scene = Scene(
         name=str(head.get("name", "unnamed")),
         law=head.get("law", config.DEFAULT_LAW),
@@ -289,6 +312,19 @@ def from_dict(data: dict[str, Any]) -> Scene:
     )
     validate(scene)
     return scene
+
+
+def _prescribe_rows(particles: Particles, boundary: Boundary) -> Particles:
+    """Set the boundary discs' velocities from [boundary]: vx = wall * rate h / 2,
+    vy = omega = 0 (the particle list's entries for them are informative)."""
+    p = particles.arrays()
+    wall = p["wall"] != 0
+    if not wall.any():
+        return particles
+    p["vx"] = np.where(wall, p["wall"] * 0.5 * boundary.rate * boundary.height, p["vx"])
+    p["vy"] = np.where(wall, 0.0, p["vy"])
+    p["omega"] = np.where(wall, 0.0, p["omega"])
+    return Particles.from_arrays(**p)
 
 
 def loads(text: str, source: str = "<string>") -> Scene:
@@ -345,9 +381,17 @@ def validate(scene: Scene) -> None:
         e.append(f"boundary.rate = {b.rate!r}: must be finite")
     _nonneg(e, "boundary.height", b.height)
     r = scene.run
-    _positive(e, "run.duration", r.duration)
+    _nonneg(e, "run.duration", r.duration)
+    _nonneg(e, "run.strain", r.strain)
     _positive(e, "run.dt", r.dt)
     _nonneg(e, "run.sample_interval", r.sample_interval)
+    _nonneg(e, "run.sample_strain", r.sample_strain)
+    if (r.duration > 0) == (r.strain > 0):
+        e.append(f"run.duration = {r.duration!r}, run.strain = {r.strain!r}: give exactly one of them (> 0)")
+    if r.sample_interval > 0 and r.sample_strain > 0:
+        e.append("run.sample_interval, run.sample_strain: give at most one of them")
+    if (r.strain > 0 or r.sample_strain > 0) and not (math.isfinite(b.rate) and b.rate > 0):
+        e.append(f"boundary.rate = {b.rate!r}: must be > 0 when the run is given in strain")
     if e:
         raise SceneError("invalid scene:\n  " + "\n  ".join(e))
     _validate_particles(scene, e)
@@ -398,13 +442,6 @@ def _validate_particles(scene: Scene, e: list[str]) -> None:
             bad = np.flatnonzero((wall == 0) & ((p["y"] <= ylo) | (p["y"] >= yhi)))
             if bad.size:
                 e.append(f"particles.y[{bad[0]}] = {float(p['y'][bad[0]])!r}: interior discs must lie between the rows ({ylo!r}, {yhi!r})")
-        vw = wall * scene.wall_speed
-        sel = wall != 0
-        dv = np.abs(p["vx"][sel] - vw[sel]) + np.abs(p["vy"][sel]) + np.abs(p["omega"][sel])
-        if dv.size and dv.max() > 1e-12 * max(1.0, abs(scene.wall_speed)):
-            i = np.flatnonzero(sel)[np.argmax(dv)]
-            e.append(f"particles.vx[{i}]: boundary discs move at vx = wall * boundary.rate * boundary.height / 2 "
-                     f"= {float(vw[i])!r} with vy = omega = 0")
     if e:
         return
     # overlaps (interior-interior and interior-boundary): round-off only

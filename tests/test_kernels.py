@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dgem import builders, contact, forces, neighbours, observables
+from dgem import builders, config, contact, forces, neighbours, observables
 from dgem.builders import _relax
 from dgem.integrators import dgem as dgem_int
 from dgem.integrators import verlet
@@ -257,13 +257,13 @@ def test_relax_matches_reference_sweeps():
             dd[j] -= 0.5 * o * d / dist
             cnt[i] += 1
             cnt[j] += 1
-        f = np.where(cnt > 1, 1.2 / np.maximum(cnt, 1), 1.0)
+        f = np.where(cnt > 1, config.PACK_OVER_RELAX / np.maximum(cnt, 1), 1.0)
         xr += f * dd[:, 0]
         yr += f * dd[:, 1]
     cap = 4096
     pi, pj, po = np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros(cap)
     xk, yk = x.copy(), y.copy()
-    _relax(xk, yk, r, kind, L, 0.5 * r.min(), 3, 0.0, pi, pj, po)
+    _relax(xk, yk, r, kind, L, 0.5 * r.min(), 3, 0.0, config.PACK_OVER_RELAX, pi, pj, po)
     np.testing.assert_allclose(yk, yr, atol=1e-15)
     np.testing.assert_allclose(np.mod(xk, L), np.mod(xr, L), atol=1e-15)
 
@@ -284,3 +284,49 @@ def test_accumulate_matches_numpy():
     assert acc[observables.A_UNCONV] == 1 and acc[observables.A_IT] == 3 and acc[observables.A_RES] == 0.25
     np.testing.assert_allclose(led[observables.L_W], 0.5 * dt * sums[forces.S_PB])
     np.testing.assert_allclose(led[observables.L_DF], sums[forces.S_DF])
+
+
+def test_rebuild_transfers_history_of_touching_pairs_only():
+    sc, st = _cell()
+    L = sc.domain.length
+    nb = make_pairs(len(st.x))
+    neighbours._rebuild(st, nb, L, 0.002)
+    k = int(nb.n[0])
+    rng = np.random.default_rng(9)
+    nb.hist[:k] = rng.normal(size=(k, 2))
+    nb.touch[:k] = rng.integers(0, 2, k)
+    before = {(int(a), int(b)): (h.copy(), int(t)) for a, b, h, t in zip(nb.i[:k], nb.j[:k], nb.hist[:k], nb.touch[:k])}
+    st.x[st.kind == 0] += 1e-4  # a small move: same pairs, new list
+    neighbours._rebuild(st, nb, L, 0.002)
+    assert nb.nbuild[0] == 2
+    for a, b, h, t in zip(nb.i[:nb.n[0]], nb.j[:nb.n[0]], nb.hist[:nb.n[0]], nb.touch[:nb.n[0]]):
+        old = before.get((int(a), int(b)))
+        if old is not None and old[1]:
+            np.testing.assert_array_equal(h, old[0])
+            assert t == 1
+        else:
+            assert t == 0 and not h.any()
+
+
+def test_stale_shear_history_resumes_only_in_the_liggghts_law():
+    """A pair that opened keeps its shear in LIGGGHTS until the next rebuild
+    and resumes with it if it touches again; the other laws start from zero."""
+    x = np.array([0.0, 0.0099])
+    y = np.zeros(2)
+    r = np.full(2, 0.005)
+    kind = np.zeros(2, np.int64)
+    z = np.zeros(2)
+    pi, pj, off = np.array([0]), np.array([1]), np.zeros(1)
+    tang = {}
+    for law in LAWS:
+        hist = np.array([[0.0, 3e-6 * (5e4 if law == "kishino" else 1.0)]])
+        touch = np.zeros(1, np.uint8)  # the pair is not touching at the step start
+        fx, fy, tq, fs = np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)
+        sums = np.zeros(forces.N_SUMS)
+        if law == "kishino":
+            hist[0] = [hist[0, 1], 0.0]
+        forces._pair_forces(contact.law_id(law), PRM, x, y, r, kind, z, z, z, z, z, z, 1e-5, True, pi, pj, off, 1,
+                            hist, touch, hist, touch, fx, fy, tq, fs, False, sums)
+        tang[law] = fy[0]
+    assert tang["kishino"] == 0.0 and tang["lammps"] == 0.0
+    assert tang["liggghts"] != 0.0

@@ -25,7 +25,7 @@ def test_outputs(tmp_path, cell, method):
     res = run.run(cell, method, tmp_path, progress=False)
     s = pd.read_csv(tmp_path / "series.csv")
     assert set(REQUIRED) <= set(s.columns) and list(s.columns) == list(SERIES_COLUMNS)
-    assert len(s) == round(cell.run.duration / cell.run.sample_interval)
+    assert len(s) == round(cell.duration / cell.sample_interval) == 10
     np.testing.assert_allclose(s["strain"], 10.0 * s["t"])
     for name in ("initial_state.csv", "final_state.csv"):
         st = pd.read_csv(tmp_path / name)
@@ -109,3 +109,24 @@ def test_finished_run_is_not_recomputed(tmp_path, cell):
     # a different dt is a different run
     other = run.run(cell, "verlet", tmp_path, dt=5e-6, progress=False)
     assert other.meta["dt"] == 5e-6 and (tmp_path / "series.csv").stat().st_mtime_ns != stamp
+
+
+@pytest.mark.parametrize("perturb,code", [("nan", "NONFINITE"), ("overlap", "OVERLAP"), ("energy", "ENERGY")])
+def test_each_instability_guard(cell, perturb, code):
+    from dgem import loop
+
+    rc = run.resolve(cell, "verlet")
+    R = run_mod._Runner(cell, rc)
+    R.init()
+    inner = np.flatnonzero(R.st.kind == 0)
+    if perturb == "nan":
+        R.st.vx[inner[0]] = np.nan
+    elif perturb == "overlap":
+        a, b = inner[0], inner[1]
+        R.st.x[a] = R.st.x[b] + 0.2 * R.st.r[b]
+        R.st.y[a] = R.st.y[b]
+    else:
+        R.st.vx[inner] *= 10.0
+        R.st.vy[inner] += 0.5
+    status, done = R.advance(10)
+    assert status == getattr(loop, code) and done == 0

@@ -61,7 +61,19 @@ def test_geometry_follows_the_conventions(paper_a):
     np.testing.assert_allclose(p["y"][lower], -h / 2)
     np.testing.assert_allclose(p["vx"][upper], 10.0 * h / 2)
     np.testing.assert_allclose(p["vx"][lower], -10.0 * h / 2)
-    assert paper_a.run.duration == pytest.approx(0.2)
+    assert paper_a.run.strain == 2.0 and paper_a.duration == pytest.approx(0.2)
+
+
+def test_editing_the_rate_keeps_the_strain_and_moves_the_rows(paper_a):
+    """[boundary] is the one source of the rows' motion: a TOML edit of the
+    rate alone gives a consistent scene of the same strain."""
+    text = paper_a.to_toml().replace("[boundary]\nrate = 10.0", "[boundary]\nrate = 20.0")
+    assert text != paper_a.to_toml()
+    sc = scene.loads(text)
+    assert sc.duration == pytest.approx(0.1) and sc.run.strain == 2.0
+    p = sc.particles.arrays()
+    np.testing.assert_allclose(p["vx"][p["wall"] == 1], 20.0 * sc.boundary.height / 2)
+    assert scene.loads(sc.to_toml()) == sc
 
 
 def _bad(sc, **changes):
@@ -86,7 +98,9 @@ def _bad(sc, **changes):
     ("material.kn", "stiff", "material.kn = 'stiff': must be a number"),
     ("scene.law", "hertz", "scene.law = 'hertz': unknown contact law (allowed: kishino, lammps, liggghts)"),
     ("run.dt", -1e-5, "run.dt = -1e-05: must be a finite number > 0"),
-    ("run.duration", 0.0, "run.duration = 0.0: must be a finite number > 0"),
+    ("run.strain", 0.0, "run.duration = 0.0, run.strain = 0.0: give exactly one of them (> 0)"),
+    ("run.duration", 0.5, "run.duration = 0.5, run.strain = 2.0: give exactly one of them (> 0)"),
+    ("run.sample_interval", 0.01, "run.sample_interval, run.sample_strain: give at most one of them"),
     ("material.color", 1.0, "material.color: unknown field"),
 ])
 def test_bad_scene_values_are_named(paper_a, field, value, message):

@@ -12,7 +12,7 @@ in eq. 38).  One step of size dt:
    the increments of ``dX`` (eqs. 10-12, 22), dashpots from ``V`` (eq. 18);
    the rows are prescribed, not iterated;
 4. residual ``F = -M A + F_C + F_K`` (eq. 36); stop when
-   ``max |F| <= tol * max_i(sum_c |f_c|) + ROUNDOFF * max_i(inertial terms)``:
+   ``max |F| <= tol * max_i(sum_c |f_c|) + DGEM_ROUNDOFF * max_i(inertial terms)``:
    tolerance relative to the largest per-disc contact load, plus a floor at
    the round-off of eq. 31 (``6 dX/dt^2 - 6 V0/dt - 2 A0`` cancels large
    terms; a free disc's residual is that noise and nothing else);
@@ -32,10 +32,8 @@ from numba import njit
 from ..forces import _pair_forces
 from ..neighbours import _rebuild
 from ..state import Pairs, State, Work
+from ..config import DGEM_ROUNDOFF
 from . import OK, OVERFLOW
-
-#: round-off floor of the residual, in units of the cancelled inertial terms
-ROUNDOFF = 64.0 * 2.220446049250313e-16
 
 
 @njit(cache=True)
@@ -151,7 +149,7 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
             kr = st.inertia[q] / st.r[q] * (c_a * abs(wk.dth[q]) + c_a0 * abs(wk.w0[q]) + 2.0 * abs(wk.aw0[q]))
             kmax = max(kmax, ki, kr)
         ratio = rmax / smax if smax > 0.0 else 0.0
-        if rmax <= tol * smax + ROUNDOFF * kmax:
+        if rmax <= tol * smax + DGEM_ROUNDOFF * kmax:
             converged = True
             break
         if it >= max_iter:
