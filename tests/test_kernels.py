@@ -330,3 +330,30 @@ def test_stale_shear_history_resumes_only_in_the_liggghts_law():
         tang[law] = fy[0]
     assert tang["kishino"] == 0.0 and tang["lammps"] == 0.0
     assert tang["liggghts"] != 0.0
+
+
+def test_boundary_kernels_match_numpy():
+    from dgem.boundary import _move_rows, _wrap
+
+    sc, st = _cell()
+    L = sc.domain.length
+    st.x[:] = np.linspace(-1.5 * L, 2.5 * L, len(st.x))
+    want = np.mod(st.x, L)
+    img = np.floor(st.x / L).astype(np.int64)
+    _wrap(st, L)
+    np.testing.assert_allclose(st.x, want, atol=1e-15)
+    np.testing.assert_array_equal(st.img, img)
+    t = 0.37
+    _move_rows(st, t, L)
+    rows = st.kind != 0
+    np.testing.assert_allclose(st.x[rows], st.xw0[rows] + st.vwall[rows] * t - img[rows] * L, atol=1e-15)
+    np.testing.assert_allclose(st.x[~rows], want[~rows], atol=1e-15)
+
+
+def test_needs_rebuild_matches_numpy():
+    rng = np.random.default_rng(1)
+    x, y = rng.uniform(size=50), rng.uniform(size=50)
+    for step in (1e-4, 6e-4, 2e-3):
+        xn, yn = x + rng.normal(0, step, 50), y + rng.normal(0, step, 50)
+        want = np.max(np.hypot(xn - x, yn - y)) > 0.5 * 0.002
+        assert neighbours._needs_rebuild(xn, yn, x, y, 0.002) == want
