@@ -1,7 +1,9 @@
 """Observables (DESIGN.md section 2): per-step accumulation, per-sample values.
 
 Every step adds to an accumulator ``acc`` (indices ``A_*``) over the current
-sample interval; :func:`finish_sample` turns it into the sample's averages.
+sample interval; :func:`native_raw` reads it out as the per-sample raw
+quantities that every backend provides, and :func:`series_row` turns those
+into the sample's row (the one place where the stresses are evaluated).
 The energy ledger ``led`` (indices ``L_*``) is cumulative from t = 0.
 
 Sample quantities (all means over the sample's steps unless noted):
@@ -144,46 +146,78 @@ SERIES_COLUMNS = (
 )
 
 
-def finish_sample(acc: np.ndarray, led: np.ndarray, st: State, *, step: int, dt: float, rate: float,
-                  height: float, area: float, n_interior: int, reynolds: bool) -> dict[str, float]:
-    """One row of ``series.csv`` from a finished sample interval.
+#: Per-sample raw quantities every backend provides (native from its
+#: accumulators, engines from their in-engine reductions); sums are over the
+#: sample's steps, "end" values at its last step, ledger values cumulative.
+#: A backend that cannot provide one gives NaN.
+RAW_FIELDS = (
+    "steps",  # steps in the sample
+    "fxu", "fxl", "fyu", "fyl",  # sums of the force exerted by each row on interior discs (N)
+    "rs", "rst",  # sums of sum m (v1 - gammadot y) v2 and sum m v1 v2 (kg m^2/s^2)
+    "kt_sum", "kr_sum",  # sums of the interior's kinetic energies (J)
+    "contact_ends",  # sum over steps of the interior discs' contact counts
+    "ke_trans", "ke_rot", "px", "py",  # end values (J, kg m/s)
+    "work", "elastic", "diss_viscous", "diss_friction", "ke0", "elastic0",  # ledger (J)
+    "impulse_x", "impulse_y",  # cumulative impulse of the rows (N s)
+    "overlap_max", "its", "itmax", "unconv", "resmax",
+)
 
-    ``area`` is V (m^2), ``height`` h (m).  Stresses are N/m (2D).
-    """
-    nsteps = max(acc[A_N], 1.0)
+
+def native_raw(acc: np.ndarray, led: np.ndarray, st: State) -> dict[str, float]:
+    """Raw sample quantities of a native run from its accumulator, ledger and state."""
     inner = st.kind == 0
-    kt = float(0.5 * np.sum(st.m[inner] * (st.vx[inner] ** 2 + st.vy[inner] ** 2)))
-    kr = float(0.5 * np.sum(st.inertia[inner] * st.w[inner] ** 2))
+    return {
+        "steps": acc[A_N], "fxu": acc[A_FXU], "fxl": acc[A_FXL], "fyu": acc[A_FYU], "fyl": acc[A_FYL],
+        "rs": acc[A_RS], "rst": acc[A_RST], "kt_sum": acc[A_KT], "kr_sum": acc[A_KR],
+        "contact_ends": acc[A_NC] + acc[A_NCI],  # 2 per disc-disc contact, 1 per disc-row contact
+        "ke_trans": float(0.5 * np.sum(st.m[inner] * (st.vx[inner] ** 2 + st.vy[inner] ** 2))),
+        "ke_rot": float(0.5 * np.sum(st.inertia[inner] * st.w[inner] ** 2)),
+        "px": float(np.sum(st.m[inner] * st.vx[inner])), "py": float(np.sum(st.m[inner] * st.vy[inner])),
+        "work": led[L_W], "elastic": led[L_U], "diss_viscous": led[L_DV], "diss_friction": led[L_DF],
+        "ke0": led[L_K0], "elastic0": led[L_U0], "impulse_x": led[L_JX], "impulse_y": led[L_JY],
+        "overlap_max": acc[A_OVL], "its": acc[A_IT], "itmax": acc[A_ITMAX], "unconv": acc[A_UNCONV],
+        "resmax": acc[A_RES],
+    }
+
+
+def series_row(raw: dict[str, float], *, step: int, dt: float, rate: float, height: float, area: float,
+               n_interior: int) -> dict[str, float]:
+    """One row of ``series.csv`` from a sample's raw quantities (any backend).
+
+    ``area`` is V (m^2), ``height`` h (m).  Stresses are N/m (2D).  The one
+    place where eqs. 40, 48, 49 and 51 are evaluated.
+    """
+    n = max(float(raw["steps"]), 1.0)
     t = step * dt
     c = height / (2.0 * area)
-    elastic = float(led[L_U])
-    residual = float(led[L_W] - (kt + kr - led[L_K0]) - (elastic - led[L_U0]) - led[L_DV] - led[L_DF])
-    nan = math.nan
+    kt, kr = float(raw["ke_trans"]), float(raw["ke_rot"])
+    residual = float(raw["work"] - (kt + kr - raw["ke0"]) - (raw["elastic"] - raw["elastic0"])
+                     - raw["diss_viscous"] - raw["diss_friction"])
     return {
         "t": t,
         "step": step,
         "strain": rate * t,
-        "tau": c * (acc[A_FXU] - acc[A_FXL]) / nsteps,
-        "sigma_yy": c * (acc[A_FYL] - acc[A_FYU]) / nsteps,
-        "tau_R": -acc[A_RS] / (area * nsteps) if reynolds else nan,
-        "tau_R_total": -acc[A_RST] / (area * nsteps) if reynolds else nan,
+        "tau": c * (raw["fxu"] - raw["fxl"]) / n,
+        "sigma_yy": c * (raw["fyl"] - raw["fyu"]) / n,
+        "tau_R": -raw["rs"] / (area * n),
+        "tau_R_total": -raw["rst"] / (area * n),
         "ke_trans": kt,
         "ke_rot": kr,
-        "ke_density_trans": acc[A_KT] / (area * nsteps),
-        "ke_density_rot": acc[A_KR] / (area * nsteps),
-        "coordination": (2.0 * acc[A_NCI] + (acc[A_NC] - acc[A_NCI])) / (n_interior * nsteps),
-        "work": float(led[L_W]),
-        "elastic": elastic,
-        "diss_viscous": float(led[L_DV]),
-        "diss_friction": float(led[L_DF]),
+        "ke_density_trans": raw["kt_sum"] / (area * n),
+        "ke_density_rot": raw["kr_sum"] / (area * n),
+        "coordination": raw["contact_ends"] / (n_interior * n),
+        "work": float(raw["work"]),
+        "elastic": float(raw["elastic"]),
+        "diss_viscous": float(raw["diss_viscous"]),
+        "diss_friction": float(raw["diss_friction"]),
         "energy_residual": residual,
-        "impulse_x": float(led[L_JX]),
-        "impulse_y": float(led[L_JY]),
-        "momentum_x": float(np.sum(st.m[inner] * st.vx[inner])),
-        "momentum_y": float(np.sum(st.m[inner] * st.vy[inner])),
-        "overlap_max": float(acc[A_OVL]),
-        "iterations_mean": acc[A_IT] / nsteps,
-        "iterations_max": acc[A_ITMAX],
-        "unconverged": acc[A_UNCONV],
-        "residual_max": acc[A_RES],
+        "impulse_x": float(raw["impulse_x"]),
+        "impulse_y": float(raw["impulse_y"]),
+        "momentum_x": float(raw["px"]),
+        "momentum_y": float(raw["py"]),
+        "overlap_max": float(raw["overlap_max"]),
+        "iterations_mean": raw["its"] / n,
+        "iterations_max": float(raw["itmax"]),
+        "unconverged": float(raw["unconv"]),
+        "residual_max": float(raw["resmax"]),
     }

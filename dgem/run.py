@@ -35,7 +35,7 @@ from .forces import N_SUMS
 from .integrators import METHOD_IDS
 from .io import atomic_write_csv, atomic_write_json, atomic_write_npz
 from .loop import GROW, SEPARATED, STATUS_TEXT, _advance, _init
-from .observables import N_ACC, N_LED, SERIES_COLUMNS, _ledger_start, finish_sample
+from .observables import N_ACC, N_LED, SERIES_COLUMNS, _ledger_start, native_raw, series_row
 from .scene import Scene, particle_params
 from .stability import dt_limit, omega_max
 from .state import State, grow_pairs, make_pairs, make_state, make_work
@@ -298,9 +298,8 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
                     break
             if failure:
                 break
-            row = finish_sample(R.acc, R.led, R.st, step=R.step, dt=rc.dt, rate=scene.boundary.rate,
-                                height=scene.boundary.height, area=scene.region_area,
-                                n_interior=scene.n_interior, reynolds=R.reynolds)
+            row = series_row(native_raw(R.acc, R.led, R.st), step=R.step, dt=rc.dt, rate=scene.boundary.rate,
+                             height=scene.boundary.height, area=scene.region_area, n_interior=scene.n_interior)
             rows.append([row[c] for c in cols])
             if want_traj:
                 traj.append(_snapshot(scene, R.st))
@@ -322,7 +321,7 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     finally:
         if bar is not None:
             bar.close()
-    series = _series_frame(rows, scene)
+    series = series_frame(rows, scene)
     atomic_write_csv(out / "series.csv", series)
     if want_traj:
         tarr = np.stack(traj)
@@ -365,11 +364,13 @@ def read_series(path: str | Path) -> pd.DataFrame:
     return df.astype({c: (np.int64 if c == "step" else np.float64) for c in df.columns})
 
 
-def _series_frame(rows: list, scene: Scene) -> pd.DataFrame:
+def series_frame(rows: list, scene: Scene) -> pd.DataFrame:
+    """The series table from rows of ``series_row`` values, with the columns of
+    observables the scene did not ask for blanked (NaN)."""
     df = pd.DataFrame(np.array(rows, dtype=np.float64).reshape(-1, len(SERIES_COLUMNS)), columns=list(SERIES_COLUMNS))
     df["step"] = df["step"].astype(np.int64)
     blank = {"stress": ("tau", "sigma_yy"), "kinetic": ("ke_density_trans", "ke_density_rot"),
-             "coordination": ("coordination",)}
+             "coordination": ("coordination",), "reynolds": ("tau_R", "tau_R_total")}
     for obs, cols in blank.items():
         if obs not in scene.observables:
             for c in cols:

@@ -75,7 +75,7 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, cell, monkeypatch)
     ref = run.run(cell, "dgem", tmp_path / "ref", progress=False).series
     monkeypatch.setattr(config, "CHECKPOINT_EVERY_S", -1.0)  # checkpoint every sample
     calls = {"n": 0}
-    real = run_mod.finish_sample
+    real = run_mod.series_row
 
     def interrupt_after_5(*a, **k):
         calls["n"] += 1
@@ -83,11 +83,11 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, cell, monkeypatch)
             raise KeyboardInterrupt
         return real(*a, **k)
 
-    monkeypatch.setattr(run_mod, "finish_sample", interrupt_after_5)
+    monkeypatch.setattr(run_mod, "series_row", interrupt_after_5)
     with pytest.raises(KeyboardInterrupt):
         run.run(cell, "dgem", tmp_path / "b", progress=False)
     assert (tmp_path / "b" / "checkpoint.npz").exists()
-    monkeypatch.setattr(run_mod, "finish_sample", real)
+    monkeypatch.setattr(run_mod, "series_row", real)
     res = run.run(cell, "dgem", tmp_path / "b", progress=False)
     assert res.meta["resumed"]
     # the resumed run is the uninterrupted one, bit for bit
