@@ -5,9 +5,13 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test compare setup clean
+.PHONY: test compare setup engines clean
 
-setup: $(STAMP)
+setup: $(STAMP) engines
+
+# LIGGGHTS from Debian where apt-get works (instant when already installed)
+engines:
+	@sh baselines/liggghts/install.sh
 
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
@@ -15,10 +19,10 @@ $(STAMP): pyproject.toml requirements.lock
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps -e .
 	touch $@
 
-test: $(STAMP)
+test: setup
 	$(BIN)/dgem test
 
-compare: $(STAMP)
+compare: setup
 	$(BIN)/dgem compare --profile $(PROFILE)
 
 clean:

@@ -5,7 +5,9 @@ The forms ``dgem scene paper-A|paper-B --packing P --rate G [--strain S]
 DEG [--spin1 W] [--spin2 W] [--friction-deg F] [--law L]`` and ``dgem run
 SCENE.toml --method dgem|verlet [--dt S] [--tol X] --out DIR`` are a contract
 (other tools and tests call them).  Errors print one line naming the field and
-the allowed range, and exit with status 2 (bad input) or 3 (run unstable).
+the allowed range, and exit with status 2 (bad input, a missing engine, a
+scene an engine cannot express), 3 (run unstable) or 4 (an engine failed;
+its log stays in OUT/engine).
 """
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ import click
 
 from . import config
 
-EXIT_INPUT, EXIT_UNSTABLE = 2, 3
+EXIT_INPUT, EXIT_UNSTABLE, EXIT_ENGINE = 2, 3, 4
 
 
 def _fail(msg: str, code: int = EXIT_INPUT) -> None:
@@ -28,15 +30,19 @@ class _Group(click.Group):
     """Turns the package's input errors into one-line messages, no traceback."""
 
     def invoke(self, ctx):
+        from baselines.common import CannotExpress, EngineError, EngineUnavailable
+
         from .run import RunError, RunFailed
         from .scene import SceneError
 
         try:
             return super().invoke(ctx)
-        except (SceneError, RunError) as e:
+        except (SceneError, RunError, CannotExpress, EngineUnavailable) as e:
             _fail(str(e))
         except RunFailed as e:
             _fail(str(e), EXIT_UNSTABLE)
+        except EngineError as e:
+            _fail(str(e), EXIT_ENGINE)
 
 
 @click.group(cls=_Group)
@@ -115,7 +121,7 @@ def two_discs_cmd(d1, d2, speed, angle, spin1, spin2, friction_deg, law, dt, out
 # ------------------------------------------------------------------ run ----
 @main.command("run")
 @click.argument("scene_file", type=click.Path(path_type=Path))
-@click.option("--method", required=True, help="dgem or verlet")
+@click.option("--method", required=True, help="dgem, verlet (native), lammps or liggghts (engines)")
 @click.option("--dt", type=float, default=None, help="time step (s); default the scene's run.dt")
 @click.option("--tol", type=float, default=None, help=f"DGEM tolerance, (0, 1); default {config.DGEM_TOL:g}")
 @click.option("--max-iter", type=int, default=None, help=f"DGEM force evaluations per step; default {config.DGEM_MAX_ITER}")
@@ -125,13 +131,23 @@ def two_discs_cmd(d1, d2, speed, angle, spin1, spin2, friction_deg, law, dt, out
 @click.option("--no-resume", is_flag=True, help="ignore a checkpoint in OUT")
 @click.option("-q", "--quiet", is_flag=True, help="no progress bar or summary")
 def run_cmd(scene_file, method, dt, tol, max_iter, out, allow_unstable_dt, force, no_resume, quiet):
-    """Run SCENE_FILE with a native method; write series.csv, states and meta.json to OUT."""
+    """Run SCENE_FILE; write series.csv, states and meta.json to OUT.
+
+    The engines use their own contact law (meta.json records it beside the
+    scene's) and write their deck, log and dumps to OUT/engine."""
     from .run import run
     from .scene import load
 
     sc = load(scene_file)
-    res = run(sc, method, out, dt=dt, tol=tol, max_iter=max_iter, allow_unstable_dt=allow_unstable_dt,
-              progress=not quiet, resume=not no_resume, force=force)
+    if method in config.ENGINES:
+        from baselines.engine import run as run_engine
+
+        if tol is not None or max_iter is not None:
+            _fail(f"--tol, --max-iter: only for --method dgem, not {method}")
+        res = run_engine(sc, method, out, dt=dt, allow_unstable_dt=allow_unstable_dt, force=force)
+    else:
+        res = run(sc, method, out, dt=dt, tol=tol, max_iter=max_iter, allow_unstable_dt=allow_unstable_dt,
+                  progress=not quiet, resume=not no_resume, force=force)
     if not quiet:
         m = res.meta
         click.echo(f"{m['method']} {m['status']}: {m['steps']} steps, {m['particles']} discs, "

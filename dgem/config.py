@@ -21,9 +21,13 @@ CT = 0.35  # N s/m, tangential dashpot
 FRICTION_DEG = 15.0  # deg, interparticle friction angle
 DT = 1.0e-5  # s, time step
 
-LAWS = ("kishino", "lammps", "liggghts")
+#: "liggghts-fresh" is the liggghts law with history reset at contact
+#: opening: a diagnostic for how much LIGGGHTS' stale history matters.
+LAWS = ("kishino", "lammps", "liggghts", "liggghts-fresh")
 DEFAULT_LAW = "kishino"
 METHODS = ("dgem", "verlet")
+#: external engines (baselines/): explicit velocity Verlet with their own laws
+ENGINES = {"lammps": "lammps", "liggghts": "liggghts"}  # method -> contact law
 
 # --------------------------------------------------------------------------
 # Paper cells (DESIGN.md section 1, Table 1)
@@ -108,7 +112,7 @@ DGEM_ROUNDOFF = 64.0 * 2.220446049250313e-16
 #: Stability limits in units of 1/omega_max (DESIGN.md section 3): explicit
 #: central difference w dt < 2; eq. 38 fixed point (mass-only update) about
 #: w dt < sqrt(6).
-STABILITY_FACTOR = {"verlet": 2.0, "dgem": math.sqrt(6.0)}
+STABILITY_FACTOR = {"verlet": 2.0, "dgem": math.sqrt(6.0), "lammps": 2.0, "liggghts": 2.0}
 
 # --------------------------------------------------------------------------
 # Run guards (instability detection)

@@ -30,6 +30,8 @@ Laws (DESIGN.md section 4; ENGINES.md for the engines' exact steps):
     contact radii ``r - delta/2`` in ``v_tr`` and as levers, shear projected
     without rescale, Coulomb on the spring part only, no tangential damping
     while sliding, stale history kept after opening until the next rebuild.
+``liggghts-fresh`` the ``liggghts`` law with the history reset when a contact
+    opens: a diagnostic that measures what LIGGGHTS' stale history changes.
 
 Energy terms returned by every law: elastic energy ``U`` of the contact
 (``kn delta^2 / 2 + spring^2 / 2 kt``), viscous power ``Pv`` of the damping
@@ -49,8 +51,8 @@ import math
 import numpy as np
 from numba import njit
 
-KISHINO, LAMMPS, LIGGGHTS = 0, 1, 2
-LAW_IDS = {"kishino": KISHINO, "lammps": LAMMPS, "liggghts": LIGGGHTS}
+KISHINO, LAMMPS, LIGGGHTS, LIGGGHTS_FRESH = 0, 1, 2, 3
+LAW_IDS = {"kishino": KISHINO, "lammps": LAMMPS, "liggghts": LIGGGHTS, "liggghts-fresh": LIGGGHTS_FRESH}
 
 # parameter vector layout
 P_KN, P_KT, P_CN, P_CT, P_MU = 0, 1, 2, 3, 4
@@ -67,9 +69,6 @@ def law_id(name: str) -> int:
     return LAW_IDS[name]
 
 
-def keeps_stale_history(law: int) -> bool:
-    """Whether a law keeps a contact's history after it opens (LIGGGHTS)."""
-    return law == LIGGGHTS
 
 
 @njit(cache=True)
@@ -194,7 +193,7 @@ def _liggghts(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, 
     ftmax = mu * abs(fn)
     ftsx = -kt * sx
     ftsy = -kt * sy
-    mag = math.sqrt(ftsx * ftsx + ftsy * ftsy)
+    mag = kt * math.sqrt(sx * sx + sy * sy)  # LIGGGHTS' own rounding of |F_t,shear|
     ddf = 0.0
     if mag > ftmax:
         sc = ftmax / mag
@@ -222,6 +221,7 @@ def _contact(law, prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, b
         return _kishino(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
     elif law == LAMMPS:
         return _lammps(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
+    # LIGGGHTS and LIGGGHTS_FRESH
     return _liggghts(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
 
 

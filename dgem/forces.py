@@ -24,7 +24,8 @@ S_FXL = 7  # ... by the lower row
 S_FYL = 8
 S_PB = 9  # power the rows put in: sum F(row -> interior) . v_row (W)
 S_NCI = 10  # touching contacts between two interior discs
-N_SUMS = 11
+S_STALE = 11  # contacts that started from stale history (liggghts law)
+N_SUMS = 12
 
 
 @njit(cache=True)
@@ -83,10 +84,13 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
         delta = radsum - dist
         h0 = hist_in[k, 0]
         h1 = hist_in[k, 1]
-        if touch_in[k] == 0 and not stale:
-            # a new contact starts from zero history
-            h0 = 0.0
-            h1 = 0.0
+        if touch_in[k] == 0:
+            if not stale:
+                # a new contact starts from zero history
+                h0 = 0.0
+                h1 = 0.0
+            elif h0 != 0.0 or h1 != 0.0:
+                sums[S_STALE] += 1.0
         fn, ftx, fty, ti, tj, nh0, nh1, u, pv, ddf = _contact(
             law, prm, nx, ny, delta, r[i], r[j],
             vx[i] - vx[j], vy[i] - vy[j], w[i], w[j],

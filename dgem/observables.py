@@ -25,6 +25,8 @@ Sample quantities (all means over the sample's steps unless noted):
 * DGEM: ``iterations_mean/max`` force evaluations per step, ``unconverged``
   steps that reached max_iter, ``residual_max`` the largest final residual
   ratio ``max |F| / max scale`` of the interval (eq. 36).
+* ``stale_resumes``: contacts that started from a stale shear history (the
+  ``liggghts`` law keeps it after opening until the next neighbour rebuild).
 * ``impulse_x/y`` (N s): impulse of the rows on the interior (trapezoid rule,
   the integrators' own quadrature); ``momentum_x/y``: interior momentum.
 """
@@ -35,7 +37,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .forces import S_DF, S_FXL, S_FXU, S_FYL, S_FYU, S_NC, S_NCI, S_OVL, S_PB, S_PV, S_U
+from .forces import S_DF, S_FXL, S_FXU, S_FYL, S_FYU, S_NC, S_NCI, S_OVL, S_PB, S_PV, S_STALE, S_U
 from .state import State
 
 # accumulator over one sample interval
@@ -51,7 +53,8 @@ A_ITMAX = 12
 A_UNCONV = 13  # unconverged DGEM steps
 A_OVL = 14  # max overlap / smaller radius
 A_RES = 15  # largest final DGEM residual ratio
-N_ACC = 16
+A_STALE = 16  # contacts resumed from stale history
+N_ACC = 17
 
 # cumulative ledger
 L_W, L_DV, L_DF, L_JX, L_JY = 0, 1, 2, 3, 4
@@ -120,6 +123,7 @@ def _accumulate(st: State, sums, dt, rate, reynolds, its, converged, ratio, acc,
     if not converged:
         acc[A_UNCONV] += 1.0
     acc[A_RES] = max(acc[A_RES], ratio)
+    acc[A_STALE] += sums[S_STALE]
     if reynolds:
         rs = 0.0
         rst = 0.0
@@ -142,7 +146,7 @@ SERIES_COLUMNS = (
     "ke_trans", "ke_rot", "ke_density_trans", "ke_density_rot", "coordination",
     "work", "elastic", "diss_viscous", "diss_friction", "energy_residual",
     "impulse_x", "impulse_y", "momentum_x", "momentum_y",
-    "overlap_max", "iterations_mean", "iterations_max", "unconverged", "residual_max",
+    "overlap_max", "iterations_mean", "iterations_max", "unconverged", "residual_max", "stale_resumes",
 )
 
 
@@ -160,6 +164,7 @@ RAW_FIELDS = (
     "work", "elastic", "diss_viscous", "diss_friction", "ke0", "elastic0",  # ledger (J)
     "impulse_x", "impulse_y",  # cumulative impulse of the rows (N s)
     "overlap_max", "its", "itmax", "unconv", "resmax",
+    "stale",  # contacts that resumed a stale shear history (liggghts law)
 )
 
 
@@ -176,7 +181,7 @@ def native_raw(acc: np.ndarray, led: np.ndarray, st: State) -> dict[str, float]:
         "work": led[L_W], "elastic": led[L_U], "diss_viscous": led[L_DV], "diss_friction": led[L_DF],
         "ke0": led[L_K0], "elastic0": led[L_U0], "impulse_x": led[L_JX], "impulse_y": led[L_JY],
         "overlap_max": acc[A_OVL], "its": acc[A_IT], "itmax": acc[A_ITMAX], "unconv": acc[A_UNCONV],
-        "resmax": acc[A_RES],
+        "resmax": acc[A_RES], "stale": acc[A_STALE],
     }
 
 
@@ -220,4 +225,5 @@ def series_row(raw: dict[str, float], *, step: int, dt: float, rate: float, heig
         "iterations_max": float(raw["itmax"]),
         "unconverged": float(raw["unconv"]),
         "residual_max": float(raw["resmax"]),
+        "stale_resumes": float(raw["stale"]),
     }

@@ -79,8 +79,9 @@ class RunConfig:
 def resolve(scene: Scene, method: str, *, dt: float | None = None, tol: float | None = None,
             max_iter: int | None = None, allow_unstable_dt: bool = False) -> RunConfig:
     """Validate the run arguments against the scene; raise :class:`RunError`."""
-    if method not in METHOD_IDS:
-        raise RunError(f"method = {method!r}: unknown method (allowed: {', '.join(METHOD_IDS)})")
+    allowed = (*METHOD_IDS, *config.ENGINES)
+    if method not in allowed:
+        raise RunError(f"method = {method!r}: unknown method (allowed: {', '.join(allowed)})")
     dt = scene.run.dt if dt is None else dt
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise RunError(f"dt = {dt!r}: must be a finite number > 0 (s)")
@@ -110,6 +111,37 @@ def run_key(scene: Scene, rc: RunConfig) -> str:
     it = rc.max_iter if rc.method == "dgem" else 0
     h.update(json.dumps([rc.method, repr(rc.dt), repr(tol), it, __version__]).encode())
     return h.hexdigest()[:20]
+
+
+def cached(out: Path, key: str) -> RunResult | None:
+    """The finished run in ``out`` if it has this key, else None."""
+    try:
+        old = json.loads((Path(out) / "meta.json").read_text())
+        if old.get("key") == key and old.get("status") in ("completed", "separated") and (Path(out) / "series.csv").exists():
+            return RunResult(Path(out), old["status"], read_series(Path(out) / "series.csv"), old)
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+def base_meta(scene: Scene, rc: RunConfig, key: str) -> dict[str, Any]:
+    """The meta.json fields every backend writes."""
+    law = config.ENGINES.get(rc.method, scene.law)
+    return {
+        "key": key, "scene": scene.to_dict(), "scene_name": scene.name, "method": rc.method, "law": law,
+        "scene_law": scene.law, "dt": rc.dt, "tol": rc.tol if rc.method == "dgem" else None,
+        "max_iter": rc.max_iter if rc.method == "dgem" else None,
+        "dt_limit": rc.dt_limit, "omega_max": rc.omega_max, "allow_unstable_dt": rc.allow_unstable_dt,
+        "versions": versions(), "particles": int(scene.particles.n), "interior": int(scene.n_interior),
+        "boundary": int(scene.n_boundary), "packing": scene.packing if scene.n_boundary else None,
+        "region_area": scene.region_area,
+    }
+
+
+def write_trajectory(out: Path, frames: np.ndarray, t: np.ndarray) -> None:
+    """trajectory.npz from frames (S, 5, N) of x, y, vx, vy, omega at times t (S,)."""
+    atomic_write_npz(Path(out) / "trajectory.npz", x=frames[:, 0], y=frames[:, 1], vx=frames[:, 2],
+                     vy=frames[:, 3], omega=frames[:, 4], t=np.asarray(t, dtype=np.float64))
 
 
 def versions() -> dict[str, str]:
@@ -236,16 +268,12 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     force : recompute even if ``out`` holds a finished run with the same key.
     """
     rc = resolve(scene, method, dt=dt, tol=tol, max_iter=max_iter, allow_unstable_dt=allow_unstable_dt)
+    if rc.method not in METHOD_IDS:
+        raise RunError(f"method = {method!r}: not a native method (run engines through baselines.engine.run)")
     out = Path(out)
     key = run_key(scene, rc)
-    meta_path = out / "meta.json"
-    if not force and meta_path.exists():
-        try:
-            old = json.loads(meta_path.read_text())
-            if old.get("key") == key and old.get("status") in ("completed", "separated") and (out / "series.csv").exists():
-                return RunResult(out, old["status"], read_series(out / "series.csv"), old)
-        except (OSError, ValueError):
-            pass
+    if not force and (done := cached(out, key)) is not None:
+        return done
     out.mkdir(parents=True, exist_ok=True)
     t_setup = time.perf_counter()
     R = _Runner(scene, rc)
@@ -324,19 +352,9 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     series = series_frame(rows, scene)
     atomic_write_csv(out / "series.csv", series)
     if want_traj:
-        tarr = np.stack(traj)
-        atomic_write_npz(out / "trajectory.npz", x=tarr[:, 0], y=tarr[:, 1], vx=tarr[:, 2], vy=tarr[:, 3],
-                         omega=tarr[:, 4], t=np.concatenate([[0.0], series["t"].to_numpy()])[: len(tarr)])
-    meta = {
-        "key": key, "scene": scene.to_dict(), "scene_name": scene.name, "method": rc.method, "law": scene.law,
-        "dt": rc.dt, "tol": rc.tol if rc.method == "dgem" else None,
-        "max_iter": rc.max_iter if rc.method == "dgem" else None,
-        "dt_limit": rc.dt_limit, "omega_max": rc.omega_max, "allow_unstable_dt": rc.allow_unstable_dt,
-        "versions": versions(), "steps": int(R.step), "steps_requested": total,
-        "steps_per_sample": per_sample, "samples": len(series),
-        "particles": int(scene.particles.n), "interior": int(scene.n_interior), "boundary": int(scene.n_boundary),
-        "packing": scene.packing if scene.n_boundary else None,
-        "region_area": scene.region_area,
+        write_trajectory(out, np.stack(traj), np.concatenate([[0.0], series["t"].to_numpy()])[: len(traj)])
+    meta = base_meta(scene, rc, key) | {
+        "steps": int(R.step), "steps_requested": total, "steps_per_sample": per_sample, "samples": len(series),
         "wall_s": wall_s, "setup_s": setup_s, "resumed": resumed,
         "neighbour_rebuilds": int(R.nb.nbuild[0]), "pair_capacity": int(R.nb.i.shape[0]),
         "unconverged_steps": int(series["unconverged"].sum()) if len(series) else 0,

@@ -462,5 +462,7 @@ def particle_params(scene: Scene) -> dict[str, np.ndarray]:
     """
     d = np.array(scene.particles.d, dtype=np.float64)
     r = 0.5 * d
-    m = 4.0 / 3.0 * np.pi * scene.material.density * r**3
+    # evaluated in LAMMPS' and LIGGGHTS' order (rho * (4 pi / 3 r r r)), so
+    # that every backend holds the same bits
+    m = scene.material.density * (4.0 * np.pi / 3.0 * r * r * r)
     return {"r": r, "m": m, "inertia": 0.4 * m * r * r}

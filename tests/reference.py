@@ -95,7 +95,7 @@ def law_ref(name, prm, n2, delta, ri, rj, vr2, wi, wj, br2, bwi, bwj, dt, h, upd
         ti = (-(ri - delta / 2) * np.cross(n, fs))[2]
         tj = (-(rj - delta / 2) * np.cross(n, fs))[2]
         return dict(F=F, ti=ti, tj=tj, h=hh[:2], U=0.5 * kn * delta**2 + 0.5 * kt * hh @ hh, Pv=pv, dDf=ddf)
-    if name == "liggghts":
+    if name in ("liggghts", "liggghts-fresh"):
         ci, cj = ri - delta / 2, rj - delta / 2
         fn = kn * delta - cn * vn
         vt = vr - vn * n

@@ -100,7 +100,7 @@ def _cell(law="kishino", seed=3, packing=0.6):
     return sc, st
 
 
-@pytest.mark.parametrize("law", LAWS)
+@pytest.mark.parametrize("law", [*LAWS, "liggghts-fresh"])
 def test_pair_forces_match_reference(law):
     sc, st = _cell(law)
     L = sc.domain.length

@@ -96,7 +96,7 @@ def _bad(sc, **changes):
     ("material.friction_deg", 90.0, "material.friction_deg = 90.0: must be in [0, 90)"),
     ("material.friction_deg", -1.0, "material.friction_deg = -1.0: must be in [0, 90)"),
     ("material.kn", "stiff", "material.kn = 'stiff': must be a number"),
-    ("scene.law", "hertz", "scene.law = 'hertz': unknown contact law (allowed: kishino, lammps, liggghts)"),
+    ("scene.law", "hertz", "scene.law = 'hertz': unknown contact law (allowed: kishino, lammps, liggghts, liggghts-fresh)"),
     ("run.dt", -1e-5, "run.dt = -1e-05: must be a finite number > 0"),
     ("run.strain", 0.0, "run.duration = 0.0, run.strain = 0.0: give exactly one of them (> 0)"),
     ("run.duration", 0.5, "run.duration = 0.5, run.strain = 2.0: give exactly one of them (> 0)"),
@@ -155,7 +155,7 @@ def test_unattainable_packing_is_refused():
 
 
 def test_bad_run_arguments(paper_a, tmp_path):
-    with pytest.raises(run.RunError, match=r"method = 'rk4': unknown method \(allowed: verlet, dgem\)"):
+    with pytest.raises(run.RunError, match=r"method = .rk4.: unknown method \(allowed: verlet, dgem, lammps, liggghts\)"):
         run.run(paper_a, "rk4", tmp_path)
     with pytest.raises(run.RunError, match=r"dt = 0.0001 s: above the verlet stability estimate .* allowed range is"):
         run.run(paper_a, "verlet", tmp_path, dt=1e-4)

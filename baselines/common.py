@@ -1,0 +1,274 @@
+"""What the LAMMPS and LIGGGHTS backends share: errors, the in-engine sample
+block (its deck text and its parsing), dump reading, and raw quantities.
+
+Every engine run reduces in-engine every step (row forces, Reynolds sums,
+kinetic energies, contact counts), averages over each sample interval with
+``fix ave/time`` and prints the averages in the thermo table with full
+precision (``%.17g``).  The reader turns that table into the same per-sample
+raw quantities as a native run (:data:`dgem.observables.RAW_FIELDS`), so that
+one function (:func:`dgem.observables.series_row`) computes every observable
+for every backend.
+"""
+from __future__ import annotations
+
+import math
+import re
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dgem.scene import Scene
+
+
+class EngineError(RuntimeError):
+    """An engine failed or refused the scene; the message names the engine and
+    the cause, and the engine's log is kept in the run folder."""
+
+
+class EngineUnavailable(EngineError):
+    """The engine is not installed on this machine."""
+
+
+class CannotExpress(EngineError):
+    """The scene uses a feature the engine cannot express."""
+
+
+def num(v: float) -> str:
+    """A float as the engines read it back exactly (shortest round-trip repr)."""
+    return repr(float(v))
+
+
+# --------------------------------------------------------------------------
+# The sample block: per-step reductions averaged in-engine per sample
+# --------------------------------------------------------------------------
+#: (thermo column, meaning) of the averaged per-step values, in order
+AVERAGED = (
+    ("f_samp[1]", "x force on the lower row"),
+    ("f_samp[2]", "y force on the lower row"),
+    ("f_samp[3]", "x force on the upper row"),
+    ("f_samp[4]", "y force on the upper row"),
+    ("f_samp[5]", "sum m (vx - gammadot y) vy"),
+    ("f_samp[6]", "sum m vx vy"),
+    ("f_samp[7]", "translational kinetic energy"),
+    ("f_samp[8]", "rotational kinetic energy"),
+    ("f_samp[9]", "sum of interior contact counts"),
+)
+#: instantaneous values at the sample's last step
+END = ("c_red[3]", "c_red[4]", "c_red[5]", "c_red[6]")
+
+
+def sample_block(rate: float, every: int) -> str:
+    """Deck text of the in-engine reductions and the sample thermo table.
+
+    Requires groups ``lower``, ``upper`` and ``interior`` and the radius
+    compute ``rad`` of :func:`mass_check` (LIGGGHTS' atom-style variables know
+    neither ``radius`` nor ``omegaz``, hence property/atom computes).
+    Rotational energy uses the sphere inertia ``0.4 m r^2`` (eq. 25).
+    Contacts are counted over all atoms and reduced over the interior:
+    LIGGGHTS' contact/atom skips a pair whose first atom is outside the
+    compute's group, which would lose disc-row contacts listed from the row.
+    """
+    cols = " ".join(c for c, _ in AVERAGED) + " " + " ".join(END)
+    return f"""\
+# per-step reductions (DESIGN.md section 2), averaged over each sample in-engine
+compute         fL lower reduce sum fx fy
+compute         fU upper reduce sum fx fy
+variable        rs atom mass*(vx-{num(rate)}*y)*vy
+variable        rst atom mass*vx*vy
+variable        ket atom 0.5*mass*(vx*vx+vy*vy)
+compute         om all property/atom omegaz
+variable        ker atom 0.2*mass*c_rad*c_rad*c_om*c_om
+variable        px atom mass*vx
+variable        py atom mass*vy
+compute         red interior reduce sum v_rs v_rst v_ket v_ker v_px v_py
+compute         cc all contact/atom
+compute         ccs interior reduce sum c_cc
+fix             samp all ave/time 1 {every} {every} c_fL[1] c_fL[2] c_fU[1] c_fU[2] c_red[1] c_red[2] c_red[3] c_red[4] c_ccs
+thermo          {every}
+thermo_style    custom step {cols}
+thermo_modify   norm no format float %.17g
+"""
+
+
+def mass_check(density: float) -> str:
+    """Deck text that stops the engine (exit 3) unless every mass is the
+    sphere mass 4/3 pi r^3 rho of eq. 24 to 1e-12.  Its zero-step run
+    integrates nothing and updates no history."""
+    return f"""\
+# sphere masses (eq. 24), checked after reading
+compute         rad all property/atom radius
+variable        merr atom abs(mass-4.0*PI/3.0*c_rad*c_rad*c_rad*{num(density)})/mass
+compute         merr all reduce max v_merr
+thermo_style    custom step c_merr
+run             0
+variable        mcheck equal c_merr
+if "${{mcheck}} > 1e-12" then "print 'DGEM-HARNESS: MASS CHECK FAILED ${{mcheck}}'" "quit 3"
+print           "DGEM-HARNESS: MASS CHECK OK ${{mcheck}}"
+uncompute       merr
+"""
+
+
+_LOOP = re.compile(r"^Loop time of ([0-9.eE+-]+) on \d+ procs? for (\d+) steps")
+
+
+@dataclass
+class Thermo:
+    """The sample table of a finished engine run."""
+
+    steps: np.ndarray  # (S,) step numbers
+    values: np.ndarray  # (S, len(AVERAGED) + len(END))
+    loop_s: float  # engine's own run time (s)
+    version: str
+
+
+def read_thermo(log: str | Path) -> Thermo:
+    """Parse the thermo table of the sample block from an engine log."""
+    lines = Path(log).read_text(errors="replace").splitlines()
+    version = lines[0].strip() if lines else ""
+    # LIGGGHTS prints the header without the f_/c_ prefixes
+    bare = lambda w: re.sub(r"^[fcv]_", "", w)  # noqa: E731
+    want = [bare(w) for w in ("Step", *[c for c, _ in AVERAGED], *END)]
+    rows, loop_s, inside = [], math.nan, False
+    for line in lines:
+        words = line.split()
+        if [bare(w) for w in words] == want:
+            inside = True
+            continue
+        m = _LOOP.match(line.strip())
+        if m:
+            loop_s = float(m.group(1))
+            inside = False
+            continue
+        if inside and len(words) == len(want):
+            try:
+                rows.append([float(w) for w in words])
+            except ValueError:
+                inside = False
+    if not rows:
+        raise ValueError(f"{log}: no sample table found")
+    a = np.array(rows)
+    return Thermo(a[:, 0].astype(np.int64), a[:, 1:], loop_s, version)
+
+
+def raw_samples(scene: Scene, th: Thermo, every: int, dt: float) -> tuple[list[int], list[dict]]:
+    """Per-sample raw quantities (``RAW_FIELDS``) from an engine's sample table.
+
+    Forces on the interior by a row are minus the forces on the row.  Work and
+    impulse accumulate by the rectangle rule over the sample means; the
+    engines report no elastic energy or dissipation, so those are NaN.
+    """
+    vu = scene.wall_speed
+    work = jx = jy = 0.0
+    steps, out = [], []
+    nan = math.nan
+    for step, v in zip(th.steps, th.values):
+        if step <= 0 or step % every:
+            continue  # set-up line, or the run's last line off the sample grid
+        n = float(every)
+        fxl, fyl, fxu, fyu = (-n * v[k] for k in range(4))
+        work += dt * (vu * fxu - vu * fxl)
+        jx += dt * (fxu + fxl)
+        jy += dt * (fyu + fyl)
+        out.append({
+            "steps": n, "fxu": fxu, "fxl": fxl, "fyu": fyu, "fyl": fyl,
+            "rs": n * v[4], "rst": n * v[5], "kt_sum": n * v[6], "kr_sum": n * v[7], "contact_ends": n * v[8],
+            "ke_trans": v[9], "ke_rot": v[10], "px": v[11], "py": v[12],
+            "work": work, "elastic": nan, "diss_viscous": nan, "diss_friction": nan, "ke0": nan, "elastic0": nan,
+            "impulse_x": jx, "impulse_y": jy, "overlap_max": nan, "its": n, "itmax": 1.0, "unconv": 0.0,
+            "resmax": 0.0, "stale": nan,
+        })
+        steps.append(int(step))
+    return steps, out
+
+
+# --------------------------------------------------------------------------
+# Dumps
+# --------------------------------------------------------------------------
+DUMP_COLUMNS = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "omegaz", "radius", "mass")
+
+
+DUMP_FORMAT = " ".join(["%d", "%d"] + ["%.17g"] * (len(DUMP_COLUMNS) - 2))
+
+
+def dump_commands(name: str, every: int, path: str, format_kw: str) -> str:
+    """A full-precision ``dump custom`` sorted by id.  ``format_kw`` is how the
+    engine's dump_modify takes a whole-line format: "format line" (LAMMPS
+    since 2016) or "format" (LIGGGHTS 3.8)."""
+    return (f"dump            {name} all custom {every} {path} {' '.join(DUMP_COLUMNS)}\n"
+            f'dump_modify     {name} sort id {format_kw} "{DUMP_FORMAT}"\n')
+
+
+@dataclass
+class Frames:
+    """Per-particle frames of a dump, ordered by atom id: arrays (F, N)."""
+
+    step: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    vx: np.ndarray
+    vy: np.ndarray
+    omega: np.ndarray
+    radius: np.ndarray
+    mass: np.ndarray
+
+
+def read_dump(path: str | Path) -> Frames:
+    """Read a ``dump custom`` with MDAnalysis.
+
+    MDAnalysis keeps positions and velocities in float32 and shifts positions
+    to the box origin; reading the columns as ``additional_columns`` gives the
+    engine's own float64 values, unshifted.  Its frame time is the step
+    number (a default dt of 1), so times are ``step * dt`` computed by the
+    caller.
+    """
+    import MDAnalysis as mda
+
+    cols = ["x", "y", "vx", "vy", "omegaz", "radius", "mass"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        u = mda.Universe(str(path), format="LAMMPSDUMP", additional_columns=cols,
+                         lammps_coordinate_convention="unscaled")
+        order = np.argsort(u.atoms.ids)
+        data = {c: [] for c in cols}
+        steps = []
+        for ts in u.trajectory:
+            steps.append(int(ts.data["step"]))
+            for c in cols:
+                data[c].append(np.asarray(ts.data[c], dtype=np.float64)[order])
+    a = {c: np.array(v) for c, v in data.items()}
+    return Frames(np.array(steps), a["x"], a["y"], a["vx"], a["vy"], a["omegaz"], a["radius"], a["mass"])
+
+
+def data_atoms(scene: Scene) -> tuple[list[str], list[str]]:
+    """Atoms (id type diameter density x y z) and Velocities lines of a data file.
+
+    Types: 1 interior, 2 lower row, 3 upper row.  x is wrapped into [0, L).
+    """
+    p = scene.particles.arrays()
+    L = scene.domain.length
+    x = np.mod(p["x"], L) if L > 0 else p["x"]
+    types = np.where(p["wall"] == 0, 1, np.where(p["wall"] < 0, 2, 3))
+    rho = scene.material.density
+    atoms = [f"{k + 1} {types[k]} {num(p['d'][k])} {num(rho)} {num(x[k])} {num(p['y'][k])} 0.0"
+             for k in range(len(x))]
+    vel = [f"{k + 1} {num(p['vx'][k])} {num(p['vy'][k])} 0.0 0.0 0.0 {num(p['omega'][k])}" for k in range(len(x))]
+    return atoms, vel
+
+
+def box(scene: Scene, zhalf: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+    """Simulation box: [0, L) in x for periodic scenes, the rows plus a margin
+    in y; free scenes get a generous box around the discs (shrink-wrapped)."""
+    p = scene.particles.arrays()
+    r = 0.5 * p["d"]
+    if scene.domain.periodic:
+        xb = (0.0, scene.domain.length)
+    else:
+        xb = (float((p["x"] - r).min() - 4 * r.max()), float((p["x"] + r).max() + 4 * r.max()))
+    if (p["wall"] != 0).any():
+        h, db = scene.boundary.height, float(p["d"][p["wall"] != 0].max())
+        yb = (-0.5 * h - db, 0.5 * h + db)
+    else:
+        yb = (float((p["y"] - r).min() - 4 * r.max()), float((p["y"] + r).max() + 4 * r.max()))
+    return xb, yb, (-zhalf, zhalf)

@@ -1,0 +1,170 @@
+"""Run a scene with LAMMPS or LIGGGHTS and write the same run folder as a
+native run: series.csv (through the same ``series_row``), initial_state.csv,
+final_state.csv, optional trajectory.npz, meta.json (with the engine's
+version and the generated deck; ``wall_s`` is the engine's own loop time).
+
+The engine works in ``OUT/engine/``: data file, input script, log, dumps;
+it is kept, whatever happens, so that an engine error can be read there.
+"""
+from __future__ import annotations
+
+import math
+import subprocess
+import time
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import pandas as pd
+
+from dgem import config
+from dgem.io import atomic_write_csv, atomic_write_json, atomic_write_text
+from dgem.observables import SERIES_COLUMNS, series_row
+from dgem.run import (RunResult, base_meta, cached, resolve, run_key, series_frame, state_frame,
+                      write_trajectory)
+from dgem.scene import Scene, particle_params
+from dgem.state import make_state
+
+from .common import EngineError, EngineUnavailable, raw_samples, read_dump, read_thermo
+from .lammps import deck as lammps_deck
+from .lammps import runner as lammps_runner
+from .liggghts import deck as liggghts_deck
+from .liggghts import runner as liggghts_runner
+
+ENGINES: dict[str, tuple[ModuleType, ModuleType]] = {
+    "lammps": (lammps_deck, lammps_runner),
+    "liggghts": (liggghts_deck, liggghts_runner),
+}
+
+
+def available(engine: str) -> bool:
+    return ENGINES[engine][1].executable() is not None
+
+
+def _last_error(log: Path, stderr: str) -> str:
+    text = (log.read_text(errors="replace") if log.exists() else "") + "\n" + stderr
+    errs = [ln.strip() for ln in text.splitlines() if "ERROR" in ln or "MASS CHECK FAILED" in ln]
+    return errs[-1] if errs else (text.strip().splitlines() or ["no output"])[-1]
+
+
+def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, allow_unstable_dt: bool = False,
+        force: bool = False, timeout: float | None = None) -> RunResult:
+    """Run ``scene`` with ``engine`` ("lammps" or "liggghts") into ``out``.
+
+    The engine uses its own contact law whatever ``scene.law`` says (meta.json
+    records both).  Raises :class:`EngineUnavailable` when the engine is not
+    installed, :class:`CannotExpress` for a scene it cannot set up, and
+    :class:`EngineError` when it fails (log kept in ``out/engine``).
+    """
+    if engine not in ENGINES:
+        raise EngineError(f"engine = {engine!r}: unknown (allowed: {', '.join(ENGINES)})")
+    deck, runner = ENGINES[engine]
+    rc = resolve(scene, engine, dt=dt, allow_unstable_dt=allow_unstable_dt)
+    deck.check(scene)
+    exe = runner.executable()
+    if exe is None:
+        raise EngineUnavailable(f"{engine}: not installed on this machine; {runner.HINT}")
+    out = Path(out)
+    key = run_key(scene, rc)
+    if not force and (done := cached(out, key)) is not None:
+        return done
+    work = out / "engine"
+    work.mkdir(parents=True, exist_ok=True)
+    total = int(round(scene.duration / rc.dt))
+    every = max(1, int(round(scene.sample_interval / rc.dt)))
+    want_traj = "trajectory" in scene.observables
+    skin = config.SKIN_FRACTION * float(min(scene.particles.d))
+    data = deck.data_file(scene)
+    script = deck.input_script(scene, dt=rc.dt, steps=total, every=every, skin=skin,
+                               dump_every=every if want_traj else 0)
+    atomic_write_text(work / runner.DATA, data)
+    atomic_write_text(work / runner.INPUT, script)
+    t0 = time.perf_counter()
+    proc = subprocess.run(runner.command(exe), cwd=work, capture_output=True, text=True, timeout=timeout)
+    elapsed = time.perf_counter() - t0
+    atomic_write_text(work / "stdout.txt", proc.stdout + proc.stderr)
+    log = work / runner.LOG
+    if proc.returncode != 0:
+        raise EngineError(f"{engine}: exited with status {proc.returncode}: {_last_error(log, proc.stderr)} "
+                          f"(log kept in {work})")
+    try:
+        th = read_thermo(log)
+    except ValueError as e:
+        raise EngineError(f"{engine}: {e} (log kept in {work})") from None
+    _check_initial(scene, work / "initial.lammpstrj", engine)
+    steps, raws = raw_samples(scene, th, every, rc.dt)
+    nan_ledger = {"ke0": _kinetic0(scene), "elastic0": math.nan}
+    rows = []
+    status = "completed"
+    touched = False
+    for step, raw in zip(steps, raws):
+        raw.update(nan_ledger)
+        rows.append([series_row(raw, step=step, dt=rc.dt, rate=scene.boundary.rate, height=scene.boundary.height,
+                                area=scene.region_area, n_interior=scene.n_interior)[c] for c in SERIES_COLUMNS])
+        touched = touched or raw["contact_ends"] > 0
+        if scene.run.stop_at_separation and touched and raw["contact_ends"] == 0:
+            status = "separated"  # the native rule, applied to the engine's samples
+            break
+    series = series_frame(rows, scene)
+    last = int(series["step"].iloc[-1]) if len(series) else 0
+    final = read_dump(work / "final.lammpstrj")
+    frames = None
+    if want_traj:
+        fr = read_dump(work / "traj.lammpstrj")
+        keep = fr.step <= last
+        frames = np.stack([fr.x[keep], fr.y[keep], fr.vx[keep], fr.vy[keep], fr.omega[keep]], axis=1)
+        if status == "separated":
+            final = _frame(fr, int(np.flatnonzero(fr.step == last)[0]))
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_csv(out / "series.csv", series)
+    atomic_write_csv(out / "initial_state.csv", state_frame(scene, make_state(scene)))
+    atomic_write_csv(out / "final_state.csv", _state_from_frame(scene, final))
+    if frames is not None:
+        write_trajectory(out, frames, fr.step[keep] * rc.dt)
+    meta = base_meta(scene, rc, key) | {
+        "steps": last if status == "separated" else total, "steps_requested": total, "steps_run": total,
+        "steps_per_sample": every, "samples": len(series), "wall_s": th.loop_s, "setup_s": elapsed - th.loop_s,
+        "engine": engine, "engine_version": th.version, "engine_executable": exe,
+        "deck": {"input": script, "data": data}, "engine_dir": str(work),
+        "iterations_mean": 1.0, "unconverged_steps": 0, "resumed": False, "status": status, "failure": None,
+    }
+    atomic_write_json(out / "meta.json", meta)
+    return RunResult(out, status, series, meta)
+
+
+def _kinetic0(scene: Scene) -> float:
+    p = scene.particles.arrays()
+    pp = particle_params(scene)
+    inner = p["wall"] == 0
+    return float(np.sum(0.5 * pp["m"][inner] * (p["vx"][inner] ** 2 + p["vy"][inner] ** 2)
+                        + 0.5 * pp["inertia"][inner] * p["omega"][inner] ** 2))
+
+
+def _frame(fr, k: int):
+    return type(fr)(fr.step[k:k + 1], fr.x[k:k + 1], fr.y[k:k + 1], fr.vx[k:k + 1], fr.vy[k:k + 1],
+                    fr.omega[k:k + 1], fr.radius[k:k + 1], fr.mass[k:k + 1])
+
+
+def _state_from_frame(scene: Scene, fr) -> pd.DataFrame:
+    p = scene.particles.arrays()
+    L = scene.domain.length
+    x = np.mod(fr.x[-1], L) if L > 0 else fr.x[-1]
+    return pd.DataFrame({"id": np.arange(len(x)), "x": x, "y": fr.y[-1], "vx": fr.vx[-1], "vy": fr.vy[-1],
+                         "omega": fr.omega[-1], "d": 2.0 * fr.radius[-1], "m": fr.mass[-1],
+                         "boundary": (p["wall"] != 0).astype(int), "wall": p["wall"]})
+
+
+def _check_initial(scene: Scene, path: Path, engine: str) -> None:
+    """The engine must have read exactly the scene's initial state."""
+    fr = read_dump(path)
+    p = scene.particles.arrays()
+    pp = particle_params(scene)
+    L = scene.domain.length
+    x = np.mod(p["x"], L) if L > 0 else p["x"]
+    for name, got, want in (("x", fr.x[0], x), ("y", fr.y[0], p["y"]), ("vx", fr.vx[0], p["vx"]),
+                            ("omega", fr.omega[0], p["omega"]), ("radius", fr.radius[0], 0.5 * p["d"])):
+        if not np.allclose(got, want, rtol=1e-15, atol=1e-15 * (np.abs(want).max() + 1e-300)):
+            raise EngineError(f"{engine}: the engine's initial {name} differs from the scene's (deck writer fault)")
+    merr = np.abs(fr.mass[0] - pp["m"]) / pp["m"]
+    if merr.max() > 1e-12:
+        raise EngineError(f"{engine}: masses differ from the sphere masses of eq. 24 by {merr.max():.2e}")

@@ -1,0 +1,1 @@
+"""LAMMPS baseline: ``pair_style granular`` hooke / linear_history / damping velocity."""

@@ -1,0 +1,19 @@
+"""Runs LIGGGHTS-PUBLIC 3.8.0 (Debian package ``liggghts``) in a subprocess."""
+from __future__ import annotations
+
+import shutil
+
+NAME = "liggghts"
+DATA, INPUT, LOG = "data.lig", "in.lig", "log.liggghts"
+
+
+def executable() -> str | None:
+    return shutil.which("liggghts")
+
+
+def command(exe: str) -> list[str]:
+    return [exe, "-in", INPUT, "-log", LOG, "-screen", "none"]
+
+
+HINT = ("install it with `apt-get install -y --no-install-recommends liggghts` "
+        "(`make setup` does this where apt-get is usable)")
