@@ -11,7 +11,8 @@ relative motion:
   that ``dt * b`` is the displacement increment the tangential spring takes
   (Verlet: the same half-step velocities; DGEM: ``dX / dt``, eq. 10).
 
-Geometry: ``n = (x_i - x_j) / |x_i - x_j|`` (from j to i), ``t = (-n_y, n_x)``,
+Geometry: separation ``(dx, dy) = x_i - x_j``, ``rinv = 1 / |x_i - x_j|``,
+``n = (dx, dy) rinv`` (from j to i), ``t = (-n_y, n_x)``,
 overlap ``delta = r_i + r_j - |x_i - x_j| > 0``, ``vr = v_i - v_j``.  The
 normal force on i is ``fn * n``; the tangential force on i is ``(ftx, fty)``;
 j gets the opposite; torques ``ti``, ``tj`` are given separately because the
@@ -72,7 +73,7 @@ def law_id(name: str) -> int:
 
 
 @njit(cache=True)
-def _kishino(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
+def _kishino(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
     kn = prm[P_KN]
     kt = prm[P_KT]
     cn = prm[P_CN]
@@ -102,7 +103,7 @@ def _kishino(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, d
 
 
 @njit(cache=True)
-def _lammps(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
+def _lammps(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
     kn = prm[P_KN]
     kt = prm[P_KT]
     cn = prm[P_CN]
@@ -146,7 +147,7 @@ def _lammps(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt
     if magfs > fscrit:
         shrmag = math.sqrt(hx * hx + hy * hy)
         if shrmag != 0.0:
-            sc = fscrit / magfs
+            sc = fscrit * (1.0 / magfs)  # the 22 Jul 2025 release's rounding
             fsx *= sc
             fsy *= sc
             nhx = (fsx - fdx) * (-1.0 / kt)
@@ -167,7 +168,7 @@ def _lammps(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt
 
 
 @njit(cache=True)
-def _liggghts(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
+def _liggghts(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
     kn = prm[P_KN]
     kt = prm[P_KT]
     cn = prm[P_CN]
@@ -177,16 +178,17 @@ def _liggghts(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, 
     cj = rj - 0.5 * delta
     vn = vrx * nx + vry * ny
     fn = kn * delta - cn * vn
-    wr = ci * wi + cj * wj
-    vtrx = (vrx - vn * nx) + wr * ny
-    vtry = (vry - vn * ny) - wr * nx
+    # LIGGGHTS' association: (c_i w_i + c_j w_j) / r times the separation
+    wr = (ci * wi + cj * wj) * rinv
+    vtrx = (vrx - vn * nx) + dy * wr
+    vtry = (vry - vn * ny) - dx * wr
     sx = h0
     sy = h1
     if update:
         bn = brx * nx + bry * ny
-        bwr = ci * bwi + cj * bwj
-        sx += dt * ((brx - bn * nx) + bwr * ny)
-        sy += dt * ((bry - bn * ny) - bwr * nx)
+        bwr = (ci * bwi + cj * bwj) * rinv
+        sx += dt * ((brx - bn * nx) + dy * bwr)
+        sy += dt * ((bry - bn * ny) - dx * bwr)
         sn = sx * nx + sy * ny
         sx -= sn * nx
         sy -= sn * ny
@@ -215,14 +217,14 @@ def _liggghts(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, 
 
 
 @njit(cache=True)
-def _contact(law, prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
+def _contact(law, prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
     """Dispatch to one law; returns (fn, ftx, fty, ti, tj, h0, h1, U, Pv, dDf)."""
     if law == KISHINO:
-        return _kishino(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
+        return _kishino(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
     elif law == LAMMPS:
-        return _lammps(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
+        return _lammps(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
     # LIGGGHTS and LIGGGHTS_FRESH
-    return _liggghts(prm, nx, ny, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
+    return _liggghts(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
 
 
 @njit(cache=True)

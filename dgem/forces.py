@@ -92,7 +92,7 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
             elif h0 != 0.0 or h1 != 0.0:
                 sums[S_STALE] += 1.0
         fn, ftx, fty, ti, tj, nh0, nh1, u, pv, ddf = _contact(
-            law, prm, nx, ny, delta, r[i], r[j],
+            law, prm, nx, ny, dx, dy, rinv, delta, r[i], r[j],
             vx[i] - vx[j], vy[i] - vy[j], w[i], w[j],
             bx[i] - bx[j], by[i] - by[j], bw[i], bw[j], dt, h0, h1, update)
         hist_out[k, 0] = nh0

@@ -34,7 +34,7 @@ def pairs_bruteforce(x, y, r, kind, L, skin):
     return out
 
 
-def law_ref(name, prm, n2, delta, ri, rj, vr2, wi, wj, br2, bwi, bwj, dt, h, update=True):
+def law_ref(name, prm, n2, delta, ri, rj, vr2, wi, wj, br2, bwi, bwj, dt, h, update=True, d2=None):
     """One contact, returns dict with force on i (3-vector), torques, history, energies."""
     kn, kt, cn, ct, mu = prm
     n = _v3(*n2)
@@ -84,7 +84,7 @@ def law_ref(name, prm, n2, delta, ri, rj, vr2, wi, wj, br2, bwi, bwj, dt, h, upd
         pv = cn * vn**2 + ct * vtr @ vtr
         if np.linalg.norm(fs) > fscrit:
             if np.linalg.norm(hh) != 0:
-                fs = fs * fscrit / np.linalg.norm(fs)
+                fs = fs * (fscrit * (1.0 / np.linalg.norm(fs)))
                 nh = -(fs - fd) / kt
                 ddf = 0.5 * kt * (hp + nh) @ (hh - nh)
                 hh = nh
@@ -99,12 +99,15 @@ def law_ref(name, prm, n2, delta, ri, rj, vr2, wi, wj, br2, bwi, bwj, dt, h, upd
         ci, cj = ri - delta / 2, rj - delta / 2
         fn = kn * delta - cn * vn
         vt = vr - vn * n
-        vtr = vt - np.cross((ci * wi + cj * wj) * Z, n)
+        # LIGGGHTS: the separation vector times (c_i w_i + c_j w_j) / r
+        d = _v3(*(d2 if d2 is not None else n2 * (ri + rj - delta)))
+        rinv = 1.0 / np.linalg.norm(d)
+        vtr = vt + np.cross(d, (ci * wi + cj * wj) * rinv * Z)
         s0 = _v3(*h)
         s = s0.copy()
         if update:
             bt = br - (br @ n) * n
-            s = s + dt * (bt - np.cross((ci * bwi + cj * bwj) * Z, n))
+            s = s + dt * (bt + np.cross(d, (ci * bwi + cj * bwj) * rinv * Z))
             s = s - (s @ n) * n
         fts = -kt * s
         ddf = 0.0
@@ -143,7 +146,7 @@ def pair_forces_ref(name, prm, x, y, r, kind, v, w, b, bw, dt, pairs, hist, touc
             continue
         h = hist[k] if (touch[k] or name == "liggghts") else np.zeros(2)
         c = law_ref(name, prm, d / dist, r[i] + r[j] - dist, r[i], r[j], v[i] - v[j], w[i], w[j],
-                    b[i] - b[j], bw[i], bw[j], dt, h, update)
+                    b[i] - b[j], bw[i], bw[j], dt, h, update, d2=d)
         F[i] += c["F"][:2]
         F[j] -= c["F"][:2]
         T[i] += c["ti"]

@@ -66,9 +66,12 @@ def test_contact_law_matches_reference(law, update):
             h[1] = 0.0
             h[0] *= 5e4
         want = ref.law_ref(law, PRM, c["n2"], c["delta"], c["ri"], c["rj"], c["vr2"], c["wi"], c["wj"],
-                           c["br2"], c["bwi"], c["bwj"], 1e-5, h, update)
+                           c["br2"], c["bwi"], c["bwj"], 1e-5, h, update, d2=c["n2"] * (c["ri"] + c["rj"] - c["delta"]))
+        dist = c["ri"] + c["rj"] - c["delta"]
+        sep = c["n2"] * dist
         fn, ftx, fty, ti, tj, h0, h1, u, pv, ddf = contact._contact(
-            lid, PRM, c["n2"][0], c["n2"][1], c["delta"], c["ri"], c["rj"], c["vr2"][0], c["vr2"][1],
+            lid, PRM, c["n2"][0], c["n2"][1], sep[0], sep[1], 1.0 / dist, c["delta"], c["ri"], c["rj"],
+            c["vr2"][0], c["vr2"][1],
             c["wi"], c["wj"], c["br2"][0], c["br2"][1], c["bwi"], c["bwj"], 1e-5, h[0], h[1], update)
         F = fn * c["n2"] + np.array([ftx, fty])
         scale = np.abs(want["F"]).max() + 1e-30
