@@ -1,0 +1,243 @@
+"""LAMMPS and LIGGGHTS baselines against the analytic solution, against native
+Verlet step by step and statistically, plus their decks and their errors.
+
+Step-by-step tolerances, and why: the ``lammps`` and ``liggghts`` laws follow
+the engines' own arithmetic, so native Verlet holds the same bits as the
+engine at every step while no disc has more than two contacts (a sum of two
+forces does not depend on their order).  A disc with three or more contacts
+sums them in neighbour-list order, which native cannot reproduce in general;
+from then on the trajectories differ by round-off that the sheared flow
+amplifies.  Measured over 400 steps of a 36-disc cell: positions within
+4e-13 of a diameter, velocities within 6e-12 m/s, spins within 6e-10 rad/s;
+the bounds below keep a factor 10-20 over those.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from baselines import engine
+from baselines.common import CannotExpress, EngineError, EngineUnavailable
+from baselines.lammps import deck as lammps_deck
+from baselines.liggghts import deck as liggghts_deck
+from comparisons import two_body
+from comparisons.stats import block_mean, steady
+from dgem import builders, run
+from dgem.neighbours import pairs_within
+from dgem.scene import Material, Particles, Scene, validate
+
+GOLDEN = Path(__file__).parent / "golden"
+ENGINES = ("lammps", "liggghts")
+DECKS = {"lammps": lammps_deck, "liggghts": liggghts_deck}
+
+
+def needs(name):
+    return pytest.mark.skipif(not engine.available(name), reason=f"{name} is not installed on this machine")
+
+
+def _tiny_cell(law="lammps") -> Scene:
+    """A hand-written cell (4 row discs per row, 3 interior discs) whose deck
+    text does not depend on the packing builder."""
+    from dgem.scene import Boundary, Domain, Run
+
+    h, db = 0.05, 0.01
+    xs = [0.005, 0.015, 0.025, 0.035]
+    x = xs + xs + [0.01, 0.022, 0.031]
+    y = [-h / 2] * 4 + [h / 2] * 4 + [-0.006, 0.004, 0.012]
+    d = [db] * 8 + [0.01, 0.014, 0.006]
+    wall = [-1] * 4 + [1] * 4 + [0, 0, 0]
+    vx = [-0.25] * 4 + [0.25] * 4 + [-0.06, 0.04, 0.12]
+    sc = Scene(name="tiny cell", law=law, domain=Domain(length=0.04), boundary=Boundary(rate=10.0, height=h),
+               run=Run(strain=0.01, sample_strain=0.001),
+               particles=Particles.from_arrays(x=x, y=y, d=d, vx=vx, vy=[0.0] * 11, omega=[0.0] * 8 + [1.0, -2.0, 3.0],
+                                               wall=wall))
+    validate(sc)
+    return sc
+
+
+@pytest.mark.parametrize("name", ENGINES)
+@pytest.mark.parametrize("scene_name", ["tiny-cell", "two-discs"])
+def test_golden_decks(name, scene_name):
+    """The generated decks are exactly the reviewed ones (set DGEM_UPDATE_GOLDEN=1
+    to rewrite them after an intended change, then review the diff)."""
+    sc = _tiny_cell(name) if scene_name == "tiny-cell" else builders.two_discs(0.006, 0.01, 1.0, 30.0, spin1=5.0)
+    d = DECKS[name]
+    texts = {"data": d.data_file(sc), "in": d.input_script(sc, dt=1e-5, steps=1000, every=100, skin=0.0012,
+                                                              dump_every=100 if scene_name == "two-discs" else 0)}
+    for kind, text in texts.items():
+        path = GOLDEN / f"{name}-{scene_name}.{kind}"
+        if os.environ.get("DGEM_UPDATE_GOLDEN"):
+            path.parent.mkdir(exist_ok=True)
+            path.write_text(text)
+        assert path.exists(), f"missing golden file {path}"
+        assert text == path.read_text(), f"{path.name} changed; review and set DGEM_UPDATE_GOLDEN=1"
+
+
+@needs("lammps")
+@needs("liggghts")
+@pytest.mark.parametrize("name", ENGINES)
+def test_engine_two_disc_restitution(tmp_path, name):
+    """Each engine reproduces the analytic restitution and contact time at small
+    dt, and holds exactly the native Verlet result of its law (this is where
+    mass, inertia and damping semantics are caught)."""
+    dt = 1e-7
+    sc = builders.two_discs(0.006, 0.006, 1.0, 0.0, dt=dt, law=name)
+    sc = sc.replace(run={"duration": 1.6e-4})  # the engines run to the end; one contact time is 1.06e-4 s
+    e = engine.run(sc, name, tmp_path / "e")
+    assert e.status == "separated" and e.meta["law"] == name
+    n = run.run(sc, "verlet", tmp_path / "n", progress=False)
+    got, nat, want = two_body.measure(tmp_path / "e"), two_body.measure(tmp_path / "n"), two_body.analytic(sc)
+    # max error of a single contact at this dt: the dashpot jump cn dt / m_eff ~ 1e-3
+    assert got.restitution == pytest.approx(want.restitution, rel=2e-3)
+    assert got.contact_time == pytest.approx(want.contact_time, rel=1e-3)
+    assert got.restitution == nat.restitution and got.contact_time == nat.contact_time
+    assert e.meta["engine_version"].startswith({"lammps": "LAMMPS (22 Jul 2025", "liggghts": "LIGGGHTS"}[name])
+    assert e.meta["deck"]["input"] == (tmp_path / "e" / "engine" / ("in.lmp" if name == "lammps" else "in.lig")).read_text()
+
+
+@needs("lammps")
+@needs("liggghts")
+@pytest.mark.parametrize("name", ENGINES)
+@pytest.mark.parametrize("angle,spin", [(30.0, 50.0), (70.0, -200.0)])
+def test_oblique_impact_is_bit_identical(tmp_path, name, angle, spin):
+    """Sliding, rotation, lever arms and history rotation: every step equal."""
+    sc = builders.two_discs(0.006, 0.010, 1.0, angle, spin1=spin, law=name, dt=2e-6).replace(run={"duration": 3e-4})
+    run.run(sc, "verlet", tmp_path / "n", progress=False)
+    engine.run(sc, name, tmp_path / "e")
+    a, b = np.load(tmp_path / "n" / "trajectory.npz"), np.load(tmp_path / "e" / "trajectory.npz")
+    assert len(a["t"]) == len(b["t"]) > 50
+    for c in ("x", "y", "vx", "vy", "omega"):
+        np.testing.assert_array_equal(a[c], b[c])
+
+
+def _sheared_36(law: str, steps: int = 400, seed: int = 5) -> Scene:
+    """36 discs (18 interior, 2 x 9 row discs), random velocities and spins so
+    that contacts slide from the first steps."""
+    sc = builders.paper_cell("paper-A", 0.65, 20.0, strain=1.0, seed=seed, law=law,
+                             interior=((8, 0.010), (6, 0.014), (4, 0.006)))
+    p = sc.particles.arrays()
+    rng = np.random.default_rng(seed)
+    inner = p["wall"] == 0
+    p["vx"][inner] += rng.normal(0, 0.5, inner.sum())
+    p["vy"][inner] = rng.normal(0, 0.5, inner.sum())
+    p["omega"][inner] = rng.normal(0, 100, inner.sum())
+    return sc.replace(particles=Particles.from_arrays(**p), run={"strain": 0.0, "duration": steps * 1e-5,
+                                                                  "sample_strain": 0.0},
+                      observables=("stress", "kinetic", "coordination", "trajectory"))
+
+
+@needs("lammps")
+@needs("liggghts")
+@pytest.mark.parametrize("name", ENGINES)
+def test_step_by_step_in_a_sheared_cell(tmp_path, name):
+    sc = _sheared_36(name)
+    nat = run.run(sc, "verlet", tmp_path / "n", progress=False)
+    engine.run(sc, name, tmp_path / "e")
+    assert nat.series["diss_friction"].iloc[-1] > 0, "no sliding contacts: the test would not test friction"
+    assert nat.series["coordination"].mean() > 0.3
+    a, b = np.load(tmp_path / "n" / "trajectory.npz"), np.load(tmp_path / "e" / "trajectory.npz")
+    cols = ("x", "y", "vx", "vy", "omega")
+    p = sc.particles.arrays()
+    # the first difference sits on a disc with three or more contacts
+    first = next(k for k in range(len(a["t"])) if any(np.any(a[c][k] != b[c][k]) for c in cols))
+    assert first > 5
+    pi, pj, _ = pairs_within(a["x"][first], a["y"][first], 0.5 * p["d"], p["wall"], sc.domain.length, 0.0)
+    contacts = np.bincount(np.concatenate([pi, pj]), minlength=len(p["d"]))
+    differing = np.flatnonzero(np.any([a[c][first] != b[c][first] for c in ("vx", "vy", "omega")], axis=0))
+    assert np.all(contacts[differing] >= 3), (first, differing, contacts[differing])
+    L = sc.domain.length
+    dx = np.abs((a["x"] - b["x"] + L / 2) % L - L / 2)
+    assert dx.max() <= 1e-11 * 0.006
+    assert np.abs(a["y"] - b["y"]).max() <= 1e-11 * 0.006
+    assert max(np.abs(a["vx"] - b["vx"]).max(), np.abs(a["vy"] - b["vy"]).max()) <= 1e-10
+    assert np.abs(a["omega"] - b["omega"]).max() <= 1e-8
+
+
+@needs("liggghts")
+def test_stale_shear_history_is_what_makes_liggghts_agree(tmp_path):
+    """Reproducing LIGGGHTS needs its stale history: the same law with the
+    history reset at opening drifts away as soon as a stale contact resumes."""
+    sc = _sheared_36("liggghts", steps=600)
+    engine.run(sc, "liggghts", tmp_path / "e")
+    b = np.load(tmp_path / "e" / "trajectory.npz")
+    dev = {}
+    for law in ("liggghts", "liggghts-fresh"):
+        r = run.run(sc.replace(law=law), "verlet", tmp_path / law, progress=False)
+        a = np.load(tmp_path / law / "trajectory.npz")
+        dev[law] = np.abs(a["vx"] - b["vx"]).max()
+        if law == "liggghts":
+            assert r.series["stale_resumes"].sum() > 0
+    assert dev["liggghts"] <= 1e-10
+    assert dev["liggghts-fresh"] > 1e-6
+
+
+@needs("lammps")
+def test_steady_tau_agrees_with_native_verlet(tmp_path):
+    """Paper-A, packing 0.5, 10/s, strain 20 (the paper's Fig. 5 case): the steady
+    mean tau of LAMMPS and of native Verlet with the lammps law agree within
+    their combined 95% confidence interval (block means of the second half).
+    The trajectories are chaotic, so this is a statistical comparison."""
+    sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=20.0, seed=1, law="lammps")
+    e = engine.run(sc, "lammps", tmp_path / "e")
+    n = run.run(sc, "verlet", tmp_path / "n", progress=False)
+    for col in ("tau", "sigma_yy", "tau_R"):
+        a, b = block_mean(steady(e.series[col])), block_mean(steady(n.series[col]))
+        assert a.mean > 0 and b.mean > 0
+        assert abs(a.mean - b.mean) <= np.hypot(a.ci, b.ci), (col, a, b)
+    # in-engine work is the power of the same row forces the stress uses
+    assert e.series["work"].iloc[-1] > 0 and np.isnan(e.series["energy_residual"]).all()
+
+
+def test_engine_missing_is_reported(tmp_path, monkeypatch):
+    from baselines.liggghts import runner
+
+    monkeypatch.setattr(runner, "executable", lambda: None)
+    with pytest.raises(EngineUnavailable, match=r"liggghts: not installed on this machine; install it with `apt-get"):
+        engine.run(_tiny_cell(), "liggghts", tmp_path)
+    assert not (tmp_path / "series.csv").exists()
+
+
+def test_scene_an_engine_cannot_express(tmp_path):
+    import dataclasses
+
+    sc = _tiny_cell().replace(material=dataclasses.replace(Material(), cn=0.0))
+    with pytest.raises(CannotExpress, match=r"lammps: material.ct = 0.35 with material.cn = 0"):
+        engine.run(sc, "lammps", tmp_path)
+
+
+@needs("lammps")
+def test_engine_failure_keeps_its_log(tmp_path):
+    """An engine's own error: the message names the engine and its ERROR line,
+    and the log stays in OUT/engine."""
+    sc = _tiny_cell()
+    p = sc.particles.arrays()
+    p["vy"][-1] = 2000.0  # leaves the fixed-y box within a step: LAMMPS stops with "Lost atoms"
+    sc = sc.replace(particles=Particles.from_arrays(**p))
+    with pytest.raises(EngineError) as e:
+        engine.run(sc, "lammps", tmp_path)
+    msg = str(e.value)
+    assert msg.startswith("lammps: exited with status") and "ERROR" in msg and str(tmp_path / "engine") in msg
+    assert (tmp_path / "engine" / "log.lammps").exists()
+
+
+@needs("lammps")
+def test_cli_runs_an_engine(tmp_path):
+    import subprocess
+    import sys
+
+    f = tmp_path / "tiny.toml"
+    f.write_text(_tiny_cell().to_toml())
+    p = subprocess.run([sys.executable, "-m", "dgem.cli", "run", str(f), "--method", "lammps", "--out",
+                        str(tmp_path / "o"), "-q"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    meta = json.loads((tmp_path / "o" / "meta.json").read_text())
+    assert meta["method"] == "lammps" and meta["engine"] == "lammps" and meta["wall_s"] > 0
+    for name in ("series.csv", "initial_state.csv", "final_state.csv", "engine/log.lammps"):
+        assert (tmp_path / "o" / name).exists()
+    p = subprocess.run([sys.executable, "-m", "dgem.cli", "run", str(f), "--method", "lammps", "--tol", "1e-6",
+                        "--out", str(tmp_path / "o2")], capture_output=True, text=True)
+    assert p.returncode == 2 and "only for --method dgem" in p.stderr
