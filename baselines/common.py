@@ -241,6 +241,28 @@ def read_dump(path: str | Path) -> Frames:
     return Frames(np.array(steps), a["x"], a["y"], a["vx"], a["vy"], a["omegaz"], a["radius"], a["mass"])
 
 
+def data_text(scene: Scene, *, zhalf: float, atoms_header: str, version: str) -> str:
+    """A data file: the box of :func:`box`, three atom types, Atoms and Velocities."""
+    (x0, x1), (y0, y1), (z0, z1) = box(scene, zhalf)
+    atoms, vel = data_atoms(scene)
+    return "\n".join([
+        f"dgem-harness {version}: {scene.name}", "",
+        f"{len(atoms)} atoms", "3 atom types", "",
+        f"{num(x0)} {num(x1)} xlo xhi", f"{num(y0)} {num(y1)} ylo yhi", f"{num(z0)} {num(z1)} zlo zhi", "",
+        atoms_header, "", *atoms, "", "Velocities", "", *vel, ""])
+
+
+def run_block(scene: Scene, *, steps: int, every: int, dump_every: int, format_kw: str) -> str:
+    """The deck's tail: sample block, optional trajectory dump, the initial and
+    final states around the one ``run`` (``format_kw`` as in :func:`dump_commands`)."""
+    dump = dump_commands("traj", dump_every, "traj.lammpstrj", format_kw) if dump_every else ""
+    state = f'id type x y z vx vy vz omegaz radius mass modify sort id {format_kw} "{DUMP_FORMAT}"'
+    return (f"{sample_block(scene.boundary.rate, every)}{dump}"
+            f"write_dump      all custom initial.lammpstrj {state}\n"
+            f"run             {steps}\n"
+            f"write_dump      all custom final.lammpstrj {state}\n")
+
+
 def data_atoms(scene: Scene) -> tuple[list[str], list[str]]:
     """Atoms (id type diameter density x y z) and Velocities lines of a data file.
 
