@@ -162,7 +162,7 @@ def run_cmd(scene_file, method, dt, tol, max_iter, out, allow_unstable_dt, force
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/compare"),
               show_default=True)
 def compare_cmd(profile, out):
-    """Run the paper's shear cells with every available method and tabulate the stresses."""
+    """Run the paper's Fig. 5 shear case with every backend and tabulate the stresses."""
     from comparisons.quick import run_quick
 
     if profile != "quick":
