@@ -56,36 +56,50 @@ AVERAGED = (
     ("f_samp[9]", "sum of interior contact counts"),
 )
 #: instantaneous values at the sample's last step
-END = ("c_red[3]", "c_red[4]", "c_red[5]", "c_red[6]")
+END = ("c_ke", "c_erot", "v_px", "v_py")
 
 
-def sample_block(rate: float, every: int) -> str:
+def sample_block(scene: Scene, every: int, ramp: bool) -> str:
     """Deck text of the in-engine reductions and the sample thermo table.
 
-    Requires groups ``lower``, ``upper`` and ``interior`` and the radius
-    compute ``rad`` of :func:`mass_check` (LIGGGHTS' atom-style variables know
-    neither ``radius`` nor ``omegaz``, hence property/atom computes).
-    Rotational energy uses the sphere inertia ``0.4 m r^2`` (eq. 25).
-    Contacts are counted over all atoms and reduced over the interior:
-    LIGGGHTS' contact/atom skips a pair whose first atom is outside the
-    compute's group, which would lose disc-row contacts listed from the row.
+    Requires groups ``lower``, ``upper`` and ``interior``.  Only built-in
+    computes run every step (atom-style variables evaluated every step made
+    LAMMPS 7x slower): row forces by ``compute reduce``; kinetic energies by
+    ``compute ke`` and ``compute erotate/sphere`` (sphere inertia 0.4 m r^2,
+    eq. 25); ``sum m vx vy`` as the xy entry of the ``compute temp`` tensor
+    and ``sum m (vx - gammadot y) vy`` as that of ``compute temp/ramp``, which
+    subtracts the imposed profile ``vx = gammadot y`` (eq. 49); LIGGGHTS has
+    no temp/ramp (``ramp`` False), so there it is ``sum m vx vy - gammadot
+    sum m y vy`` with one atom variable for ``m y vy``.  Contacts are
+    counted over all atoms and reduced over the interior: LIGGGHTS'
+    contact/atom skips a pair whose first atom is outside the compute's
+    group, which would lose disc-row contacts listed from the row.
     """
     cols = " ".join(c for c, _ in AVERAGED) + " " + " ".join(END)
+    rate = scene.boundary.rate
+    if not (scene.n_boundary and rate != 0.0):  # no imposed profile: the fluctuation is the velocity
+        profile, rs = "", "c_T[4]"
+    elif ramp:
+        h2, vu = 0.5 * scene.boundary.height, scene.wall_speed
+        profile = f"compute         Tr interior temp/ramp vx {num(-vu)} {num(vu)} y {num(-h2)} {num(h2)} units box\n"
+        rs = "c_Tr[4]"
+    else:
+        profile = ("variable        myvy atom mass*y*vy\n"
+                   "compute         myvy interior reduce sum v_myvy\n"
+                   f"variable        rs equal c_T[4]-{num(rate)}*c_myvy\n")
+        rs = "v_rs"
     return f"""\
 # per-step reductions (DESIGN.md section 2), averaged over each sample in-engine
 compute         fL lower reduce sum fx fy
 compute         fU upper reduce sum fx fy
-variable        rs atom mass*(vx-{num(rate)}*y)*vy
-variable        rst atom mass*vx*vy
-variable        ket atom 0.5*mass*(vx*vx+vy*vy)
-compute         om all property/atom omegaz
-variable        ker atom 0.2*mass*c_rad*c_rad*c_om*c_om
-variable        px atom mass*vx
-variable        py atom mass*vy
-compute         red interior reduce sum v_rs v_rst v_ket v_ker v_px v_py
-compute         cc all contact/atom
+compute         ke interior ke
+compute         erot interior erotate/sphere
+compute         T interior temp
+{profile}compute         cc all contact/atom
 compute         ccs interior reduce sum c_cc
-fix             samp all ave/time 1 {every} {every} c_fL[1] c_fL[2] c_fU[1] c_fU[2] c_red[1] c_red[2] c_red[3] c_red[4] c_ccs
+fix             samp all ave/time 1 {every} {every} c_fL[1] c_fL[2] c_fU[1] c_fU[2] {rs} c_T[4] c_ke c_erot c_ccs
+variable        px equal vcm(interior,x)*mass(interior)
+variable        py equal vcm(interior,y)*mass(interior)
 thermo          {every}
 thermo_style    custom step {cols}
 thermo_modify   norm no format float %.17g
@@ -252,12 +266,13 @@ def data_text(scene: Scene, *, zhalf: float, atoms_header: str, version: str) ->
         atoms_header, "", *atoms, "", "Velocities", "", *vel, ""])
 
 
-def run_block(scene: Scene, *, steps: int, every: int, dump_every: int, format_kw: str) -> str:
+def run_block(scene: Scene, *, steps: int, every: int, dump_every: int, format_kw: str, ramp: bool) -> str:
     """The deck's tail: sample block, optional trajectory dump, the initial and
-    final states around the one ``run`` (``format_kw`` as in :func:`dump_commands`)."""
+    final states around the one ``run`` (``format_kw`` as in :func:`dump_commands`,
+    ``ramp`` as in :func:`sample_block`)."""
     dump = dump_commands("traj", dump_every, "traj.lammpstrj", format_kw) if dump_every else ""
     state = f'id type x y z vx vy vz omegaz radius mass modify sort id {format_kw} "{DUMP_FORMAT}"'
-    return (f"{sample_block(scene.boundary.rate, every)}{dump}"
+    return (f"{sample_block(scene, every, ramp)}{dump}"
             f"write_dump      all custom initial.lammpstrj {state}\n"
             f"run             {steps}\n"
             f"write_dump      all custom final.lammpstrj {state}\n")

@@ -68,4 +68,4 @@ fix             move_upper upper move linear {num(vu)} 0.0 0.0
 fix             integrate interior nve/sphere
 fix             plane interior enforce2d
 
-{run_block(scene, steps=steps, every=every, dump_every=dump_every, format_kw="format line")}"""
+{run_block(scene, steps=steps, every=every, dump_every=dump_every, format_kw="format line", ramp=True)}"""

@@ -73,4 +73,4 @@ fix             move_upper upper move linear {num(vu)} 0.0 0.0
 fix             integrate interior nve/sphere
 fix             plane interior setforce NULL NULL 0.0
 
-{run_block(scene, steps=steps, every=every, dump_every=dump_every, format_kw="format")}"""
+{run_block(scene, steps=steps, every=every, dump_every=dump_every, format_kw="format", ramp=False)}"""
