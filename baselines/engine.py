@@ -76,7 +76,7 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
     skin = config.SKIN_FRACTION * float(min(scene.particles.d))
     data = deck.data_file(scene)
     script = deck.input_script(scene, dt=rc.dt, steps=total, every=every, skin=skin,
-                               dump_every=every if want_traj else 0)
+                               dump_every=every * scene.run.trajectory_every if want_traj else 0)
     atomic_write_text(work / runner.DATA, data)
     atomic_write_text(work / runner.INPUT, script)
     t0 = time.perf_counter()
@@ -114,7 +114,9 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
         keep = fr.step <= last
         frames = np.stack([fr.x[keep], fr.y[keep], fr.vx[keep], fr.vy[keep], fr.omega[keep]], axis=1)
         if status == "separated":
-            final = _frame(fr, int(np.flatnonzero(fr.step == last)[0]))
+            hit = np.flatnonzero(fr.step == last)
+            if hit.size:
+                final = _frame(fr, int(hit[0]))
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_csv(out / "series.csv", series)
     atomic_write_csv(out / "initial_state.csv", state_frame(scene, make_state(scene)))

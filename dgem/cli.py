@@ -158,16 +158,29 @@ def run_cmd(scene_file, method, dt, tol, max_iter, out, allow_unstable_dt, force
 
 # -------------------------------------------------------------- compare ----
 @main.command("compare")
-@click.option("--profile", default="quick", show_default=True, help="campaign profile (quick)")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/compare"),
-              show_default=True)
-def compare_cmd(profile, out):
-    """Run the paper's Fig. 5 shear case with every backend and tabulate the stresses."""
-    from comparisons.quick import run_quick
+@click.option("--profile", default="quick", show_default=True, help="campaign profile: quick or full")
+@click.option("--backends", default=None, help="comma-separated subset, e.g. dgem,lammps (default: the profile's)")
+@click.option("--runs", type=click.Path(file_okay=False, path_type=Path), default=Path("runs"), show_default=True,
+              help="run cache folder")
+@click.option("--reports", type=click.Path(file_okay=False, path_type=Path), default=Path("reports"),
+              show_default=True, help="report folder")
+@click.option("--scheduler", default=None, help="Dask scheduler address (default: $DASK_SCHEDULER_ADDRESS, "
+              "else a local cluster)")
+@click.option("--workers", type=int, default=None, help="local cluster size (default: one per core)")
+def compare_cmd(profile, backends, runs, reports, scheduler, workers):
+    """Run the paper's campaigns with every backend and write reports/index.html."""
+    from comparisons.report import CompareError, compare
 
-    if profile != "quick":
-        _fail(f"profile = {profile!r}: unknown profile (allowed: quick)")
-    click.echo(run_quick(out))
+    try:
+        index, outcomes = compare(profile, backends=backends.split(",") if backends else None, runs=runs,
+                                  reports=reports, scheduler=scheduler, workers=workers)
+    except CompareError as e:
+        _fail(str(e))
+    bad = [o for o in outcomes if not o.ok]
+    click.echo(f"{len(outcomes) - len(bad)} of {len(outcomes)} runs available; report: {index}")
+    for o in bad:
+        click.echo(f"missing: {o.spec.label()}: {o.status}: {o.reason.splitlines()[0] if o.reason else ''}",
+                   err=True)
 
 
 # ----------------------------------------------------------------- test ----

@@ -209,7 +209,7 @@ class _Runner:
                         config.ENERGY_GROWTH_FACTOR, config.NEIGHBOUR_FILL, self.sums, self.acc, self.led)
 
     # ---- checkpoint --------------------------------------------------------
-    def save(self, path: Path, key: str, rows: list, traj: list, wall_s: float) -> None:
+    def save(self, path: Path, key: str, rows: list, traj: list, traj_t: list, wall_s: float) -> None:
         k = int(self.nb.n[0])
         arrays = {f"st_{f}": getattr(self.st, f) for f in State._fields}
         arrays.update({f"nb_{f}": getattr(self.nb, f)[:k] for f in ("i", "j", "off", "hist", "touch")})
@@ -219,6 +219,7 @@ class _Runner:
                       wall_s=np.array([wall_s]), key=np.array([key]))
         if traj:
             arrays["traj"] = np.stack(traj)
+            arrays["traj_t"] = np.array(traj_t)
         atomic_write_npz(path, **arrays)
 
     def load(self, path: Path, key: str):
@@ -242,7 +243,8 @@ class _Runner:
             self.step = int(z["step"][0])
             rows = [list(r) for r in z["rows"]]
             traj = list(z["traj"]) if "traj" in z.files else []
-            return rows, traj, float(z["wall_s"][0])
+            traj_t = list(z["traj_t"]) if "traj_t" in z.files else []
+            return rows, traj, traj_t, float(z["wall_s"][0])
         except (OSError, KeyError, ValueError):
             return None  # a damaged checkpoint is ignored, never used
 
@@ -283,6 +285,7 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     per_sample = max(1, int(round(scene.sample_interval / rc.dt)))
     rows: list[list[float]] = []
     traj: list[np.ndarray] = []
+    traj_t: list[float] = []
     want_traj = "trajectory" in scene.observables
     wall_s = 0.0
     ckpt = out / "checkpoint.npz"
@@ -290,10 +293,11 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     if resume and ckpt.exists():
         got = R.load(ckpt, key)
         if got is not None:
-            rows, traj, wall_s = got
+            rows, traj, traj_t, wall_s = got
             resumed = True
     if want_traj and not traj:
         traj.append(_snapshot(scene, R.st))
+        traj_t.append(0.0)
     R.advance(0)  # compile before timing the loop
     setup_s = time.perf_counter() - t_setup
     good = _copy_state(R.st)
@@ -329,8 +333,9 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
             row = series_row(native_raw(R.acc, R.led, R.st), step=R.step, dt=rc.dt, rate=scene.boundary.rate,
                              height=scene.boundary.height, area=scene.region_area, n_interior=scene.n_interior)
             rows.append([row[c] for c in cols])
-            if want_traj:
+            if want_traj and (len(rows) % scene.run.trajectory_every == 0 or status == "separated"):
                 traj.append(_snapshot(scene, R.st))
+                traj_t.append(R.step * rc.dt)
             good = _copy_state(R.st)
             at_boundary = True
             if bar is not None:
@@ -338,13 +343,13 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
             if status == "separated":
                 break
             if time.perf_counter() - last_ckpt > config.CHECKPOINT_EVERY_S:
-                R.save(ckpt, key, rows, traj, wall_s)
+                R.save(ckpt, key, rows, traj, traj_t, wall_s)
                 last_ckpt = time.perf_counter()
     except KeyboardInterrupt:
         # keep the last consistent point: now if at a sample boundary, else
         # the last periodic checkpoint stands
         if at_boundary:
-            R.save(ckpt, key, rows, traj, wall_s)
+            R.save(ckpt, key, rows, traj, traj_t, wall_s)
         raise
     finally:
         if bar is not None:
@@ -352,7 +357,7 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     series = series_frame(rows, scene)
     atomic_write_csv(out / "series.csv", series)
     if want_traj:
-        write_trajectory(out, np.stack(traj), np.concatenate([[0.0], series["t"].to_numpy()])[: len(traj)])
+        write_trajectory(out, np.stack(traj), np.array(traj_t))
     meta = base_meta(scene, rc, key) | {
         "steps": int(R.step), "steps_requested": total, "steps_per_sample": per_sample, "samples": len(series),
         "wall_s": wall_s, "setup_s": setup_s, "resumed": resumed,

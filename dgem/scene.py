@@ -91,6 +91,8 @@ class Run:
     stores strains, so that editing its rate keeps its strain.
     ``stop_at_separation`` ends the run once every contact made has opened
     again (two-disc tests).  ``dt`` is the default step (s).
+    ``trajectory_every``: samples between the frames of the "trajectory"
+    observable (the initial state is always a frame).
     """
 
     duration: float = 0.0
@@ -99,6 +101,7 @@ class Run:
     sample_interval: float = 0.0
     sample_strain: float = 0.0
     stop_at_separation: bool = False
+    trajectory_every: int = 1
 
 
 @dataclass(frozen=True)
@@ -253,6 +256,9 @@ def _section(data: dict, name: str, cls: type, errors: list[str]) -> Any:
         elif want in ("bool", bool) and not isinstance(v, bool):
             errors.append(f"{name}.{k} = {v!r}: must be true or false")
             continue
+        elif want in ("int", int) and (isinstance(v, bool) or not isinstance(v, int)):
+            errors.append(f"{name}.{k} = {v!r}: must be an integer")
+            continue
         kw[k] = v
     return cls(**kw)
 
@@ -390,6 +396,8 @@ def validate(scene: Scene) -> None:
         e.append(f"run.duration = {r.duration!r}, run.strain = {r.strain!r}: give exactly one of them (> 0)")
     if r.sample_interval > 0 and r.sample_strain > 0:
         e.append("run.sample_interval, run.sample_strain: give at most one of them")
+    if not (isinstance(r.trajectory_every, int) and r.trajectory_every >= 1):
+        e.append(f"run.trajectory_every = {r.trajectory_every!r}: must be an integer >= 1")
     if (r.strain > 0 or r.sample_strain > 0) and not (math.isfinite(b.rate) and b.rate > 0):
         e.append(f"boundary.rate = {b.rate!r}: must be > 0 when the run is given in strain")
     if e:

@@ -1,0 +1,281 @@
+"""Campaign analysis: per-run steady statistics, profiles, Bagnold fits, limits.
+
+Rules (every figure and verdict uses these, and nothing else):
+
+* **Steady window**: the second half of each run (``stats.STEADY_FROM``); means
+  and 95% confidence intervals from 10 contiguous block means (Student t).
+  A run whose two steady quarters differ by more than their combined CI is
+  flagged ``drifting`` (reported, not discarded).
+* **Profiles across the gap**: the band between the rows' inner tangent
+  lines (height ``h - d_b``, the paper's V) is cut into ``PROFILE_BINS``
+  horizontal strips; the packing fraction of a strip is the exact area of the
+  interior discs inside it (circle segments) over the strip area, averaged
+  over the trajectory frames of the steady window; the velocity profile is
+  the mean ``vx`` of the discs whose centres lie in a strip.
+* **Clustering index** ``K``: the packing contrast of the steady profile,
+  (mean packing of the densest window of half the gap) / (mean packing of
+  the other half), divided by the same contrast of the unsheared packings
+  that the builder generates for that cell (``REFERENCE_SEEDS`` seeds; this
+  removes the walls' own excluded area).  Uniform flow gives K near 1; the
+  paper's clustering (a dense block with dilute layers) gives K well above 1.
+  ``CLUSTERED`` = 1.5 is the threshold (Model A's uniform flows measured
+  0.9-1.45, Model B's clustered ones 1.8-3.5 in the quick profile).  The
+  window's position says where the cluster sits.  A velocity index is kept
+  for information: ``plug = 1 - (smallest velocity slope over a window of
+  half the gap) / (slope over the whole gap)``.
+* **Bagnold range and limit** per (model, backend, packing): rates are taken
+  in ascending order and added while the run is not clustered and every
+  point so far agrees with ``tau = a gammadot^2`` fitted to them (each
+  ``|tau - a gammadot^2|`` within the combined 95% CI of the point and of
+  ``a gammadot^2``).  The first rate that breaks this is the limit (the
+  paper's dashed line in Fig. 11 lies between the last good and this rate).
+* **Fits**: ``a`` by weighted least squares of ``tau = a gammadot^2`` through
+  the origin, exponents ``n`` by weighted least squares of ``log tau`` on
+  ``log gammadot``; weights from the block standard errors, which are taken
+  as known, so the 95% half-width is ``1.96 x`` the standard error.
+"""
+from __future__ import annotations
+
+import functools
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .stats import CONFIDENCE, block_mean, steady
+
+PROFILE_BINS = 8
+CLUSTERED = 1.5
+REFERENCE_SEEDS = 16
+Z95 = 1.959963984540054
+#: highest rate used for the Bagnold coefficient a (the paper fits below 10/s)
+BAGNOLD_MAX_RATE = 10.0
+
+
+def _segment_below(u: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Area of a disc of radius r below a horizontal line u above its centre."""
+    u = np.clip(u, -r, r)
+    return r * r * (np.pi / 2 + np.arcsin(u / r)) + u * np.sqrt(np.maximum(r * r - u * u, 0.0))
+
+
+def _phi_profile(y: np.ndarray, r: np.ndarray, half: float, L: float, bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """Packing fraction per strip (exact circle segments), averaged over frames.
+    y (F, N) centres, r (N,) radii; strips cut [-half, half] into ``bins``."""
+    edges = np.linspace(-half, half, bins + 1)
+    area = np.array([(_segment_below(edges[k + 1] - y, r[None, :]) - _segment_below(edges[k] - y, r[None, :]))
+                     .sum(axis=1).mean() for k in range(bins)])
+    return edges, area / (L * (edges[1] - edges[0]))
+
+
+def _contrast(phi: np.ndarray) -> tuple[float, int]:
+    """(densest half-gap window mean) / (rest mean), and the window's first strip."""
+    n, w = len(phi), len(phi) // 2
+    k = max(range(n - w + 1), key=lambda i: phi[i:i + w].mean())
+    rest = np.r_[phi[:k], phi[k + w:]]
+    return float(phi[k:k + w].mean() / max(rest.mean(), 1e-12)), k
+
+
+@functools.lru_cache(maxsize=None)
+def reference_contrast(model: str, packing: float, bins: int = PROFILE_BINS) -> float:
+    """Packing contrast of the builder's unsheared packings of this cell,
+    averaged over REFERENCE_SEEDS seeds (the walls' own profile)."""
+    from dgem.builders import paper_cell
+
+    phis = []
+    for seed in range(1, REFERENCE_SEEDS + 1):
+        sc = paper_cell(model, packing, 1.0, strain=1.0, seed=seed)
+        p = sc.particles.arrays()
+        inner = p["wall"] == 0
+        half = 0.5 * (sc.boundary.height - float(p["d"][~inner].max()))
+        phis.append(_phi_profile(p["y"][inner][None, :], 0.5 * p["d"][inner], half, sc.domain.length, bins)[1])
+    return _contrast(np.mean(phis, axis=0))[0]
+
+
+def gap_profiles(folder: Path, bins: int = PROFILE_BINS) -> dict:
+    """Packing and velocity profiles across the gap and the clustering index."""
+    meta = json.loads((folder / "meta.json").read_text())
+    sc = meta["scene"]
+    h = sc["boundary"]["height"]
+    rate = sc["boundary"]["rate"]
+    L = sc["domain"]["length"]
+    p = sc["particles"]
+    inner = np.array(p["wall"]) == 0
+    d = np.array(p["d"])
+    half = 0.5 * (h - float(d[~inner].max()))
+    z = np.load(folder / "trajectory.npz")
+    keep = z["t"] >= 0.5 * float(meta["steps"]) * float(meta["dt"])
+    y = z["y"][keep][:, inner]
+    vx = z["vx"][keep][:, inner]
+    edges, phi = _phi_profile(y, 0.5 * d[inner], half, L, bins)
+    idx = np.clip(np.digitize(y, edges) - 1, 0, bins - 1)
+    v = np.array([vx[idx == k].mean() if np.any(idx == k) else np.nan for k in range(bins)])
+    contrast, where = _contrast(phi)
+    build = dict(sc["scene"].get("build", {}))
+    ref = reference_contrast(build["builder"], float(build["packing"]), bins) \
+        if build.get("builder") in ("paper-A", "paper-B") else 1.0
+    ys, vs = y.ravel(), vx.ravel()
+
+    def slope(m):
+        return float(np.polyfit(ys[m], vs[m], 1)[0]) if m.sum() > 2 else math.nan
+
+    s_all = slope(np.ones_like(ys, dtype=bool))
+    s_min = min(slope(np.abs(ys - c) <= 0.5 * half) for c in np.linspace(-0.5 * half, 0.5 * half, 5))
+    return {"edges": edges, "phi": phi, "vx": v, "rate": rate, "half": half,
+            "clustering": contrast / ref, "contrast": contrast, "contrast_ref": ref,
+            "dense_from": where, "dense_central": bool(where == bins // 4),
+            "plug": 1.0 - s_min / s_all if s_all else math.nan, "frames": int(keep.sum())}
+
+
+def run_summary(folder: Path) -> dict:
+    """Steady-window statistics of one run folder (one row of the summary)."""
+    s = pd.read_csv(folder / "series.csv")
+    meta = json.loads((folder / "meta.json").read_text())
+    out: dict = {}
+    for col in ("tau", "sigma_yy", "tau_R", "tau_R_total", "ke_density_trans", "ke_density_rot", "coordination"):
+        m = block_mean(steady(s[col]))
+        out[col], out[col + "_ci"] = m.mean, m.ci
+        st = steady(s[col])
+        q1, q2 = block_mean(st[: len(st) // 2], 5), block_mean(st[len(st) // 2:], 5)
+        if col == "tau":
+            out["drifting"] = bool(abs(q1.mean - q2.mean) > math.hypot(q1.ci, q2.ci))
+    w = float(s["work"].iloc[-1])
+    out["energy_residual_rel"] = abs(float(s["energy_residual"].iloc[-1])) / w if w > 0 else math.nan
+    out["evals_per_step"] = float(s["iterations_mean"].mean())
+    out["unconverged"] = float(s["unconverged"].sum())
+    out["wall_s"] = float(meta["wall_s"])
+    out["steps"] = int(meta["steps"])
+    prof = gap_profiles(folder)
+    for k in ("clustering", "contrast", "contrast_ref", "dense_from", "dense_central", "plug"):
+        out[k] = prof[k]
+    out["phi_profile"] = " ".join(f"{x:.3f}" for x in prof["phi"])
+    return out
+
+
+def summarize(outcomes) -> pd.DataFrame:
+    """One row per finished run: spec fields plus :func:`run_summary`."""
+    rows = []
+    for o in outcomes:
+        if not o.ok:
+            continue
+        row = {"model": o.spec.model, "packing": o.spec.packing, "rate": o.spec.rate, "backend": o.spec.backend,
+               "strain": o.spec.strain, "seed": o.spec.seed, "key": o.key, "path": str(o.path)}
+        row.update(run_summary(o.path))
+        r, t = row["tau_R"], row["tau"]
+        row["ratio"] = r / t if t else math.nan
+        row["ratio_ci"] = abs(row["ratio"]) * math.hypot(row["tau_R_ci"] / r if r else 0.0,
+                                                         row["tau_ci"] / t if t else 0.0)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+@dataclass(frozen=True)
+class Fit:
+    value: float
+    ci: float
+    n: int
+    chi2: float = math.nan
+
+    def consistent_with(self, x: float) -> bool:
+        return abs(self.value - x) <= self.ci
+
+    def __str__(self) -> str:
+        return f"{self.value:.4g} ± {self.ci:.2g} (n={self.n})"
+
+
+def _se(ci: np.ndarray) -> np.ndarray:
+    # block CIs are t-based; back to a standard error with the same quantile family
+    from scipy import stats as st
+
+    return np.maximum(np.asarray(ci, float) / st.t.ppf(0.5 + CONFIDENCE / 2, 9), 1e-300)
+
+
+def fit_a(rate, y, ci) -> Fit:
+    """y = a rate^2 through the origin, weighted by the block standard errors."""
+    rate, y, se = np.asarray(rate, float), np.asarray(y, float), _se(ci)
+    if len(rate) == 0:
+        return Fit(math.nan, math.nan, 0)
+    w = 1.0 / se**2
+    x = rate**2
+    a = float(np.sum(w * x * y) / np.sum(w * x * x))
+    sea = float(1.0 / math.sqrt(np.sum(w * x * x)))
+    chi2 = float(np.sum(w * (y - a * x) ** 2))
+    return Fit(a, Z95 * sea, len(rate), chi2)
+
+
+def fit_exponent(rate, y, ci) -> Fit:
+    """log y = n log rate + c, weighted; needs y > 0 and at least two rates."""
+    rate, y, se = np.asarray(rate, float), np.asarray(y, float), _se(ci)
+    ok = y > 0
+    if ok.sum() < 2 or len(np.unique(rate[ok])) < 2:
+        return Fit(math.nan, math.nan, int(ok.sum()))
+    lx, ly = np.log(rate[ok]), np.log(y[ok])
+    sl = se[ok] / y[ok]
+    w = 1.0 / sl**2
+    X = np.stack([lx, np.ones_like(lx)], 1)
+    cov = np.linalg.inv(X.T @ (w[:, None] * X))
+    beta = cov @ (X.T @ (w * ly))
+    chi2 = float(np.sum(w * (ly - X @ beta) ** 2))
+    return Fit(float(beta[0]), Z95 * math.sqrt(cov[0, 0]), int(ok.sum()), chi2)
+
+
+def bagnold_range(df: pd.DataFrame) -> tuple[pd.DataFrame, float | None, float | None]:
+    """Apply the Bagnold-range rule to the runs of one (model, backend, packing).
+
+    Returns (runs in range, last rate in range, first rate beyond it or None).
+    """
+    d = df.sort_values("rate")
+    taken = []
+    for _, row in d.iterrows():
+        trial = [*taken, row]
+        t = pd.DataFrame(trial)
+        clustered = row["clustering"] > CLUSTERED
+        fit = fit_a(t["rate"], t["tau"], t["tau_ci"])
+        agree = all(abs(r["tau"] - fit.value * r["rate"] ** 2) <= math.hypot(r["tau_ci"], fit.ci * r["rate"] ** 2)
+                    for r in trial)
+        if clustered or not agree:
+            last = float(taken[-1]["rate"]) if taken else None
+            return pd.DataFrame(taken), last, float(row["rate"])
+        taken.append(row)
+    return pd.DataFrame(taken), (float(taken[-1]["rate"]) if taken else None), None
+
+
+def bagnold_table(summary: pd.DataFrame) -> pd.DataFrame:
+    """Per (model, backend, packing): a (rates <= BAGNOLD_MAX_RATE inside the
+    range), the exponents of tau and tau_R over the range, tau_R / tau, and
+    the limit."""
+    rows = []
+    for (model, backend, packing), d in summary.groupby(["model", "backend", "packing"]):
+        rng, last, first_bad = bagnold_range(d)
+        low = rng[rng["rate"] <= BAGNOLD_MAX_RATE] if len(rng) else rng
+        a = fit_a(low["rate"], low["tau"], low["tau_ci"]) if len(low) else Fit(math.nan, math.nan, 0)
+        n_tau = fit_exponent(rng["rate"], rng["tau"], rng["tau_ci"]) if len(rng) else Fit(math.nan, math.nan, 0)
+        n_tr = fit_exponent(rng["rate"], rng["tau_R"], rng["tau_R_ci"]) if len(rng) else Fit(math.nan, math.nan, 0)
+        if len(low):
+            w = 1.0 / _se(low["ratio_ci"]) ** 2
+            ratio = float(np.sum(w * low["ratio"]) / np.sum(w))
+            ratio_ci = Z95 / math.sqrt(float(np.sum(w)))
+            slope = fit_slope(np.log(low["rate"]), low["ratio"], low["ratio_ci"])
+        else:
+            ratio, ratio_ci, slope = math.nan, math.nan, Fit(math.nan, math.nan, 0)
+        rows.append({"model": model, "backend": backend, "packing": packing,
+                     "a": a.value, "a_ci": a.ci, "a_n": a.n,
+                     "n_tau": n_tau.value, "n_tau_ci": n_tau.ci, "n_tau_n": n_tau.n,
+                     "n_tauR": n_tr.value, "n_tauR_ci": n_tr.ci,
+                     "ratio": ratio, "ratio_ci": ratio_ci, "ratio_slope": slope.value, "ratio_slope_ci": slope.ci,
+                     "range_max": last, "limit": first_bad, "rates": ",".join(f"{r:g}" for r in sorted(d["rate"]))})
+    return pd.DataFrame(rows)
+
+
+def fit_slope(x, y, ci) -> Fit:
+    """Weighted straight line y = s x + c; returns the slope."""
+    x, y, se = np.asarray(x, float), np.asarray(y, float), _se(ci)
+    if len(np.unique(x)) < 2:
+        return Fit(math.nan, math.nan, len(x))
+    w = 1.0 / se**2
+    X = np.stack([x, np.ones_like(x)], 1)
+    cov = np.linalg.inv(X.T @ (w[:, None] * X))
+    beta = cov @ (X.T @ (w * y))
+    return Fit(float(beta[0]), Z95 * math.sqrt(cov[0, 0]), len(x))

@@ -1,0 +1,152 @@
+"""Campaigns: the paper's Table 1 grids, per profile and backend.
+
+A campaign is a list of :class:`RunSpec` (model, packing, shear rate,
+backend, run length, seed).  Each spec builds its scene deterministically, and
+its cache key is the run key of ``dgem.run`` (scene, method, dt, tolerance,
+code version), so a rerun finds what was computed before.
+
+Profiles:
+
+``quick`` (the default, what CI runs, a few minutes on 2 cores): Model A at
+    packings 0.4, 0.55, 0.7 and the paper's rates 1, 5, 10/s, plus 40 and
+    100/s at 0.55 (beyond the paper's Model A grid, to compare the Bagnold
+    limit with Model B's); Model B at 0.4 and 0.55 and 5, 10/s, plus 20, 40,
+    70, 100/s at 0.55; the Fig. 5 case (0.5, 10/s) for both models.  Strain 10
+    for Model A, 20 for Model B (its wide gap needs a strain of about 20 to
+    leave the start-up transient).  Backends: DGEM, native Verlet (both with the
+    paper's law), LAMMPS, LIGGGHTS, and native Verlet with the lammps law (so
+    that law and integrator differences can be told apart).
+``full`` (``make compare PROFILE=full``): the whole of Table 1, Model A
+    9 packings x (0.1, 0.5, 1, 5, 10)/s and Model B 9 packings x
+    (1..10, 13..40 step 3, 50..100 step 10)/s, plus Model A at 40 and 100/s,
+    strain 40, and native Verlet with each engine's law as extra backends.
+    Hours on 2 cores; use ``--scheduler`` to spread it over a Dask cluster.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dgem import config
+from dgem.builders import paper_cell
+from dgem.run import resolve, run_key
+from dgem.scene import Material, Scene
+
+#: backend -> (method, contact law): native backends use the paper's law,
+#: the engines their own; "verlet-<law>" isolates the law from the integrator
+BACKENDS: dict[str, tuple[str, str]] = {
+    "dgem": ("dgem", "kishino"),
+    "verlet": ("verlet", "kishino"),
+    "lammps": ("lammps", "lammps"),
+    "liggghts": ("liggghts", "liggghts"),
+    "verlet-lammps": ("verlet", "lammps"),
+    "verlet-liggghts": ("verlet", "liggghts"),
+}
+#: observables every campaign run records; frames every TRAJECTORY_EVERY
+#: samples feed the packing profile and the clustering indicator
+OBSERVABLES = ("stress", "reynolds", "kinetic", "coordination", "trajectory")
+TRAJECTORY_EVERY = 5
+PAPER_PACKINGS = tuple(np.round(np.arange(0.30, 0.7001, 0.05), 2).tolist())
+PAPER_RATES = {
+    "paper-A": (0.1, 0.5, 1.0, 5.0, 10.0),
+    "paper-B": tuple(float(r) for r in [*range(1, 11), *range(13, 41, 3), *range(50, 101, 10)]),
+}
+FIG5 = (0.5, 10.0)  # the case of the paper's Fig. 5
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One campaign run.  ``friction_deg`` overrides the material (used to
+    show that verdicts follow the numbers); None keeps the paper's."""
+
+    model: str
+    packing: float
+    rate: float
+    backend: str
+    strain: float
+    seed: int = config.DEFAULT_SEED
+    dt: float = config.DT
+    friction_deg: float | None = None
+
+    @property
+    def method(self) -> str:
+        return BACKENDS[self.backend][0]
+
+    @property
+    def law(self) -> str:
+        return BACKENDS[self.backend][1]
+
+    def scene(self) -> Scene:
+        mat = None if self.friction_deg is None else dataclasses.replace(Material(), friction_deg=self.friction_deg)
+        sc = paper_cell(self.model, self.packing, self.rate, strain=self.strain, seed=self.seed, law=self.law,
+                        dt=self.dt, material=mat)
+        return sc.replace(observables=OBSERVABLES, run={"trajectory_every": TRAJECTORY_EVERY})
+
+    def key(self, scene: Scene | None = None) -> str:
+        sc = scene or self.scene()
+        return run_key(sc, resolve(sc, self.method))
+
+    def label(self) -> str:
+        return f"{self.model} packing={self.packing:g} rate={self.rate:g} {self.backend}"
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str
+    strain: dict  # model -> run length as shear strain
+    points: tuple[tuple[str, float, float], ...]  # (model, packing, rate)
+    backends: tuple[str, ...]
+    description: str = ""
+    extra: dict = field(default_factory=dict)
+
+    def specs(self, backends: tuple[str, ...] | None = None, **overrides) -> list[RunSpec]:
+        chosen = self.backends if backends is None else backends
+        return [RunSpec(m, p, r, b, self.strain[m], **overrides) for (m, p, r) in self.points for b in chosen]
+
+
+def _unique(points):
+    seen, out = set(), []
+    for pt in points:
+        k = (pt[0], round(pt[1], 6), round(pt[2], 6))
+        if k not in seen:
+            seen.add(k)
+            out.append((pt[0], float(pt[1]), float(pt[2])))
+    return tuple(out)
+
+
+QUICK = Profile(
+    name="quick", strain={"paper-A": 10.0, "paper-B": 20.0},
+    points=_unique([
+        *[("paper-A", p, r) for p in (0.4, 0.55, 0.7) for r in (1.0, 5.0, 10.0)],
+        ("paper-A", 0.55, 40.0), ("paper-A", 0.55, 100.0),
+        *[("paper-B", p, r) for p in (0.4, 0.55) for r in (5.0, 10.0)],
+        *[("paper-B", 0.55, r) for r in (20.0, 40.0, 70.0, 100.0)],
+        ("paper-A", *FIG5), ("paper-B", *FIG5),
+    ]),
+    backends=("dgem", "verlet", "lammps", "liggghts", "verlet-lammps"),
+    description="representative subset of Table 1, strain 10 (Model A) and 20 (Model B), minutes on 2 cores")
+
+FULL = Profile(
+    name="full", strain={"paper-A": 40.0, "paper-B": 40.0},
+    points=_unique([
+        *[("paper-A", p, r) for p in PAPER_PACKINGS for r in PAPER_RATES["paper-A"]],
+        *[("paper-A", p, r) for p in PAPER_PACKINGS for r in (40.0, 100.0)],
+        *[("paper-B", p, r) for p in PAPER_PACKINGS for r in PAPER_RATES["paper-B"]],
+    ]),
+    backends=("dgem", "verlet", "lammps", "liggghts", "verlet-lammps", "verlet-liggghts"),
+    description="the whole of Table 1, strain 40 (hours on 2 cores)")
+
+PROFILES = {p.name: p for p in (QUICK, FULL)}
+
+
+def campaign_id(specs: list[RunSpec]) -> str:
+    h = hashlib.sha256(json.dumps([s.as_dict() for s in specs], sort_keys=True).encode())
+    return h.hexdigest()[:12]

@@ -1,0 +1,167 @@
+"""Run a campaign: cached, resumable, on Dask.
+
+Every run lives in ``CACHE/<key>/`` (``key`` from :meth:`RunSpec.key`).  An
+entry counts as done only when it is complete and readable: meta.json with
+the same key and a finished status, a series.csv with the number of samples
+meta.json promises, and the trajectory frames; anything else (a crash, a
+killed worker, a truncated file) is deleted and run again.  Finished runs
+are never recomputed, so an interrupted campaign resumes where it stopped.
+
+Runs are independent tasks on ``dask.distributed``: an embedded
+``LocalCluster`` with one single-threaded worker process per core by
+default, or an existing cluster when a scheduler address is given (its
+workers must see the same cache folder and have this package installed).
+A failed run (unstable, engine error, full disk) is recorded with its
+reason and the others go on.
+"""
+from __future__ import annotations
+
+import errno
+import json
+import logging
+import os
+import shutil
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .campaign import RunSpec
+
+
+@dataclass
+class Outcome:
+    spec: RunSpec
+    key: str
+    path: Path
+    status: str  # "cached", "completed", "failed", "unavailable"
+    reason: str = ""
+    wall_s: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return self.status in ("cached", "completed")
+
+
+def entry_ok(path: Path, key: str) -> bool:
+    """True when ``path`` holds a complete, readable run with this key."""
+    try:
+        meta = json.loads((path / "meta.json").read_text())
+        if meta.get("key") != key or meta.get("status") not in ("completed", "separated"):
+            return False
+        series = pd.read_csv(path / "series.csv")
+        if len(series) != int(meta["samples"]) or series["tau"].isna().any():
+            return False
+        with np.load(path / "trajectory.npz") as z:
+            return len(z["t"]) >= 2 and z["x"].shape[0] == len(z["t"])
+    except (OSError, ValueError, KeyError, json.JSONDecodeError):
+        return False
+
+
+def run_one(spec: RunSpec, cache: str) -> Outcome:
+    """Run one spec into the cache (a Dask task; never raises)."""
+    from baselines.common import EngineError, EngineUnavailable
+    from dgem.run import RunFailed
+
+    try:
+        scene = spec.scene()
+        key = spec.key(scene)
+    except ValueError as e:  # a spec the builder or the run validation refuses
+        return Outcome(spec, "", Path(cache), "failed", f"refused before running: {e}")
+    path = Path(cache) / key
+    if entry_ok(path, key):
+        return Outcome(spec, key, path, "cached")
+    if path.exists():
+        shutil.rmtree(path, ignore_errors=True)  # partial or corrupt: redo
+    try:
+        if spec.method in ("lammps", "liggghts"):
+            from baselines.engine import run as run_engine
+
+            res = run_engine(scene, spec.method, path)
+        else:
+            from dgem.run import run
+
+            res = run(scene, spec.method, path, progress=False)
+        return Outcome(spec, key, path, "completed", wall_s=float(res.meta["wall_s"]))
+    except EngineUnavailable as e:
+        return Outcome(spec, key, path, "unavailable", str(e))
+    except (RunFailed, EngineError) as e:
+        return Outcome(spec, key, path, "failed", str(e))
+    except OSError as e:
+        why = "disk full" if e.errno == errno.ENOSPC else "I/O error"
+        return Outcome(spec, key, path, "failed", f"{why}: {e}")
+    except Exception as e:  # a bug must not take the other runs down; keep its trace
+        return Outcome(spec, key, path, "failed", f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=5)}")
+
+
+def _warm_up() -> None:
+    """Compile the native kernels once before workers start (numba's on-disk
+    cache is then shared instead of being built by every worker at once)."""
+    from dgem.builders import two_discs
+    from dgem.run import run
+    import tempfile
+
+    sc = two_discs(0.006, 0.006, 1.0, 30.0)
+    with tempfile.TemporaryDirectory() as tmp:
+        for m in ("verlet", "dgem"):
+            run(sc, m, Path(tmp) / m, progress=False)
+        from dgem.builders import paper_cell
+
+        paper_cell("paper-A", 0.5, 10.0, strain=0.05)
+
+
+def execute(specs: list[RunSpec], cache: str | Path, *, scheduler: str | None = None, workers: int | None = None,
+            progress: bool = True) -> list[Outcome]:
+    """Run every spec (cached ones are not recomputed); outcomes in spec order."""
+    cache = Path(cache)
+    cache.mkdir(parents=True, exist_ok=True)
+    outcomes: list[Outcome | None] = []
+    todo = []
+    keyed = []
+    for i, s in enumerate(specs):
+        try:
+            k = s.key()
+        except ValueError as e:
+            keyed.append((s, ""))
+            outcomes.append(Outcome(s, "", cache, "failed", f"refused before running: {e}"))
+            continue
+        keyed.append((s, k))
+        if entry_ok(cache / k, k):
+            outcomes.append(Outcome(s, k, cache / k, "cached"))
+        else:
+            outcomes.append(None)
+            todo.append((i, s))
+    if todo:
+        _warm_up()
+        from dask.distributed import Client, LocalCluster, as_completed
+        from tqdm import tqdm
+
+        address = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS")
+        if address:
+            client, cluster = Client(address), None
+        else:
+            n = workers or os.cpu_count() or 1
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   silence_logs=logging.ERROR)
+            client = Client(cluster)
+        try:
+            futures = {client.submit(run_one, s, str(cache), pure=False): i for i, s in todo}
+            # disable=None: a bar on a terminal, quiet in a CI log
+            bar = tqdm(total=len(futures), unit="run", disable=None if progress else True, desc="campaign")
+            for fut in as_completed(futures):
+                i = futures[fut]
+                try:
+                    outcomes[i] = fut.result()
+                except Exception as e:  # a worker died (killed, out of memory)
+                    s, k = keyed[i]
+                    outcomes[i] = Outcome(s, k, cache / k, "failed", f"worker lost: {type(e).__name__}: {e}")
+                bar.update(1)
+                bar.set_postfix_str(outcomes[i].spec.label()[:40])
+            bar.close()
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    return outcomes  # type: ignore[return-value]

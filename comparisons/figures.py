@@ -1,0 +1,274 @@
+"""The paper's Figs. 5-13 with every backend overlaid.
+
+Each ``figNN(summary, bagnold, outcomes, out)`` writes ``figNN.png`` and
+``figNN.csv`` (the plotted numbers) into ``out`` and returns a short text.
+All numbers come from :mod:`comparisons.analysis`.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from .campaign import FIG5  # noqa: E402
+
+STYLE = {"dgem": ("C0", "o"), "verlet": ("C1", "s"), "lammps": ("C2", "^"), "liggghts": ("C3", "v"),
+         "verlet-lammps": ("C4", "D"), "verlet-liggghts": ("C5", "P")}
+LABEL = {"dgem": "DGEM", "verlet": "native DEM (Verlet)", "lammps": "LAMMPS", "liggghts": "LIGGGHTS",
+         "verlet-lammps": "native DEM, lammps law", "verlet-liggghts": "native DEM, liggghts law"}
+
+
+def _save(fig, out: Path, name: str, table: pd.DataFrame) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out / f"{name}.png", dpi=110)
+    plt.close(fig)
+    table.to_csv(out / f"{name}.csv", index=False, float_format="%.6g")
+
+
+def _backends(df: pd.DataFrame) -> list[str]:
+    return [b for b in STYLE if b in set(df["backend"])]
+
+
+def _offset(backends, b, scale):
+    """Small horizontal offsets so that error bars of backends do not overlap."""
+    k = backends.index(b)
+    return (k - (len(backends) - 1) / 2) * scale
+
+
+def fig05(summary, bagnold, outcomes, out):
+    """Stress against shear strain at packing 0.5 and 10/s, Models A and B."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    rows, lines = [], []
+    for ax, model in zip(axes, ("paper-A", "paper-B")):
+        for o in outcomes:
+            s = o.spec
+            if not (o.ok and s.model == model and (s.packing, s.rate) == FIG5):
+                continue
+            ser = pd.read_csv(o.path / "series.csv")
+            c, _ = STYLE[s.backend]
+            # interval means over blocks of 10 samples, as the paper averages over time intervals
+            g = ser.groupby(np.arange(len(ser)) // 10)
+            strain, tau, sig = g["strain"].last(), g["tau"].mean(), g["sigma_yy"].mean()
+            ax.plot(strain, tau, "-", color=c, label=f"{LABEL[s.backend]} tau")
+            ax.plot(strain, sig, "--", color=c, alpha=0.6)
+            rows.append(pd.DataFrame({"model": model, "backend": s.backend, "strain": strain, "tau": tau,
+                                      "sigma_yy": sig}))
+        ax.set_title(f"{model}: packing {FIG5[0]}, {FIG5[1]:g}/s (solid tau, dashed sigma_yy)")
+        ax.set_xlabel("shear strain")
+    axes[0].set_ylabel("stress (N/m)")
+    if axes[0].get_legend_handles_labels()[0]:
+        axes[0].legend(fontsize=7)
+    table = pd.concat(rows) if rows else pd.DataFrame()
+    _save(fig, out, "fig05", table)
+    sub = summary[(summary.packing == FIG5[0]) & (summary.rate == FIG5[1])]
+    for _, r in sub.iterrows():
+        lines.append(f"{r['model']} {r['backend']}: steady tau {r['tau']:.4g} ± {r['tau_ci']:.2g}, "
+                     f"sigma_yy {r['sigma_yy']:.4g} ± {r['sigma_yy_ci']:.2g} N/m")
+    return "Normal and shear stress against strain (means over intervals of 10 samples). " + "; ".join(lines)
+
+
+def _tau_vs_rate(summary, bagnold, model, out, name, rate_min=None, title=""):
+    d = summary[summary.model == model]
+    if rate_min is not None:
+        d = d[d.rate >= rate_min]
+    backends = _backends(d)
+    packings = sorted(d.packing.unique())
+    fig, axes = plt.subplots(1, max(len(packings), 1), figsize=(4.2 * max(len(packings), 1), 3.8), squeeze=False)
+    for ax, p in zip(axes[0], packings):
+        dp = d[d.packing == p]
+        for b in backends:
+            db = dp[dp.backend == b].sort_values("rate")
+            c, mk = STYLE[b]
+            ax.errorbar(db.rate * (1 + _offset(backends, b, 0.03)), db.tau, yerr=db.tau_ci, fmt=mk, color=c,
+                        ms=4, capsize=2, label=LABEL[b])
+            fb = bagnold[(bagnold.model == model) & (bagnold.backend == b) & (bagnold.packing == p)]
+            if len(fb) and np.isfinite(fb.a.iloc[0]) and rate_min is None:
+                x = np.linspace(0, db.rate.max(), 50)
+                ax.plot(x, fb.a.iloc[0] * x**2, "-", color=c, lw=0.8)
+                lim, last = fb.limit.iloc[0], fb.range_max.iloc[0]
+                if pd.notna(lim):
+                    ax.axvline(0.5 * (last + lim) if pd.notna(last) else lim, color=c, ls="--", lw=0.8)
+        ax.set_title(f"{model}, packing {p:g}")
+        ax.set_xlabel("shear rate (1/s)")
+        ax.set_ylabel("tau (N/m)")
+    if axes[0][0].get_legend_handles_labels()[0]:
+        axes[0][0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=9)
+    _save(fig, out, name, d[["model", "packing", "rate", "backend", "tau", "tau_ci"]].sort_values(
+        ["packing", "backend", "rate"]))
+    return d
+
+
+def fig06(summary, bagnold, outcomes, out):
+    """Shear stress against shear rate, Model A, with tau = a gammadot^2."""
+    _tau_vs_rate(summary, bagnold, "paper-A", out, "fig06", title="Model A: tau against shear rate; lines a gammadot^2")
+    b = bagnold[bagnold.model == "paper-A"]
+    txt = "; ".join(f"{r.backend} {r.packing:g}: exponent {r.n_tau:.2f} ± {r.n_tau_ci:.2f}" for r in b.itertuples())
+    return "Model A, tau against gammadot with the Bagnold fit tau = a gammadot^2 (lines). Fitted exponents: " + txt
+
+
+def _a_vs_packing(bagnold, model, out, name):
+    d = bagnold[bagnold.model == model]
+    backends = _backends(d)
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for b in backends:
+        db = d[d.backend == b].sort_values("packing")
+        c, mk = STYLE[b]
+        ax.errorbar(db.packing + _offset(backends, b, 0.004), db.a, yerr=db.a_ci, fmt=mk + "-", color=c, ms=4,
+                    capsize=2, label=LABEL[b])
+    ax.set_xlabel("packing fraction")
+    ax.set_ylabel("Bagnold coefficient a (N s^2/m)")
+    ax.set_yscale("log")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    ax.set_title(f"{model}: a of tau = a gammadot^2 (rates <= 10/s in the Bagnold range)", fontsize=9)
+    _save(fig, out, name, d[["model", "backend", "packing", "a", "a_ci", "a_n", "range_max", "limit"]])
+    return "; ".join(f"{r.backend} {r.packing:g}: a = {r.a:.3g} ± {r.a_ci:.2g}" for r in d.itertuples())
+
+
+def fig07(summary, bagnold, outcomes, out):
+    return "Model A, Bagnold coefficient against packing. " + _a_vs_packing(bagnold, "paper-A", out, "fig07")
+
+
+def fig09(summary, bagnold, outcomes, out):
+    return "Model B, Bagnold coefficient against packing (rates below 10/s). " + _a_vs_packing(
+        bagnold, "paper-B", out, "fig09")
+
+
+def _ratio_vs_packing(summary, model, out, name, max_rate):
+    d = summary[(summary.model == model) & (summary.rate <= max_rate)]
+    backends = _backends(d)
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for b in backends:
+        db = d[d.backend == b]
+        c, mk = STYLE[b]
+        ax.errorbar(db.packing + _offset(backends, b, 0.004), db.ratio, yerr=db.ratio_ci, fmt=mk, color=c, ms=4,
+                    capsize=2, label=LABEL[b], alpha=0.8)
+    ax.set_xlabel("packing fraction")
+    ax.set_ylabel("tau_R / tau (eq. 49 / eq. 48)")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    ax.set_title(f"{model}: Reynolds to shear stress ratio, every rate <= {max_rate:g}/s", fontsize=9)
+    _save(fig, out, name, d[["model", "packing", "rate", "backend", "ratio", "ratio_ci"]])
+    return d
+
+
+def fig08(summary, bagnold, outcomes, out):
+    _ratio_vs_packing(summary, "paper-A", out, "fig08", 10.0)
+    b = bagnold[bagnold.model == "paper-A"]
+    return "Model A, tau_R/tau against packing, one point per rate. Weighted means: " + "; ".join(
+        f"{r.backend} {r.packing:g}: {r.ratio:.3f} ± {r.ratio_ci:.2g}" for r in b.itertuples())
+
+
+def fig10(summary, bagnold, outcomes, out):
+    _ratio_vs_packing(summary, "paper-B", out, "fig10", 10.0)
+    b = bagnold[bagnold.model == "paper-B"]
+    return "Model B, tau_R/tau against packing (rates up to 10/s). Weighted means over the Bagnold range: " + \
+        "; ".join(f"{r.backend} {r.packing:g}: {r.ratio:.3f} ± {r.ratio_ci:.2g}" for r in b.itertuples())
+
+
+def fig11(summary, bagnold, outcomes, out):
+    _tau_vs_rate(summary, bagnold, "paper-B", out, "fig11",
+                 title="Model B: tau against shear rate; lines a gammadot^2, dashed: estimated Bagnold limit")
+    b = bagnold[bagnold.model == "paper-B"]
+    return "Model B, tau against gammadot; dashed lines mark the estimated limit (between the last rate in the " \
+        "Bagnold range and the first outside it). " + "; ".join(
+            f"{r.backend} {r.packing:g}: range up to {r.range_max}, limit at {r.limit}" for r in b.itertuples())
+
+
+def fig12(summary, bagnold, outcomes, out):
+    """Snapshots coloured by speed, below and above the limit (Model B)."""
+    d = summary[summary.model == "paper-B"]
+    backends = _backends(d)
+    pick = []
+    for b in backends:
+        fb = bagnold[(bagnold.model == "paper-B") & (bagnold.backend == b)]
+        fb = fb[fb.limit.notna()]
+        if not len(fb):
+            continue
+        r = fb.iloc[0]
+        below = r.range_max
+        pick.append((b, r.packing, below, r.limit))
+    if not pick:
+        fig, ax = plt.subplots(figsize=(4, 2))
+        ax.text(0.5, 0.5, "no Bagnold limit found in the runs", ha="center")
+        ax.axis("off")
+        _save(fig, out, "fig12", pd.DataFrame())
+        return "No backend showed a Bagnold limit in these runs, so there is nothing to show below and above it."
+    fig, axes = plt.subplots(len(pick), 2, figsize=(9, 3.0 * len(pick)), squeeze=False)
+    rows = []
+    for (b, p, below, above), axr in zip(pick, axes):
+        for ax, rate in zip(axr, (below, above)):
+            if rate is None or pd.isna(rate):
+                ax.axis("off")
+                continue
+            o = next((o for o in outcomes if o.ok and o.spec.model == "paper-B" and o.spec.backend == b
+                      and o.spec.packing == p and o.spec.rate == rate), None)
+            if o is None:
+                ax.axis("off")
+                continue
+            z = np.load(o.path / "trajectory.npz")
+            meta = json.loads((o.path / "meta.json").read_text())
+            dd = np.array(meta["scene"]["particles"]["d"])
+            speed = np.hypot(z["vx"][-1], z["vy"][-1])
+            vu = abs(0.5 * rate * meta["scene"]["boundary"]["height"])
+            from matplotlib.collections import EllipseCollection
+
+            ec = EllipseCollection(dd, dd, 0.0, units="x", offsets=np.stack([z["x"][-1], z["y"][-1]], 1),
+                                   transOffset=ax.transData, cmap="viridis")
+            ec.set_array(speed / vu)
+            ec.set_clim(0, 1)
+            ax.add_collection(ec)
+            L = meta["scene"]["domain"]["length"]
+            h = meta["scene"]["boundary"]["height"]
+            ax.set_xlim(0, L)
+            ax.set_ylim(-h / 2 - 0.006, h / 2 + 0.006)
+            ax.set_aspect("equal")
+            cl = summary[(summary.model == "paper-B") & (summary.backend == b) & (summary.packing == p)
+                         & (summary.rate == rate)].clustering.iloc[0]
+            ax.set_title(f"{LABEL[b]}, packing {p:g}, {rate:g}/s, K = {cl:.2f}", fontsize=8)
+            rows.append({"backend": b, "packing": p, "rate": rate, "clustering": cl})
+    fig.subplots_adjust(right=0.85)
+    fig.colorbar(ec, cax=fig.add_axes([0.88, 0.15, 0.02, 0.7]), label="speed / wall speed")
+    fig.savefig(out / "fig12.png", dpi=110)
+    plt.close(fig)
+    pd.DataFrame(rows).to_csv(out / "fig12.csv", index=False, float_format="%.6g")
+    return ("Last frames of Model B runs at the last rate inside the Bagnold range (left) and the first outside "
+            "(right), coloured by speed over the wall speed; K is the clustering index. " + "; ".join(
+                f"{r['backend']} {r['rate']:g}/s: K = {r['clustering']:.2f}" for r in rows))
+
+
+def fig13(summary, bagnold, outcomes, out):
+    from .analysis import fit_exponent
+
+    d = _tau_vs_rate(summary, bagnold, "paper-B", out, "fig13", rate_min=40.0,
+                     title="Model B, high shear rates (>= 40/s)")
+    txt = []
+    for (b, p), g in d.groupby(["backend", "packing"]):
+        f = fit_exponent(g.rate, g.tau, g.tau_ci)
+        txt.append(f"{b} {p:g}: exponent {f.value:.2f} ± {f.ci:.2f} over {f.n} rates, "
+                   f"mean clustering index K {g.clustering.mean():.2f}")
+    return "Model B at rates of 40/s and above: apparent exponent of tau against gammadot. " + "; ".join(txt)
+
+
+FIGURES = {"fig05": fig05, "fig06": fig06, "fig07": fig07, "fig08": fig08, "fig09": fig09, "fig10": fig10,
+           "fig11": fig11, "fig12": fig12, "fig13": fig13}
+CAPTIONS = {
+    "fig05": "Fig. 5: stresses against strain (packing 0.5, 10/s)",
+    "fig06": "Fig. 6: shear stress against shear rate (Model A)",
+    "fig07": "Fig. 7: Bagnold coefficient against packing (Model A)",
+    "fig08": "Fig. 8: tau_R / tau against packing (Model A)",
+    "fig09": "Fig. 9: Bagnold coefficient against packing (Model B)",
+    "fig10": "Fig. 10: tau_R / tau against packing (Model B)",
+    "fig11": "Fig. 11: shear stress against shear rate with the Bagnold limit (Model B)",
+    "fig12": "Fig. 12: flow below and above the limit (Model B)",
+    "fig13": "Fig. 13: shear stress at high shear rates (Model B)",
+}

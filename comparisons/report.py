@@ -1,0 +1,175 @@
+"""``make compare``: run a profile's campaign, analyse it, write the report.
+
+Output (``reports/`` by default): ``figNN.png`` / ``figNN.csv`` / ``figNN.txt``
+for Figs. 5-13, ``summary.csv`` (one row per run), ``bagnold.csv`` (fits and
+limits), ``verdicts.csv``, ``differences.csv``, ``missing.csv`` (runs that
+failed or could not run, with the reason), ``headline.json`` (the numbers
+the regression tests compare) and ``index.html``.
+"""
+from __future__ import annotations
+
+import html
+import json
+import math
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from dgem import __version__
+from dgem.io import atomic_write_json, atomic_write_text
+
+from . import analysis
+from .campaign import BACKENDS, PROFILES, RunSpec
+from .conclusions import REPRODUCED, differences, verdict_table
+from .executor import Outcome, execute
+from .figures import CAPTIONS, FIGURES
+
+
+class CompareError(ValueError):
+    """Bad arguments to the comparison (unknown profile or backend)."""
+
+
+def resolve_backends(names: list[str] | None, default: tuple[str, ...]) -> tuple[str, ...]:
+    if not names:
+        return default
+    bad = [n for n in names if n not in BACKENDS]
+    if bad:
+        raise CompareError(f"backend = {bad[0]!r}: unknown (allowed: {', '.join(BACKENDS)})")
+    return tuple(names)
+
+
+def specs_for(profile: str, backends: list[str] | None = None) -> list[RunSpec]:
+    if profile not in PROFILES:
+        raise CompareError(f"profile = {profile!r}: unknown profile (allowed: {', '.join(PROFILES)})")
+    p = PROFILES[profile]
+    return p.specs(resolve_backends(backends, p.backends))
+
+
+def analyse(outcomes: list[Outcome]):
+    summary = analysis.summarize(outcomes)
+    if not len(summary):
+        return summary, pd.DataFrame(), pd.DataFrame(), pd.DataFrame()
+    bagnold = analysis.bagnold_table(summary)
+    backends = [b for b in BACKENDS if b in set(summary.backend)]
+    return summary, bagnold, verdict_table(summary, bagnold, backends), differences(bagnold)
+
+
+def headline(bagnold: pd.DataFrame) -> list[dict]:
+    """The numbers the regression tests pin: a, tau_R/tau and the tau exponent
+    per (model, backend, packing), each with its 95% CI."""
+    out = []
+    for r in bagnold.itertuples():
+        for q, ci in (("a", "a_ci"), ("ratio", "ratio_ci"), ("n_tau", "n_tau_ci")):
+            v, c = getattr(r, q), getattr(r, ci)
+            if np.isfinite(v) and np.isfinite(c):
+                out.append({"model": r.model, "backend": r.backend, "packing": r.packing, "quantity": q,
+                            "value": float(v), "ci": float(c)})
+    return out
+
+
+def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s: float) -> Path:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary, bagnold, verdicts, diffs = analyse(outcomes)
+    missing = pd.DataFrame([{"run": o.spec.label(), "status": o.status, "reason": o.reason.splitlines()[0]
+                             if o.reason else ""} for o in outcomes if not o.ok], columns=["run", "status", "reason"])
+    for name, df in (("summary", summary), ("bagnold", bagnold), ("verdicts", verdicts),
+                     ("differences", diffs), ("missing", missing)):
+        atomic_write_text(out / f"{name}.csv", df.to_csv(index=False, float_format="%.6g"))
+    texts = {}
+    if len(summary):
+        for name, fn in FIGURES.items():
+            try:
+                texts[name] = fn(summary, bagnold, outcomes, out)
+            except Exception as e:  # a figure without data must not lose the report
+                texts[name] = f"(figure not drawn: {type(e).__name__}: {e})"
+            atomic_write_text(out / f"{name}.txt", texts[name] + "\n")
+    atomic_write_json(out / "headline.json", {"profile": profile, "values": headline(bagnold) if len(bagnold) else []})
+    page = _html(outcomes, summary, bagnold, verdicts, diffs, missing, texts, profile, elapsed_s)
+    atomic_write_text(out / "index.html", page)
+    return out / "index.html"
+
+
+def compare(profile: str = "quick", *, backends: list[str] | None = None, runs: Path = Path("runs"),
+            reports: Path = Path("reports"), scheduler: str | None = None, workers: int | None = None,
+            progress: bool = True) -> tuple[Path, list[Outcome]]:
+    """Run (or reuse) a profile's campaign and write the report."""
+    specs = specs_for(profile, backends)
+    t0 = time.perf_counter()
+    outcomes = execute(specs, Path(runs) / "cache", scheduler=scheduler, workers=workers, progress=progress)
+    index = write_report(outcomes, reports, profile=profile, elapsed_s=time.perf_counter() - t0)
+    return index, outcomes
+
+
+# --------------------------------------------------------------------------
+def _table(df: pd.DataFrame, cols: list[str] | None = None, fmt=None) -> str:
+    if df is None or not len(df):
+        return "<p><em>none</em></p>"
+    cols = cols or list(df.columns)
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in cols)
+    body = []
+    for _, r in df.iterrows():
+        cells = []
+        for c in cols:
+            v = r[c]
+            s = fmt(c, v) if fmt else (f"{v:.4g}" if isinstance(v, float) else str(v))
+            cells.append(f"<td>{s}</td>")
+        body.append("<tr>" + "".join(cells) + "</tr>")
+    return f"<table><tr>{head}</tr>{''.join(body)}</table>"
+
+
+def _html(outcomes, summary, bagnold, verdicts, diffs, missing, texts, profile, elapsed_s) -> str:
+    counts = pd.Series([o.status for o in outcomes]).value_counts().to_dict()
+    backends = [b for b in BACKENDS if any(o.spec.backend == b for o in outcomes)]
+    vt = ""
+    if len(verdicts):
+        cls = {REPRODUCED: "ok", "not reproduced": "bad", "inconclusive": "warn", "not tested": "na"}
+        rows = []
+        for _, r in verdicts.iterrows():
+            cells = "".join(
+                f'<td class="{cls.get(r[b], "na")}" title="{html.escape(r[b + "_evidence"])}">{r[b]}'
+                f'<div class="ev">{html.escape(r[b + "_evidence"])}</div></td>' for b in backends if b in r)
+            rows.append(f"<tr><td>{html.escape(r['conclusion'])}</td>{cells}</tr>")
+        vt = ("<table class='verdicts'><tr><th>conclusion</th>" + "".join(f"<th>{b}</th>" for b in backends)
+              + "</tr>" + "".join(rows) + "</table>")
+
+    def dfmt(c, v):
+        if isinstance(v, (bool, np.bool_)):
+            return "<b>yes</b>" if v else "no"
+        if isinstance(v, float):
+            return "" if math.isnan(v) else f"{v:.4g}"
+        return html.escape(str(v))
+
+    figs = "".join(
+        f"<h3 id='{n}'>{html.escape(CAPTIONS[n])}</h3><img src='{n}.png' alt='{n}'>"
+        f"<p>{html.escape(texts.get(n, ''))}</p><p><a href='{n}.csv'>{n}.csv</a></p>"
+        for n in FIGURES if n in texts)
+    rules = html.escape(analysis.__doc__ or "")
+    return f"""<!doctype html><html><head><meta charset="utf-8"><title>DGEM vs explicit DEM: {profile}</title>
+<style>body{{font-family:sans-serif;max-width:1200px;margin:1em auto;padding:0 1em}}
+table{{border-collapse:collapse;margin:0.5em 0;font-size:0.85em}}td,th{{border:1px solid #ccc;padding:3px 6px;
+vertical-align:top}}.ok{{background:#dfd}}.bad{{background:#fdd}}.warn{{background:#ffd}}.na{{background:#eee}}
+.ev{{font-size:0.75em;color:#444;max-width:260px}}img{{max-width:100%}}pre{{white-space:pre-wrap;font-size:0.8em}}
+</style></head><body>
+<h1>DGEM vs explicit DEM on the paper's sheared cells</h1>
+<p>Profile <b>{profile}</b>; {len(outcomes)} runs ({", ".join(f"{k}: {v}" for k, v in counts.items())});
+campaign time {elapsed_s:.0f} s; dgem-harness {__version__}, Python {platform.python_version()},
+{time.strftime("%Y-%m-%d %H:%M")}.  Backends: {", ".join(backends)}.</p>
+<h2>The paper's conclusions</h2>
+<p>Each verdict is computed from the numbers below by the rules at the end of this page (hover or read the
+evidence under each verdict).</p>
+{vt}
+<h2>Backends compared: a and tau_R / tau</h2>
+<p>Values with 95% confidence intervals; differences from DGEM with the combined 95% CI; "significant" when the
+difference exceeds it.</p>
+{_table(diffs, fmt=dfmt)}
+<h2>Runs missing from this report</h2>
+{_table(missing)}
+<h2>Figures</h2>
+{figs}
+<h2>Rules</h2><pre>{rules}</pre>
+</body></html>
+"""

@@ -1,0 +1,157 @@
+"""The comparison pipeline: the quick campaign and its report, regression of its
+headline numbers, verdicts that follow the numbers, cache and faults.
+
+The quick campaign (about 4 minutes on 2 cores) runs once per test session.
+Regression tolerance: a headline number may move by up to three times the
+combined 95% CI of the stored and the new value.  Unchanged code reproduces
+the stored numbers exactly (every run is deterministic); a change that only
+reorders floating-point sums sends the chaotic trajectories elsewhere, and
+then the new numbers are independent draws, which this tolerance admits
+(about 4 standard deviations for ~55 numbers: a false alarm well under 1%).
+"""
+from __future__ import annotations
+
+import errno
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from comparisons import executor
+from comparisons.campaign import PROFILES, RunSpec
+from comparisons.conclusions import AGREEMENT, CONCLUSIONS
+from comparisons.executor import Outcome, entry_ok, execute, run_one
+from comparisons.figures import FIGURES
+from comparisons.report import CompareError, analyse, compare, specs_for, write_report
+
+STORED = Path(__file__).parent / "regression" / "quick_headline.json"
+VERDICTS = {"reproduced", "not reproduced", "inconclusive", "not tested", "reference"}
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    root = tmp_path_factory.mktemp("quick")
+    index, outcomes = compare("quick", runs=root / "runs", reports=root / "reports", workers=2, progress=False)
+    return root, index, outcomes
+
+
+def test_quick_report_is_complete(quick):
+    root, index, outcomes = quick
+    assert index == root / "reports" / "index.html" and index.exists()
+    assert all(o.ok for o in outcomes), [(o.spec.label(), o.reason) for o in outcomes if not o.ok]
+    assert len(outcomes) == len(specs_for("quick"))
+    rep = root / "reports"
+    for name in FIGURES:
+        for ext in ("png", "csv", "txt"):
+            assert (rep / f"{name}.{ext}").exists(), f"{name}.{ext}"
+    v = pd.read_csv(rep / "verdicts.csv")
+    assert list(v.conclusion) == [*CONCLUSIONS, AGREEMENT]
+    for b in PROFILES["quick"].backends:
+        assert set(v[b]) <= VERDICTS
+        assert v[b + "_evidence"].notna().all()
+    html = index.read_text()
+    assert "The paper's conclusions" in html and all(f"{n}.png" in html for n in FIGURES)
+    missing = pd.read_csv(rep / "missing.csv")
+    assert list(missing.columns) == ["run", "status", "reason"] and missing.empty
+
+
+def test_quick_headline_numbers_do_not_regress(quick):
+    root, _, _ = quick
+    new = {(d["model"], d["backend"], d["packing"], d["quantity"]): d
+           for d in json.loads((root / "reports" / "headline.json").read_text())["values"]}
+    stored = json.loads(STORED.read_text())["values"]
+    assert len(stored) > 40
+    moved = []
+    for d in stored:
+        k = (d["model"], d["backend"], d["packing"], d["quantity"])
+        assert k in new, f"headline number {k} is no longer produced"
+        tol = 3.0 * math.hypot(d["ci"], new[k]["ci"])
+        if abs(new[k]["value"] - d["value"]) > tol:
+            moved.append((k, d["value"], new[k]["value"], tol))
+    assert not moved, moved
+
+
+def test_rerun_uses_the_cache(quick):
+    root, _, _ = quick
+    again = execute(specs_for("quick"), root / "runs" / "cache", workers=2, progress=False)
+    assert {o.status for o in again} == {"cached"}
+
+
+def _tiny(friction=None):
+    return [RunSpec("paper-A", p, r, b, 4.0, friction_deg=(friction if b == "dgem" else None))
+            for p in (0.4, 0.55) for r in (5.0, 10.0, 20.0) for b in ("dgem", "lammps")]
+
+
+def test_verdicts_follow_the_numbers(tmp_path):
+    """A deliberately broken campaign (DGEM without friction) changes the verdicts."""
+    tables = {}
+    for f in (None, 0.0):
+        _, _, verdicts, _ = analyse(execute(_tiny(f), tmp_path / "cache", workers=2, progress=False))
+        tables[f] = verdicts.set_index("conclusion")
+    assert tables[None].loc[AGREEMENT, "lammps"] == "reproduced"
+    assert tables[0.0].loc[AGREEMENT, "lammps"] == "not reproduced"
+    assert "difference from DGEM" in tables[0.0].loc[AGREEMENT, "lammps_evidence"]
+
+
+def test_corrupt_entries_are_redone_and_campaigns_resume(tmp_path):
+    specs = _tiny()[:2]
+    first = execute(specs, tmp_path, workers=1, progress=False)
+    assert [o.status for o in first] == ["completed", "completed"]
+    # simulate a crash in the middle of writing one entry
+    bad = first[0].path / "series.csv"
+    bad.write_text(bad.read_text()[:200])
+    assert not entry_ok(first[0].path, first[0].key)
+    again = execute(specs, tmp_path, workers=1, progress=False)
+    assert [o.status for o in again] == ["completed", "cached"]
+    assert entry_ok(again[0].path, again[0].key)
+
+
+def test_faults_are_reported_and_the_rest_goes_on(tmp_path, monkeypatch):
+    import dgem.run
+
+    spec = _tiny()[0]
+
+    def full_disk(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(dgem.run, "run", full_disk)
+    o = run_one(spec, str(tmp_path / "cache"))
+    assert o.status == "failed" and o.reason.startswith("disk full")
+    monkeypatch.undo()
+    ok = run_one(_tiny()[2], str(tmp_path / "cache"))
+    assert ok.status == "completed"
+    index = write_report([o, ok], tmp_path / "reports", profile="test", elapsed_s=1.0)
+    missing = pd.read_csv(tmp_path / "reports" / "missing.csv")
+    assert list(missing.run) == [spec.label()] and missing.reason[0].startswith("disk full")
+    assert "disk full" in index.read_text()
+
+
+def test_unstable_run_is_a_failure_not_a_crash(tmp_path):
+    spec = RunSpec("paper-A", 0.55, 10.0, "verlet", 1.0, dt=2e-4)  # above the stability estimate
+    o = run_one(spec, str(tmp_path))
+    assert o.status == "failed" and "stability estimate" in o.reason
+    # inside a campaign it is listed and the other runs go on
+    outs = execute([spec, _tiny()[1]], tmp_path, workers=1, progress=False)
+    assert [o.status for o in outs] == ["failed", "completed"]
+
+
+def test_existing_scheduler(tmp_path):
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        outs = execute(_tiny()[:1], tmp_path, scheduler=cluster.scheduler_address, progress=False)
+    assert outs[0].status == "completed"
+
+
+def test_bad_profile_and_backend():
+    with pytest.raises(CompareError, match=r"profile = 'huge': unknown profile \(allowed: quick, full\)"):
+        specs_for("huge")
+    with pytest.raises(CompareError, match=r"backend = 'pfc3d': unknown"):
+        specs_for("quick", ["dgem", "pfc3d"])
+    p = subprocess.run([sys.executable, "-m", "dgem.cli", "compare", "--profile", "huge"], capture_output=True,
+                       text=True)
+    assert p.returncode == 2 and "unknown profile" in p.stderr and "Traceback" not in p.stderr
