@@ -123,7 +123,7 @@ def gap_profiles(folder: Path, bins: int = PROFILE_BINS) -> dict:
 
     s_all = slope(np.ones_like(ys, dtype=bool))
     s_min = min(slope(np.abs(ys - c) <= 0.5 * half) for c in np.linspace(-0.5 * half, 0.5 * half, 5))
-    return {"edges": edges, "phi": phi, "vx": v, "rate": rate, "half": half,
+    return {"edges": edges, "phi": phi, "vx": v, "rate": rate, "half": half, "wall_speed": 0.5 * rate * h,
             "clustering": contrast / ref, "contrast": contrast, "contrast_ref": ref,
             "dense_from": where, "dense_central": bool(where == bins // 4),
             "plug": 1.0 - s_min / s_all if s_all else math.nan, "frames": int(keep.sum())}

@@ -259,8 +259,43 @@ def fig13(summary, bagnold, outcomes, out):
     return "Model B at rates of 40/s and above: apparent exponent of tau against gammadot. " + "; ".join(txt)
 
 
+def profiles(summary, bagnold, outcomes, out):
+    """Packing fraction and velocity across the gap at every rate (packing 0.55)."""
+    from .analysis import gap_profiles
+
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharey="row")
+    rows = []
+    for col, model in enumerate(("paper-A", "paper-B")):
+        sel = [o for o in outcomes if o.ok and o.spec.model == model and o.spec.packing == 0.55
+               and o.spec.backend in ("dgem", "lammps")]
+        rates = sorted({o.spec.rate for o in sel})
+        cmap = plt.get_cmap("viridis")
+        for o in sel:
+            pr = gap_profiles(o.path)
+            yc = 0.5 * (pr["edges"][1:] + pr["edges"][:-1]) / pr["half"]
+            c = cmap(rates.index(o.spec.rate) / max(len(rates) - 1, 1))
+            ls = "-" if o.spec.backend == "dgem" else "--"
+            axes[0, col].plot(yc, pr["phi"], ls, color=c, label=f"{o.spec.backend} {o.spec.rate:g}/s")
+            axes[1, col].plot(yc, pr["vx"] / pr["wall_speed"], ls, color=c)
+            for k in range(len(yc)):
+                rows.append({"model": model, "backend": o.spec.backend, "rate": o.spec.rate, "y_over_half": yc[k],
+                             "phi": pr["phi"][k], "vx_over_wall": pr["vx"][k] / pr["wall_speed"],
+                             "clustering": pr["clustering"]})
+        axes[0, col].set_title(f"{model}, packing 0.55 (solid DGEM, dashed LAMMPS)", fontsize=9)
+        axes[1, col].set_xlabel("y / half-gap")
+        axes[0, col].legend(fontsize=6, ncol=2)
+    axes[0, 0].set_ylabel("packing fraction")
+    axes[1, 0].set_ylabel("vx / wall speed")
+    _save(fig, out, "profiles", pd.DataFrame(rows))
+    d = summary[summary.packing == 0.55]
+    return ("Packing fraction (exact disc areas per strip) and mean vx across the gap, averaged over the steady "
+            "window. Clustering index K: " + "; ".join(
+                f"{r.model[-1]} {r.backend} {r.rate:g}/s: {r.clustering:.2f}" for r in
+                d[d.backend.isin(["dgem", "lammps"])].sort_values(["model", "backend", "rate"]).itertuples()))
+
+
 FIGURES = {"fig05": fig05, "fig06": fig06, "fig07": fig07, "fig08": fig08, "fig09": fig09, "fig10": fig10,
-           "fig11": fig11, "fig12": fig12, "fig13": fig13}
+           "fig11": fig11, "fig12": fig12, "fig13": fig13, "profiles": profiles}
 CAPTIONS = {
     "fig05": "Fig. 5: stresses against strain (packing 0.5, 10/s)",
     "fig06": "Fig. 6: shear stress against shear rate (Model A)",
@@ -271,4 +306,5 @@ CAPTIONS = {
     "fig11": "Fig. 11: shear stress against shear rate with the Bagnold limit (Model B)",
     "fig12": "Fig. 12: flow below and above the limit (Model B)",
     "fig13": "Fig. 13: shear stress at high shear rates (Model B)",
+    "profiles": "Profiles across the gap (packing and velocity; the clustering behind Figs. 11-12)",
 }

@@ -147,6 +147,18 @@ def test_existing_scheduler(tmp_path):
     assert outs[0].status == "completed"
 
 
+def test_full_profile_is_the_paper_grid():
+    """The full profile covers Table 1 and every one of its cells builds."""
+    specs = specs_for("full")
+    a = {(s.packing, s.rate) for s in specs if s.model == "paper-A"}
+    b = {(s.packing, s.rate) for s in specs if s.model == "paper-B"}
+    assert len({p for p, _ in a}) == 9 and {0.1, 0.5, 1.0, 5.0, 10.0} <= {r for _, r in a}
+    assert len({p for p, _ in b}) == 9 and len({r for _, r in b}) == 26
+    cells = {(s.model, s.packing) for s in specs}
+    for model, packing in sorted(cells):
+        RunSpec(model, packing, 10.0, "dgem", 1.0).scene()
+
+
 def test_bad_profile_and_backend():
     with pytest.raises(CompareError, match=r"profile = 'huge': unknown profile \(allowed: quick, full\)"):
         specs_for("huge")
