@@ -1,11 +1,27 @@
 """DGEM vs explicit DEM reference harness: native solvers, scenes, observables."""
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 from pathlib import Path
 
 __version__ = "0.1.0"
+
+
+@functools.lru_cache(maxsize=None)
+def source_hash() -> str:
+    """Hash of the code that determines a run's result: every .py file of
+    ``dgem`` and ``baselines``.  Run keys include it, so a change of solver,
+    law or deck writer never reuses a cached run."""
+    h = hashlib.sha256()
+    top = Path(__file__).resolve().parents[1]
+    for pkg in ("dgem", "baselines"):
+        root = top / pkg
+        for p in sorted(root.rglob("*.py")) if root.is_dir() else ():
+            h.update(p.relative_to(top).as_posix().encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def _numba_cache_dir() -> str:

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from . import __version__, config
+from . import __version__, config, source_hash
 from .contact import law_id, law_params
 from .forces import N_SUMS
 from .integrators import METHOD_IDS
@@ -104,12 +104,13 @@ def resolve(scene: Scene, method: str, *, dt: float | None = None, tol: float | 
 
 
 def run_key(scene: Scene, rc: RunConfig) -> str:
-    """Hash of everything that determines a run's result."""
+    """Hash of everything that determines a run's result: the scene, method,
+    dt, DGEM tolerance and iteration limit, and the code (source hash)."""
     h = hashlib.sha256()
     h.update(scene.to_toml().encode())
     tol = rc.tol if rc.method == "dgem" else 0.0
     it = rc.max_iter if rc.method == "dgem" else 0
-    h.update(json.dumps([rc.method, repr(rc.dt), repr(tol), it, __version__]).encode())
+    h.update(json.dumps([rc.method, repr(rc.dt), repr(tol), it, __version__, source_hash()]).encode())
     return h.hexdigest()[:20]
 
 
