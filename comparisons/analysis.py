@@ -47,12 +47,9 @@ import pandas as pd
 
 from .stats import CONFIDENCE, block_mean, steady
 
-PROFILE_BINS = 8
-CLUSTERED = 1.5
-REFERENCE_SEEDS = 16
-Z95 = 1.959963984540054
-#: highest rate used for the Bagnold coefficient a (the paper fits below 10/s)
-BAGNOLD_MAX_RATE = 10.0
+from dgem.config import BAGNOLD_MAX_RATE, CLUSTERED, PROFILE_BINS, REFERENCE_SEEDS  # noqa: E402
+
+Z95 = 1.959963984540054  # two-sided 95% normal quantile
 
 
 def _segment_below(u: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -137,10 +134,9 @@ def run_summary(folder: Path) -> dict:
     for col in ("tau", "sigma_yy", "tau_R", "tau_R_total", "ke_density_trans", "ke_density_rot", "coordination"):
         m = block_mean(steady(s[col]))
         out[col], out[col + "_ci"] = m.mean, m.ci
-        st = steady(s[col])
-        q1, q2 = block_mean(st[: len(st) // 2], 5), block_mean(st[len(st) // 2:], 5)
-        if col == "tau":
-            out["drifting"] = bool(abs(q1.mean - q2.mean) > math.hypot(q1.ci, q2.ci))
+    st = steady(s["tau"])
+    q1, q2 = block_mean(st[: len(st) // 2], 5), block_mean(st[len(st) // 2:], 5)
+    out["drifting"] = bool(abs(q1.mean - q2.mean) > math.hypot(q1.ci, q2.ci))
     w = float(s["work"].iloc[-1])
     out["energy_residual_rel"] = abs(float(s["energy_residual"].iloc[-1])) / w if w > 0 else math.nan
     out["evals_per_step"] = float(s["iterations_mean"].mean())

@@ -50,7 +50,7 @@ BACKENDS: dict[str, tuple[str, str]] = {
 #: observables every campaign run records; frames every TRAJECTORY_EVERY
 #: samples feed the packing profile and the clustering indicator
 OBSERVABLES = ("stress", "reynolds", "kinetic", "coordination", "trajectory")
-TRAJECTORY_EVERY = 5
+TRAJECTORY_EVERY = config.TRAJECTORY_EVERY
 PAPER_PACKINGS = tuple(np.round(np.arange(0.30, 0.7001, 0.05), 2).tolist())
 PAPER_RATES = {
     "paper-A": (0.1, 0.5, 1.0, 5.0, 10.0),

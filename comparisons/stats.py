@@ -11,11 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-#: steady window: samples after this fraction of the run (the start-up
-#: transient of the paper's Fig. 5 is dropped)
-STEADY_FROM = 0.5
-BLOCKS = 10
-CONFIDENCE = 0.95
+from dgem.config import BLOCKS, CONFIDENCE, STEADY_FROM  # noqa: F401  (the start-up transient is dropped)
 
 
 @dataclass(frozen=True)

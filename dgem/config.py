@@ -140,3 +140,22 @@ INITIAL_OVERLAP_TOL = 1.0e-9
 #: The energy ledger, momentum and overlap columns are always reported.
 OBSERVABLES = ("stress", "reynolds", "kinetic", "coordination", "trajectory")
 DEFAULT_OBSERVABLES = ("stress", "reynolds", "kinetic", "coordination")
+
+# --------------------------------------------------------------------------
+# Comparison and campaign analysis (comparisons/)
+# --------------------------------------------------------------------------
+#: steady window: samples after this fraction of the run are averaged
+STEADY_FROM = 0.5
+#: block averaging: contiguous blocks and confidence level of the intervals
+BLOCKS = 10
+CONFIDENCE = 0.95
+#: strips across the gap for the packing and velocity profiles
+PROFILE_BINS = 8
+#: clustering index above which a run counts as clustered (see analysis.py)
+CLUSTERED = 1.5
+#: unsheared packings (seeds) that set the reference contrast of a cell
+REFERENCE_SEEDS = 16
+#: highest shear rate used for the Bagnold coefficient a (the paper fits below 10/s)
+BAGNOLD_MAX_RATE = 10.0
+#: samples between trajectory frames in campaign runs (profiles, Fig. 12)
+TRAJECTORY_EVERY = 5
