@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test compare setup engines clean
+.PHONY: test compare bench setup engines clean
 
 setup: $(STAMP) engines
 
@@ -24,6 +24,9 @@ test: setup
 
 compare: setup
 	$(BIN)/dgem compare --profile $(PROFILE)
+
+bench: setup
+	$(BIN)/dgem bench --profile full
 
 clean:
 	rm -rf $(VENV) runs reports

@@ -76,3 +76,41 @@ def measure(out: str | Path) -> Collision:
 
     e = -vn(-1) / vn(0)
     return Collision(e, te - ts, ts, te)
+
+
+def phase_errors(method: str, dt: float, out: str | Path, *, material=None, law: str = "kishino", phases: int = 12,
+                 d: float = 0.006, speed: float = 1.0, tol: float | None = None,
+                 allow_unstable_dt: bool = False) -> dict:
+    """RMS relative errors of restitution and contact time of a head-on
+    collision of two d-discs, over contacts started at ``phases`` evenly spread
+    fractions of one step (the contact-end jump makes the error depend on that
+    phase), and the method's wall time per simulated second.
+
+    ``method`` is a native method or an engine.  Raises the run's own error
+    when a run fails.
+    """
+    from dgem.builders import two_discs
+
+    out = Path(out)
+    de, dtc, wall, sim = [], [], 0.0, 0.0
+    for k in range(phases):
+        gap = 1e-3 + (k + 0.5) / phases * speed * dt / d
+        sc = two_discs(d, d, speed, 0.0, dt=dt, material=material, gap=gap, law=law)
+        folder = out / f"{method}-{law}-{tol}-{dt:.6g}-{k}"
+        if method in ("lammps", "liggghts"):
+            from baselines.engine import run as run_engine
+
+            # the engines run their whole duration: keep it to a contact and a half
+            res = run_engine(sc.replace(run={"duration": sc.duration / 10.0}), method, folder,
+                             allow_unstable_dt=allow_unstable_dt)
+        else:
+            from dgem.run import run
+
+            res = run(sc, method, folder, tol=tol, progress=False, allow_unstable_dt=allow_unstable_dt)
+        got, want = measure(folder), analytic(sc)
+        de.append(got.restitution / want.restitution - 1)
+        dtc.append(got.contact_time / want.contact_time - 1)
+        wall += float(res.meta["wall_s"])
+        sim += float(res.meta["steps"]) * dt
+    return {"e_restitution": float(np.sqrt(np.mean(np.square(de)))),
+            "e_contact_time": float(np.sqrt(np.mean(np.square(dtc)))), "wall_per_sim_s": wall / sim}

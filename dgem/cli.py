@@ -183,6 +183,20 @@ def compare_cmd(profile, backends, runs, reports, scheduler, workers):
                    err=True)
 
 
+# ---------------------------------------------------------------- bench ----
+@main.command("bench")
+@click.option("--profile", default="full", show_default=True, help="full or quick")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("bench/results"),
+              show_default=True)
+def bench_cmd(profile, out):
+    """Work-precision: error against wall time for every method over dt sweeps."""
+    from comparisons.bench import PLANS, run_bench
+
+    if profile not in PLANS:
+        _fail(f"profile = {profile!r}: unknown bench profile (allowed: {', '.join(PLANS)})")
+    click.echo(f"bench results: {run_bench(out, profile)}")
+
+
 # ----------------------------------------------------------------- test ----
 @main.command("test", context_settings={"ignore_unknown_options": True})
 @click.argument("pytest_args", nargs=-1, type=click.UNPROCESSED)

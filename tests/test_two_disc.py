@@ -38,20 +38,8 @@ DTS = (4e-6, 2e-6, 1e-6, 5e-7)
 
 
 def _rms_errors(tmp_path, method, material):
-    rows = []
-    for dt in DTS:
-        de, dtc = [], []
-        for k in range(PHASES):
-            gap = 1e-3 + (k + 0.5) / PHASES * SPEED * dt / D
-            sc = builders.two_discs(D, D, SPEED, 0.0, dt=dt, material=material, gap=gap)
-            out = tmp_path / f"{method}-{dt:g}-{k}"
-            res = run.run(sc, method, out, progress=False)
-            assert res.status == "separated"
-            got, want = two_body.measure(out), two_body.analytic(sc)
-            de.append(got.restitution / want.restitution - 1)
-            dtc.append(got.contact_time / want.contact_time - 1)
-        rows.append((np.sqrt(np.mean(np.square(de))), np.sqrt(np.mean(np.square(dtc)))))
-    err = np.array(rows)
+    rows = [two_body.phase_errors(method, dt, tmp_path, material=material, phases=PHASES) for dt in DTS]
+    err = np.array([[r["e_restitution"], r["e_contact_time"]] for r in rows])
     order = [np.polyfit(np.log(DTS), np.log(err[:, c]), 1)[0] for c in (0, 1)]
     return err, order
 
