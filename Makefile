@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test compare bench setup engines clean
+.PHONY: test compare bench stress setup engines clean
 
 setup: $(STAMP) engines
 
@@ -27,6 +27,9 @@ compare: setup
 
 bench: setup
 	$(BIN)/dgem bench --profile full
+
+stress: setup
+	$(BIN)/dgem stress --profile full
 
 clean:
 	rm -rf $(VENV) runs reports

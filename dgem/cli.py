@@ -197,6 +197,21 @@ def bench_cmd(profile, out):
     click.echo(f"bench results: {run_bench(out, profile)}")
 
 
+# --------------------------------------------------------------- stress ----
+@main.command("stress")
+@click.option("--profile", default="full", show_default=True, help="full or quick")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("bench/stress"),
+              show_default=True)
+def stress_cmd(profile, out):
+    """Largest stable dt per method and scene, grazing impacts, long-run drift."""
+    from comparisons.stress import PLANS, run_stress
+
+    if profile not in PLANS:
+        _fail(f"profile = {profile!r}: unknown stress profile (allowed: {', '.join(PLANS)})")
+    res = run_stress(out, profile)
+    click.echo((res / "table.md").read_text())
+
+
 # ----------------------------------------------------------------- test ----
 @main.command("test", context_settings={"ignore_unknown_options": True})
 @click.argument("pytest_args", nargs=-1, type=click.UNPROCESSED)

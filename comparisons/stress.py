@@ -1,0 +1,227 @@
+"""``make stress``: where each method breaks.
+
+**Stability criterion.** A run at time step dt is *stable* when it covers
+``HORIZON_STEPS`` steps of the paper's dt (5 ms) without tripping the run
+guards (non-finite state, an overlap above half a radius, kinetic + elastic
+energy above twice the energy put in; an engine's own error counts the same)
+and, for DGEM, with at most 1% of its steps unconverged (its fixed-point
+iteration diverging is its instability).  The largest stable dt is found by
+bisection in ``w dt`` (w = ``stability.omega_max``, the stiffest single
+contact) between 0.25 and 8, and set against the theory of DESIGN.md
+section 3: ``w dt < 2`` for Verlet (and the engines), about ``sqrt(6)`` for
+the eq. 38 iteration, ``2 sqrt(3)`` for the linear acceleration method itself.
+
+**Scenes**: two discs head-on (1:1 and 1:5 sizes); paper cells at packing
+0.70 and 0.75 (Model A) and 0.70 (Model B); Model A at 100/s and 200/s; a
+cell of discs of sizes 1:5.  **Grazing impacts with friction** (85 and 89
+degrees, with spin): the kinetic energy (translation and rotation) must
+never exceed its value before contact.  **Long run**: Model A for strain
+100 at the paper's dt: the energy-ledger residual per unit work must not
+grow secularly (end value at most ``DRIFT_MAX`` times the half-run value).
+
+Output: ``bench/stress/{stability,grazing,drift,table}.csv`` and
+``table.md`` (the pass/fail table with its numbers).
+"""
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from dgem import config
+
+HORIZON_STEPS = 500
+UNCONVERGED_MAX = 0.01
+#: long run: the residual per unit work at the end may exceed its half-run
+#: value by at most this factor (a per-collision bias keeps it constant; a
+#: secular drift makes it grow)
+DRIFT_MAX = 1.5
+BRACKET = (0.25, 8.0)
+THEORY = {"verlet": 2.0, "lammps": 2.0, "liggghts": 2.0, "dgem": math.sqrt(6.0)}
+
+
+@dataclass(frozen=True)
+class StressPlan:
+    scenes: tuple[str, ...]
+    methods: tuple[str, ...]
+    bisections: int
+    grazing: tuple[tuple[float, float], ...]  # (angle deg, spin rad/s)
+    drift_strain: float
+
+
+PLANS = {
+    "full": StressPlan(scenes=("two-disc 1:1", "two-disc 1:5", "A 0.70", "A 0.75", "B 0.70", "A 100/s", "A 200/s",
+                               "A sizes 1:5"),
+                       methods=("verlet", "dgem", "lammps", "liggghts"), bisections=7,
+                       grazing=((85.0, 0.0), (89.0, 0.0), (85.0, 300.0)), drift_strain=100.0),
+    "quick": StressPlan(scenes=("two-disc 1:1", "A 0.70"), methods=("verlet", "dgem"), bisections=4,
+                        grazing=((85.0, 0.0),), drift_strain=5.0),
+}
+
+
+def scene(name: str):
+    from dgem.builders import paper_cell, two_discs
+
+    if name == "two-disc 1:1":
+        return two_discs(0.006, 0.006, 1.0, 0.0)
+    if name == "two-disc 1:5":
+        return two_discs(0.0028, 0.014, 1.0, 0.0)
+    table = {"A 0.70": ("paper-A", 0.70, 10.0, None), "A 0.75": ("paper-A", 0.75, 10.0, None),
+             "B 0.70": ("paper-B", 0.70, 10.0, None), "A 100/s": ("paper-A", 0.55, 100.0, None),
+             "A 200/s": ("paper-A", 0.55, 200.0, None),
+             "A sizes 1:5": ("paper-A", 0.60, 10.0, ((20, 0.003), (8, 0.015)))}
+    model, packing, rate, interior = table[name]
+    sc = paper_cell(model, packing, rate, strain=1.0, seed=3, interior=interior)
+    return sc
+
+
+def _with_horizon(sc):
+    h = HORIZON_STEPS * config.DT
+    if sc.run.stop_at_separation:
+        return sc
+    return sc.replace(run={"strain": 0.0, "duration": h, "sample_strain": 0.0, "sample_interval": h / 10},
+                      observables=("stress", "kinetic"))
+
+
+def is_stable(sc, method: str, dt: float, work: Path) -> tuple[bool, str]:
+    """Apply the stability criterion to one run."""
+    from baselines.common import EngineError
+    from dgem.run import RunFailed, run
+
+    folder = work / f"{method}-{dt:.6g}"
+    try:
+        if method in ("lammps", "liggghts"):
+            from baselines.engine import run as run_engine
+
+            res = run_engine(sc, method, folder, dt=dt, allow_unstable_dt=True, force=True)
+        else:
+            res = run(sc, method, folder, dt=dt, allow_unstable_dt=True, progress=False, force=True)
+    except RunFailed as e:
+        return False, e.reason
+    except EngineError as e:
+        return False, str(e).split("(log kept")[0][:100]
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    s = res.series
+    finite = np.isfinite(s[["tau", "ke_trans", "ke_rot"]].to_numpy(dtype=float)).all()
+    if not finite:
+        return False, "non-finite samples"
+    if method == "dgem":
+        frac = float(s["unconverged"].sum()) / max(int(res.meta["steps"]), 1)
+        if frac > UNCONVERGED_MAX:
+            return False, f"{frac:.1%} of steps unconverged"
+    return True, ""
+
+
+def largest_stable(name: str, method: str, bisections: int, work: Path) -> dict:
+    from dgem.stability import omega_max
+
+    sc = _with_horizon(scene(name))
+    w = omega_max(sc)
+    lo, hi = BRACKET
+    ok_lo, why_lo = is_stable(sc, method, lo / w, work)
+    ok_hi, why_hi = is_stable(sc, method, hi / w, work)
+    row = {"scene": name, "method": method, "omega_max": w, "theory_w_dt": THEORY[method],
+           "paper_dt_w_dt": config.DT * w}
+    if not ok_lo:
+        row.update(w_dt_crit=math.nan, note=f"unstable already at w dt = {lo}: {why_lo}")
+    elif ok_hi:
+        row.update(w_dt_crit=math.inf, note=f"stable up to w dt = {hi}")
+    else:
+        why = why_hi
+        for _ in range(bisections):
+            mid = math.sqrt(lo * hi)
+            ok, reason = is_stable(sc, method, mid / w, work)
+            if ok:
+                lo = mid
+            else:
+                hi, why = mid, reason
+        row.update(w_dt_crit=lo, w_dt_first_unstable=hi, note=f"fails by: {why}")
+    row["dt_crit_s"] = row["w_dt_crit"] / w if math.isfinite(row["w_dt_crit"]) else row["w_dt_crit"]
+    row["stable_at_paper_dt"] = bool(row["w_dt_crit"] >= config.DT * w) if math.isfinite(row["w_dt_crit"]) \
+        else bool(row["w_dt_crit"] == math.inf)
+    row["ratio_to_theory"] = row["w_dt_crit"] / THEORY[method]
+    return row
+
+
+def grazing(angle: float, spin: float, method: str, dt: float, work: Path) -> dict:
+    """Kinetic energy (translation + rotation) of a frictional grazing impact
+    must never exceed its value before contact."""
+    from dgem.builders import two_discs
+
+    sc = two_discs(0.006, 0.010, 1.0, angle, spin1=spin, law={"lammps": "lammps", "liggghts": "liggghts"}.get(
+        method, "kishino"), dt=dt)
+    folder = work / f"graze-{method}-{angle}-{spin}-{dt:.3g}"
+    if method in ("lammps", "liggghts"):
+        from baselines.engine import run as run_engine
+
+        run_engine(sc.replace(run={"duration": sc.duration / 10.0}), method, folder, force=True)
+    else:
+        from dgem.run import run
+
+        run(sc, method, folder, progress=False, force=True)
+    z = np.load(folder / "trajectory.npz")
+    ini = pd.read_csv(folder / "initial_state.csv")
+    m, r = ini.m.to_numpy(), 0.5 * ini.d.to_numpy()
+    ke = 0.5 * (m * (z["vx"] ** 2 + z["vy"] ** 2)).sum(1) + 0.5 * (0.4 * m * r * r * z["omega"] ** 2).sum(1)
+    rise = float((ke.max() - ke[0]) / ke[0])
+    shutil.rmtree(folder, ignore_errors=True)
+    return {"angle": angle, "spin": spin, "method": method, "dt": dt, "ke_max_rise": rise,
+            "ke_final_over_initial": float(ke[-1] / ke[0]), "pass": bool(rise <= 1e-12)}
+
+
+def drift(method: str, strain: float, work: Path) -> dict:
+    from dgem.builders import paper_cell
+    from dgem.run import run
+
+    sc = paper_cell("paper-A", 0.55, 10.0, strain=strain, seed=4, sample_strain=min(0.05, strain / 20))
+    s = run(sc, method, work / f"drift-{method}", progress=False, force=True).series
+    rel = (s.energy_residual.abs() / s.work.where(s.work > 0)).to_numpy()
+    half = float(rel[len(rel) // 2 - 1])
+    end = float(rel[-1])
+    return {"method": method, "strain": strain, "residual_over_work_at_half": half, "residual_over_work_at_end": end,
+            "pass": bool(end <= DRIFT_MAX * half + 1e-12)}
+
+
+def run_stress(out: str | Path = "bench/stress", profile: str = "full") -> Path:
+    from dgem.io import atomic_write_text
+
+    if profile not in PLANS:
+        raise ValueError(f"profile = {profile!r}: unknown stress profile (allowed: {', '.join(PLANS)})")
+    plan = PLANS[profile]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="dgem-stress-"))
+    from comparisons.bench import _available
+
+    methods = [m for m in plan.methods if _available(m)]
+    try:
+        stab = pd.DataFrame([largest_stable(s, m, plan.bisections, work) for s in plan.scenes for m in methods])
+        graze = pd.DataFrame([grazing(a, w, m, dt, work) for a, w in plan.grazing for m in methods
+                              for dt in (config.DT, 4 * config.DT)])
+        dr = pd.DataFrame([drift(m, plan.drift_strain, work) for m in methods if m in ("verlet", "dgem")])
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    rows = [{"test": f"stability: {r.scene}", "method": r.method,
+             "numbers": f"w dt crit {r.w_dt_crit:.3g} (theory {r.theory_w_dt:.3g}, paper dt at {r.paper_dt_w_dt:.3g}); "
+                        f"{r.note}", "pass": r.stable_at_paper_dt} for r in stab.itertuples()]
+    rows += [{"test": f"grazing {r.angle:g} deg, spin {r.spin:g}, dt {r.dt:.2g}", "method": r.method,
+              "numbers": f"max KE rise {r.ke_max_rise:.2e}, KE after/before {r.ke_final_over_initial:.4f}",
+              "pass": r.pass_} for r in graze.rename(columns={"pass": "pass_"}).itertuples()]
+    rows += [{"test": f"long run, strain {r.strain:g}", "method": r.method,
+              "numbers": f"|residual|/W {r.residual_over_work_at_half:.2e} at half the run, "
+                         f"{r.residual_over_work_at_end:.2e} at the end", "pass": r.pass_}
+             for r in dr.rename(columns={"pass": "pass_"}).itertuples()]
+    table = pd.DataFrame(rows)
+    for name, df in (("stability", stab), ("grazing", graze), ("drift", dr), ("table", table)):
+        atomic_write_text(out / f"{name}.csv", df.to_csv(index=False, float_format="%.6g"))
+    md = ["| test | method | pass | numbers |", "|---|---|---|---|"]
+    md += [f"| {r.test} | {r.method} | {'pass' if r._4 else 'FAIL'} | {r.numbers} |"
+           for r in table.itertuples()]
+    atomic_write_text(out / "table.md", "\n".join(md) + "\n")
+    return out

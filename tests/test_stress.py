@@ -1,0 +1,41 @@
+"""The quick stress test: structure and physical bounds of its tables."""
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+import pytest
+
+from comparisons.stress import THEORY, run_stress
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    out = tmp_path_factory.mktemp("stress")
+    run_stress(out, "quick")
+    return out
+
+
+def test_tables_exist(results):
+    for name in ("stability.csv", "grazing.csv", "drift.csv", "table.csv", "table.md"):
+        assert (results / name).exists()
+    table = pd.read_csv(results / "table.csv")
+    assert {"test", "method", "numbers", "pass"} <= set(table.columns)
+    assert "| test | method | pass | numbers |" in (results / "table.md").read_text()
+
+
+def test_two_disc_limits_match_theory(results):
+    """A single linear contact is the case the theory is exact for: the
+    measured limit must bracket it within the bisection's resolution."""
+    st = pd.read_csv(results / "stability.csv")
+    two = st[st.scene == "two-disc 1:1"].set_index("method")
+    for m in two.index:
+        crit = two.loc[m, "w_dt_crit"]
+        assert math.isfinite(crit)
+        assert 0.8 * THEORY[m] <= crit <= 1.4 * THEORY[m], (m, crit)
+    assert st.stable_at_paper_dt.all()
+
+
+def test_grazing_impacts_never_gain_kinetic_energy(results):
+    g = pd.read_csv(results / "grazing.csv")
+    assert g["pass"].all() and (g.ke_final_over_initial < 1).all()
