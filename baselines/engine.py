@@ -91,7 +91,7 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
         th = read_thermo(log)
     except ValueError as e:
         raise EngineError(f"{engine}: {e} (log kept in {work})") from None
-    _check_initial(scene, work / "initial.lammpstrj", engine)
+    _check_initial(scene, work / "initial.lammpstrj", engine)  # reads with read_dump: written before any step
     steps, raws = raw_samples(scene, th, every, rc.dt)
     nan_ledger = {"ke0": _kinetic0(scene), "elastic0": math.nan}
     rows = []
@@ -107,10 +107,10 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
             break
     series = series_frame(rows, scene)
     last = int(series["step"].iloc[-1]) if len(series) else 0
-    final = read_dump(work / "final.lammpstrj")
+    final = _read(work / "final.lammpstrj", engine, scene)
     frames = None
     if want_traj:
-        fr = read_dump(work / "traj.lammpstrj")
+        fr = _read(work / "traj.lammpstrj", engine, scene)
         keep = fr.step <= last
         frames = np.stack([fr.x[keep], fr.y[keep], fr.vx[keep], fr.vy[keep], fr.omega[keep]], axis=1)
         if status == "separated":
@@ -132,6 +132,20 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
     }
     atomic_write_json(out / "meta.json", meta)
     return RunResult(out, status, series, meta)
+
+
+def _read(path: Path, engine: str, scene: Scene):
+    """A dump of every disc; a dump that lost discs or cannot be read is the
+    engine's failure (LAMMPS drops atoms that leave a fixed boundary)."""
+    try:
+        fr = read_dump(path)
+    except (OSError, ValueError) as e:
+        raise EngineError(f"{engine}: unreadable output {path.name} ({e}); discs lost? (log kept in {path.parent})") \
+            from None
+    if fr.x.shape[1] != scene.particles.n:
+        raise EngineError(f"{engine}: {path.name} holds {fr.x.shape[1]} of {scene.particles.n} discs "
+                          f"(lost; log kept in {path.parent})")
+    return fr
 
 
 def _kinetic0(scene: Scene) -> float:

@@ -3,7 +3,9 @@
 **Stability criterion.** A run at time step dt is *stable* when it covers
 ``HORIZON_STEPS`` steps of the paper's dt (5 ms) without tripping the run
 guards (non-finite state, an overlap above half a radius, kinetic + elastic
-energy above twice the energy put in; an engine's own error counts the same)
+energy above twice the energy put in; an engine's own error, such as discs
+lost through a wall, counts the same; kinetic energy above twice the initial
+energy plus the work put in is checked from every backend's samples)
 and, for DGEM, with at most 1% of its steps unconverged (its fixed-point
 iteration diverging is its instability).  The largest stable dt is found by
 bisection in ``w dt`` (w = ``stability.omega_max``, the stiffest single
@@ -111,11 +113,28 @@ def is_stable(sc, method: str, dt: float, work: Path) -> tuple[bool, str]:
     finite = np.isfinite(s[["tau", "ke_trans", "ke_rot"]].to_numpy(dtype=float)).all()
     if not finite:
         return False, "non-finite samples"
+    # the energy guard, applied to every backend alike from its samples (the
+    # engines have no in-run guard): kinetic energy above twice the initial
+    # energy plus the work put in
+    k0 = float(res.meta.get("ke0") or _kinetic0(sc))
+    ke = (s.ke_trans + s.ke_rot).to_numpy(dtype=float)
+    bound = config.ENERGY_GROWTH_FACTOR * (k0 + np.maximum(s.work.to_numpy(dtype=float), 0.0))
+    if np.any(ke > bound):
+        return False, "kinetic energy grew beyond the energy put in"
     if method == "dgem":
         frac = float(s["unconverged"].sum()) / max(int(res.meta["steps"]), 1)
         if frac > UNCONVERGED_MAX:
             return False, f"{frac:.1%} of steps unconverged"
     return True, ""
+
+
+def _kinetic0(sc) -> float:
+    from dgem.scene import particle_params
+
+    p, pp = sc.particles.arrays(), particle_params(sc)
+    inner = p["wall"] == 0
+    return float(np.sum(0.5 * pp["m"][inner] * (p["vx"][inner] ** 2 + p["vy"][inner] ** 2)
+                        + 0.5 * pp["inertia"][inner] * p["omega"][inner] ** 2))
 
 
 def largest_stable(name: str, method: str, bisections: int, work: Path) -> dict:
