@@ -23,8 +23,14 @@ shear-cell costs compare the methods' arithmetic.  The
 summary gives, for each target error, the cheapest configuration of each
 method and its cost relative to LAMMPS.
 
-Output: ``bench/results/{two_disc,short_horizon,summary}.csv``, ``divergence.json``,
-and log-log plots of error against wall time per simulated second.
+(c) ``throughput``: particle-steps per second of every method on Model B,
+    and of the native methods and LAMMPS on cells of 1e3, 1e4 and 1e5 discs
+    (Model B scaled at the same packing), plotted as cost per particle-step
+    against size.
+
+Output: ``bench/results/{two_disc,short_horizon,summary,throughput}.csv``,
+``divergence.json``, log-log plots of error against wall time per simulated
+second, and ``throughput.png``.
 """
 from __future__ import annotations
 
@@ -62,13 +68,16 @@ class Plan:
     cell_dts: tuple[float, ...]
     methods: tuple[tuple[str, str, float | None], ...] = METHODS
     max_dt_factor: float = 8.0  # stop the sweep beyond this many stability estimates
+    sizes: tuple[int, ...] = (1000, 10000, 100000)  # interior discs of the scaled cells
+    particle_steps: float = 2e7  # work per throughput point (steps = this / N, at least 50)
 
 
 PLANS = {
     "full": Plan(dts=tuple(2.5e-7 * 2**k for k in range(9)), phases=12, cell=("paper-A", 0.55, 10.0),
                  horizon=5e-3, cell_dts=tuple(1.25e-6 * 2**k for k in range(7))),
     "quick": Plan(dts=(2e-6, 4e-6, 8e-6), phases=2, cell=("paper-A", 0.55, 10.0), horizon=1e-3,
-                  cell_dts=(5e-6, 1e-5), methods=(METHODS[1], METHODS[3], METHODS[4])),
+                  cell_dts=(5e-6, 1e-5), methods=(METHODS[1], METHODS[3], METHODS[4]), sizes=(1000,),
+                  particle_steps=2e5),
 }
 
 
@@ -194,6 +203,63 @@ def short_horizon(plan: Plan, work: Path) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def throughput(plan: Plan, work: Path) -> pd.DataFrame:
+    """Particle-steps per second: every method on paper-B (packing 0.6,
+    10/s), native methods and LAMMPS on scaled cells of ``plan.sizes``
+    interior discs, each over the same particle-step budget at the paper's
+    dt, serially.  Engines run their production deck (in-engine reductions
+    every step included)."""
+    from dgem.builders import paper_cell, scaled_cell
+
+    cells = [("paper-B", paper_cell("paper-B", 0.6, 10.0, strain=1.0, seed=1), plan.methods)]
+    big = tuple(m for m in plan.methods if m[1] in ("dgem", "verlet", "lammps"))
+    cells += [(f"scaled {n}", scaled_cell(n, 0.6, 10.0, strain=1.0, seed=1), big) for n in plan.sizes]
+    rows = []
+    for name, sc, methods in cells:
+        n = sc.particles.n
+        steps = max(50, int(plan.particle_steps / n))
+        sc = sc.replace(run={"strain": 0.0, "duration": steps * config.DT, "sample_strain": 0.0,
+                             "sample_interval": steps * config.DT}, observables=("stress",))
+        for label, method, tol in methods:
+            if not _available(method):
+                continue
+            folder = work / f"tp-{name.replace(' ', '')}-{label}"
+            if method in ("lammps", "liggghts"):
+                from baselines.engine import run as run_engine
+
+                res = run_engine(sc, method, folder, force=True)
+            else:
+                from dgem.run import run
+
+                res = run(sc, method, folder, tol=tol, progress=False, force=True)
+            wall = float(res.meta["wall_s"])
+            evals = float(res.series["iterations_mean"].mean())
+            rows.append({"cell": name, "particles": n, "method": label, "steps": int(res.meta["steps"]),
+                         "wall_s": wall, "particle_steps_per_s": n * res.meta["steps"] / wall,
+                         "ns_per_particle_step": 1e9 * wall / (n * res.meta["steps"]), "evals_per_step": evals})
+            shutil.rmtree(folder, ignore_errors=True)
+    return pd.DataFrame(rows)
+
+
+def _plot_throughput(df: pd.DataFrame, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for m, g in df.groupby("method"):
+        g = g.sort_values("particles")
+        ax.loglog(g.particles, g.ns_per_particle_step, "o-", label=m)
+    ax.set_xlabel("discs")
+    ax.set_ylabel("wall time per particle-step (ns)")
+    ax.set_title("Cost per particle-step against system size (one core)", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def cheapest(df: pd.DataFrame, error: str, targets=TARGETS, reference: str = "lammps") -> pd.DataFrame:
     """For each target error and method: the cheapest point at or below the
     target, and its cost relative to the reference method's cheapest."""
@@ -254,10 +320,12 @@ def run_bench(out: str | Path = "bench/results", profile: str = "full") -> Path:
         td = two_disc(plan, work)
         sh = short_horizon(plan, work)
         div = divergence_time(plan, work)
+        tp = throughput(plan, work)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     summary = pd.concat([cheapest(td, "e_restitution"), cheapest(td, "e_contact_time"), cheapest(sh, "error")])
-    for name, df in (("two_disc", td), ("short_horizon", sh), ("summary", summary)):
+    _plot_throughput(tp, out / "throughput.png")
+    for name, df in (("two_disc", td), ("short_horizon", sh), ("summary", summary), ("throughput", tp)):
         atomic_write_text(out / f"{name}.csv", df.to_csv(index=False, float_format="%.6g"))
     atomic_write_json(out / "divergence.json", div)
     _plot(td, "e_restitution", out / "two_disc_restitution.png", "Two-disc head-on: restitution error")

@@ -15,6 +15,7 @@ phi = 0.70; growth does not.  The final relaxation uses radii inflated by
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -142,7 +143,7 @@ def relax_overlaps(x, y, r, wall, L: float, *, tol: float, max_sweeps: int) -> t
 def paper_cell(model: str, packing: float, rate: float, *, strain: float = config.DEFAULT_STRAIN,
                seed: int = config.DEFAULT_SEED, law: str = config.DEFAULT_LAW,
                sample_strain: float = config.DEFAULT_SAMPLE_STRAIN, dt: float = config.DT,
-               material: Material | None = None, interior=None) -> Scene:
+               material: Material | None = None, interior=None, per_row: int | None = None) -> Scene:
     """The paper's sheared cell, Model A or B (Table 1).
 
     Parameters
@@ -153,6 +154,7 @@ def paper_cell(model: str, packing: float, rate: float, *, strain: float = confi
     strain : run length as shear strain gammadot t.
     seed : random seed of the packing (deterministic).
     interior : optional ((count, diameter m), ...) overriding the preset.
+    per_row : optional number of boundary discs per row overriding the preset.
     """
     _check(model in config.PRESETS, f"model = {model!r}: must be one of {', '.join(config.PRESETS)}")
     _check(math.isfinite(packing) and 0.0 < packing <= config.PACKING_MAX,
@@ -166,7 +168,8 @@ def paper_cell(model: str, packing: float, rate: float, *, strain: float = confi
     comp = tuple(interior) if interior is not None else preset["interior"]
     _check(all(int(c) > 0 and float(d) > 0 for c, d in comp), f"interior = {comp!r}: counts and diameters must be > 0")
     d_b = config.BOUNDARY_DIAMETER
-    per_row = preset["per_row"]
+    per_row = int(per_row) if per_row is not None else preset["per_row"]
+    _check(per_row >= 3, f"per_row = {per_row!r}: must be an integer >= 3")
     L = per_row * d_b
     d_in = np.concatenate([np.full(int(c), float(d)) for c, d in comp])
     area = float(np.pi / 4.0 * np.sum(d_in * d_in))
@@ -243,7 +246,6 @@ def two_discs(d1: float, d2: float, speed: float, angle_deg: float, *, spin1: fl
     _check(math.isfinite(spin1) and math.isfinite(spin2), "spin1, spin2: must be finite")
     _check(math.isfinite(gap) and gap > 0, f"gap = {gap!r}: must be > 0 (fraction of the smaller diameter)")
     mat = material or Material()
-    import dataclasses
 
     mat = dataclasses.replace(mat, friction_deg=float(friction_deg))
     r1, r2 = 0.5 * d1, 0.5 * d2
@@ -281,6 +283,24 @@ def two_discs(d1: float, d2: float, speed: float, angle_deg: float, *, spin1: fl
 
     validate(scene)
     return scene
+
+
+def scaled_cell(n_interior: int, packing: float, rate: float, **kw) -> Scene:
+    """A Model B cell scaled to about ``n_interior`` interior discs at the same
+    packing: the four-size composition in the same proportions, the rows and
+    the gap lengthened by the square root of the scale so the cell keeps its
+    shape (for throughput and scaling studies)."""
+    _check(isinstance(n_interior, (int, np.integer)) and n_interior >= 10,
+           f"n_interior = {n_interior!r}: must be an integer >= 10")
+    base = config.PRESETS["paper-B"]
+    total = sum(c for c, _ in base["interior"])
+    k = n_interior / total
+    comp = tuple((max(1, int(round(c * k))), dd) for c, dd in base["interior"])
+    sc = paper_cell("paper-B", packing, rate, interior=comp, per_row=max(3, int(round(base["per_row"] * math.sqrt(k)))),
+                    **kw)
+    build = dict(sc.build) | {"builder": "paper-B-scaled", "n_interior": int(sum(c for c, _ in comp))}
+    return dataclasses.replace(sc, name=f"paper-B x{k:.3g} packing={packing:g} rate={rate:g}",
+                               build=tuple(sorted(build.items())))
 
 
 BUILDERS = ("paper-A", "paper-B", "two-discs")

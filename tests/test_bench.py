@@ -20,7 +20,7 @@ def results(tmp_path_factory):
 
 def test_outputs(results):
     for name in ("two_disc.csv", "short_horizon.csv", "summary.csv", "divergence.json", "two_disc_restitution.png",
-                 "two_disc_contact_time.png", "short_horizon.png"):
+                 "two_disc_contact_time.png", "short_horizon.png", "throughput.csv", "throughput.png"):
         assert (results / name).exists(), name
     summary = pd.read_csv(results / "summary.csv")
     methods = {m for m, meth, _ in PLANS["quick"].methods}
@@ -50,3 +50,13 @@ def test_short_horizon_errors_grow_with_dt(results):
         assert e.max() < 1e-2  # a 1 ms horizon: far from divergence
     div = json.loads((results / "divergence.json").read_text())
     assert div["lyapunov_rate_per_s"] > 0 and div["divergence_time_s"] > div["horizon_s"]
+
+
+def test_throughput_table(results):
+    tp = pd.read_csv(results / "throughput.csv")
+    assert set(tp.cell) == {"paper-B", "scaled 1000"}
+    assert (tp.particle_steps_per_s > 0).all() and (tp.steps >= 50).all()
+    # one force evaluation per step for the explicit methods, more for DGEM
+    assert (tp[tp.method != "dgem-1e-6"].evals_per_step == 1).all()
+    assert (tp[tp.method == "dgem-1e-6"].evals_per_step > 1).all()
+    assert tp[tp.cell == "scaled 1000"].particles.iloc[0] > 1000
