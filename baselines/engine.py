@@ -41,6 +41,19 @@ def available(engine: str) -> bool:
     return ENGINES[engine][1].executable() is not None
 
 
+def run_backend(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, tol: float | None = None,
+                allow_unstable_dt: bool = False, force: bool = False) -> RunResult:
+    """Run ``scene`` with any backend: an engine ("lammps", "liggghts") or a
+    native integrator ("dgem", "verlet", through :func:`dgem.run.run`, quiet).
+    ``tol`` applies to DGEM only."""
+    if method in ENGINES:
+        return run(scene, method, out, dt=dt, allow_unstable_dt=allow_unstable_dt, force=force)
+    from dgem.run import run as run_native
+
+    return run_native(scene, method, out, dt=dt, tol=tol, progress=False, allow_unstable_dt=allow_unstable_dt,
+                      force=force)
+
+
 def _last_error(log: Path, stderr: str) -> str:
     text = (log.read_text(errors="replace") if log.exists() else "") + "\n" + stderr
     errs = [ln.strip() for ln in text.splitlines() if "ERROR" in ln or "MASS CHECK FAILED" in ln]

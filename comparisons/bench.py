@@ -7,12 +7,26 @@ the first failed or non-finite point).  Problems:
 
 (a) ``two_disc``: head-on collision, RMS error of restitution and contact
     time against the analytic values (phase-averaged, ``two_body``).
-(b) ``short_horizon``: a paper shear cell over a horizon shorter than the
-    flow's divergence time: the largest disc displacement error at the
-    horizon, in smallest diameters, against a converged reference run of the
-    same contact law at ``dt / REF_DIVISOR`` (native Verlet: it holds the
-    engines' bits with the engines' laws).  The divergence time is measured
-    as the time for a 1e-9 d perturbation of one disc to grow to 1e-3 d.
+(b) ``short_horizon``: the paper's shear cells (Model A and B) over a
+    horizon shorter than the flow's divergence time: the largest disc
+    displacement error at the horizon, in smallest diameters, against a
+    converged reference run of the same contact law at ``dt / REF_DIVISOR``
+    (native Verlet: it holds the engines' bits with the engines' laws).  The
+    divergence time is measured per cell as the time for a 1e-9 d
+    perturbation of one disc to grow to 1e-3 d.
+(c) ``long_run``: the same cells over long runs (strain ~100, several
+    seeds): the bias of the steady mean tau against a small-dt reference of
+    the same law and seeds (native Verlet at ``min(dt) / LONG_REF_DIVISOR``),
+    with its confidence interval (block means per run, combined in
+    quadrature over seeds and reference), and the energy-ledger residual per
+    unit boundary work at the end of the run.  The error used for the
+    work-precision summary is the bound ``|bias| + CI`` (relative to the
+    reference tau), so that a bias the statistics cannot resolve is never
+    reported as zero.  A point fails by the stability criterion of
+    ``stress.judge`` (for DGEM: more than 1% of steps unconverged).  The
+    engines report no dissipation, so they have no ledger residual.  Long
+    runs are kept in ``OUT/runs`` and reused by a rerun (an interrupted
+    ``make bench`` resumes; delete the folder to re-time them).
 
 Every point records the wall time per simulated second of the method's own
 stepping loop (native: the compiled loop; engines: their "Loop time"), all
@@ -23,14 +37,14 @@ shear-cell costs compare the methods' arithmetic.  The
 summary gives, for each target error, the cheapest configuration of each
 method and its cost relative to LAMMPS.
 
-(c) ``throughput``: particle-steps per second of every method on Model B,
+(d) ``throughput``: particle-steps per second of every method on Model B,
     and of the native methods and LAMMPS on cells of 1e3, 1e4 and 1e5 discs
     (Model B scaled at the same packing), plotted as cost per particle-step
     against size.
 
-Output: ``bench/results/{two_disc,short_horizon,summary,throughput}.csv``,
-``divergence.json``, log-log plots of error against wall time per simulated
-second, and ``throughput.png``.
+Output: ``bench/results/{two_disc,short_horizon,long_run,long_reference,
+summary,throughput}.csv``, ``divergence.json``, log-log plots of error
+against wall time per simulated second, and ``throughput.png``.
 """
 from __future__ import annotations
 
@@ -53,8 +67,29 @@ METHODS = (("dgem-1e-4", "dgem", 1e-4), ("dgem-1e-6", "dgem", 1e-6), ("dgem-1e-8
 LAW = {"dgem": "kishino", "verlet": "kishino", "lammps": "lammps", "liggghts": "liggghts"}
 TARGETS = (1e-2, 1e-3)
 REF_DIVISOR = 16
+LONG_REF_DIVISOR = 2
 DIVERGENCE_EPS = 1e-9  # initial perturbation, in smallest diameters
 DIVERGENCE_AT = 1e-3  # ... grown to this
+
+
+@dataclass(frozen=True)
+class Cell:
+    """A paper shear cell of the benchmark: (model, packing, rate 1/s); for
+    long runs also the strain and the number of seeds (packings 1..seeds)."""
+
+    model: str
+    packing: float
+    rate: float
+    strain: float = 0.0
+    seeds: int = 1
+
+    @property
+    def name(self) -> str:
+        return f"{self.model} {self.packing:g} {self.rate:g}/s"
+
+    @property
+    def slug(self) -> str:
+        return f"{self.model}-{self.packing:g}-{self.rate:g}"
 
 
 @dataclass(frozen=True)
@@ -63,9 +98,12 @@ class Plan:
 
     dts: tuple[float, ...]  # two-disc dt sweep start (doubled until failure, at most len(dts) points)
     phases: int
-    cell: tuple[str, float, float]  # (model, packing, rate) of the short-horizon cell
+    cells: tuple[Cell, ...]  # short-horizon cells
     horizon: float  # s
     cell_dts: tuple[float, ...]
+    long_cells: tuple[Cell, ...]
+    long_dts: tuple[float, ...]
+    long_sample_strain: float = 0.1
     methods: tuple[tuple[str, str, float | None], ...] = METHODS
     max_dt_factor: float = 8.0  # stop the sweep beyond this many stability estimates
     sizes: tuple[int, ...] = (1000, 10000, 100000)  # interior discs of the scaled cells
@@ -73,12 +111,33 @@ class Plan:
 
 
 PLANS = {
-    "full": Plan(dts=tuple(2.5e-7 * 2**k for k in range(9)), phases=12, cell=("paper-A", 0.55, 10.0),
-                 horizon=5e-3, cell_dts=tuple(1.25e-6 * 2**k for k in range(7))),
-    "quick": Plan(dts=(2e-6, 4e-6, 8e-6), phases=2, cell=("paper-A", 0.55, 10.0), horizon=1e-3,
-                  cell_dts=(5e-6, 1e-5), methods=(METHODS[1], METHODS[3], METHODS[4]), sizes=(1000,),
-                  particle_steps=2e5),
+    "full": Plan(dts=tuple(2.5e-7 * 2**k for k in range(9)), phases=12,
+                 cells=(Cell("paper-A", 0.55, 10.0), Cell("paper-B", 0.6, 10.0)),
+                 horizon=5e-3, cell_dts=tuple(1.25e-6 * 2**k for k in range(7)),
+                 long_cells=(Cell("paper-A", 0.55, 10.0, strain=100.0, seeds=3),
+                             Cell("paper-B", 0.6, 10.0, strain=40.0, seeds=2)),
+                 long_dts=tuple(2.5e-6 * 2**k for k in range(6))),
+    "quick": Plan(dts=(2e-6, 4e-6, 8e-6), phases=2, cells=(Cell("paper-A", 0.55, 10.0),), horizon=1e-3,
+                  cell_dts=(5e-6, 1e-5), long_cells=(Cell("paper-A", 0.55, 10.0, strain=4.0, seeds=2),),
+                  long_dts=(5e-6, 1e-5), long_sample_strain=0.05,
+                  methods=(METHODS[1], METHODS[3], METHODS[4]), sizes=(1000,), particle_steps=2e5),
 }
+
+
+def run_method(sc, method: str, folder: Path, *, dt: float | None = None, tol: float | None = None,
+               force: bool = True):
+    """Run any backend at any dt (stability estimate not enforced): the
+    result, or None and why it failed (the run guards or the engine)."""
+    from baselines.common import EngineError
+    from baselines.engine import run_backend
+    from dgem.run import RunFailed
+
+    try:
+        return run_backend(sc, method, folder, dt=dt, tol=tol, allow_unstable_dt=True, force=force), ""
+    except RunFailed as e:
+        return None, e.reason
+    except EngineError as e:
+        return None, str(e).split("(log kept")[0][:100]
 
 
 def _available(method: str) -> bool:
@@ -115,27 +174,25 @@ def two_disc(plan: Plan, work: Path) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _cell_scene(plan: Plan, law: str):
+def _cell_scene(cell: Cell, horizon: float, law: str):
     from dgem.builders import paper_cell
 
-    model, packing, rate = plan.cell
-    sc = paper_cell(model, packing, rate, strain=1.0, seed=2, law=law)
-    return sc.replace(run={"strain": 0.0, "duration": plan.horizon, "sample_strain": 0.0,
-                           "sample_interval": plan.horizon}, observables=("stress", "kinetic"))
+    sc = paper_cell(cell.model, cell.packing, cell.rate, strain=1.0, seed=2, law=law)
+    return sc.replace(run={"strain": 0.0, "duration": horizon, "sample_strain": 0.0,
+                           "sample_interval": horizon}, observables=("stress", "kinetic"))
 
 
-def _final(sc, method, dt, tol, folder: Path, allow=True):
+def _final(sc, method, dt, tol, folder: Path):
     """Final positions (x, y) of a run and its wall time per simulated second."""
-    if method in ("lammps", "liggghts"):
-        from baselines.engine import run as run_engine
-
-        res = run_engine(sc, method, folder, dt=dt, allow_unstable_dt=allow, force=True)
-    else:
-        from dgem.run import run
-
-        res = run(sc, method, folder, dt=dt, tol=tol, progress=False, allow_unstable_dt=allow, force=True)
+    res, fail = run_method(sc, method, folder, dt=dt, tol=tol)
+    if res is None:
+        raise RuntimeError(fail)
     f = pd.read_csv(folder / "final_state.csv")
-    return f.x.to_numpy(), f.y.to_numpy(), float(res.meta["wall_s"]) / (float(res.meta["steps"]) * dt)
+    return f.x.to_numpy(), f.y.to_numpy(), _wall_per_sim_s(res, dt)
+
+
+def _wall_per_sim_s(res, dt: float) -> float:
+    return float(res.meta["wall_s"]) / (float(res.meta["steps"]) * dt)
 
 
 def _disp_error(sc, x, y, xr, yr) -> float:
@@ -144,13 +201,14 @@ def _disp_error(sc, x, y, xr, yr) -> float:
     return float(np.max(np.hypot(dx, y - yr)) / min(sc.particles.d))
 
 
-def divergence_time(plan: Plan, work: Path) -> dict:
+def divergence_time(cell: Cell, horizon: float, work: Path) -> dict:
     """Time for a DIVERGENCE_EPS perturbation of one disc to grow to DIVERGENCE_AT
-    (Verlet at dt/REF_DIVISOR, the paper's law), sampled every 1/20 horizon."""
+    (Verlet at dt/REF_DIVISOR, the paper's law), sampled every 1/10 horizon."""
+    from dgem.run import run
     from dgem.scene import Particles
 
-    base = _cell_scene(plan, "kishino")
-    span = 20 * plan.horizon
+    base = _cell_scene(cell, horizon, "kishino")
+    span = 20 * horizon
     sc = base.replace(run={"duration": span, "sample_interval": span / 200, "sample_strain": 0.0},
                       observables=("stress", "trajectory"))
     p = sc.particles.arrays()
@@ -158,8 +216,6 @@ def divergence_time(plan: Plan, work: Path) -> dict:
     p["x"][k] += DIVERGENCE_EPS * min(sc.particles.d)
     pert = sc.replace(particles=Particles.from_arrays(**p))
     dt = config.DT / REF_DIVISOR
-    from dgem.run import run
-
     run(sc, "verlet", work / "div-a", dt=dt, progress=False, force=True)
     run(pert, "verlet", work / "div-b", dt=dt, progress=False, force=True)
     a, b = np.load(work / "div-a" / "trajectory.npz"), np.load(work / "div-b" / "trajectory.npz")
@@ -170,37 +226,124 @@ def divergence_time(plan: Plan, work: Path) -> dict:
     t = float(a["t"][hit[0]]) if hit.size else math.inf
     growth = np.flatnonzero((e > 10 * DIVERGENCE_EPS) & (e < DIVERGENCE_AT))
     lam = float(np.polyfit(a["t"][growth], np.log(e[growth]), 1)[0]) if growth.size > 3 else math.nan
-    return {"divergence_time_s": t, "lyapunov_rate_per_s": lam, "horizon_s": plan.horizon,
+    return {"cell": cell.name, "divergence_time_s": t, "lyapunov_rate_per_s": lam, "horizon_s": horizon,
             "perturbation": DIVERGENCE_EPS, "threshold": DIVERGENCE_AT}
 
 
 def short_horizon(plan: Plan, work: Path) -> pd.DataFrame:
     from dgem.stability import dt_limit
 
-    rows, refs = [], {}
-    for label, method, tol in plan.methods:
-        if not _available(method):
-            continue
-        law = LAW[method]
-        sc = _cell_scene(plan, law)
-        if law not in refs:
-            refs[law] = _final(sc, "verlet", min(plan.cell_dts) / REF_DIVISOR, None, work / f"ref-{law}")[:2]
-        xr, yr = refs[law]
-        limit = dt_limit(sc, method)
-        dt = plan.cell_dts[0]
-        for dt in plan.cell_dts:
-            try:
-                x, y, wps = _final(sc, method, dt, tol, work / f"{label}-{dt:.6g}")
-                err = _disp_error(sc, x, y, xr, yr)
-                ok = math.isfinite(err)
-                fail = ""
-            except Exception as e:
-                err, wps, ok, fail = math.nan, math.nan, False, f"{type(e).__name__}: {str(e)[:120]}"
-            rows.append({"problem": "short_horizon", "method": label, "dt": dt, "dt_over_limit": dt / limit,
-                         "error": err, "wall_per_sim_s": wps, "ok": ok, "failure": fail, "law": law})
-            if not ok or dt > plan.max_dt_factor * limit:
-                break
+    rows = []
+    for cell in plan.cells:
+        refs = {}
+        for label, method, tol in plan.methods:
+            if not _available(method):
+                continue
+            law = LAW[method]
+            sc = _cell_scene(cell, plan.horizon, law)
+            if law not in refs:
+                refs[law] = _final(sc, "verlet", min(plan.cell_dts) / REF_DIVISOR, None,
+                                   work / f"ref-{cell.slug}-{law}")[:2]
+            xr, yr = refs[law]
+            limit = dt_limit(sc, method)
+            for dt in plan.cell_dts:
+                try:
+                    x, y, wps = _final(sc, method, dt, tol, work / f"{cell.slug}-{label}-{dt:.6g}")
+                    err = _disp_error(sc, x, y, xr, yr)
+                    ok = math.isfinite(err)
+                    fail = ""
+                except Exception as e:
+                    err, wps, ok, fail = math.nan, math.nan, False, f"{type(e).__name__}: {str(e)[:120]}"
+                rows.append({"problem": "short_horizon", "cell": cell.name, "method": label, "dt": dt,
+                             "dt_over_limit": dt / limit, "error": err, "wall_per_sim_s": wps, "ok": ok,
+                             "failure": fail, "law": law})
+                if not ok or dt > plan.max_dt_factor * limit:
+                    break
     return pd.DataFrame(rows)
+
+
+def _long_scene(cell: Cell, seed: int, law: str, sample_strain: float):
+    from dgem.builders import paper_cell
+
+    sc = paper_cell(cell.model, cell.packing, cell.rate, strain=cell.strain, seed=seed, law=law,
+                    sample_strain=sample_strain)
+    return sc.replace(observables=("stress", "kinetic"))
+
+
+def _long_point(sc, method: str, dt: float, tol, folder: Path) -> tuple[dict | None, str]:
+    """Steady mean tau (block CI), ledger residual per unit work and cost of
+    one long run (kept in ``folder``, reused when finished with the same key)."""
+    from .stats import block_mean, steady
+    from .stress import judge
+
+    res, fail = run_method(sc, method, folder, dt=dt, tol=tol, force=False)
+    if res is None:
+        return None, fail
+    ok, why = judge(res, sc, method)
+    if not ok:
+        return None, why
+    s = res.series
+    tau = block_mean(steady(s.tau))
+    w, r = float(s.work.iloc[-1]), float(s.energy_residual.iloc[-1])
+    return {"tau": tau.mean, "tau_ci": tau.ci, "ledger": abs(r) / w if w > 0 and math.isfinite(r) else math.nan,
+            "wall_per_sim_s": _wall_per_sim_s(res, dt),
+            "evals_per_step": float(s.iterations_mean.mean())}, ""
+
+
+def long_run(plan: Plan, runs: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Part (c): steady-mean tau bias against the small-dt reference, with its
+    CI, and the ledger residual per unit work, per method, dt and cell.
+
+    Bias per seed ``b_s = tau_s - tau_ref,s`` (same packing, same law); the
+    point's bias is their mean, its CI half-width
+    ``sqrt(sum_s ci_s^2 + ci_ref,s^2) / S`` (independent block CIs).  Relative
+    values are divided by the mean reference tau."""
+    from dgem.stability import dt_limit
+
+    rows, refs_rows = [], []
+    ref_dt = min(plan.long_dts) / LONG_REF_DIVISOR
+    for cell in plan.long_cells:
+        refs: dict[str, list[dict]] = {}
+        for label, method, tol in plan.methods:
+            if not _available(method):
+                continue
+            law = LAW[method]
+            scenes = [_long_scene(cell, seed, law, plan.long_sample_strain) for seed in range(1, cell.seeds + 1)]
+            if law not in refs:
+                refs[law] = []
+                for seed, sc in enumerate(scenes, 1):
+                    p, fail = _long_point(sc, "verlet", ref_dt, None, runs / f"{cell.slug}-s{seed}-ref-{law}")
+                    if p is None:
+                        raise RuntimeError(f"long-run reference {cell.name} seed {seed} ({law}) failed: {fail}")
+                    refs[law].append(p)
+                    refs_rows.append({"cell": cell.name, "law": law, "seed": seed, "dt": ref_dt, **p})
+            ref = refs[law]
+            ref_tau = float(np.mean([p["tau"] for p in ref]))
+            limit = dt_limit(scenes[0], method)
+            for dt in plan.long_dts:
+                pts, fail = [], ""
+                for seed, sc in enumerate(scenes, 1):
+                    p, fail = _long_point(sc, method, dt, tol, runs / f"{cell.slug}-s{seed}-{label}-{dt:.6g}")
+                    if p is None:
+                        break
+                    pts.append(p)
+                row = {"problem": "long_run", "cell": cell.name, "strain": cell.strain, "seeds": cell.seeds,
+                       "method": label, "law": law, "dt": dt, "dt_over_limit": dt / limit, "ok": not fail,
+                       "failure": fail, "tau_ref": ref_tau}
+                if not fail:
+                    bias = float(np.mean([p["tau"] - q["tau"] for p, q in zip(pts, ref)]))
+                    ci = math.sqrt(sum(p["tau_ci"] ** 2 + q["tau_ci"] ** 2 for p, q in zip(pts, ref))) / len(pts)
+                    row.update({"tau": float(np.mean([p["tau"] for p in pts])),
+                                "tau_bias_rel": bias / ref_tau, "tau_bias_rel_ci": ci / abs(ref_tau),
+                                "bias_resolved": abs(bias) > ci,
+                                "tau_bias_bound": (abs(bias) + ci) / abs(ref_tau),
+                                "ledger_residual_per_work": max(p["ledger"] for p in pts),
+                                "wall_per_sim_s": float(np.mean([p["wall_per_sim_s"] for p in pts])),
+                                "evals_per_step": float(np.mean([p["evals_per_step"] for p in pts]))})
+                rows.append(row)
+                if fail or dt > plan.max_dt_factor * limit:
+                    break
+    return pd.DataFrame(rows), pd.DataFrame(refs_rows)
 
 
 def throughput(plan: Plan, work: Path) -> pd.DataFrame:
@@ -224,14 +367,9 @@ def throughput(plan: Plan, work: Path) -> pd.DataFrame:
             if not _available(method):
                 continue
             folder = work / f"tp-{name.replace(' ', '')}-{label}"
-            if method in ("lammps", "liggghts"):
-                from baselines.engine import run as run_engine
+            from baselines.engine import run_backend
 
-                res = run_engine(sc, method, folder, force=True)
-            else:
-                from dgem.run import run
-
-                res = run(sc, method, folder, tol=tol, progress=False, force=True)
+            res = run_backend(sc, method, folder, tol=tol, force=True)
             wall = float(res.meta["wall_s"])
             evals = float(res.series["iterations_mean"].mean())
             rows.append({"cell": name, "particles": n, "method": label, "steps": int(res.meta["steps"]),
@@ -260,10 +398,14 @@ def _plot_throughput(df: pd.DataFrame, path: Path) -> None:
     plt.close(fig)
 
 
-def cheapest(df: pd.DataFrame, error: str, targets=TARGETS, reference: str = "lammps") -> pd.DataFrame:
+def cheapest(df: pd.DataFrame, error: str, targets=TARGETS, reference: str = "lammps",
+             resolution: str | None = None) -> pd.DataFrame:
     """For each target error and method: the cheapest point at or below the
-    target, and its cost relative to the reference method's cheapest."""
+    target, and its cost relative to the reference method's cheapest.
+    ``resolution``: a column giving the point's statistical resolution (a
+    target below every point's resolution is said to be unresolvable)."""
     rows = []
+    head = {"problem": df.problem.iloc[0], "cell": df["cell"].iloc[0] if "cell" in df else "", "quantity": error}
     for target in targets:
         best = {}
         for m, g in df[df.ok].groupby("method"):
@@ -273,32 +415,38 @@ def cheapest(df: pd.DataFrame, error: str, targets=TARGETS, reference: str = "la
                 best[m] = (float(r["dt"]), float(r[error]), float(r["wall_per_sim_s"]))
         ref = best.get(reference)
         for m in sorted(set(df.method)):
+            row = {**head, "target": target, "method": m}
             if m in best:
                 dt, e, w = best[m]
-                rows.append({"problem": df.problem.iloc[0], "quantity": error, "target": target, "method": m,
-                             "dt": dt, "error": e, "wall_per_sim_s": w,
-                             "cost_vs_" + reference: (w / ref[2]) if ref else math.nan})
+                rows.append({**row, "dt": dt, "error": e, "wall_per_sim_s": w,
+                             "cost_vs_" + reference: (w / ref[2]) if ref else math.nan, "note": ""})
+                continue
+            g = df[df.ok & (df.method == m)]
+            if not len(g) or g[error].isna().all():
+                note = "not measured for this method"
+            elif resolution and (g[resolution] > target).all():
+                note = f"below the statistical resolution (best {g[resolution].min():.2g})"
             else:
-                rows.append({"problem": df.problem.iloc[0], "quantity": error, "target": target, "method": m,
-                             "dt": math.nan, "error": math.nan, "wall_per_sim_s": math.nan,
-                             "cost_vs_" + reference: math.nan, "note": "target not reached in the sweep"})
+                note = "target not reached in the sweep"
+            rows.append({**row, "dt": math.nan, "error": math.nan, "wall_per_sim_s": math.nan,
+                         "cost_vs_" + reference: math.nan, "note": note})
     return pd.DataFrame(rows)
 
 
-def _plot(df: pd.DataFrame, error: str, path: Path, title: str) -> None:
+def _plot(df: pd.DataFrame, error: str, path: Path, title: str, ylabel: str | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4.5))
-    for m, g in df[df.ok].groupby("method"):
+    for m, g in df[df.ok & df[error].notna()].groupby("method"):
         g = g.sort_values("wall_per_sim_s")
         ax.loglog(g.wall_per_sim_s, g[error], "o-", ms=4, label=m)
         for r in g.itertuples():
             ax.annotate(f"{r.dt:.2g}", (r.wall_per_sim_s, getattr(r, error)), fontsize=5, alpha=0.6)
     ax.set_xlabel("wall time per simulated second (s/s)")
-    ax.set_ylabel(error.replace("_", " "))
+    ax.set_ylabel(ylabel or error.replace("_", " "))
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
@@ -319,18 +467,34 @@ def run_bench(out: str | Path = "bench/results", profile: str = "full") -> Path:
     try:
         td = two_disc(plan, work)
         sh = short_horizon(plan, work)
-        div = divergence_time(plan, work)
+        div = [divergence_time(c, plan.horizon, work / c.slug) for c in plan.cells]
+        lr, lref = long_run(plan, out / "runs")
         tp = throughput(plan, work)
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    summary = pd.concat([cheapest(td, "e_restitution"), cheapest(td, "e_contact_time"), cheapest(sh, "error")])
+    parts = [cheapest(td, "e_restitution"), cheapest(td, "e_contact_time")]
+    parts += [cheapest(g, "error") for _, g in sh.groupby("cell", sort=False)]
+    for _, g in lr.groupby("cell", sort=False):
+        parts += [cheapest(g, "tau_bias_bound", resolution="tau_bias_rel_ci"),
+                  cheapest(g, "ledger_residual_per_work")]
+    summary = pd.concat(parts, ignore_index=True)
     _plot_throughput(tp, out / "throughput.png")
-    for name, df in (("two_disc", td), ("short_horizon", sh), ("summary", summary), ("throughput", tp)):
+    for name, df in (("two_disc", td), ("short_horizon", sh), ("long_run", lr), ("long_reference", lref),
+                     ("summary", summary), ("throughput", tp)):
         atomic_write_text(out / f"{name}.csv", df.to_csv(index=False, float_format="%.6g"))
     atomic_write_json(out / "divergence.json", div)
     _plot(td, "e_restitution", out / "two_disc_restitution.png", "Two-disc head-on: restitution error")
     _plot(td, "e_contact_time", out / "two_disc_contact_time.png", "Two-disc head-on: contact-time error")
-    _plot(sh, "error", out / "short_horizon.png",
-          f"{plan.cell[0]} packing {plan.cell[1]}, {plan.cell[2]:g}/s: displacement error at t = "
-          f"{plan.horizon:g} s (divergence time {div['divergence_time_s']:.3g} s)")
+    for cell, d in zip(plan.cells, div):
+        _plot(sh[sh.cell == cell.name], "error", out / f"short_horizon_{cell.slug}.png",
+              f"{cell.name}: displacement error at t = {plan.horizon:g} s "
+              f"(divergence time {d['divergence_time_s']:.3g} s)", "largest displacement error (smallest d)")
+    for cell in plan.long_cells:
+        g = lr[lr.cell == cell.name]
+        _plot(g, "tau_bias_bound", out / f"long_tau_bias_{cell.slug}.png",
+              f"{cell.name}, strain {cell.strain:g}, {cell.seeds} seeds: steady mean tau against dt/"
+              f"{LONG_REF_DIVISOR} reference", "|bias| + 95% CI of steady mean tau (relative)")
+        _plot(g, "ledger_residual_per_work", out / f"long_ledger_{cell.slug}.png",
+              f"{cell.name}, strain {cell.strain:g}: energy-ledger residual (native methods)",
+              "|W - dK - dU - D_v - D_f| / W at the end")
     return out

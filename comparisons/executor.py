@@ -76,14 +76,9 @@ def run_one(spec: RunSpec, cache: str) -> Outcome:
     if path.exists():
         shutil.rmtree(path, ignore_errors=True)  # partial or corrupt: redo
     try:
-        if spec.method in ("lammps", "liggghts"):
-            from baselines.engine import run as run_engine
+        from baselines.engine import run_backend
 
-            res = run_engine(scene, spec.method, path)
-        else:
-            from dgem.run import run
-
-            res = run(scene, spec.method, path, progress=False)
+        res = run_backend(scene, spec.method, path)
         return Outcome(spec, key, path, "completed", wall_s=float(res.meta["wall_s"]))
     except EngineUnavailable as e:
         return Outcome(spec, key, path, "unavailable", str(e))

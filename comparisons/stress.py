@@ -90,25 +90,9 @@ def _with_horizon(sc):
                       observables=("stress", "kinetic"))
 
 
-def is_stable(sc, method: str, dt: float, work: Path) -> tuple[bool, str]:
-    """Apply the stability criterion to one run."""
-    from baselines.common import EngineError
-    from dgem.run import RunFailed, run
-
-    folder = work / f"{method}-{dt:.6g}"
-    try:
-        if method in ("lammps", "liggghts"):
-            from baselines.engine import run as run_engine
-
-            res = run_engine(sc, method, folder, dt=dt, allow_unstable_dt=True, force=True)
-        else:
-            res = run(sc, method, folder, dt=dt, allow_unstable_dt=True, progress=False, force=True)
-    except RunFailed as e:
-        return False, e.reason
-    except EngineError as e:
-        return False, str(e).split("(log kept")[0][:100]
-    finally:
-        shutil.rmtree(folder, ignore_errors=True)
+def judge(res, sc, method: str) -> tuple[bool, str]:
+    """The stability criterion applied to a finished run's samples (the
+    part of it that the run guards do not already apply)."""
     s = res.series
     finite = np.isfinite(s[["tau", "ke_trans", "ke_rot"]].to_numpy(dtype=float)).all()
     if not finite:
@@ -126,6 +110,18 @@ def is_stable(sc, method: str, dt: float, work: Path) -> tuple[bool, str]:
         if frac > UNCONVERGED_MAX:
             return False, f"{frac:.1%} of steps unconverged"
     return True, ""
+
+
+def is_stable(sc, method: str, dt: float, work: Path) -> tuple[bool, str]:
+    """Apply the stability criterion to one run."""
+    from comparisons.bench import run_method
+
+    folder = work / f"{method}-{dt:.6g}"
+    try:
+        res, fail = run_method(sc, method, folder, dt=dt)
+        return (False, fail) if res is None else judge(res, sc, method)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _kinetic0(sc) -> float:

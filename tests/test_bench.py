@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from comparisons.bench import PLANS, TARGETS, run_bench
+from comparisons.bench import LONG_REF_DIVISOR, PLANS, TARGETS, cheapest, run_bench
 
 
 @pytest.fixture(scope="module")
@@ -19,8 +19,11 @@ def results(tmp_path_factory):
 
 
 def test_outputs(results):
-    for name in ("two_disc.csv", "short_horizon.csv", "summary.csv", "divergence.json", "two_disc_restitution.png",
-                 "two_disc_contact_time.png", "short_horizon.png", "throughput.csv", "throughput.png"):
+    cell = PLANS["quick"].cells[0].slug
+    for name in ("two_disc.csv", "short_horizon.csv", "long_run.csv", "long_reference.csv", "summary.csv",
+                 "divergence.json", "two_disc_restitution.png", "two_disc_contact_time.png",
+                 f"short_horizon_{cell}.png", f"long_tau_bias_{cell}.png", f"long_ledger_{cell}.png",
+                 "throughput.csv", "throughput.png"):
         assert (results / name).exists(), name
     summary = pd.read_csv(results / "summary.csv")
     methods = {m for m, meth, _ in PLANS["quick"].methods}
@@ -48,8 +51,46 @@ def test_short_horizon_errors_grow_with_dt(results):
         e = g.sort_values("dt").error.to_numpy()
         assert np.all(e > 0) and np.all(np.diff(e) > 0), (m, e)
         assert e.max() < 1e-2  # a 1 ms horizon: far from divergence
-    div = json.loads((results / "divergence.json").read_text())
+    (div,) = json.loads((results / "divergence.json").read_text())
+    assert div["cell"] == PLANS["quick"].cells[0].name
     assert div["lyapunov_rate_per_s"] > 0 and div["divergence_time_s"] > div["horizon_s"]
+
+
+def test_long_run_statistics(results):
+    lr = pd.read_csv(results / "long_run.csv")
+    ref = pd.read_csv(results / "long_reference.csv")
+    plan = PLANS["quick"]
+    assert lr.ok.all() and set(lr.dt) == set(plan.long_dts)
+    # one reference run per contact law and seed, at the smallest dt / LONG_REF_DIVISOR
+    assert len(ref) == len(set(ref.law)) * plan.long_cells[0].seeds
+    assert np.allclose(ref.dt, min(plan.long_dts) / LONG_REF_DIVISOR)
+    assert (ref.tau > 0).all() and (ref.tau_ci > 0).all()
+    assert (lr.tau > 0).all() and (lr.tau_bias_rel_ci > 0).all()
+    # the bound is |bias| + CI, and "resolved" means |bias| > CI
+    np.testing.assert_allclose(lr.tau_bias_bound, lr.tau_bias_rel.abs() + lr.tau_bias_rel_ci, rtol=1e-5)
+    assert (lr.bias_resolved == (lr.tau_bias_rel.abs() > lr.tau_bias_rel_ci)).all()
+    # the ledger: native methods only (the engines report no dissipation);
+    # a residual below 10% of the work at these dt, and Verlet's first order
+    # in dt (its energy error per collision is the restitution error, first
+    # order: test_two_disc) shows as growth with dt, above the reference's
+    native = lr[lr.method.isin(["verlet", "dgem-1e-6"])]
+    assert native.ledger_residual_per_work.between(0, 0.1).all()
+    assert lr[lr.method == "lammps"].ledger_residual_per_work.isna().all()
+    v = lr[lr.method == "verlet"].sort_values("dt").ledger_residual_per_work.to_numpy()
+    assert v[1] > 1.3 * v[0] > ref[ref.law == "kishino"].ledger.max()
+    summary = pd.read_csv(results / "summary.csv")
+    led = summary[(summary.problem == "long_run") & (summary.quantity == "ledger_residual_per_work")]
+    assert (led[led.method == "lammps"].note == "not measured for this method").all()
+
+
+def test_cheapest_notes():
+    df = pd.DataFrame({"problem": "p", "method": ["a", "a", "b", "c"], "dt": [1e-6, 2e-6, 1e-6, 1e-6],
+                       "ok": True, "err": [5e-3, 2e-2, 0.5, np.nan], "res": [1e-3, 1e-3, 0.4, np.nan],
+                       "wall_per_sim_s": [2.0, 1.0, 1.0, 1.0]})
+    t = cheapest(df, "err", targets=(1e-2,), reference="a", resolution="res").set_index("method")
+    assert t.loc["a", "dt"] == 1e-6 and t.loc["a", "cost_vs_a"] == 1.0
+    assert t.loc["b", "note"].startswith("below the statistical resolution")
+    assert t.loc["c", "note"] == "not measured for this method"
 
 
 def test_throughput_table(results):
