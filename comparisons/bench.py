@@ -8,8 +8,10 @@ the first failed or non-finite point).  Problems:
 (a) ``two_disc``: head-on collision, RMS error of restitution and contact
     time against the analytic values (phase-averaged, ``two_body``).
 (b) ``short_horizon``: the paper's shear cells (Model A and B) over a
-    horizon shorter than the flow's divergence time: the largest disc
-    displacement error at the horizon, in smallest diameters, against a
+    horizon shorter than the flow's divergence time: the largest and the
+    median disc displacement error at the horizon, in smallest diameters
+    (the largest is set by the few discs whose contacts open or close at a
+    different step; the median shows the bulk's convergence), against a
     converged reference run of the same contact law at ``dt / REF_DIVISOR``
     (native Verlet: it holds the engines' bits with the engines' laws).  The
     divergence time is measured per cell as the time for a 1e-9 d
@@ -195,10 +197,12 @@ def _wall_per_sim_s(res, dt: float) -> float:
     return float(res.meta["wall_s"]) / (float(res.meta["steps"]) * dt)
 
 
-def _disp_error(sc, x, y, xr, yr) -> float:
+def _disp_error(sc, x, y, xr, yr) -> tuple[float, float]:
+    """Largest and median disc displacement error, in smallest diameters."""
     L = sc.domain.length
     dx = (x - xr + L / 2) % L - L / 2 if L > 0 else x - xr
-    return float(np.max(np.hypot(dx, y - yr)) / min(sc.particles.d))
+    e = np.hypot(dx, y - yr) / min(sc.particles.d)
+    return float(np.max(e)), float(np.median(e))
 
 
 def divergence_time(cell: Cell, horizon: float, work: Path) -> dict:
@@ -249,14 +253,15 @@ def short_horizon(plan: Plan, work: Path) -> pd.DataFrame:
             for dt in plan.cell_dts:
                 try:
                     x, y, wps = _final(sc, method, dt, tol, work / f"{cell.slug}-{label}-{dt:.6g}")
-                    err = _disp_error(sc, x, y, xr, yr)
+                    err, med = _disp_error(sc, x, y, xr, yr)
                     ok = math.isfinite(err)
                     fail = ""
                 except Exception as e:
-                    err, wps, ok, fail = math.nan, math.nan, False, f"{type(e).__name__}: {str(e)[:120]}"
+                    err = med = wps = math.nan
+                    ok, fail = False, f"{type(e).__name__}: {str(e)[:120]}"
                 rows.append({"problem": "short_horizon", "cell": cell.name, "method": label, "dt": dt,
-                             "dt_over_limit": dt / limit, "error": err, "wall_per_sim_s": wps, "ok": ok,
-                             "failure": fail, "law": law})
+                             "dt_over_limit": dt / limit, "error": err, "error_median": med, "wall_per_sim_s": wps,
+                             "ok": ok, "failure": fail, "law": law})
                 if not ok or dt > plan.max_dt_factor * limit:
                     break
     return pd.DataFrame(rows)
@@ -473,7 +478,8 @@ def run_bench(out: str | Path = "bench/results", profile: str = "full") -> Path:
     finally:
         shutil.rmtree(work, ignore_errors=True)
     parts = [cheapest(td, "e_restitution"), cheapest(td, "e_contact_time")]
-    parts += [cheapest(g, "error") for _, g in sh.groupby("cell", sort=False)]
+    for _, g in sh.groupby("cell", sort=False):
+        parts += [cheapest(g, "error"), cheapest(g, "error_median")]
     for _, g in lr.groupby("cell", sort=False):
         parts += [cheapest(g, "tau_bias_bound", resolution="tau_bias_rel_ci"),
                   cheapest(g, "ledger_residual_per_work")]
@@ -489,6 +495,9 @@ def run_bench(out: str | Path = "bench/results", profile: str = "full") -> Path:
         _plot(sh[sh.cell == cell.name], "error", out / f"short_horizon_{cell.slug}.png",
               f"{cell.name}: displacement error at t = {plan.horizon:g} s "
               f"(divergence time {d['divergence_time_s']:.3g} s)", "largest displacement error (smallest d)")
+        _plot(sh[sh.cell == cell.name], "error_median", out / f"short_horizon_median_{cell.slug}.png",
+              f"{cell.name}: median disc displacement error at t = {plan.horizon:g} s",
+              "median displacement error (smallest d)")
     for cell in plan.long_cells:
         g = lr[lr.cell == cell.name]
         _plot(g, "tau_bias_bound", out / f"long_tau_bias_{cell.slug}.png",

@@ -22,7 +22,8 @@ def test_outputs(results):
     cell = PLANS["quick"].cells[0].slug
     for name in ("two_disc.csv", "short_horizon.csv", "long_run.csv", "long_reference.csv", "summary.csv",
                  "divergence.json", "two_disc_restitution.png", "two_disc_contact_time.png",
-                 f"short_horizon_{cell}.png", f"long_tau_bias_{cell}.png", f"long_ledger_{cell}.png",
+                 f"short_horizon_{cell}.png", f"short_horizon_median_{cell}.png", f"long_tau_bias_{cell}.png",
+                 f"long_ledger_{cell}.png",
                  "throughput.csv", "throughput.png"):
         assert (results / name).exists(), name
     summary = pd.read_csv(results / "summary.csv")
@@ -51,6 +52,8 @@ def test_short_horizon_errors_grow_with_dt(results):
         e = g.sort_values("dt").error.to_numpy()
         assert np.all(e > 0) and np.all(np.diff(e) > 0), (m, e)
         assert e.max() < 1e-2  # a 1 ms horizon: far from divergence
+        med = g.sort_values("dt").error_median.to_numpy()
+        assert np.all(med > 0) and np.all(np.diff(med) > 0) and np.all(med <= e), (m, med)
     (div,) = json.loads((results / "divergence.json").read_text())
     assert div["cell"] == PLANS["quick"].cells[0].name
     assert div["lyapunov_rate_per_s"] > 0 and div["divergence_time_s"] > div["horizon_s"]
