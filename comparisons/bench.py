@@ -115,7 +115,7 @@ class Plan:
 PLANS = {
     "full": Plan(dts=tuple(2.5e-7 * 2**k for k in range(9)), phases=12,
                  cells=(Cell("paper-A", 0.55, 10.0), Cell("paper-B", 0.6, 10.0)),
-                 horizon=5e-3, cell_dts=tuple(1.25e-6 * 2**k for k in range(7)),
+                 horizon=5.12e-3, cell_dts=tuple(1.25e-6 * 2**k for k in range(7)),  # horizon: 64 x 8e-5 s
                  long_cells=(Cell("paper-A", 0.55, 10.0, strain=100.0, seeds=3),
                              Cell("paper-B", 0.6, 10.0, strain=40.0, seeds=2)),
                  long_dts=tuple(2.5e-6 * 2**k for k in range(6))),
@@ -207,13 +207,13 @@ def _disp_error(sc, x, y, xr, yr) -> tuple[float, float]:
 
 def divergence_time(cell: Cell, horizon: float, work: Path) -> dict:
     """Time for a DIVERGENCE_EPS perturbation of one disc to grow to DIVERGENCE_AT
-    (Verlet at dt/REF_DIVISOR, the paper's law), sampled every 1/10 horizon."""
+    (Verlet at dt/REF_DIVISOR, the paper's law), sampled every 1/16 horizon."""
     from dgem.run import run
     from dgem.scene import Particles
 
     base = _cell_scene(cell, horizon, "kishino")
     span = 20 * horizon
-    sc = base.replace(run={"duration": span, "sample_interval": span / 200, "sample_strain": 0.0},
+    sc = base.replace(run={"duration": span, "sample_interval": horizon / 16, "sample_strain": 0.0},
                       observables=("stress", "trajectory"))
     p = sc.particles.arrays()
     k = int(np.flatnonzero(p["wall"] == 0)[0])
@@ -234,9 +234,20 @@ def divergence_time(cell: Cell, horizon: float, work: Path) -> dict:
             "perturbation": DIVERGENCE_EPS, "threshold": DIVERGENCE_AT}
 
 
+def _whole_steps(span: float, dts, what: str) -> None:
+    """Refuse a span that is not a whole number of every dt: the runs would
+    end at different times and the error would measure the misalignment."""
+    for dt in dts:
+        n = span / dt
+        if abs(n - round(n)) > 1e-6 * n:
+            raise ValueError(f"{what} = {span:g} s is not a whole number of steps of dt = {dt:g} s")
+
+
 def short_horizon(plan: Plan, work: Path) -> pd.DataFrame:
     from dgem.stability import dt_limit
 
+    _whole_steps(plan.horizon, [*plan.cell_dts, min(plan.cell_dts) / REF_DIVISOR], "horizon")
+    _whole_steps(plan.horizon / 16, [config.DT / REF_DIVISOR], "divergence sample interval (horizon / 16)")
     rows = []
     for cell in plan.cells:
         refs = {}
@@ -308,6 +319,8 @@ def long_run(plan: Plan, runs: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     rows, refs_rows = [], []
     ref_dt = min(plan.long_dts) / LONG_REF_DIVISOR
     for cell in plan.long_cells:
+        _whole_steps(cell.strain / cell.rate, [*plan.long_dts, ref_dt], f"{cell.name} run length")
+        _whole_steps(plan.long_sample_strain / cell.rate, [*plan.long_dts, ref_dt], f"{cell.name} sample interval")
         refs: dict[str, list[dict]] = {}
         for label, method, tol in plan.methods:
             if not _available(method):

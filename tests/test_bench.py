@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from comparisons.bench import LONG_REF_DIVISOR, PLANS, TARGETS, cheapest, run_bench
+from comparisons.bench import LONG_REF_DIVISOR, PLANS, TARGETS, _whole_steps, cheapest, run_bench
 
 
 @pytest.fixture(scope="module")
@@ -104,3 +104,15 @@ def test_throughput_table(results):
     assert (tp[tp.method != "dgem-1e-6"].evals_per_step == 1).all()
     assert (tp[tp.method == "dgem-1e-6"].evals_per_step > 1).all()
     assert tp[tp.cell == "scaled 1000"].particles.iloc[0] > 1000
+
+
+@pytest.mark.parametrize("profile", sorted(PLANS))
+def test_plans_end_every_run_at_the_same_time(profile):
+    """A horizon that is not a whole number of steps would end the runs at
+    different times (5 ms at 8e-5 s did): every profile's spans divide."""
+    plan = PLANS[profile]
+    _whole_steps(plan.horizon, plan.cell_dts, "horizon")
+    for c in plan.long_cells:
+        _whole_steps(c.strain / c.rate, plan.long_dts, "run length")
+    with pytest.raises(ValueError, match="not a whole number of steps of dt = 8e-05"):
+        _whole_steps(5e-3, (1e-5, 8e-5), "horizon")
