@@ -50,8 +50,8 @@ against wall time per simulated second, and ``throughput.png``.
 """
 from __future__ import annotations
 
-import json
 import math
+import re
 import shutil
 import tempfile
 from dataclasses import dataclass
@@ -138,8 +138,8 @@ def run_method(sc, method: str, folder: Path, *, dt: float | None = None, tol: f
         return run_backend(sc, method, folder, dt=dt, tol=tol, allow_unstable_dt=True, force=force), ""
     except RunFailed as e:
         return None, e.reason
-    except EngineError as e:
-        return None, str(e).split("(log kept")[0][:100]
+    except EngineError as e:  # the folder is named in the message: keep the reason only
+        return None, re.sub(r"\s*\(log kept in [^)]*\)|; log kept in [^)]*", "", str(e))[:100]
 
 
 def _available(method: str) -> bool:
