@@ -54,6 +54,7 @@ import math
 import re
 import shutil
 import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -472,24 +473,31 @@ def _plot(df: pd.DataFrame, error: str, path: Path, title: str, ylabel: str | No
     plt.close(fig)
 
 
+@contextmanager
+def workspace(out: str | Path, profile: str, plans: dict, kind: str):
+    """The profile's plan (unknown profile: ValueError before any work), the
+    output folder (created) and a scratch folder removed afterwards."""
+    if profile not in plans:
+        raise ValueError(f"profile = {profile!r}: unknown {kind} profile (allowed: {', '.join(plans)})")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f"dgem-{kind}-"))
+    try:
+        yield plans[profile], out, work
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
 def run_bench(out: str | Path = "bench/results", profile: str = "full") -> Path:
     """Run the work-precision benchmark; write CSVs, plots and the summary."""
     from dgem.io import atomic_write_json, atomic_write_text
 
-    if profile not in PLANS:
-        raise ValueError(f"profile = {profile!r}: unknown bench profile (allowed: {', '.join(PLANS)})")
-    plan = PLANS[profile]
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix="dgem-bench-"))
-    try:
+    with workspace(out, profile, PLANS, "bench") as (plan, out, work):
         td = two_disc(plan, work)
         sh = short_horizon(plan, work)
         div = [divergence_time(c, plan.horizon, work / c.slug) for c in plan.cells]
         lr, lref = long_run(plan, out / "runs")
         tp = throughput(plan, work)
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
     parts = [cheapest(td, "e_restitution"), cheapest(td, "e_contact_time")]
     for _, g in sh.groupby("cell", sort=False):
         parts += [cheapest(g, "error"), cheapest(g, "error_median")]

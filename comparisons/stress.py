@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import math
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -204,24 +203,15 @@ def drift(method: str, strain: float, work: Path) -> dict:
 
 
 def run_stress(out: str | Path = "bench/stress", profile: str = "full") -> Path:
+    from comparisons.bench import _available, workspace
     from dgem.io import atomic_write_text
 
-    if profile not in PLANS:
-        raise ValueError(f"profile = {profile!r}: unknown stress profile (allowed: {', '.join(PLANS)})")
-    plan = PLANS[profile]
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix="dgem-stress-"))
-    from comparisons.bench import _available
-
-    methods = [m for m in plan.methods if _available(m)]
-    try:
+    with workspace(out, profile, PLANS, "stress") as (plan, out, work):
+        methods = [m for m in plan.methods if _available(m)]
         stab = pd.DataFrame([largest_stable(s, m, plan.bisections, work) for s in plan.scenes for m in methods])
         graze = pd.DataFrame([grazing(a, w, m, dt, work) for a, w in plan.grazing for m in methods
                               for dt in (config.DT, 4 * config.DT)])
         dr = pd.DataFrame([drift(m, plan.drift_strain, work) for m in methods if m in ("verlet", "dgem")])
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
     rows = [{"test": f"stability: {r.scene}", "method": r.method,
              "numbers": f"w dt crit {r.w_dt_crit:.3g} (theory {r.theory_w_dt:.3g}, paper dt at {r.paper_dt_w_dt:.3g}); "
                         f"{r.note}", "pass": r.stable_at_paper_dt} for r in stab.itertuples()]
