@@ -1,4 +1,11 @@
-"""DGEM vs explicit DEM reference harness: native solvers, scenes, observables."""
+"""DGEM vs explicit DEM reference harness, bottom layer: native solvers.
+
+Scenes and builders, neighbour lists, contact laws (``contact.LAWS``),
+integrators (``integrators.INTEGRATORS``), observables, the compiled
+stepping loop, the run driver and the run folder (``runfolder``).
+
+May import: dgem.  (Layer rule and registries: docs/architecture.md.)
+"""
 from __future__ import annotations
 
 import functools

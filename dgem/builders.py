@@ -1,6 +1,6 @@
 """Scene builders: the paper's shear cells (Models A and B) and two free discs.
 
-Paper cells (DESIGN.md sections 1-2): two rows of touching boundary discs,
+Paper cells (docs/physics.md): two rows of touching boundary discs,
 ``per_row`` each of diameter ``d_b``, period ``L = per_row d_b``, centre lines
 at ``y = -h/2`` and ``+h/2``; ``h`` is solved from the packing fraction
 ``phi = (interior disc area) / (L (h - d_b))``.

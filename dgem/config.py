@@ -1,7 +1,7 @@
 """Every numerical default of the harness, in one place.
 
 Values marked *paper* are Table 1 / section 4.1 of Kishino, Tomiyama and
-Tsuchikura (../shared/paper); the others are this project's choices, each with
+Tsuchikura (docs/physics.md); the others are this project's choices, each with
 the reason it was made.  Nothing else in the package hard-codes a number that a
 user might want to change: builders, validators, solvers and the CLI read them
 from here.
@@ -21,21 +21,16 @@ CT = 0.35  # N s/m, tangential dashpot
 FRICTION_DEG = 15.0  # deg, interparticle friction angle
 DT = 1.0e-5  # s, time step
 
-#: "liggghts-fresh" is the liggghts law with history reset at contact
-#: opening: a diagnostic for how much LIGGGHTS' stale history matters.
-LAWS = ("kishino", "lammps", "liggghts", "liggghts-fresh")
+#: contact law of a scene that names none (the registry is contact.LAWS)
 DEFAULT_LAW = "kishino"
-METHODS = ("dgem", "verlet")
-#: external engines (baselines/): explicit velocity Verlet with their own laws
-ENGINES = {"lammps": "lammps", "liggghts": "liggghts"}  # method -> contact law
 
 # --------------------------------------------------------------------------
-# Paper cells (DESIGN.md section 1, Table 1)
+# Paper cells (docs/physics.md, Table 1)
 # --------------------------------------------------------------------------
 BOUNDARY_DIAMETER = 0.01  # m
 #: Interior composition per model: ((count, diameter m), ...).
 #: Model B's composition is illegible in the paper; this is the project's
-#: documented assumption (DESIGN.md, footnote to Table 1).
+#: documented assumption (docs/physics.md, Table 1).
 PRESETS = {
     "paper-A": {"per_row": 9, "interior": ((15, 0.010), (11, 0.014), (8, 0.006))},
     "paper-B": {
@@ -109,10 +104,11 @@ DGEM_MAX_ITER = 100
 #: Round-off floor of the DGEM residual, in units of the inertial terms that
 #: eq. 31 cancels (a free disc's residual is that noise and nothing else).
 DGEM_ROUNDOFF = 64.0 * 2.220446049250313e-16
-#: Stability limits in units of 1/omega_max (DESIGN.md section 3): explicit
-#: central difference w dt < 2; eq. 38 fixed point (mass-only update) about
-#: w dt < sqrt(6).
-STABILITY_FACTOR = {"verlet": 2.0, "dgem": math.sqrt(6.0), "lammps": 2.0, "liggghts": 2.0}
+#: Stability limits in units of 1/omega_max (docs/physics.md, stability):
+#: explicit central difference (velocity Verlet, the engines) w dt < 2; the
+#: eq. 38 fixed point (mass-only update) about w dt < sqrt(6).
+EXPLICIT_STABILITY = 2.0
+DGEM_STABILITY = math.sqrt(6.0)
 
 # --------------------------------------------------------------------------
 # Run guards (instability detection)

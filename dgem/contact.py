@@ -18,7 +18,7 @@ normal force on i is ``fn * n``; the tangential force on i is ``(ftx, fty)``;
 j gets the opposite; torques ``ti``, ``tj`` are given separately because the
 lever arms differ between laws.
 
-Laws (DESIGN.md section 4; ENGINES.md for the engines' exact steps):
+Laws (docs/physics.md; docs/engines.md for the engines' exact steps):
 
 ``kishino``  the paper's: normal spring ``kn delta`` (>= 0 by construction) +
     dashpot ``cn``; incremental tangential spring force ``p_t`` (eq. 12, a
@@ -48,12 +48,15 @@ while their sum stays dissipative.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-KISHINO, LAMMPS, LIGGGHTS, LIGGGHTS_FRESH = 0, 1, 2, 3
-LAW_IDS = {"kishino": KISHINO, "lammps": LAMMPS, "liggghts": LIGGGHTS, "liggghts-fresh": LIGGGHTS_FRESH}
+from .registry import Registry
+
+#: force kernels of :func:`_contact` (a law picks one; two laws may share it)
+KISHINO, LAMMPS, LIGGGHTS = 0, 1, 2
 
 # parameter vector layout
 P_KN, P_KT, P_CN, P_CT, P_MU = 0, 1, 2, 3, 4
@@ -66,10 +69,38 @@ def law_params(material) -> np.ndarray:
     return np.array([material.kn, material.kt, material.cn, material.ct, material.mu], dtype=np.float64)
 
 
-def law_id(name: str) -> int:
-    return LAW_IDS[name]
+@dataclass(frozen=True)
+class Law:
+    """A contact law.
+
+    ``name`` as scenes and the CLI spell it; ``kernel`` the force routine of
+    :func:`_contact` it runs; ``stale_history``: a pair that stops touching
+    keeps its tangential history until the next neighbour rebuild, and a
+    contact that closes again before then starts from it (LIGGGHTS'
+    behaviour, docs/engines.md); otherwise history starts from zero at every
+    new contact.  Every law reads the parameter vector of :func:`law_params`.
+    """
+
+    name: str
+    kernel: int
+    stale_history: bool
+    summary: str
+
+    @property
+    def code(self) -> tuple[int, int]:
+        """What the compiled pair loop receives: (kernel, stale_history)."""
+        return (self.kernel, int(self.stale_history))
+
+    def params(self, material) -> np.ndarray:
+        return law_params(material)
 
 
+LAWS = Registry("scene.law", [
+    Law("kishino", KISHINO, False, "the paper's law (eqs. 10-22), lever arms r"),
+    Law("lammps", LAMMPS, False, "pair granular hooke / linear_history / damping velocity (LAMMPS)"),
+    Law("liggghts", LIGGGHTS, True, "hooke/stiffness, tangential history, absolute damping (LIGGGHTS)"),
+    Law("liggghts-fresh", LIGGGHTS, False, "the liggghts law with history reset at opening (diagnostic)"),
+])
 
 
 @njit(cache=True)
@@ -217,21 +248,25 @@ def _liggghts(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, b
 
 
 @njit(cache=True)
-def _contact(law, prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
-    """Dispatch to one law; returns (fn, ftx, fty, ti, tj, h0, h1, U, Pv, dDf)."""
-    if law == KISHINO:
+def _contact(kernel, prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
+    """Dispatch to one force kernel; returns (fn, ftx, fty, ti, tj, h0, h1, U, Pv, dDf).
+
+    Arguments as the kernels': prm (5,) law parameters; n (unit normal j->i),
+    separation (m), 1/|separation|, overlap (m), radii (m); dashpot relative
+    velocity (m/s) and spins (rad/s); increment velocities (m/s, rad/s);
+    dt (s); history (h0, h1); update: advance the history."""
+    if kernel == KISHINO:
         return _kishino(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
-    elif law == LAMMPS:
+    elif kernel == LAMMPS:
         return _lammps(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
-    # LIGGGHTS and LIGGGHTS_FRESH
     return _liggghts(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
 
 
 @njit(cache=True)
-def _released_energy(law, prm, h0, h1):
+def _released_energy(kernel, prm, h0, h1):
     """Spring energy a contact held when it opened (counted as frictional
     dissipation: as the normal force vanishes the Coulomb cap bleeds it)."""
     kt = prm[P_KT]
-    if law == KISHINO:
+    if kernel == KISHINO:
         return 0.5 * h0 * h0 / kt
     return 0.5 * kt * (h0 * h0 + h1 * h1)

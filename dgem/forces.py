@@ -1,7 +1,7 @@
 """Pair loop: contact forces on every disc from the pair list and a contact law.
 
-Shared by both integrators; the law is chosen by its integer id and never
-known to the caller beyond that.  Also reduces, in the same pass, what the
+Shared by both integrators; the law arrives as its compiled code
+(contact.Law.code) and the callers pass it through without reading it.  Also reduces, in the same pass, what the
 observables and the energy ledger need, into ``sums`` (indices ``S_*``).
 """
 from __future__ import annotations
@@ -10,7 +10,7 @@ import math
 
 from numba import njit
 
-from .contact import LIGGGHTS, _contact, _released_energy
+from .contact import _contact, _released_energy
 
 # indices of the per-evaluation reductions
 S_U = 0  # elastic energy of touching contacts (J)
@@ -36,7 +36,8 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
 
     Parameters
     ----------
-    law : int, contact law id; prm : (5,) law parameters (contact.law_params).
+    law : (kernel, stale_history) of a contact.Law (its ``code``); prm : (5,)
+        law parameters (contact.law_params).
     x, y, r : (N,) positions and radii (m); kind : (N,) -1/0/+1.
     vx, vy, w : (N,) dashpot velocities; bx, by, bw : (N,) increment
         velocities (see contact.py); dt : step (s); update : advance history.
@@ -57,7 +58,8 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
             fscale[q] = 0.0
     for s in range(sums.shape[0]):
         sums[s] = 0.0
-    stale = law == LIGGGHTS
+    kernel = law[0]
+    stale = law[1] != 0
     for k in range(npairs):
         i = pi[k]
         j = pj[k]
@@ -68,7 +70,7 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
         if rsq >= radsum * radsum:
             if touch_in[k] != 0 and update:
                 # a contact that just opened
-                sums[S_DF] += _released_energy(law, prm, hist_in[k, 0], hist_in[k, 1])
+                sums[S_DF] += _released_energy(kernel, prm, hist_in[k, 0], hist_in[k, 1])
             touch_out[k] = 0
             if stale:
                 hist_out[k, 0] = hist_in[k, 0]
@@ -92,7 +94,7 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
             elif h0 != 0.0 or h1 != 0.0:
                 sums[S_STALE] += 1.0
         fn, ftx, fty, ti, tj, nh0, nh1, u, pv, ddf = _contact(
-            law, prm, nx, ny, dx, dy, rinv, delta, r[i], r[j],
+            kernel, prm, nx, ny, dx, dy, rinv, delta, r[i], r[j],
             vx[i] - vx[j], vy[i] - vy[j], w[i], w[j],
             bx[i] - bx[j], by[i] - by[j], bw[i], bw[j], dt, h0, h1, update)
         hist_out[k, 0] = nh0

@@ -11,9 +11,8 @@ import math
 from numba import njit
 
 from .forces import S_NC, S_OVL
-from .integrators import DGEM, OK, OVERFLOW, VERLET
-from .integrators import dgem as _dgem
-from .integrators import verlet as _verlet
+from .integrators import _step
+from .integrators.status import OK, OVERFLOW
 from .observables import L_K, L_K0, L_TOUCHED, L_U, L_U0, L_W, _accumulate
 from .state import Pairs, State, Work
 
@@ -33,17 +32,18 @@ STATUS_TEXT = {
 
 
 @njit(cache=True)
-def _init(method, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, sums):
-    if method == VERLET:
-        return _verlet._init(st, nb, wk, law, prm, dt, L, skin, sums)
-    return _dgem._init(st, nb, wk, law, prm, dt, L, skin, sums)
-
-
-@njit(cache=True)
-def _advance(method, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, tol, max_iter,
+def _advance(kernel, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, iprm,
              step0, nsteps, rate, reynolds, stop_at_separation, max_overlap, growth, fill,
              sums, acc, led):
-    """Advance ``nsteps`` steps from step ``step0``.
+    """Advance ``nsteps`` steps from step ``step0`` with integrator ``kernel``.
+
+    ``law``, ``prm``: the contact law's code and parameters; ``iprm``: the
+    integrator's parameter vector (integrators.Integrator.vector); dt (s);
+    L period (m, 0 free); skin (m); rate shear rate (1/s); ``reynolds``:
+    accumulate the Reynolds pass; the guards: ``max_overlap`` (fraction of a
+    radius), ``growth`` (energy factor), ``fill`` (pair-list fill that asks
+    for growth).  ``sums``, ``acc``, ``led``: reductions, sample
+    accumulators and ledger (observables.py), updated in place.
 
     Returns ``(status, steps_done)``: status 0 when all steps were done,
     ``GROW`` / ``SEPARATED`` after a complete step, or an error code, in which
@@ -52,13 +52,7 @@ def _advance(method, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, tol,
     cap = nb.i.shape[0]
     for s in range(nsteps):
         step = step0 + s + 1
-        if method == VERLET:
-            code = _verlet._step(st, nb, wk, law, prm, dt, L, skin, step, sums)
-            its = 1
-            conv = True
-            ratio = 0.0
-        else:
-            code, its, conv, ratio = _dgem._step(st, nb, wk, law, prm, dt, L, skin, step, tol, max_iter, sums)
+        code, its, conv, ratio = _step(kernel, st, nb, wk, law, prm, dt, L, skin, step, iprm, sums)
         if code != OK:
             return code, s
         _accumulate(st, sums, dt, rate, reynolds, its, conv, ratio, acc, led)

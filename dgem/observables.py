@@ -1,4 +1,4 @@
-"""Observables (DESIGN.md section 2): per-step accumulation, per-sample values.
+"""Observables (docs/physics.md): per-step accumulation, per-sample values.
 
 Every step adds to an accumulator ``acc`` (indices ``A_*``) over the current
 sample interval; :func:`native_raw` reads it out as the per-sample raw
@@ -32,7 +32,6 @@ Sample quantities (all means over the sample's steps unless noted):
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from numba import njit

@@ -1,13 +1,11 @@
-"""Run driver: validate, set up, step (compiled), sample, write outputs.
+"""Run driver: validate, set up, step (compiled), sample, write the run folder.
 
-Outputs in the run folder (all written atomically):
-
-* ``series.csv``: one row per sample, columns ``observables.SERIES_COLUMNS``;
-* ``initial_state.csv``, ``final_state.csv``: one row per disc
-  (id, x, y, vx, vy, omega, d, m, boundary, wall);
-* ``trajectory.npz`` when the scene asks for "trajectory";
-* ``meta.json``: scene, method, dt, tolerance, versions, steps, particles,
-  ``wall_s`` (stepping loop only), ``setup_s`` (compilation and set-up), status.
+The folder's files and their schema belong to :mod:`dgem.runfolder`; every
+write goes through it (atomically, meta.json last).  Any solver, native or
+engine, is described by a descriptor with ``name``, ``stability_factor``
+and ``resolve_params`` (``integrators.Integrator``; the engines' in
+``baselines``): :func:`resolve` and :func:`run_key` read only those, so the
+key holds every parameter of the chosen solver.
 
 Faults: a run that goes unstable stops with :class:`RunFailed` naming the
 step; it writes the samples so far, ``last_good_state.csv`` (the state at the
@@ -30,15 +28,15 @@ import numpy as np
 import pandas as pd
 
 from . import __version__, config, source_hash
-from .contact import law_id, law_params
+from .contact import LAWS
 from .forces import N_SUMS
-from .integrators import METHOD_IDS
-from .io import atomic_write_csv, atomic_write_json, atomic_write_npz
-from .loop import GROW, SEPARATED, STATUS_TEXT, _advance, _init
+from .integrators import INTEGRATORS, ParamError, _init
+from .loop import GROW, SEPARATED, STATUS_TEXT, _advance
 from .observables import N_ACC, N_LED, SERIES_COLUMNS, _ledger_start, native_raw, series_row
+from .runfolder import RunFolder
 from .scene import Scene, particle_params
 from .stability import dt_limit, omega_max
-from .state import State, grow_pairs, make_pairs, make_state, make_work
+from .state import State, grow_pairs, make_pairs, make_work
 
 
 class RunError(ValueError):
@@ -65,73 +63,73 @@ class RunResult:
 
 @dataclass(frozen=True)
 class RunConfig:
-    """Resolved, validated run arguments."""
+    """Resolved, validated run arguments: solver name, dt (s), the solver's
+    parameters (name, value) in declared order, the dt estimate (s) and
+    omega_max (rad/s) it came from."""
 
     method: str
     dt: float
-    tol: float
-    max_iter: int
+    params: tuple[tuple[str, float | int], ...]
     dt_limit: float
     omega_max: float
     allow_unstable_dt: bool
 
+    @property
+    def param_dict(self) -> dict[str, float | int]:
+        return dict(self.params)
 
-def resolve(scene: Scene, method: str, *, dt: float | None = None, tol: float | None = None,
-            max_iter: int | None = None, allow_unstable_dt: bool = False) -> RunConfig:
-    """Validate the run arguments against the scene; raise :class:`RunError`."""
-    allowed = (*METHOD_IDS, *config.ENGINES)
-    if method not in allowed:
-        raise RunError(f"method = {method!r}: unknown method (allowed: {', '.join(allowed)})")
+
+def resolve(scene: Scene, solver, *, dt: float | None = None, params: dict[str, Any] | None = None,
+            allow_unstable_dt: bool = False) -> RunConfig:
+    """Validate the run arguments against the scene and the solver's
+    descriptor (``name``, ``stability_factor``, ``resolve_params``); raise
+    :class:`RunError`."""
     dt = scene.run.dt if dt is None else dt
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+    if isinstance(dt, bool) or not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise RunError(f"dt = {dt!r}: must be a finite number > 0 (s)")
-    tol = config.DGEM_TOL if tol is None else tol
-    if not (math.isfinite(tol) and 0.0 < tol < 1.0):
-        raise RunError(f"tol = {tol!r}: must be in (0, 1)")
-    max_iter = config.DGEM_MAX_ITER if max_iter is None else max_iter
-    if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 1):
-        raise RunError(f"max_iter = {max_iter!r}: must be an integer >= 1")
-    lim = dt_limit(scene, method)
+    try:
+        values = solver.resolve_params(params)
+    except ParamError as e:
+        raise RunError(str(e)) from None
+    lim = dt_limit(scene, solver.stability_factor)
     if dt > lim and not allow_unstable_dt:
         raise RunError(
-            f"dt = {dt:g} s: above the {method} stability estimate {lim:.4g} s "
-            f"({config.STABILITY_FACTOR[method]:.4g} / omega_max, omega_max = {omega_max(scene):.4g} rad/s of the "
+            f"dt = {dt:g} s: above the {solver.name} stability estimate {lim:.4g} s "
+            f"({solver.stability_factor:.4g} / omega_max, omega_max = {omega_max(scene):.4g} rad/s of the "
             "stiffest contact); allowed range is (0, {:.4g}] s, or pass --allow-unstable-dt".format(lim))
     if scene.duration < dt:
         raise RunError(f"run length {scene.duration:g} s: shorter than one step (dt = {dt:g} s)")
-    return RunConfig(method, float(dt), float(tol), int(max_iter), float(lim), float(omega_max(scene)),
+    return RunConfig(solver.name, float(dt), tuple(values.items()), float(lim), float(omega_max(scene)),
                      bool(allow_unstable_dt))
 
 
 def run_key(scene: Scene, rc: RunConfig) -> str:
-    """Hash of everything that determines a run's result: the scene, method,
-    dt, DGEM tolerance and iteration limit, and the code (source hash)."""
+    """Hash of everything that determines a run's result: the scene, the
+    solver, dt, every solver parameter, and the code (source hash)."""
     h = hashlib.sha256()
     h.update(scene.to_toml().encode())
-    tol = rc.tol if rc.method == "dgem" else 0.0
-    it = rc.max_iter if rc.method == "dgem" else 0
-    h.update(json.dumps([rc.method, repr(rc.dt), repr(tol), it, __version__, source_hash()]).encode())
+    h.update(json.dumps([rc.method, repr(rc.dt), [[k, repr(v)] for k, v in rc.params], __version__,
+                         source_hash()]).encode())
     return h.hexdigest()[:20]
 
 
 def cached(out: Path, key: str) -> RunResult | None:
     """The finished run in ``out`` if it has this key, else None."""
+    folder = RunFolder(out)
+    meta = folder.finished(key)
+    if meta is None:
+        return None
     try:
-        old = json.loads((Path(out) / "meta.json").read_text())
-        if old.get("key") == key and old.get("status") in ("completed", "separated") and (Path(out) / "series.csv").exists():
-            return RunResult(Path(out), old["status"], read_series(Path(out) / "series.csv"), old)
+        return RunResult(folder.path, meta["status"], folder.series(), meta)
     except (OSError, ValueError):
-        pass
-    return None
+        return None
 
 
-def base_meta(scene: Scene, rc: RunConfig, key: str) -> dict[str, Any]:
-    """The meta.json fields every backend writes."""
-    law = config.ENGINES.get(rc.method, scene.law)
+def base_meta(scene: Scene, rc: RunConfig, key: str, law: str) -> dict[str, Any]:
+    """The meta.json fields every backend writes (``law``: the law it ran)."""
     return {
         "key": key, "scene": scene.to_dict(), "scene_name": scene.name, "method": rc.method, "law": law,
-        "scene_law": scene.law, "dt": rc.dt, "tol": rc.tol if rc.method == "dgem" else None,
-        "max_iter": rc.max_iter if rc.method == "dgem" else None,
+        "scene_law": scene.law, "dt": rc.dt, "params": rc.param_dict,
         "dt_limit": rc.dt_limit, "omega_max": rc.omega_max, "allow_unstable_dt": rc.allow_unstable_dt,
         "versions": versions(), "particles": int(scene.particles.n), "interior": int(scene.n_interior),
         "boundary": int(scene.n_boundary), "packing": scene.packing if scene.n_boundary else None,
@@ -139,10 +137,21 @@ def base_meta(scene: Scene, rc: RunConfig, key: str) -> dict[str, Any]:
     }
 
 
-def write_trajectory(out: Path, frames: np.ndarray, t: np.ndarray) -> None:
-    """trajectory.npz from frames (S, 5, N) of x, y, vx, vy, omega at times t (S,)."""
-    atomic_write_npz(Path(out) / "trajectory.npz", x=frames[:, 0], y=frames[:, 1], vx=frames[:, 2],
-                     vy=frames[:, 3], omega=frames[:, 4], t=np.asarray(t, dtype=np.float64))
+def make_state(scene: Scene) -> State:
+    """The solver state of the scene's initial discs (rows at their prescribed speed)."""
+    p = scene.particles.arrays()
+    pp = particle_params(scene)
+    n = len(p["x"])
+    z = lambda: np.zeros(n)  # noqa: E731
+    kind = p["wall"].astype(np.int64)
+    vwall = kind * scene.wall_speed
+    vx = np.where(kind != 0, vwall, p["vx"])
+    return State(
+        x=p["x"].copy(), y=p["y"].copy(), vx=vx.astype(np.float64), vy=np.where(kind != 0, 0.0, p["vy"]),
+        w=np.where(kind != 0, 0.0, p["omega"]), ax=z(), ay=z(), aw=z(), fx=z(), fy=z(), tq=z(),
+        r=pp["r"], m=pp["m"], inertia=pp["inertia"], kind=kind,
+        xw0=p["x"].copy(), vwall=vwall.astype(np.float64), img=np.zeros(n, dtype=np.int64),
+    )
 
 
 def versions() -> dict[str, str]:
@@ -170,9 +179,12 @@ class _Runner:
     def __init__(self, scene: Scene, rc: RunConfig):
         self.scene = scene
         self.rc = rc
-        self.method_id = METHOD_IDS[rc.method]
-        self.law = law_id(scene.law)
-        self.prm = law_params(scene.material)
+        integrator = INTEGRATORS[rc.method]
+        self.kernel = integrator.kernel
+        self.iprm = integrator.vector(rc.param_dict)
+        law = LAWS[scene.law]
+        self.law = law.code
+        self.prm = law.params(scene.material)
         n = scene.particles.n
         self.st = make_state(scene)
         self.nb = make_pairs(n)
@@ -192,7 +204,7 @@ class _Runner:
 
     def init(self) -> None:
         while True:
-            code = _init(self.method_id, self.st, self.nb, self.wk, self.law, self.prm, self.rc.dt, self.L,
+            code = _init(self.kernel, self.st, self.nb, self.wk, self.law, self.prm, self.rc.dt, self.L,
                          self.skin, self.sums)
             if code == 0:
                 break
@@ -204,13 +216,13 @@ class _Runner:
 
     def advance(self, nsteps: int) -> tuple[int, int]:
         rc = self.rc
-        return _advance(self.method_id, self.st, self.nb, self.wk, self.law, self.prm, rc.dt, self.L, self.skin,
-                        rc.tol, rc.max_iter, self.step, nsteps, float(self.scene.boundary.rate), self.reynolds,
+        return _advance(self.kernel, self.st, self.nb, self.wk, self.law, self.prm, rc.dt, self.L, self.skin,
+                        self.iprm, self.step, nsteps, float(self.scene.boundary.rate), self.reynolds,
                         bool(self.scene.run.stop_at_separation), config.MAX_OVERLAP_FRACTION,
                         config.ENERGY_GROWTH_FACTOR, config.NEIGHBOUR_FILL, self.sums, self.acc, self.led)
 
     # ---- checkpoint --------------------------------------------------------
-    def save(self, path: Path, key: str, rows: list, traj: list, traj_t: list, wall_s: float) -> None:
+    def save(self, folder: RunFolder, key: str, rows: list, traj: list, traj_t: list, wall_s: float) -> None:
         k = int(self.nb.n[0])
         arrays = {f"st_{f}": getattr(self.st, f) for f in State._fields}
         arrays.update({f"nb_{f}": getattr(self.nb, f)[:k] for f in ("i", "j", "off", "hist", "touch")})
@@ -221,11 +233,13 @@ class _Runner:
         if traj:
             arrays["traj"] = np.stack(traj)
             arrays["traj_t"] = np.array(traj_t)
-        atomic_write_npz(path, **arrays)
+        folder.write_checkpoint(**arrays)
 
-    def load(self, path: Path, key: str):
+    def load(self, folder: RunFolder, key: str):
+        z = folder.read_checkpoint()
+        if z is None:
+            return None  # absent or damaged: ignored, never used
         try:
-            z = np.load(path, allow_pickle=False)
             if str(z["key"][0]) != key:
                 return None
             st = State(*(z[f"st_{f}"].copy() for f in State._fields))
@@ -243,10 +257,10 @@ class _Runner:
             self.sums[:] = z["sums"]
             self.step = int(z["step"][0])
             rows = [list(r) for r in z["rows"]]
-            traj = list(z["traj"]) if "traj" in z.files else []
-            traj_t = list(z["traj_t"]) if "traj_t" in z.files else []
+            traj = list(z["traj"]) if "traj" in z else []
+            traj_t = list(z["traj_t"]) if "traj_t" in z else []
             return rows, traj, traj_t, float(z["wall_s"][0])
-        except (OSError, KeyError, ValueError):
+        except (KeyError, ValueError, IndexError):
             return None  # a damaged checkpoint is ignored, never used
 
 
@@ -256,32 +270,35 @@ def _snapshot(scene: Scene, st: State) -> np.ndarray:
     return np.stack([x, st.y, st.vx, st.vy, st.w])
 
 
-def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, tol: float | None = None,
-        max_iter: int | None = None, allow_unstable_dt: bool = False, progress: bool = True,
-        resume: bool = True, force: bool = False) -> RunResult:
-    """Run ``scene`` with a native method and write the run folder ``out``.
+def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, allow_unstable_dt: bool = False,
+        progress: bool = True, resume: bool = True, force: bool = False, **params) -> RunResult:
+    """Run ``scene`` with a native integrator and write the run folder ``out``.
 
     Parameters
     ----------
-    method : "dgem" or "verlet".
+    method : a name in ``integrators.INTEGRATORS`` ("dgem", "verlet").
     dt : time step (s); default the scene's ``run.dt``.
-    tol, max_iter : DGEM iteration tolerance and limit (config defaults).
+    params : the integrator's own parameters (DGEM: ``tol``, ``max_iter``;
+        None or absent: the defaults in config); another name is refused.
     allow_unstable_dt : run even above the stability estimate (stability study).
     resume : continue from a matching checkpoint in ``out``.
     force : recompute even if ``out`` holds a finished run with the same key.
     """
-    rc = resolve(scene, method, dt=dt, tol=tol, max_iter=max_iter, allow_unstable_dt=allow_unstable_dt)
-    if rc.method not in METHOD_IDS:
-        raise RunError(f"method = {method!r}: not a native method (run engines through baselines.engine.run)")
-    out = Path(out)
+    if method not in INTEGRATORS:
+        raise RunError(f"method = {method!r}: not a native integrator (allowed: {', '.join(INTEGRATORS)}; "
+                       "engines run through baselines.backend.run)")
+    integrator = INTEGRATORS[method]
+    rc = resolve(scene, integrator, dt=dt, params=params, allow_unstable_dt=allow_unstable_dt)
+    folder = RunFolder(out)
+    out = folder.path
     key = run_key(scene, rc)
     if not force and (done := cached(out, key)) is not None:
         return done
-    out.mkdir(parents=True, exist_ok=True)
+    folder.create()
     t_setup = time.perf_counter()
     R = _Runner(scene, rc)
     R.init()
-    atomic_write_csv(out / "initial_state.csv", state_frame(scene, R.st))
+    folder.write_state("initial", state_frame(scene, R.st))
     total = int(round(scene.duration / rc.dt))
     per_sample = max(1, int(round(scene.sample_interval / rc.dt)))
     rows: list[list[float]] = []
@@ -289,10 +306,9 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     traj_t: list[float] = []
     want_traj = "trajectory" in scene.observables
     wall_s = 0.0
-    ckpt = out / "checkpoint.npz"
     resumed = False
-    if resume and ckpt.exists():
-        got = R.load(ckpt, key)
+    if resume and folder.has(RunFolder.CHECKPOINT):
+        got = R.load(folder, key)
         if got is not None:
             rows, traj, traj_t, wall_s = got
             resumed = True
@@ -344,22 +360,22 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
             if status == "separated":
                 break
             if time.perf_counter() - last_ckpt > config.CHECKPOINT_EVERY_S:
-                R.save(ckpt, key, rows, traj, traj_t, wall_s)
+                R.save(folder, key, rows, traj, traj_t, wall_s)
                 last_ckpt = time.perf_counter()
     except KeyboardInterrupt:
         # keep the last consistent point: now if at a sample boundary, else
         # the last periodic checkpoint stands
         if at_boundary:
-            R.save(ckpt, key, rows, traj, traj_t, wall_s)
+            R.save(folder, key, rows, traj, traj_t, wall_s)
         raise
     finally:
         if bar is not None:
             bar.close()
     series = series_frame(rows, scene)
-    atomic_write_csv(out / "series.csv", series)
+    folder.write_series(series)
     if want_traj:
-        write_trajectory(out, np.stack(traj), np.array(traj_t))
-    meta = base_meta(scene, rc, key) | {
+        folder.write_trajectory(np.stack(traj), np.array(traj_t))
+    meta = base_meta(scene, rc, key, scene.law) | {
         "steps": int(R.step), "steps_requested": total, "steps_per_sample": per_sample, "samples": len(series),
         "wall_s": wall_s, "setup_s": setup_s, "resumed": resumed,
         "neighbour_rebuilds": int(R.nb.nbuild[0]), "pair_capacity": int(R.nb.i.shape[0]),
@@ -368,24 +384,17 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
         "status": "unstable" if failure else status, "failure": failure,
     }
     if failure:
-        atomic_write_csv(out / "last_good_state.csv", state_frame(scene, good))
+        folder.write_state("last_good", state_frame(scene, good))
         meta["last_good_t"] = float(series["t"].iloc[-1]) if len(series) else 0.0
-        atomic_write_json(out / "meta.json", meta)
+        folder.write_meta(meta)
         raise RunFailed(
             f"run unstable at step {failure['step']} (t = {failure['t']:.6g} s): {failure['reason']}; "
             f"wrote {len(series)} samples and last_good_state.csv (t = {meta['last_good_t']:.6g} s) to {out}",
             step=failure["step"], reason=failure["reason"], out=out)
-    atomic_write_csv(out / "final_state.csv", state_frame(scene, R.st))
-    atomic_write_json(out / "meta.json", meta)
-    if ckpt.exists():
-        ckpt.unlink()
+    folder.write_state("final", state_frame(scene, R.st))
+    folder.write_meta(meta)
+    folder.remove_checkpoint()
     return RunResult(out, meta["status"], series, meta)
-
-
-def read_series(path: str | Path) -> pd.DataFrame:
-    """Read a series.csv with the dtypes it was written with (step int64, rest float64)."""
-    df = pd.read_csv(path)
-    return df.astype({c: (np.int64 if c == "step" else np.float64) for c in df.columns})
 
 
 def series_frame(rows: list, scene: Scene) -> pd.DataFrame:

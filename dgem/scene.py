@@ -6,7 +6,7 @@ disc (interior and boundary), the boundary rows' motion, the run length, the
 sampling interval and the observables wanted.  Builders (``builders.py``)
 make scenes; ``dgem run`` and the engine baselines read them.
 
-Conventions (DESIGN.md section 2): SI units; ``x`` periodic with period
+Conventions (docs/physics.md): SI units; ``x`` periodic with period
 ``domain.length`` (0 = free, not periodic); ``y = 0`` is the mid-plane; the
 boundary rows are the particles with ``wall = -1`` (lower) and ``+1`` (upper),
 moved at ``vx = wall * boundary.rate * boundary.height / 2``: [boundary] is
@@ -35,6 +35,8 @@ import numpy as np
 import tomli_w
 
 from . import config
+from .contact import LAWS
+from .neighbours import max_overlap
 
 
 class SceneError(ValueError):
@@ -152,7 +154,7 @@ class Scene:
     #: provenance (builder name and its arguments); informative only
     build: tuple[tuple[str, Any], ...] = ()
 
-    # ---- derived quantities (DESIGN.md section 2) -------------------------
+    # ---- derived quantities (docs/physics.md) -------------------------
     @property
     def n_interior(self) -> int:
         return sum(1 for w in self.particles.wall if w == 0)
@@ -377,8 +379,8 @@ def validate(scene: Scene) -> None:
     _nonneg(e, "material.ct", m.ct)
     if not (math.isfinite(m.friction_deg) and 0.0 <= m.friction_deg < 90.0):
         e.append(f"material.friction_deg = {m.friction_deg!r}: must be in [0, 90)")
-    if scene.law not in config.LAWS:
-        e.append(f"scene.law = {scene.law!r}: unknown contact law (allowed: {', '.join(config.LAWS)})")
+    if scene.law not in LAWS:
+        e.append(f"scene.law = {scene.law!r}: unknown contact law (allowed: {', '.join(LAWS)})")
     if not isinstance(scene.observables, tuple) or any(o not in config.OBSERVABLES for o in scene.observables):
         e.append(f"scene.observables = {scene.observables!r}: allowed entries are {', '.join(config.OBSERVABLES)}")
     _nonneg(e, "domain.length", scene.domain.length)
@@ -453,8 +455,6 @@ def _validate_particles(scene: Scene, e: list[str]) -> None:
     if e:
         return
     # overlaps (interior-interior and interior-boundary): round-off only
-    from .neighbours import max_overlap
-
     ovl, i, j = max_overlap(p["x"], p["y"], 0.5 * p["d"], wall, L)
     tol = config.INITIAL_OVERLAP_TOL * float(p["d"].min())
     if ovl > tol:

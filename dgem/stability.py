@@ -1,4 +1,4 @@
-"""Time-step stability estimates (DESIGN.md section 3).
+"""Time-step stability estimates (docs/physics.md, stability).
 
 For a linear spring of angular frequency w the explicit central difference
 (velocity Verlet) is stable for ``w dt < 2``; the DGEM fixed-point iteration
@@ -17,7 +17,6 @@ import math
 
 import numpy as np
 
-from . import config
 from .scene import Scene, particle_params
 
 
@@ -40,7 +39,9 @@ def omega_max(scene: Scene) -> float:
     return math.sqrt(max(w2)) if w2 else 0.0
 
 
-def dt_limit(scene: Scene, method: str) -> float:
-    """Stability estimate of the largest dt (s) for a native method."""
+def dt_limit(scene: Scene, factor: float) -> float:
+    """Stability estimate of the largest dt (s) for a solver whose linear
+    stability limit is ``omega_max dt < factor`` (its descriptor's
+    ``stability_factor``)."""
     w = omega_max(scene)
-    return math.inf if w == 0 else config.STABILITY_FACTOR[method] / w
+    return math.inf if w == 0 else factor / w

@@ -10,7 +10,6 @@ from typing import NamedTuple
 import numpy as np
 
 from . import config
-from .scene import Scene, particle_params
 
 
 class State(NamedTuple):
@@ -94,22 +93,6 @@ class Work(NamedTuple):
     hist: np.ndarray
     touch: np.ndarray
     fscale: np.ndarray
-
-
-def make_state(scene: Scene) -> State:
-    p = scene.particles.arrays()
-    pp = particle_params(scene)
-    n = len(p["x"])
-    z = lambda: np.zeros(n)  # noqa: E731
-    kind = p["wall"].astype(np.int64)
-    vwall = kind * scene.wall_speed
-    vx = np.where(kind != 0, vwall, p["vx"])
-    return State(
-        x=p["x"].copy(), y=p["y"].copy(), vx=vx.astype(np.float64), vy=np.where(kind != 0, 0.0, p["vy"]),
-        w=np.where(kind != 0, 0.0, p["omega"]), ax=z(), ay=z(), aw=z(), fx=z(), fy=z(), tq=z(),
-        r=pp["r"], m=pp["m"], inertia=pp["inertia"], kind=kind,
-        xw0=p["x"].copy(), vwall=vwall.astype(np.float64), img=np.zeros(n, dtype=np.int64),
-    )
 
 
 def make_pairs(n: int, capacity: int | None = None) -> Pairs:

@@ -14,7 +14,8 @@ from dgem.builders import _relax
 from dgem.integrators import dgem as dgem_int
 from dgem.integrators import verlet
 from dgem.scene import Material
-from dgem.state import make_pairs, make_state, make_work
+from dgem.run import make_state
+from dgem.state import make_pairs, make_work
 
 from . import reference as ref
 
@@ -58,7 +59,7 @@ def _random_contacts(rng, m):
 @pytest.mark.parametrize("update", [True, False])
 def test_contact_law_matches_reference(law, update):
     rng = np.random.default_rng(11)
-    lid = contact.law_id(law)
+    lid = contact.LAWS[law].kernel
     slid = stuck = 0
     for c in _random_contacts(rng, 400):
         h = c["h"].copy()
@@ -126,7 +127,7 @@ def test_pair_forces_match_reference(law):
     sums = np.zeros(forces.N_SUMS)
     hist_out = np.zeros_like(nb.hist)
     touch_out = np.zeros_like(nb.touch)
-    forces._pair_forces(contact.law_id(law), PRM, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w,
+    forces._pair_forces(contact.LAWS[law].code, PRM, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w,
                         b[:, 0].copy(), b[:, 1].copy(), bw, 1e-5, True, nb.i, nb.j, nb.off, k, nb.hist, nb.touch,
                         hist_out, touch_out, st.fx, st.fy, st.tq, wk.fscale, True, sums)
     assert tot["nc"] > 20
@@ -149,7 +150,7 @@ def _one_step_setup(law, method):
     nb = make_pairs(len(st.x))
     wk = make_work(len(st.x), nb.i.shape[0])
     sums = np.zeros(forces.N_SUMS)
-    lid = contact.law_id(law)
+    lid = contact.LAWS[law].code
     skin = 0.002
     init = verlet._init if method == "verlet" else dgem_int._init
     assert init(st, nb, wk, lid, PRM, 1e-5, L, skin, sums) == 0
@@ -328,7 +329,7 @@ def test_stale_shear_history_resumes_only_in_the_liggghts_law():
         sums = np.zeros(forces.N_SUMS)
         if law == "kishino":
             hist[0] = [hist[0, 1], 0.0]
-        forces._pair_forces(contact.law_id(law), PRM, x, y, r, kind, z, z, z, z, z, z, 1e-5, True, pi, pj, off, 1,
+        forces._pair_forces(contact.LAWS[law].code, PRM, x, y, r, kind, z, z, z, z, z, z, 1e-5, True, pi, pj, off, 1,
                             hist, touch, hist, touch, fx, fy, tq, fs, False, sums)
         tang[law] = fy[0]
     assert tang["kishino"] == 0.0 and tang["lammps"] == 0.0

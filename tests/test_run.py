@@ -33,14 +33,14 @@ def test_outputs(tmp_path, cell, method):
         assert len(st) == cell.particles.n and st["boundary"].sum() == cell.n_boundary
         assert ((st["x"] >= 0) & (st["x"] < cell.domain.length)).all()
     meta = json.loads((tmp_path / "meta.json").read_text())
-    for k in ("scene", "method", "dt", "tol", "versions", "steps", "particles", "wall_s", "setup_s"):
+    for k in ("scene", "method", "dt", "params", "versions", "steps", "particles", "wall_s", "setup_s"):
         assert k in meta
     assert meta["particles"] == 52 and meta["steps"] == 5000 and meta["status"] == "completed"
     assert meta["wall_s"] > 0 and meta["setup_s"] >= 0
     if method == "verlet":
-        assert (s["iterations_mean"] == 1).all() and meta["tol"] is None
+        assert (s["iterations_mean"] == 1).all() and meta["params"] == {}
     else:
-        assert (s["iterations_mean"] > 1).all() and meta["tol"] == config.DGEM_TOL
+        assert (s["iterations_mean"] > 1).all() and meta["params"] == {"tol": config.DGEM_TOL, "max_iter": config.DGEM_MAX_ITER}
         assert meta["unconverged_steps"] == s["unconverged"].sum()
     assert not list(tmp_path.glob(".*.tmp")), "temporary files left behind"
     assert not (tmp_path / "checkpoint.npz").exists()
@@ -56,11 +56,13 @@ def test_unobserved_columns_are_blank(tmp_path, cell):
 
 @pytest.mark.parametrize("method", ["verlet", "dgem"])
 def test_unstable_run_stops_and_keeps_what_it_had(tmp_path, cell, method):
+    from dgem.integrators import INTEGRATORS
     from dgem.stability import dt_limit
 
-    dt = 4.0 * dt_limit(cell, method)
+    dt = 4.0 * dt_limit(cell, INTEGRATORS[method].stability_factor)
+    extra = {"max_iter": 20} if method == "dgem" else {}
     with pytest.raises(run.RunFailed) as e:
-        run.run(cell, method, tmp_path, dt=dt, allow_unstable_dt=True, progress=False, max_iter=20)
+        run.run(cell, method, tmp_path, dt=dt, allow_unstable_dt=True, progress=False, **extra)
     assert f"run unstable at step {e.value.step}" in str(e.value)
     meta = json.loads((tmp_path / "meta.json").read_text())
     assert meta["status"] == "unstable" and meta["failure"]["step"] == e.value.step
@@ -115,7 +117,9 @@ def test_finished_run_is_not_recomputed(tmp_path, cell):
 def test_each_instability_guard(cell, perturb, code):
     from dgem import loop
 
-    rc = run.resolve(cell, "verlet")
+    from dgem.integrators import INTEGRATORS
+
+    rc = run.resolve(cell, INTEGRATORS["verlet"])
     R = run_mod._Runner(cell, rc)
     R.init()
     inner = np.flatnonzero(R.st.kind == 0)

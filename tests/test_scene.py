@@ -155,7 +155,7 @@ def test_unattainable_packing_is_refused():
 
 
 def test_bad_run_arguments(paper_a, tmp_path):
-    with pytest.raises(run.RunError, match=r"method = .rk4.: unknown method \(allowed: verlet, dgem, lammps, liggghts\)"):
+    with pytest.raises(run.RunError, match=r"method = .rk4.: not a native integrator \(allowed: verlet, dgem; engines"):
         run.run(paper_a, "rk4", tmp_path)
     with pytest.raises(run.RunError, match=r"dt = 0.0001 s: above the verlet stability estimate .* allowed range is"):
         run.run(paper_a, "verlet", tmp_path, dt=1e-4)
@@ -166,14 +166,17 @@ def test_bad_run_arguments(paper_a, tmp_path):
 
 def test_stability_estimate_is_the_stiffest_contact(paper_a):
     """omega_max: two smallest spheres' tangential mode, kt (1/m + r^2/I) * 2 = 7 kt / m."""
+    from dgem.integrators import INTEGRATORS
     from dgem.stability import dt_limit, omega_max
+
+    factor = {name: i.stability_factor for name, i in INTEGRATORS.items()}
 
     m = 4 / 3 * np.pi * 1000 * 0.003**3
     assert omega_max(paper_a) == pytest.approx(np.sqrt(7 * 3.5e4 / m))
-    assert dt_limit(paper_a, "verlet") == pytest.approx(2 / np.sqrt(7 * 3.5e4 / m))
-    assert dt_limit(paper_a, "dgem") == pytest.approx(np.sqrt(6) / np.sqrt(7 * 3.5e4 / m))
+    assert dt_limit(paper_a, factor["verlet"]) == pytest.approx(2 / np.sqrt(7 * 3.5e4 / m))
+    assert dt_limit(paper_a, factor["dgem"]) == pytest.approx(np.sqrt(6) / np.sqrt(7 * 3.5e4 / m))
     # the paper's dt is inside both limits
-    assert 1e-5 < dt_limit(paper_a, "verlet") < dt_limit(paper_a, "dgem")
+    assert 1e-5 < dt_limit(paper_a, factor["verlet"]) < dt_limit(paper_a, factor["dgem"])
 
 
 def test_replace_validates(paper_a):

@@ -25,7 +25,6 @@ unconverged (it is counted, never hidden).
 """
 from __future__ import annotations
 
-import math
 
 from numba import njit
 
@@ -33,7 +32,7 @@ from ..forces import _pair_forces
 from ..neighbours import _rebuild
 from ..state import Pairs, State, Work
 from ..config import DGEM_ROUNDOFF
-from . import OK, OVERFLOW
+from .status import OK, OVERFLOW
 
 
 @njit(cache=True)

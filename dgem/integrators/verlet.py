@@ -1,4 +1,4 @@
-"""Velocity Verlet in the order of LAMMPS ``fix nve/sphere`` (ENGINES.md):
+"""Velocity Verlet in the order of LAMMPS ``fix nve/sphere`` (docs/engines.md):
 
 1. half kick ``v += dt/2 f/m``, drift ``x += dt v``, half spin kick
    ``w += dt/2 tq / (0.4 m r^2)`` (sphere inertia); rows placed at ``x0 + v t``;
@@ -18,7 +18,7 @@ from ..boundary import _move_rows
 from ..forces import _pair_forces
 from ..neighbours import _needs_rebuild, _rebuild
 from ..state import Pairs, State, Work
-from . import OK, OVERFLOW
+from .status import OK, OVERFLOW
 
 #: sphere inertia factor I / (m r^2) (eq. 25), as fix nve/sphere's default
 INERTIA_FACTOR = 0.4
