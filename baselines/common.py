@@ -89,7 +89,7 @@ def sample_block(scene: Scene, every: int, ramp: bool) -> str:
                    f"variable        rs equal c_T[4]-{num(rate)}*c_myvy\n")
         rs = "v_rs"
     return f"""\
-# per-step reductions (DESIGN.md section 2), averaged over each sample in-engine
+# per-step reductions (dgem-harness docs/physics.md), averaged over each sample in-engine
 compute         fL lower reduce sum fx fy
 compute         fU upper reduce sum fx fy
 compute         ke interior ke

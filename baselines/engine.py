@@ -1,5 +1,5 @@
-"""Run a scene with LAMMPS or LIGGGHTS and write the same run folder as a
-native run: series.csv (through the same ``series_row``), initial_state.csv,
+"""The engines (:data:`ENGINES`): run a scene with LAMMPS or LIGGGHTS and write
+the same run folder as a native run (``dgem.runfolder``): series.csv (through the same ``series_row``), initial_state.csv,
 final_state.csv, optional trajectory.npz, meta.json (with the engine's
 version and the generated deck; ``wall_s`` is the engine's own loop time).
 
@@ -8,50 +8,80 @@ it is kept, whatever happens, so that an engine error can be read there.
 """
 from __future__ import annotations
 
+import importlib
 import math
 import subprocess
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from dgem.integrators import INTEGRATORS, ParamError
 from dgem import config
-from dgem.io import atomic_write_csv, atomic_write_json, atomic_write_text
+from dgem.io import atomic_write_text
 from dgem.observables import SERIES_COLUMNS, series_row
-from dgem.run import (RunResult, base_meta, cached, resolve, run_key, series_frame, state_frame,
-                      write_trajectory)
+from dgem.registry import Registry
+from dgem.run import RunResult, base_meta, cached, make_state, resolve, run_key, series_frame, state_frame
+from dgem.runfolder import RunFolder
 from dgem.scene import Scene, particle_params
-from dgem.state import make_state
 
 from .common import EngineError, EngineUnavailable, raw_samples, read_dump, read_thermo
-from .lammps import deck as lammps_deck
-from .lammps import runner as lammps_runner
-from .liggghts import deck as liggghts_deck
-from .liggghts import runner as liggghts_runner
 
-ENGINES: dict[str, tuple[ModuleType, ModuleType]] = {
-    "lammps": (lammps_deck, lammps_runner),
-    "liggghts": (liggghts_deck, liggghts_runner),
-}
+
+@dataclass(frozen=True)
+class Engine:
+    """An external DEM engine.
+
+    ``package``: its folder in ``baselines`` (a ``deck`` module of pure deck
+    writers and a ``runner`` module: executable, command line, file names);
+    ``law``: the contact law of ``dgem.contact.LAWS`` that the engine's
+    pair style is (the native copy of it); ``integrator``: the native
+    integrator whose scheme the engine's time stepping is (its stability
+    factor applies).  Engines take no solver parameters.
+    """
+
+    name: str
+    package: str
+    law: str
+    integrator: str
+    summary: str = ""
+
+    @property
+    def deck(self) -> ModuleType:
+        return importlib.import_module(f"baselines.{self.package}.deck")
+
+    @property
+    def runner(self) -> ModuleType:
+        return importlib.import_module(f"baselines.{self.package}.runner")
+
+    @property
+    def stability_factor(self) -> float:
+        return INTEGRATORS[self.integrator].stability_factor
+
+    params = ()
+
+    def resolve_params(self, given: dict[str, Any] | None = None) -> dict[str, Any]:
+        for k, v in (given or {}).items():
+            if v is not None:
+                raise ParamError(f"{k}: not a parameter of {self.name} (its parameters: none)")
+        return {}
+
+    def available(self) -> bool:
+        return self.runner.executable() is not None
+
+
+ENGINES = Registry("engine", [
+    Engine("lammps", "lammps", "lammps", "verlet", summary="LAMMPS 22 Jul 2025, pair granular (the pinned wheel)"),
+    Engine("liggghts", "liggghts", "liggghts", "verlet", summary="LIGGGHTS-PUBLIC 3.8.0 (Debian package)"),
+])
 
 
 def available(engine: str) -> bool:
-    return ENGINES[engine][1].executable() is not None
-
-
-def run_backend(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, tol: float | None = None,
-                allow_unstable_dt: bool = False, force: bool = False) -> RunResult:
-    """Run ``scene`` with any backend: an engine ("lammps", "liggghts") or a
-    native integrator ("dgem", "verlet", through :func:`dgem.run.run`, quiet).
-    ``tol`` applies to DGEM only."""
-    if method in ENGINES:
-        return run(scene, method, out, dt=dt, allow_unstable_dt=allow_unstable_dt, force=force)
-    from dgem.run import run as run_native
-
-    return run_native(scene, method, out, dt=dt, tol=tol, progress=False, allow_unstable_dt=allow_unstable_dt,
-                      force=force)
+    return ENGINES[engine].available()
 
 
 def _last_error(log: Path, stderr: str) -> str:
@@ -61,27 +91,29 @@ def _last_error(log: Path, stderr: str) -> str:
 
 
 def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, allow_unstable_dt: bool = False,
-        force: bool = False, timeout: float | None = None) -> RunResult:
-    """Run ``scene`` with ``engine`` ("lammps" or "liggghts") into ``out``.
+        force: bool = False, timeout: float | None = None, progress: bool = False, **params) -> RunResult:
+    """Run ``scene`` with ``engine`` (a name in :data:`ENGINES`) into ``out``.
 
     The engine uses its own contact law whatever ``scene.law`` says (meta.json
-    records both).  Raises :class:`EngineUnavailable` when the engine is not
+    records both).  ``params``: refused unless None (engines have none);
+    ``progress`` is accepted for a uniform signature.  Raises
+    :class:`EngineUnavailable` when the engine is not
     installed, :class:`CannotExpress` for a scene it cannot set up, and
     :class:`EngineError` when it fails (log kept in ``out/engine``).
     """
-    if engine not in ENGINES:
-        raise EngineError(f"engine = {engine!r}: unknown (allowed: {', '.join(ENGINES)})")
-    deck, runner = ENGINES[engine]
-    rc = resolve(scene, engine, dt=dt, allow_unstable_dt=allow_unstable_dt)
+    desc = ENGINES[engine]
+    deck, runner = desc.deck, desc.runner
+    rc = resolve(scene, desc, dt=dt, params=params, allow_unstable_dt=allow_unstable_dt)
     deck.check(scene)
     exe = runner.executable()
     if exe is None:
         raise EngineUnavailable(f"{engine}: not installed on this machine; {runner.HINT}")
-    out = Path(out)
+    folder = RunFolder(out)
+    out = folder.path
     key = run_key(scene, rc)
     if not force and (done := cached(out, key)) is not None:
         return done
-    work = out / "engine"
+    work = folder.engine_dir
     work.mkdir(parents=True, exist_ok=True)
     total = int(round(scene.duration / rc.dt))
     every = max(1, int(round(scene.sample_interval / rc.dt)))
@@ -130,20 +162,20 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
             hit = np.flatnonzero(fr.step == last)
             if hit.size:
                 final = _frame(fr, int(hit[0]))
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_csv(out / "series.csv", series)
-    atomic_write_csv(out / "initial_state.csv", state_frame(scene, make_state(scene)))
-    atomic_write_csv(out / "final_state.csv", _state_from_frame(scene, final))
+    folder.create()
+    folder.write_series(series)
+    folder.write_state("initial", state_frame(scene, make_state(scene)))
+    folder.write_state("final", _state_from_frame(scene, final))
     if frames is not None:
-        write_trajectory(out, frames, fr.step[keep] * rc.dt)
-    meta = base_meta(scene, rc, key) | {
+        folder.write_trajectory(frames, fr.step[keep] * rc.dt)
+    meta = base_meta(scene, rc, key, desc.law) | {
         "steps": last if status == "separated" else total, "steps_requested": total, "steps_run": total,
         "steps_per_sample": every, "samples": len(series), "wall_s": th.loop_s, "setup_s": elapsed - th.loop_s,
         "engine": engine, "engine_version": th.version, "engine_executable": exe,
         "deck": {"input": script, "data": data}, "engine_dir": str(work),
         "iterations_mean": 1.0, "unconverged_steps": 0, "resumed": False, "status": status, "failure": None,
     }
-    atomic_write_json(out / "meta.json", meta)
+    folder.write_meta(meta)
     return RunResult(out, status, series, meta)
 
 

@@ -28,6 +28,7 @@ from comparisons import two_body
 from comparisons.stats import block_mean, steady
 from dgem import builders, run
 from dgem.neighbours import pairs_within
+from dgem.runfolder import RunFolder
 from dgem.scene import Material, Particles, Scene, validate
 
 GOLDEN = Path(__file__).parent / "golden"
@@ -108,7 +109,7 @@ def test_oblique_impact_is_bit_identical(tmp_path, name, angle, spin):
     sc = builders.two_discs(0.006, 0.010, 1.0, angle, spin1=spin, law=name, dt=2e-6).replace(run={"duration": 3e-4})
     run.run(sc, "verlet", tmp_path / "n", progress=False)
     engine.run(sc, name, tmp_path / "e")
-    a, b = np.load(tmp_path / "n" / "trajectory.npz"), np.load(tmp_path / "e" / "trajectory.npz")
+    a, b = vars(RunFolder(tmp_path / "n").trajectory()), vars(RunFolder(tmp_path / "e").trajectory())
     assert len(a["t"]) == len(b["t"]) > 50
     for c in ("x", "y", "vx", "vy", "omega"):
         np.testing.assert_array_equal(a[c], b[c])
@@ -139,7 +140,7 @@ def test_step_by_step_in_a_sheared_cell(tmp_path, name):
     engine.run(sc, name, tmp_path / "e")
     assert nat.series["diss_friction"].iloc[-1] > 0, "no sliding contacts: the test would not test friction"
     assert nat.series["coordination"].mean() > 0.3
-    a, b = np.load(tmp_path / "n" / "trajectory.npz"), np.load(tmp_path / "e" / "trajectory.npz")
+    a, b = vars(RunFolder(tmp_path / "n").trajectory()), vars(RunFolder(tmp_path / "e").trajectory())
     cols = ("x", "y", "vx", "vy", "omega")
     p = sc.particles.arrays()
     # the first difference sits on a disc with three or more contacts
@@ -163,11 +164,11 @@ def test_stale_shear_history_is_what_makes_liggghts_agree(tmp_path):
     history reset at opening drifts away as soon as a stale contact resumes."""
     sc = _sheared_36("liggghts", steps=600)
     engine.run(sc, "liggghts", tmp_path / "e")
-    b = np.load(tmp_path / "e" / "trajectory.npz")
+    b = vars(RunFolder(tmp_path / "e").trajectory())
     dev = {}
     for law in ("liggghts", "liggghts-fresh"):
         r = run.run(sc.replace(law=law), "verlet", tmp_path / law, progress=False)
-        a = np.load(tmp_path / law / "trajectory.npz")
+        a = vars(RunFolder(tmp_path / law).trajectory())
         dev[law] = np.abs(a["vx"] - b["vx"]).max()
         if law == "liggghts":
             assert r.series["stale_resumes"].sum() > 0
@@ -231,13 +232,13 @@ def test_cli_runs_an_engine(tmp_path):
 
     f = tmp_path / "tiny.toml"
     f.write_text(_tiny_cell().to_toml())
-    p = subprocess.run([sys.executable, "-m", "dgem.cli", "run", str(f), "--method", "lammps", "--out",
+    p = subprocess.run([sys.executable, "-m", "harness.cli", "run", str(f), "--method", "lammps", "--out",
                         str(tmp_path / "o"), "-q"], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     meta = json.loads((tmp_path / "o" / "meta.json").read_text())
     assert meta["method"] == "lammps" and meta["engine"] == "lammps" and meta["wall_s"] > 0
     for name in ("series.csv", "initial_state.csv", "final_state.csv", "engine/log.lammps"):
         assert (tmp_path / "o" / name).exists()
-    p = subprocess.run([sys.executable, "-m", "dgem.cli", "run", str(f), "--method", "lammps", "--tol", "1e-6",
+    p = subprocess.run([sys.executable, "-m", "harness.cli", "run", str(f), "--method", "lammps", "--tol", "1e-6",
                         "--out", str(tmp_path / "o2")], capture_output=True, text=True)
-    assert p.returncode == 2 and "only for --method dgem" in p.stderr
+    assert p.returncode == 2 and "tol: not a parameter of lammps (its parameters: none)" in p.stderr

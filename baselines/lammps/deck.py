@@ -1,5 +1,5 @@
 """LAMMPS deck writer: pure functions from a scene to the data file and the
-input script (text).  The ``lammps`` law of ENGINES.md section A.
+input script (text).  The ``lammps`` law of docs/engines.md.
 
 Set-up, as an experienced LAMMPS user would write it: ``units si``,
 ``dimension 2``, ``atom_style sphere`` with per-atom diameter and density
@@ -10,7 +10,7 @@ deck checks it after reading and stops if not), ``pair_style granular`` with
 ``neigh_modify delay 0`` and row-row pairs excluded, the rows moved by
 ``fix move linear``, ``fix nve/sphere`` (sphere inertia 0.4 m r^2) and
 ``fix enforce2d`` on the interior, one ``run`` (split runs would recompute
-set-up forces without history update, ENGINES.md).
+set-up forces without history update, docs/engines.md).
 """
 from __future__ import annotations
 

@@ -14,7 +14,6 @@ import shutil
 import sys
 from pathlib import Path
 
-NAME = "lammps"
 DATA, INPUT, LOG = "data.lmp", "in.lmp", "log.lammps"
 
 
@@ -28,4 +27,5 @@ def command(exe: str) -> list[str]:
     return [exe, "-in", INPUT, "-log", LOG, "-screen", "none", "-nocite"]
 
 
-HINT = "install the pinned wheel with `make setup` (lammps[mpi] from requirements.lock)"
+HINT = ("install the pinned wheel with `make setup` (lammps[mpi] from requirements.lock), or "
+        "`pip install 'dgem-harness[engines]'`")

@@ -1,5 +1,5 @@
 """LIGGGHTS deck writer: pure functions from a scene to the data file and the
-input script (text).  The ``liggghts`` law of ENGINES.md section B.
+input script (text).  The ``liggghts`` law of docs/engines.md.
 
 With ``dimension 2`` LIGGGHTS hard-wires disc mass ``pi r^2 rho`` and disc
 inertia ``0.5 m r^2``; the paper's spheres need the in-plane 3D set-up: a 3D
@@ -19,7 +19,6 @@ from dgem.scene import Scene
 
 from ..common import data_text, mass_check, num, run_block
 
-ENGINE = "liggghts"
 TYPES = 3
 
 

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import shutil
 
-NAME = "liggghts"
 DATA, INPUT, LOG = "data.lig", "in.lig", "log.liggghts"
 
 
