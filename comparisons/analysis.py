@@ -37,7 +37,6 @@ Rules (every figure and verdict uses these, and nothing else):
 from __future__ import annotations
 
 import functools
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,9 +44,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .stats import CONFIDENCE, block_mean, steady
+from dgem.builders import paper_cell
+from dgem.config import BAGNOLD_MAX_RATE, CLUSTERED, PRESETS, PROFILE_BINS, REFERENCE_SEEDS
+from dgem.runfolder import RunFolder
 
-from dgem.config import BAGNOLD_MAX_RATE, CLUSTERED, PROFILE_BINS, REFERENCE_SEEDS  # noqa: E402
+from .stats import CONFIDENCE, block_mean, steady
 
 Z95 = 1.959963984540054  # two-sided 95% normal quantile
 
@@ -79,8 +80,6 @@ def _contrast(phi: np.ndarray) -> tuple[float, int]:
 def reference_contrast(model: str, packing: float, bins: int = PROFILE_BINS) -> float:
     """Packing contrast of the builder's unsheared packings of this cell,
     averaged over REFERENCE_SEEDS seeds (the walls' own profile)."""
-    from dgem.builders import paper_cell
-
     phis = []
     for seed in range(1, REFERENCE_SEEDS + 1):
         sc = paper_cell(model, packing, 1.0, strain=1.0, seed=seed)
@@ -93,7 +92,8 @@ def reference_contrast(model: str, packing: float, bins: int = PROFILE_BINS) -> 
 
 def gap_profiles(folder: Path, bins: int = PROFILE_BINS) -> dict:
     """Packing and velocity profiles across the gap and the clustering index."""
-    meta = json.loads((folder / "meta.json").read_text())
+    run = RunFolder(folder)
+    meta = run.meta()
     sc = meta["scene"]
     h = sc["boundary"]["height"]
     rate = sc["boundary"]["rate"]
@@ -102,17 +102,17 @@ def gap_profiles(folder: Path, bins: int = PROFILE_BINS) -> dict:
     inner = np.array(p["wall"]) == 0
     d = np.array(p["d"])
     half = 0.5 * (h - float(d[~inner].max()))
-    z = np.load(folder / "trajectory.npz")
-    keep = z["t"] >= 0.5 * float(meta["steps"]) * float(meta["dt"])
-    y = z["y"][keep][:, inner]
-    vx = z["vx"][keep][:, inner]
+    traj = run.trajectory()
+    keep = traj.t >= 0.5 * float(meta["steps"]) * float(meta["dt"])
+    y = traj.y[keep][:, inner]
+    vx = traj.vx[keep][:, inner]
     edges, phi = _phi_profile(y, 0.5 * d[inner], half, L, bins)
     idx = np.clip(np.digitize(y, edges) - 1, 0, bins - 1)
     v = np.array([vx[idx == k].mean() if np.any(idx == k) else np.nan for k in range(bins)])
     contrast, where = _contrast(phi)
     build = dict(sc["scene"].get("build", {}))
     ref = reference_contrast(build["builder"], float(build["packing"]), bins) \
-        if build.get("builder") in ("paper-A", "paper-B") else 1.0
+        if build.get("builder") in PRESETS else 1.0
     ys, vs = y.ravel(), vx.ravel()
 
     def slope(m):
@@ -128,8 +128,9 @@ def gap_profiles(folder: Path, bins: int = PROFILE_BINS) -> dict:
 
 def run_summary(folder: Path) -> dict:
     """Steady-window statistics of one run folder (one row of the summary)."""
-    s = pd.read_csv(folder / "series.csv")
-    meta = json.loads((folder / "meta.json").read_text())
+    run = RunFolder(folder)
+    s = run.series()
+    meta = run.meta()
     out: dict = {}
     for col in ("tau", "sigma_yy", "tau_R", "tau_R_total", "ke_density_trans", "ke_density_rot", "coordination"):
         m = block_mean(steady(s[col]))
@@ -156,7 +157,7 @@ def summarize(outcomes) -> pd.DataFrame:
     for o in outcomes:
         if not o.ok:
             continue
-        row = {"model": o.spec.model, "packing": o.spec.packing, "rate": o.spec.rate, "backend": o.spec.backend,
+        row = {"model": o.spec.model, "packing": o.spec.packing, "rate": o.spec.rate, "backend": o.spec.backend.name,
                "strain": o.spec.strain, "seed": o.spec.seed, "key": o.key, "path": str(o.path)}
         row.update(run_summary(o.path))
         r, t = row["tau_R"], row["tau"]

@@ -51,23 +51,27 @@ against wall time per simulated second, and ``throughput.png``.
 from __future__ import annotations
 
 import math
-import re
 import shutil
-import tempfile
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from baselines.backend import Backend
 from dgem import config
+from dgem.builders import paper_cell, scaled_cell, two_discs
+from dgem.io import atomic_write_json, atomic_write_text
+from dgem.run import run
+from dgem.runfolder import RunFolder
+from dgem.scene import Particles
 
-#: (label, method, tolerance) of the methods compared
-METHODS = (("dgem-1e-4", "dgem", 1e-4), ("dgem-1e-6", "dgem", 1e-6), ("dgem-1e-8", "dgem", 1e-8),
-           ("verlet", "verlet", None), ("lammps", "lammps", None), ("liggghts", "liggghts", None))
-#: the contact law each method uses (engines: their own; native: the paper's)
-LAW = {"dgem": "kishino", "verlet": "kishino", "lammps": "lammps", "liggghts": "liggghts"}
+from .stats import block_mean, steady
+from .trials import judge, run_method, workspace
+from .two_body import phase_errors
+
+#: backends compared (names in the registry given to run_bench)
+METHODS = ("dgem-1e-4", "dgem-1e-6", "dgem-1e-8", "verlet", "lammps", "liggghts")
 TARGETS = (1e-2, 1e-3)
 REF_DIVISOR = 16
 LONG_REF_DIVISOR = 2
@@ -107,10 +111,20 @@ class Plan:
     long_cells: tuple[Cell, ...]
     long_dts: tuple[float, ...]
     long_sample_strain: float = 0.1
-    methods: tuple[tuple[str, str, float | None], ...] = METHODS
+    methods: tuple[str, ...] = METHODS  # backend names
     max_dt_factor: float = 8.0  # stop the sweep beyond this many stability estimates
     sizes: tuple[int, ...] = (1000, 10000, 100000)  # interior discs of the scaled cells
+    #: backends timed on the scaled cells too
+    scaled_methods: tuple[str, ...] = ("dgem-1e-4", "dgem-1e-6", "dgem-1e-8", "verlet", "lammps")
     particle_steps: float = 2e7  # work per throughput point (steps = this / N, at least 50)
+    #: the native integrator of the converged references (it holds the engines' bits with their laws)
+    reference: str = "verlet"
+    #: costs are given relative to this backend's cheapest point
+    cost_reference: str = "lammps"
+
+    def reference_for(self, law: str) -> Backend:
+        """The reference backend for scenes of contact law ``law``."""
+        return Backend(f"{self.reference}-{law}", self.reference, law)
 
 
 PLANS = {
@@ -123,49 +137,24 @@ PLANS = {
     "quick": Plan(dts=(2e-6, 4e-6, 8e-6), phases=2, cells=(Cell("paper-A", 0.55, 10.0),), horizon=1e-3,
                   cell_dts=(5e-6, 1e-5), long_cells=(Cell("paper-A", 0.55, 10.0, strain=4.0, seeds=2),),
                   long_dts=(5e-6, 1e-5), long_sample_strain=0.05,
-                  methods=(METHODS[1], METHODS[3], METHODS[4]), sizes=(1000,), particle_steps=2e5),
+                  methods=(METHODS[1], METHODS[3], METHODS[4]), scaled_methods=(METHODS[1], METHODS[3], METHODS[4]),
+                  sizes=(1000,), particle_steps=2e5),
 }
 
 
-def run_method(sc, method: str, folder: Path, *, dt: float | None = None, tol: float | None = None,
-               force: bool = True):
-    """Run any backend at any dt (stability estimate not enforced): the
-    result, or None and why it failed (the run guards or the engine)."""
-    from baselines.common import EngineError
-    from baselines.engine import run_backend
-    from dgem.run import RunFailed
-
-    try:
-        return run_backend(sc, method, folder, dt=dt, tol=tol, allow_unstable_dt=True, force=force), ""
-    except RunFailed as e:
-        return None, e.reason
-    except EngineError as e:  # the folder is named in the message: keep the reason only
-        return None, re.sub(r"\s*\(log kept in [^)]*\)|; log kept in [^)]*", "", str(e))[:100]
+def _chosen(names, registry) -> list[Backend]:
+    """The named backends of the registry that this machine can run."""
+    return [b for b in (registry[n] for n in names) if b.available()]
 
 
-def _available(method: str) -> bool:
-    if method in ("lammps", "liggghts"):
-        from baselines.engine import available
-
-        return available(method)
-    return True
-
-
-def two_disc(plan: Plan, work: Path) -> pd.DataFrame:
-    from dgem.builders import two_discs
-    from dgem.stability import dt_limit
-
-    from .two_body import phase_errors
-
+def two_disc(plan: Plan, work: Path, registry) -> pd.DataFrame:
     rows = []
-    for label, method, tol in plan.methods:
-        if not _available(method):
-            continue
-        limit = dt_limit(two_discs(0.006, 0.006, 1.0, 0.0), method)
+    for backend in _chosen(plan.methods, registry):
+        label = backend.name
+        limit = backend.dt_limit(two_discs(0.006, 0.006, 1.0, 0.0))
         for dt in plan.dts:
             try:
-                r = phase_errors(method, dt, work, law=LAW[method], phases=plan.phases, tol=tol,
-                                 allow_unstable_dt=True)
+                r = phase_errors(backend, dt, work, phases=plan.phases, allow_unstable_dt=True)
                 ok = math.isfinite(r["e_restitution"]) and math.isfinite(r["e_contact_time"])
             except Exception as e:  # the method failed at this dt: end of its sweep
                 r, ok = {"e_restitution": math.nan, "e_contact_time": math.nan, "wall_per_sim_s": math.nan,
@@ -178,19 +167,17 @@ def two_disc(plan: Plan, work: Path) -> pd.DataFrame:
 
 
 def _cell_scene(cell: Cell, horizon: float, law: str):
-    from dgem.builders import paper_cell
-
     sc = paper_cell(cell.model, cell.packing, cell.rate, strain=1.0, seed=2, law=law)
     return sc.replace(run={"strain": 0.0, "duration": horizon, "sample_strain": 0.0,
                            "sample_interval": horizon}, observables=("stress", "kinetic"))
 
 
-def _final(sc, method, dt, tol, folder: Path):
+def _final(sc, backend: Backend, dt, folder: Path):
     """Final positions (x, y) of a run and its wall time per simulated second."""
-    res, fail = run_method(sc, method, folder, dt=dt, tol=tol)
+    res, fail = run_method(sc, backend, folder, dt=dt)
     if res is None:
         raise RuntimeError(fail)
-    f = pd.read_csv(folder / "final_state.csv")
+    f = RunFolder(folder).state("final")
     return f.x.to_numpy(), f.y.to_numpy(), _wall_per_sim_s(res, dt)
 
 
@@ -206,13 +193,10 @@ def _disp_error(sc, x, y, xr, yr) -> tuple[float, float]:
     return float(np.max(e)), float(np.median(e))
 
 
-def divergence_time(cell: Cell, horizon: float, work: Path) -> dict:
+def divergence_time(cell: Cell, horizon: float, work: Path, reference: str) -> dict:
     """Time for a DIVERGENCE_EPS perturbation of one disc to grow to DIVERGENCE_AT
-    (Verlet at dt/REF_DIVISOR, the paper's law), sampled every 1/16 horizon."""
-    from dgem.run import run
-    from dgem.scene import Particles
-
-    base = _cell_scene(cell, horizon, "kishino")
+    (the reference integrator at dt/REF_DIVISOR, the paper's law), sampled every 1/16 horizon."""
+    base = _cell_scene(cell, horizon, config.DEFAULT_LAW)
     span = 20 * horizon
     sc = base.replace(run={"duration": span, "sample_interval": horizon / 16, "sample_strain": 0.0},
                       observables=("stress", "trajectory"))
@@ -221,16 +205,16 @@ def divergence_time(cell: Cell, horizon: float, work: Path) -> dict:
     p["x"][k] += DIVERGENCE_EPS * min(sc.particles.d)
     pert = sc.replace(particles=Particles.from_arrays(**p))
     dt = config.DT / REF_DIVISOR
-    run(sc, "verlet", work / "div-a", dt=dt, progress=False, force=True)
-    run(pert, "verlet", work / "div-b", dt=dt, progress=False, force=True)
-    a, b = np.load(work / "div-a" / "trajectory.npz"), np.load(work / "div-b" / "trajectory.npz")
+    run(sc, reference, work / "div-a", dt=dt, progress=False, force=True)
+    run(pert, reference, work / "div-b", dt=dt, progress=False, force=True)
+    a, b = RunFolder(work / "div-a").trajectory(), RunFolder(work / "div-b").trajectory()
     L = sc.domain.length
-    dx = (a["x"] - b["x"] + L / 2) % L - L / 2
-    e = np.max(np.hypot(dx, a["y"] - b["y"]), axis=1) / min(sc.particles.d)
+    dx = (a.x - b.x + L / 2) % L - L / 2
+    e = np.max(np.hypot(dx, a.y - b.y), axis=1) / min(sc.particles.d)
     hit = np.flatnonzero(e >= DIVERGENCE_AT)
-    t = float(a["t"][hit[0]]) if hit.size else math.inf
+    t = float(a.t[hit[0]]) if hit.size else math.inf
     growth = np.flatnonzero((e > 10 * DIVERGENCE_EPS) & (e < DIVERGENCE_AT))
-    lam = float(np.polyfit(a["t"][growth], np.log(e[growth]), 1)[0]) if growth.size > 3 else math.nan
+    lam = float(np.polyfit(a.t[growth], np.log(e[growth]), 1)[0]) if growth.size > 3 else math.nan
     return {"cell": cell.name, "divergence_time_s": t, "lyapunov_rate_per_s": lam, "horizon_s": horizon,
             "perturbation": DIVERGENCE_EPS, "threshold": DIVERGENCE_AT}
 
@@ -244,27 +228,23 @@ def _whole_steps(span: float, dts, what: str) -> None:
             raise ValueError(f"{what} = {span:g} s is not a whole number of steps of dt = {dt:g} s")
 
 
-def short_horizon(plan: Plan, work: Path) -> pd.DataFrame:
-    from dgem.stability import dt_limit
-
+def short_horizon(plan: Plan, work: Path, registry) -> pd.DataFrame:
     _whole_steps(plan.horizon, [*plan.cell_dts, min(plan.cell_dts) / REF_DIVISOR], "horizon")
     _whole_steps(plan.horizon / 16, [config.DT / REF_DIVISOR], "divergence sample interval (horizon / 16)")
     rows = []
     for cell in plan.cells:
         refs = {}
-        for label, method, tol in plan.methods:
-            if not _available(method):
-                continue
-            law = LAW[method]
+        for backend in _chosen(plan.methods, registry):
+            label, law = backend.name, backend.contact_law
             sc = _cell_scene(cell, plan.horizon, law)
             if law not in refs:
-                refs[law] = _final(sc, "verlet", min(plan.cell_dts) / REF_DIVISOR, None,
+                refs[law] = _final(sc, plan.reference_for(law), min(plan.cell_dts) / REF_DIVISOR,
                                    work / f"ref-{cell.slug}-{law}")[:2]
             xr, yr = refs[law]
-            limit = dt_limit(sc, method)
+            limit = backend.dt_limit(sc)
             for dt in plan.cell_dts:
                 try:
-                    x, y, wps = _final(sc, method, dt, tol, work / f"{cell.slug}-{label}-{dt:.6g}")
+                    x, y, wps = _final(sc, backend, dt, work / f"{cell.slug}-{label}-{dt:.6g}")
                     err, med = _disp_error(sc, x, y, xr, yr)
                     ok = math.isfinite(err)
                     fail = ""
@@ -280,23 +260,18 @@ def short_horizon(plan: Plan, work: Path) -> pd.DataFrame:
 
 
 def _long_scene(cell: Cell, seed: int, law: str, sample_strain: float):
-    from dgem.builders import paper_cell
-
     sc = paper_cell(cell.model, cell.packing, cell.rate, strain=cell.strain, seed=seed, law=law,
                     sample_strain=sample_strain)
     return sc.replace(observables=("stress", "kinetic"))
 
 
-def _long_point(sc, method: str, dt: float, tol, folder: Path) -> tuple[dict | None, str]:
+def _long_point(sc, backend: Backend, dt: float, folder: Path) -> tuple[dict | None, str]:
     """Steady mean tau (block CI), ledger residual per unit work and cost of
     one long run (kept in ``folder``, reused when finished with the same key)."""
-    from .stats import block_mean, steady
-    from .stress import judge
-
-    res, fail = run_method(sc, method, folder, dt=dt, tol=tol, force=False)
+    res, fail = run_method(sc, backend, folder, dt=dt, force=False)
     if res is None:
         return None, fail
-    ok, why = judge(res, sc, method)
+    ok, why = judge(res, sc)
     if not ok:
         return None, why
     s = res.series
@@ -307,7 +282,7 @@ def _long_point(sc, method: str, dt: float, tol, folder: Path) -> tuple[dict | N
             "evals_per_step": float(s.iterations_mean.mean())}, ""
 
 
-def long_run(plan: Plan, runs: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+def long_run(plan: Plan, runs: Path, registry) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Part (c): steady-mean tau bias against the small-dt reference, with its
     CI, and the ledger residual per unit work, per method, dt and cell.
 
@@ -315,34 +290,30 @@ def long_run(plan: Plan, runs: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     point's bias is their mean, its CI half-width
     ``sqrt(sum_s ci_s^2 + ci_ref,s^2) / S`` (independent block CIs).  Relative
     values are divided by the mean reference tau."""
-    from dgem.stability import dt_limit
-
     rows, refs_rows = [], []
     ref_dt = min(plan.long_dts) / LONG_REF_DIVISOR
     for cell in plan.long_cells:
         _whole_steps(cell.strain / cell.rate, [*plan.long_dts, ref_dt], f"{cell.name} run length")
         _whole_steps(plan.long_sample_strain / cell.rate, [*plan.long_dts, ref_dt], f"{cell.name} sample interval")
         refs: dict[str, list[dict]] = {}
-        for label, method, tol in plan.methods:
-            if not _available(method):
-                continue
-            law = LAW[method]
+        for backend in _chosen(plan.methods, registry):
+            label, law = backend.name, backend.contact_law
             scenes = [_long_scene(cell, seed, law, plan.long_sample_strain) for seed in range(1, cell.seeds + 1)]
             if law not in refs:
                 refs[law] = []
                 for seed, sc in enumerate(scenes, 1):
-                    p, fail = _long_point(sc, "verlet", ref_dt, None, runs / f"{cell.slug}-s{seed}-ref-{law}")
+                    p, fail = _long_point(sc, plan.reference_for(law), ref_dt, runs / f"{cell.slug}-s{seed}-ref-{law}")
                     if p is None:
                         raise RuntimeError(f"long-run reference {cell.name} seed {seed} ({law}) failed: {fail}")
                     refs[law].append(p)
                     refs_rows.append({"cell": cell.name, "law": law, "seed": seed, "dt": ref_dt, **p})
             ref = refs[law]
             ref_tau = float(np.mean([p["tau"] for p in ref]))
-            limit = dt_limit(scenes[0], method)
+            limit = backend.dt_limit(scenes[0])
             for dt in plan.long_dts:
                 pts, fail = [], ""
                 for seed, sc in enumerate(scenes, 1):
-                    p, fail = _long_point(sc, method, dt, tol, runs / f"{cell.slug}-s{seed}-{label}-{dt:.6g}")
+                    p, fail = _long_point(sc, backend, dt, runs / f"{cell.slug}-s{seed}-{label}-{dt:.6g}")
                     if p is None:
                         break
                     pts.append(p)
@@ -365,30 +336,25 @@ def long_run(plan: Plan, runs: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     return pd.DataFrame(rows), pd.DataFrame(refs_rows)
 
 
-def throughput(plan: Plan, work: Path) -> pd.DataFrame:
+def throughput(plan: Plan, work: Path, registry) -> pd.DataFrame:
     """Particle-steps per second: every method on paper-B (packing 0.6,
     10/s), native methods and LAMMPS on scaled cells of ``plan.sizes``
     interior discs, each over the same particle-step budget at the paper's
     dt, serially.  Engines run their production deck (in-engine reductions
     every step included)."""
-    from dgem.builders import paper_cell, scaled_cell
-
     cells = [("paper-B", paper_cell("paper-B", 0.6, 10.0, strain=1.0, seed=1), plan.methods)]
-    big = tuple(m for m in plan.methods if m[1] in ("dgem", "verlet", "lammps"))
-    cells += [(f"scaled {n}", scaled_cell(n, 0.6, 10.0, strain=1.0, seed=1), big) for n in plan.sizes]
+    cells += [(f"scaled {n}", scaled_cell(n, 0.6, 10.0, strain=1.0, seed=1), plan.scaled_methods)
+              for n in plan.sizes]
     rows = []
     for name, sc, methods in cells:
         n = sc.particles.n
         steps = max(50, int(plan.particle_steps / n))
         sc = sc.replace(run={"strain": 0.0, "duration": steps * config.DT, "sample_strain": 0.0,
                              "sample_interval": steps * config.DT}, observables=("stress",))
-        for label, method, tol in methods:
-            if not _available(method):
-                continue
+        for backend in _chosen(methods, registry):
+            label = backend.name
             folder = work / f"tp-{name.replace(' ', '')}-{label}"
-            from baselines.engine import run_backend
-
-            res = run_backend(sc, method, folder, tol=tol, force=True)
+            res = backend.run(sc, folder, force=True)
             wall = float(res.meta["wall_s"])
             evals = float(res.series["iterations_mean"].mean())
             rows.append({"cell": name, "particles": n, "method": label, "steps": int(res.meta["steps"]),
@@ -417,7 +383,7 @@ def _plot_throughput(df: pd.DataFrame, path: Path) -> None:
     plt.close(fig)
 
 
-def cheapest(df: pd.DataFrame, error: str, targets=TARGETS, reference: str = "lammps",
+def cheapest(df: pd.DataFrame, error: str, reference: str, targets=TARGETS,
              resolution: str | None = None) -> pd.DataFrame:
     """For each target error and method: the cheapest point at or below the
     target, and its cost relative to the reference method's cheapest.
@@ -473,37 +439,24 @@ def _plot(df: pd.DataFrame, error: str, path: Path, title: str, ylabel: str | No
     plt.close(fig)
 
 
-@contextmanager
-def workspace(out: str | Path, profile: str, plans: dict, kind: str):
-    """The profile's plan (unknown profile: ValueError before any work), the
-    output folder (created) and a scratch folder removed afterwards."""
-    if profile not in plans:
-        raise ValueError(f"profile = {profile!r}: unknown {kind} profile (allowed: {', '.join(plans)})")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f"dgem-{kind}-"))
-    try:
-        yield plans[profile], out, work
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
-
-
-def run_bench(out: str | Path = "bench/results", profile: str = "full") -> Path:
-    """Run the work-precision benchmark; write CSVs, plots and the summary."""
-    from dgem.io import atomic_write_json, atomic_write_text
-
+def run_bench(out: str | Path, profile: str, registry) -> Path:
+    """Run the work-precision benchmark; write CSVs, plots and the summary.
+    ``registry``: the backends (``harness.registry.BACKENDS``)."""
     with workspace(out, profile, PLANS, "bench") as (plan, out, work):
-        td = two_disc(plan, work)
-        sh = short_horizon(plan, work)
-        div = [divergence_time(c, plan.horizon, work / c.slug) for c in plan.cells]
-        lr, lref = long_run(plan, out / "runs")
-        tp = throughput(plan, work)
-    parts = [cheapest(td, "e_restitution"), cheapest(td, "e_contact_time")]
+        for name in (*plan.methods, *plan.scaled_methods, plan.cost_reference):
+            registry[name]  # an unknown name fails here, before any work
+        td = two_disc(plan, work, registry)
+        sh = short_horizon(plan, work, registry)
+        div = [divergence_time(c, plan.horizon, work / c.slug, plan.reference) for c in plan.cells]
+        lr, lref = long_run(plan, out / "runs", registry)
+        tp = throughput(plan, work, registry)
+    ref = plan.cost_reference
+    parts = [cheapest(td, "e_restitution", ref), cheapest(td, "e_contact_time", ref)]
     for _, g in sh.groupby("cell", sort=False):
-        parts += [cheapest(g, "error"), cheapest(g, "error_median")]
+        parts += [cheapest(g, "error", ref), cheapest(g, "error_median", ref)]
     for _, g in lr.groupby("cell", sort=False):
-        parts += [cheapest(g, "tau_bias_bound", resolution="tau_bias_rel_ci"),
-                  cheapest(g, "ledger_residual_per_work")]
+        parts += [cheapest(g, "tau_bias_bound", ref, resolution="tau_bias_rel_ci"),
+                  cheapest(g, "ledger_residual_per_work", ref)]
     summary = pd.concat(parts, ignore_index=True)
     _plot_throughput(tp, out / "throughput.png")
     for name, df in (("two_disc", td), ("short_horizon", sh), ("long_run", lr), ("long_reference", lref),

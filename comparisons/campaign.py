@@ -2,8 +2,11 @@
 
 A campaign is a list of :class:`RunSpec` (model, packing, shear rate,
 backend, run length, seed).  Each spec builds its scene deterministically, and
-its cache key is the run key of ``dgem.run`` (scene, method, dt, tolerance,
-code version), so a rerun finds what was computed before.
+its cache key is the run key of ``dgem.run`` (scene, solver, dt, every solver
+parameter, code version), so a rerun finds what was computed before.
+Backends are :class:`baselines.backend.Backend` descriptors; profiles name
+them, and :meth:`Profile.specs` looks the names up in the registry it is
+given (``harness.registry.BACKENDS`` from the command line).
 
 Profiles:
 
@@ -32,21 +35,12 @@ from typing import Any
 
 import numpy as np
 
+from baselines.backend import Backend
 from dgem import config
 from dgem.builders import paper_cell
-from dgem.run import resolve, run_key
+from dgem.registry import Registry
 from dgem.scene import Material, Scene
 
-#: backend -> (method, contact law): native backends use the paper's law,
-#: the engines their own; "verlet-<law>" isolates the law from the integrator
-BACKENDS: dict[str, tuple[str, str]] = {
-    "dgem": ("dgem", "kishino"),
-    "verlet": ("verlet", "kishino"),
-    "lammps": ("lammps", "lammps"),
-    "liggghts": ("liggghts", "liggghts"),
-    "verlet-lammps": ("verlet", "lammps"),
-    "verlet-liggghts": ("verlet", "liggghts"),
-}
 #: observables every campaign run records; frames every TRAJECTORY_EVERY
 #: samples feed the packing profile and the clustering indicator
 OBSERVABLES = ("stress", "reynolds", "kinetic", "coordination", "trajectory")
@@ -67,32 +61,23 @@ class RunSpec:
     model: str
     packing: float
     rate: float
-    backend: str
+    backend: Backend
     strain: float
     seed: int = config.DEFAULT_SEED
     dt: float = config.DT
     friction_deg: float | None = None
 
-    @property
-    def method(self) -> str:
-        return BACKENDS[self.backend][0]
-
-    @property
-    def law(self) -> str:
-        return BACKENDS[self.backend][1]
-
     def scene(self) -> Scene:
         mat = None if self.friction_deg is None else dataclasses.replace(Material(), friction_deg=self.friction_deg)
-        sc = paper_cell(self.model, self.packing, self.rate, strain=self.strain, seed=self.seed, law=self.law,
-                        dt=self.dt, material=mat)
+        sc = paper_cell(self.model, self.packing, self.rate, strain=self.strain, seed=self.seed,
+                        law=self.backend.contact_law, dt=self.dt, material=mat)
         return sc.replace(observables=OBSERVABLES, run={"trajectory_every": TRAJECTORY_EVERY})
 
     def key(self, scene: Scene | None = None) -> str:
-        sc = scene or self.scene()
-        return run_key(sc, resolve(sc, self.method))
+        return self.backend.key(scene or self.scene())
 
     def label(self) -> str:
-        return f"{self.model} packing={self.packing:g} rate={self.rate:g} {self.backend}"
+        return f"{self.model} packing={self.packing:g} rate={self.rate:g} {self.backend.name}"
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -107,8 +92,9 @@ class Profile:
     description: str = ""
     extra: dict = field(default_factory=dict)
 
-    def specs(self, backends: tuple[str, ...] | None = None, **overrides) -> list[RunSpec]:
-        chosen = self.backends if backends is None else backends
+    def specs(self, registry: Registry, backends: tuple[str, ...] | None = None, **overrides) -> list[RunSpec]:
+        """Every (point, backend) run; backend names looked up in ``registry``."""
+        chosen = [registry[b] for b in (self.backends if backends is None else backends)]
         return [RunSpec(m, p, r, b, self.strain[m], **overrides) for (m, p, r) in self.points for b in chosen]
 
 

@@ -1,4 +1,4 @@
-"""The paper's eight conclusions (DESIGN.md section 1), judged per backend
+"""The paper's eight conclusions (docs/physics.md), judged per backend
 from the analysis tables, and the cross-backend differences.
 
 Each judge returns ``(verdict, evidence)`` where the verdict is one of
@@ -178,7 +178,7 @@ def c8(s, b):
 AGREEMENT = "9. (harness) This backend agrees with DGEM on a and tau_R / tau within the combined 95% CI."
 
 
-def agreement(summary: pd.DataFrame, bagnold: pd.DataFrame, backend: str, reference: str = "dgem"):
+def agreement(summary: pd.DataFrame, bagnold: pd.DataFrame, backend: str, reference: str):
     """The harness' own question: does a backend give DGEM's a and tau_R/tau?"""
     if backend == reference:
         return "reference", "DGEM is the reference"
@@ -197,8 +197,9 @@ def agreement(summary: pd.DataFrame, bagnold: pd.DataFrame, backend: str, refere
 JUDGES = (c1, c2, c3, c4, c5, c6, c7, c8)
 
 
-def verdict_table(summary: pd.DataFrame, bagnold: pd.DataFrame, backends: list[str]) -> pd.DataFrame:
-    """Rows: conclusions; per backend a verdict and its evidence."""
+def verdict_table(summary: pd.DataFrame, bagnold: pd.DataFrame, backends: list[str], reference: str) -> pd.DataFrame:
+    """Rows: conclusions; per backend a verdict and its evidence (the last
+    row: agreement with the ``reference`` backend)."""
     rows = []
     for text, judge in zip(CONCLUSIONS, JUDGES):
         row = {"conclusion": text}
@@ -210,13 +211,13 @@ def verdict_table(summary: pd.DataFrame, bagnold: pd.DataFrame, backends: list[s
         rows.append(row)
     row = {"conclusion": AGREEMENT}
     for be in backends:
-        v, ev = agreement(summary, bagnold, be)
+        v, ev = agreement(summary, bagnold, be, reference)
         row[be], row[be + "_evidence"] = v, ev
     rows.append(row)
     return pd.DataFrame(rows)
 
 
-def differences(bagnold: pd.DataFrame, reference: str = "dgem") -> pd.DataFrame:
+def differences(bagnold: pd.DataFrame, reference: str) -> pd.DataFrame:
     """a and tau_R/tau per (model, packing) for every backend, and each
     backend's difference from the reference with the combined 95% CI."""
     rows = []

@@ -11,22 +11,27 @@ Runs are independent tasks on ``dask.distributed``: an embedded
 ``LocalCluster`` with one single-threaded worker process per core by
 default, or an existing cluster when a scheduler address is given (its
 workers must see the same cache folder and have this package installed).
-A failed run (unstable, engine error, full disk) is recorded with its
-reason and the others go on.
+``workers=0`` runs every spec in this process, one after the other (no
+Dask; for debugging and profiling).  A failed run (unstable, engine error,
+full disk) is recorded with its reason and the others go on.
 """
 from __future__ import annotations
 
 import errno
-import json
 import logging
 import os
 import shutil
+import tempfile
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-import pandas as pd
+from baselines.common import EngineError, EngineUnavailable
+from dgem.builders import paper_cell, two_discs
+from dgem.integrators import INTEGRATORS
+from dgem.run import RunFailed
+from dgem.run import run as run_native
+from dgem.runfolder import RunFolder
 
 from .campaign import RunSpec
 
@@ -46,25 +51,25 @@ class Outcome:
 
 
 def entry_ok(path: Path, key: str) -> bool:
-    """True when ``path`` holds a complete, readable run with this key."""
+    """True when ``path`` holds a complete, readable run with this key: a
+    finished meta.json, the samples it promises with tau in every one, and
+    at least two trajectory frames (campaign runs record a trajectory)."""
+    folder = RunFolder(path)
     try:
-        meta = json.loads((path / "meta.json").read_text())
-        if meta.get("key") != key or meta.get("status") not in ("completed", "separated"):
+        meta = folder.finished(key)
+        if meta is None:
             return False
-        series = pd.read_csv(path / "series.csv")
+        series = folder.series()
         if len(series) != int(meta["samples"]) or series["tau"].isna().any():
             return False
-        with np.load(path / "trajectory.npz") as z:
-            return len(z["t"]) >= 2 and z["x"].shape[0] == len(z["t"])
-    except (OSError, ValueError, KeyError, json.JSONDecodeError):
+        traj = folder.trajectory()
+        return traj.frames >= 2 and traj.x.shape[0] == traj.frames
+    except (OSError, ValueError, KeyError):
         return False
 
 
 def run_one(spec: RunSpec, cache: str) -> Outcome:
     """Run one spec into the cache (a Dask task; never raises)."""
-    from baselines.common import EngineError, EngineUnavailable
-    from dgem.run import RunFailed
-
     try:
         scene = spec.scene()
         key = spec.key(scene)
@@ -76,9 +81,7 @@ def run_one(spec: RunSpec, cache: str) -> Outcome:
     if path.exists():
         shutil.rmtree(path, ignore_errors=True)  # partial or corrupt: redo
     try:
-        from baselines.engine import run_backend
-
-        res = run_backend(scene, spec.method, path)
+        res = spec.backend.run(scene, path)
         return Outcome(spec, key, path, "completed", wall_s=float(res.meta["wall_s"]))
     except EngineUnavailable as e:
         return Outcome(spec, key, path, "unavailable", str(e))
@@ -94,16 +97,10 @@ def run_one(spec: RunSpec, cache: str) -> Outcome:
 def _warm_up() -> None:
     """Compile the native kernels once before workers start (numba's on-disk
     cache is then shared instead of being built by every worker at once)."""
-    from dgem.builders import two_discs
-    from dgem.run import run
-    import tempfile
-
     sc = two_discs(0.006, 0.006, 1.0, 30.0)
     with tempfile.TemporaryDirectory() as tmp:
-        for m in ("verlet", "dgem"):
-            run(sc, m, Path(tmp) / m, progress=False)
-        from dgem.builders import paper_cell
-
+        for name in INTEGRATORS:
+            run_native(sc, name, Path(tmp) / name, progress=False)
         paper_cell("paper-A", 0.5, 10.0, strain=0.05)
 
 
@@ -128,7 +125,10 @@ def execute(specs: list[RunSpec], cache: str | Path, *, scheduler: str | None = 
         else:
             outcomes.append(None)
             todo.append((i, s))
-    if todo:
+    if todo and workers == 0:
+        for i, s in todo:
+            outcomes[i] = run_one(s, str(cache))
+    elif todo:
         _warm_up()
         from dask.distributed import Client, LocalCluster, as_completed
         from tqdm import tqdm

@@ -1,13 +1,13 @@
 """The paper's Figs. 5-13 with every backend overlaid.
 
-Each ``figNN(summary, bagnold, outcomes, out)`` writes ``figNN.png`` and
-``figNN.csv`` (the plotted numbers) into ``out`` and returns a short text.
+Each ``figNN(summary, bagnold, outcomes, out, backends)`` writes
+``figNN.png`` and ``figNN.csv`` (the plotted numbers) into ``out`` and
+returns a short text.  ``backends`` is the registry the campaign ran with:
+figures take each backend's label, colour and marker from it, in its order.
 All numbers come from :mod:`comparisons.analysis`.
 """
 from __future__ import annotations
 
-import json
-import math
 from pathlib import Path
 
 import matplotlib
@@ -17,13 +17,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from dgem.runfolder import RunFolder  # noqa: E402
+
+from .analysis import fit_exponent, gap_profiles  # noqa: E402
 from .campaign import FIG5  # noqa: E402
-
-STYLE = {"dgem": ("C0", "o"), "verlet": ("C1", "s"), "lammps": ("C2", "^"), "liggghts": ("C3", "v"),
-         "verlet-lammps": ("C4", "D"), "verlet-liggghts": ("C5", "P")}
-LABEL = {"dgem": "DGEM", "verlet": "native DEM (Verlet)", "lammps": "LAMMPS", "liggghts": "LIGGGHTS",
-         "verlet-lammps": "native DEM, lammps law", "verlet-liggghts": "native DEM, liggghts law"}
-
 
 def _save(fig, out: Path, name: str, table: pd.DataFrame) -> None:
     out.mkdir(parents=True, exist_ok=True)
@@ -33,17 +30,18 @@ def _save(fig, out: Path, name: str, table: pd.DataFrame) -> None:
     table.to_csv(out / f"{name}.csv", index=False, float_format="%.6g")
 
 
-def _backends(df: pd.DataFrame) -> list[str]:
-    return [b for b in STYLE if b in set(df["backend"])]
+def _backends(df: pd.DataFrame, backends) -> list[str]:
+    """Names of the backends in ``df``, in registry order."""
+    return [b for b in backends if b in set(df["backend"])]
 
 
-def _offset(backends, b, scale):
+def _offset(shown, b, scale):
     """Small horizontal offsets so that error bars of backends do not overlap."""
-    k = backends.index(b)
-    return (k - (len(backends) - 1) / 2) * scale
+    k = shown.index(b)
+    return (k - (len(shown) - 1) / 2) * scale
 
 
-def fig05(summary, bagnold, outcomes, out):
+def fig05(summary, bagnold, outcomes, out, backends):
     """Stress against shear strain at packing 0.5 and 10/s, Models A and B."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     rows, lines = [], []
@@ -52,14 +50,14 @@ def fig05(summary, bagnold, outcomes, out):
             s = o.spec
             if not (o.ok and s.model == model and (s.packing, s.rate) == FIG5):
                 continue
-            ser = pd.read_csv(o.path / "series.csv")
-            c, _ = STYLE[s.backend]
+            ser = RunFolder(o.path).series()
+            c = s.backend.color
             # interval means over blocks of 10 samples, as the paper averages over time intervals
             g = ser.groupby(np.arange(len(ser)) // 10)
             strain, tau, sig = g["strain"].last(), g["tau"].mean(), g["sigma_yy"].mean()
-            ax.plot(strain, tau, "-", color=c, label=f"{LABEL[s.backend]} tau")
+            ax.plot(strain, tau, "-", color=c, label=f"{s.backend.label} tau")
             ax.plot(strain, sig, "--", color=c, alpha=0.6)
-            rows.append(pd.DataFrame({"model": model, "backend": s.backend, "strain": strain, "tau": tau,
+            rows.append(pd.DataFrame({"model": model, "backend": s.backend.name, "strain": strain, "tau": tau,
                                       "sigma_yy": sig}))
         ax.set_title(f"{model}: packing {FIG5[0]}, {FIG5[1]:g}/s (solid tau, dashed sigma_yy)")
         ax.set_xlabel("shear strain")
@@ -75,20 +73,20 @@ def fig05(summary, bagnold, outcomes, out):
     return "Normal and shear stress against strain (means over intervals of 10 samples). " + "; ".join(lines)
 
 
-def _tau_vs_rate(summary, bagnold, model, out, name, rate_min=None, title=""):
+def _tau_vs_rate(summary, bagnold, backends, model, out, name, rate_min=None, title=""):
     d = summary[summary.model == model]
     if rate_min is not None:
         d = d[d.rate >= rate_min]
-    backends = _backends(d)
+    shown = _backends(d, backends)
     packings = sorted(d.packing.unique())
     fig, axes = plt.subplots(1, max(len(packings), 1), figsize=(4.2 * max(len(packings), 1), 3.8), squeeze=False)
     for ax, p in zip(axes[0], packings):
         dp = d[d.packing == p]
-        for b in backends:
+        for b in shown:
             db = dp[dp.backend == b].sort_values("rate")
-            c, mk = STYLE[b]
-            ax.errorbar(db.rate * (1 + _offset(backends, b, 0.03)), db.tau, yerr=db.tau_ci, fmt=mk, color=c,
-                        ms=4, capsize=2, label=LABEL[b])
+            c, mk = backends[b].color, backends[b].marker
+            ax.errorbar(db.rate * (1 + _offset(shown, b, 0.03)), db.tau, yerr=db.tau_ci, fmt=mk, color=c,
+                        ms=4, capsize=2, label=backends[b].label)
             fb = bagnold[(bagnold.model == model) & (bagnold.backend == b) & (bagnold.packing == p)]
             if len(fb) and np.isfinite(fb.a.iloc[0]) and rate_min is None:
                 x = np.linspace(0, db.rate.max(), 50)
@@ -107,23 +105,23 @@ def _tau_vs_rate(summary, bagnold, model, out, name, rate_min=None, title=""):
     return d
 
 
-def fig06(summary, bagnold, outcomes, out):
+def fig06(summary, bagnold, outcomes, out, backends):
     """Shear stress against shear rate, Model A, with tau = a gammadot^2."""
-    _tau_vs_rate(summary, bagnold, "paper-A", out, "fig06", title="Model A: tau against shear rate; lines a gammadot^2")
+    _tau_vs_rate(summary, bagnold, backends, "paper-A", out, "fig06", title="Model A: tau against shear rate; lines a gammadot^2")
     b = bagnold[bagnold.model == "paper-A"]
     txt = "; ".join(f"{r.backend} {r.packing:g}: exponent {r.n_tau:.2f} ± {r.n_tau_ci:.2f}" for r in b.itertuples())
     return "Model A, tau against gammadot with the Bagnold fit tau = a gammadot^2 (lines). Fitted exponents: " + txt
 
 
-def _a_vs_packing(bagnold, model, out, name):
+def _a_vs_packing(bagnold, backends, model, out, name):
     d = bagnold[bagnold.model == model]
-    backends = _backends(d)
+    shown = _backends(d, backends)
     fig, ax = plt.subplots(figsize=(5.5, 4))
-    for b in backends:
+    for b in shown:
         db = d[d.backend == b].sort_values("packing")
-        c, mk = STYLE[b]
-        ax.errorbar(db.packing + _offset(backends, b, 0.004), db.a, yerr=db.a_ci, fmt=mk + "-", color=c, ms=4,
-                    capsize=2, label=LABEL[b])
+        c, mk = backends[b].color, backends[b].marker
+        ax.errorbar(db.packing + _offset(shown, b, 0.004), db.a, yerr=db.a_ci, fmt=mk + "-", color=c, ms=4,
+                    capsize=2, label=backends[b].label)
     ax.set_xlabel("packing fraction")
     ax.set_ylabel("Bagnold coefficient a (N s^2/m)")
     ax.set_yscale("log")
@@ -134,24 +132,24 @@ def _a_vs_packing(bagnold, model, out, name):
     return "; ".join(f"{r.backend} {r.packing:g}: a = {r.a:.3g} ± {r.a_ci:.2g}" for r in d.itertuples())
 
 
-def fig07(summary, bagnold, outcomes, out):
-    return "Model A, Bagnold coefficient against packing. " + _a_vs_packing(bagnold, "paper-A", out, "fig07")
+def fig07(summary, bagnold, outcomes, out, backends):
+    return "Model A, Bagnold coefficient against packing. " + _a_vs_packing(bagnold, backends, "paper-A", out, "fig07")
 
 
-def fig09(summary, bagnold, outcomes, out):
+def fig09(summary, bagnold, outcomes, out, backends):
     return "Model B, Bagnold coefficient against packing (rates below 10/s). " + _a_vs_packing(
-        bagnold, "paper-B", out, "fig09")
+        bagnold, backends, "paper-B", out, "fig09")
 
 
-def _ratio_vs_packing(summary, model, out, name, max_rate):
+def _ratio_vs_packing(summary, backends, model, out, name, max_rate):
     d = summary[(summary.model == model) & (summary.rate <= max_rate)]
-    backends = _backends(d)
+    shown = _backends(d, backends)
     fig, ax = plt.subplots(figsize=(5.5, 4))
-    for b in backends:
+    for b in shown:
         db = d[d.backend == b]
-        c, mk = STYLE[b]
-        ax.errorbar(db.packing + _offset(backends, b, 0.004), db.ratio, yerr=db.ratio_ci, fmt=mk, color=c, ms=4,
-                    capsize=2, label=LABEL[b], alpha=0.8)
+        c, mk = backends[b].color, backends[b].marker
+        ax.errorbar(db.packing + _offset(shown, b, 0.004), db.ratio, yerr=db.ratio_ci, fmt=mk, color=c, ms=4,
+                    capsize=2, label=backends[b].label, alpha=0.8)
     ax.set_xlabel("packing fraction")
     ax.set_ylabel("tau_R / tau (eq. 49 / eq. 48)")
     if ax.get_legend_handles_labels()[0]:
@@ -161,22 +159,22 @@ def _ratio_vs_packing(summary, model, out, name, max_rate):
     return d
 
 
-def fig08(summary, bagnold, outcomes, out):
-    _ratio_vs_packing(summary, "paper-A", out, "fig08", 10.0)
+def fig08(summary, bagnold, outcomes, out, backends):
+    _ratio_vs_packing(summary, backends, "paper-A", out, "fig08", 10.0)
     b = bagnold[bagnold.model == "paper-A"]
     return "Model A, tau_R/tau against packing, one point per rate. Weighted means: " + "; ".join(
         f"{r.backend} {r.packing:g}: {r.ratio:.3f} ± {r.ratio_ci:.2g}" for r in b.itertuples())
 
 
-def fig10(summary, bagnold, outcomes, out):
-    _ratio_vs_packing(summary, "paper-B", out, "fig10", 10.0)
+def fig10(summary, bagnold, outcomes, out, backends):
+    _ratio_vs_packing(summary, backends, "paper-B", out, "fig10", 10.0)
     b = bagnold[bagnold.model == "paper-B"]
     return "Model B, tau_R/tau against packing (rates up to 10/s). Weighted means over the Bagnold range: " + \
         "; ".join(f"{r.backend} {r.packing:g}: {r.ratio:.3f} ± {r.ratio_ci:.2g}" for r in b.itertuples())
 
 
-def fig11(summary, bagnold, outcomes, out):
-    _tau_vs_rate(summary, bagnold, "paper-B", out, "fig11",
+def fig11(summary, bagnold, outcomes, out, backends):
+    _tau_vs_rate(summary, bagnold, backends, "paper-B", out, "fig11",
                  title="Model B: tau against shear rate; lines a gammadot^2, dashed: estimated Bagnold limit")
     b = bagnold[bagnold.model == "paper-B"]
     return "Model B, tau against gammadot; dashed lines mark the estimated limit (between the last rate in the " \
@@ -184,12 +182,12 @@ def fig11(summary, bagnold, outcomes, out):
             f"{r.backend} {r.packing:g}: range up to {r.range_max}, limit at {r.limit}" for r in b.itertuples())
 
 
-def fig12(summary, bagnold, outcomes, out):
+def fig12(summary, bagnold, outcomes, out, backends):
     """Snapshots coloured by speed, below and above the limit (Model B)."""
     d = summary[summary.model == "paper-B"]
-    backends = _backends(d)
+    shown = _backends(d, backends)
     pick = []
-    for b in backends:
+    for b in shown:
         fb = bagnold[(bagnold.model == "paper-B") & (bagnold.backend == b)]
         fb = fb[fb.limit.notna()]
         if not len(fb):
@@ -210,19 +208,20 @@ def fig12(summary, bagnold, outcomes, out):
             if rate is None or pd.isna(rate):
                 ax.axis("off")
                 continue
-            o = next((o for o in outcomes if o.ok and o.spec.model == "paper-B" and o.spec.backend == b
+            o = next((o for o in outcomes if o.ok and o.spec.model == "paper-B" and o.spec.backend.name == b
                       and o.spec.packing == p and o.spec.rate == rate), None)
             if o is None:
                 ax.axis("off")
                 continue
-            z = np.load(o.path / "trajectory.npz")
-            meta = json.loads((o.path / "meta.json").read_text())
+            run = RunFolder(o.path)
+            z = run.trajectory()
+            meta = run.meta()
             dd = np.array(meta["scene"]["particles"]["d"])
-            speed = np.hypot(z["vx"][-1], z["vy"][-1])
+            speed = np.hypot(z.vx[-1], z.vy[-1])
             vu = abs(0.5 * rate * meta["scene"]["boundary"]["height"])
             from matplotlib.collections import EllipseCollection
 
-            ec = EllipseCollection(dd, dd, 0.0, units="x", offsets=np.stack([z["x"][-1], z["y"][-1]], 1),
+            ec = EllipseCollection(dd, dd, 0.0, units="x", offsets=np.stack([z.x[-1], z.y[-1]], 1),
                                    transOffset=ax.transData, cmap="viridis")
             ec.set_array(speed / vu)
             ec.set_clim(0, 1)
@@ -234,7 +233,7 @@ def fig12(summary, bagnold, outcomes, out):
             ax.set_aspect("equal")
             cl = summary[(summary.model == "paper-B") & (summary.backend == b) & (summary.packing == p)
                          & (summary.rate == rate)].clustering.iloc[0]
-            ax.set_title(f"{LABEL[b]}, packing {p:g}, {rate:g}/s, K = {cl:.2f}", fontsize=8)
+            ax.set_title(f"{backends[b].label}, packing {p:g}, {rate:g}/s, K = {cl:.2f}", fontsize=8)
             rows.append({"backend": b, "packing": p, "rate": rate, "clustering": cl})
     fig.subplots_adjust(right=0.85)
     fig.colorbar(ec, cax=fig.add_axes([0.88, 0.15, 0.02, 0.7]), label="speed / wall speed")
@@ -246,10 +245,8 @@ def fig12(summary, bagnold, outcomes, out):
                 f"{r['backend']} {r['rate']:g}/s: K = {r['clustering']:.2f}" for r in rows))
 
 
-def fig13(summary, bagnold, outcomes, out):
-    from .analysis import fit_exponent
-
-    d = _tau_vs_rate(summary, bagnold, "paper-B", out, "fig13", rate_min=40.0,
+def fig13(summary, bagnold, outcomes, out, backends):
+    d = _tau_vs_rate(summary, bagnold, backends, "paper-B", out, "fig13", rate_min=40.0,
                      title="Model B, high shear rates (>= 40/s)")
     txt = []
     for (b, p), g in d.groupby(["backend", "packing"]):
@@ -259,29 +256,40 @@ def fig13(summary, bagnold, outcomes, out):
     return "Model B at rates of 40/s and above: apparent exponent of tau against gammadot. " + "; ".join(txt)
 
 
-def profiles(summary, bagnold, outcomes, out):
-    """Packing fraction and velocity across the gap at every rate (packing 0.55)."""
-    from .analysis import gap_profiles
+def _profile_pair(outcomes, backends) -> tuple[str, str | None]:
+    """The reference backend and the first engine backend that ran (registry order)."""
+    ran = {o.spec.backend.name for o in outcomes if o.ok}
+    ref = next((b.name for b in backends.values() if b.reference), None)
+    other = next((b.name for b in backends.values() if not b.native and b.name in ran), None)
+    return ref, other
 
+
+def profiles(summary, bagnold, outcomes, out, backends):
+    """Packing fraction and velocity across the gap at every rate (packing 0.55):
+    the reference backend (solid) and the first engine (dashed)."""
+    ref, other = _profile_pair(outcomes, backends)
+    pair = [b for b in (ref, other) if b]
+    names = " and ".join(f"{'solid' if b == ref else 'dashed'} {backends[b].label}" for b in pair)
     fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharey="row")
     rows = []
     for col, model in enumerate(("paper-A", "paper-B")):
         sel = [o for o in outcomes if o.ok and o.spec.model == model and o.spec.packing == 0.55
-               and o.spec.backend in ("dgem", "lammps")]
+               and o.spec.backend.name in pair]
         rates = sorted({o.spec.rate for o in sel})
         cmap = plt.get_cmap("viridis")
         for o in sel:
             pr = gap_profiles(o.path)
             yc = 0.5 * (pr["edges"][1:] + pr["edges"][:-1]) / pr["half"]
             c = cmap(rates.index(o.spec.rate) / max(len(rates) - 1, 1))
-            ls = "-" if o.spec.backend == "dgem" else "--"
-            axes[0, col].plot(yc, pr["phi"], ls, color=c, label=f"{o.spec.backend} {o.spec.rate:g}/s")
+            name = o.spec.backend.name
+            ls = "-" if name == ref else "--"
+            axes[0, col].plot(yc, pr["phi"], ls, color=c, label=f"{name} {o.spec.rate:g}/s")
             axes[1, col].plot(yc, pr["vx"] / pr["wall_speed"], ls, color=c)
             for k in range(len(yc)):
-                rows.append({"model": model, "backend": o.spec.backend, "rate": o.spec.rate, "y_over_half": yc[k],
+                rows.append({"model": model, "backend": name, "rate": o.spec.rate, "y_over_half": yc[k],
                              "phi": pr["phi"][k], "vx_over_wall": pr["vx"][k] / pr["wall_speed"],
                              "clustering": pr["clustering"]})
-        axes[0, col].set_title(f"{model}, packing 0.55 (solid DGEM, dashed LAMMPS)", fontsize=9)
+        axes[0, col].set_title(f"{model}, packing 0.55 ({names})", fontsize=9)
         axes[1, col].set_xlabel("y / half-gap")
         axes[0, col].legend(fontsize=6, ncol=2)
     axes[0, 0].set_ylabel("packing fraction")
@@ -291,7 +299,7 @@ def profiles(summary, bagnold, outcomes, out):
     return ("Packing fraction (exact disc areas per strip) and mean vx across the gap, averaged over the steady "
             "window. Clustering index K: " + "; ".join(
                 f"{r.model[-1]} {r.backend} {r.rate:g}/s: {r.clustering:.2f}" for r in
-                d[d.backend.isin(["dgem", "lammps"])].sort_values(["model", "backend", "rate"]).itertuples()))
+                d[d.backend.isin(pair)].sort_values(["model", "backend", "rate"]).itertuples()))
 
 
 FIGURES = {"fig05": fig05, "fig06": fig06, "fig07": fig07, "fig08": fig08, "fig09": fig09, "fig10": fig10,

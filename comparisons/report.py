@@ -9,7 +9,6 @@ the regression tests compare) and ``index.html``.
 from __future__ import annotations
 
 import html
-import json
 import math
 import platform
 import time
@@ -22,7 +21,7 @@ from dgem import __version__
 from dgem.io import atomic_write_json, atomic_write_text
 
 from . import analysis
-from .campaign import BACKENDS, PROFILES, RunSpec
+from .campaign import PROFILES, RunSpec
 from .conclusions import REPRODUCED, differences, verdict_table
 from .executor import Outcome, execute
 from .figures import CAPTIONS, FIGURES
@@ -32,29 +31,40 @@ class CompareError(ValueError):
     """Bad arguments to the comparison (unknown profile or backend)."""
 
 
-def resolve_backends(names: list[str] | None, default: tuple[str, ...]) -> tuple[str, ...]:
+def resolve_backends(names: list[str] | None, default: tuple[str, ...], registry) -> tuple[str, ...]:
     if not names:
         return default
-    bad = [n for n in names if n not in BACKENDS]
+    bad = [n for n in names if n not in registry]
     if bad:
-        raise CompareError(f"backend = {bad[0]!r}: unknown (allowed: {', '.join(BACKENDS)})")
+        raise CompareError(f"backend = {bad[0]!r}: unknown (allowed: {', '.join(registry)})")
     return tuple(names)
 
 
-def specs_for(profile: str, backends: list[str] | None = None) -> list[RunSpec]:
+def specs_for(profile: str, registry, backends: list[str] | None = None) -> list[RunSpec]:
+    """The profile's runs with the named backends (default: the profile's), looked up in ``registry``."""
     if profile not in PROFILES:
         raise CompareError(f"profile = {profile!r}: unknown profile (allowed: {', '.join(PROFILES)})")
     p = PROFILES[profile]
-    return p.specs(resolve_backends(backends, p.backends))
+    return p.specs(registry, resolve_backends(backends, p.backends, registry))
 
 
-def analyse(outcomes: list[Outcome]):
+def reference_of(registry) -> str:
+    """The registry's reference backend (the one every other is compared with)."""
+    refs = [b.name for b in registry.values() if b.reference]
+    if len(refs) != 1:
+        raise CompareError(f"backend registry: {len(refs)} reference backends ({', '.join(refs) or 'none'}); "
+                           "exactly one must have reference=True")
+    return refs[0]
+
+
+def analyse(outcomes: list[Outcome], registry):
     summary = analysis.summarize(outcomes)
     if not len(summary):
         return summary, pd.DataFrame(), pd.DataFrame(), pd.DataFrame()
     bagnold = analysis.bagnold_table(summary)
-    backends = [b for b in BACKENDS if b in set(summary.backend)]
-    return summary, bagnold, verdict_table(summary, bagnold, backends), differences(bagnold)
+    backends = [b for b in registry if b in set(summary.backend)]
+    ref = reference_of(registry)
+    return (summary, bagnold, verdict_table(summary, bagnold, backends, ref), differences(bagnold, ref))
 
 
 def headline(bagnold: pd.DataFrame) -> list[dict]:
@@ -70,10 +80,10 @@ def headline(bagnold: pd.DataFrame) -> list[dict]:
     return out
 
 
-def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s: float) -> Path:
+def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s: float, registry) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    summary, bagnold, verdicts, diffs = analyse(outcomes)
+    summary, bagnold, verdicts, diffs = analyse(outcomes, registry)
     missing = pd.DataFrame([{"run": o.spec.label(), "status": o.status, "reason": o.reason.splitlines()[0]
                              if o.reason else ""} for o in outcomes if not o.ok], columns=["run", "status", "reason"])
     for name, df in (("summary", summary), ("bagnold", bagnold), ("verdicts", verdicts),
@@ -83,24 +93,27 @@ def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s:
     if len(summary):
         for name, fn in FIGURES.items():
             try:
-                texts[name] = fn(summary, bagnold, outcomes, out)
+                texts[name] = fn(summary, bagnold, outcomes, out, registry)
             except Exception as e:  # a figure without data must not lose the report
                 texts[name] = f"(figure not drawn: {type(e).__name__}: {e})"
             atomic_write_text(out / f"{name}.txt", texts[name] + "\n")
     atomic_write_json(out / "headline.json", {"profile": profile, "values": headline(bagnold) if len(bagnold) else []})
-    page = _html(outcomes, summary, bagnold, verdicts, diffs, missing, texts, profile, elapsed_s)
+    page = _html(outcomes, summary, bagnold, verdicts, diffs, missing, texts, profile, elapsed_s, registry)
     atomic_write_text(out / "index.html", page)
     return out / "index.html"
 
 
-def compare(profile: str = "quick", *, backends: list[str] | None = None, runs: Path = Path("runs"),
+def compare(profile: str = "quick", *, registry, backends: list[str] | None = None, runs: Path = Path("runs"),
             reports: Path = Path("reports"), scheduler: str | None = None, workers: int | None = None,
             progress: bool = True) -> tuple[Path, list[Outcome]]:
-    """Run (or reuse) a profile's campaign and write the report."""
-    specs = specs_for(profile, backends)
+    """Run (or reuse) a profile's campaign and write the report.  ``registry``:
+    the backends (``harness.registry.BACKENDS``); ``backends``: names to run
+    (default: the profile's)."""
+    specs = specs_for(profile, registry, backends)
+    reference_of(registry)
     t0 = time.perf_counter()
     outcomes = execute(specs, Path(runs) / "cache", scheduler=scheduler, workers=workers, progress=progress)
-    index = write_report(outcomes, reports, profile=profile, elapsed_s=time.perf_counter() - t0)
+    index = write_report(outcomes, reports, profile=profile, elapsed_s=time.perf_counter() - t0, registry=registry)
     return index, outcomes
 
 
@@ -121,9 +134,9 @@ def _table(df: pd.DataFrame, cols: list[str] | None = None, fmt=None) -> str:
     return f"<table><tr>{head}</tr>{''.join(body)}</table>"
 
 
-def _html(outcomes, summary, bagnold, verdicts, diffs, missing, texts, profile, elapsed_s) -> str:
+def _html(outcomes, summary, bagnold, verdicts, diffs, missing, texts, profile, elapsed_s, registry) -> str:
     counts = pd.Series([o.status for o in outcomes]).value_counts().to_dict()
-    backends = [b for b in BACKENDS if any(o.spec.backend == b for o in outcomes)]
+    backends = [b for b in registry if any(o.spec.backend.name == b for o in outcomes)]
     vt = ""
     if len(verdicts):
         cls = {REPRODUCED: "ok", "not reproduced": "bad", "inconclusive": "warn", "not tested": "na"}

@@ -9,8 +9,8 @@ energy plus the work put in is checked from every backend's samples)
 and, for DGEM, with at most 1% of its steps unconverged (its fixed-point
 iteration diverging is its instability).  The largest stable dt is found by
 bisection in ``w dt`` (w = ``stability.omega_max``, the stiffest single
-contact) between 0.25 and 8, and set against the theory of DESIGN.md
-section 3: ``w dt < 2`` for Verlet (and the engines), about ``sqrt(6)`` for
+contact) between 0.25 and 8, and set against the theory of docs/physics.md
+(stability): ``w dt < 2`` for Verlet (and the engines), about ``sqrt(6)`` for
 the eq. 38 iteration, ``2 sqrt(3)`` for the linear acceleration method itself.
 
 **Scenes**: two discs head-on (1:1 and 1:5 sizes); paper cells at packing
@@ -31,25 +31,29 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
+from baselines.backend import Backend
 from dgem import config
+from dgem.builders import paper_cell, two_discs
+from dgem.io import atomic_write_text
+from dgem.runfolder import RunFolder
+from dgem.stability import omega_max
+
+from .trials import judge, run_method, workspace
 
 HORIZON_STEPS = 500
-UNCONVERGED_MAX = 0.01
 #: long run: the residual per unit work at the end may exceed its half-run
 #: value by at most this factor (a per-collision bias keeps it constant; a
 #: secular drift makes it grow)
 DRIFT_MAX = 1.5
 BRACKET = (0.25, 8.0)
-THEORY = {"verlet": 2.0, "lammps": 2.0, "liggghts": 2.0, "dgem": math.sqrt(6.0)}
 
 
 @dataclass(frozen=True)
 class StressPlan:
     scenes: tuple[str, ...]
-    methods: tuple[str, ...]
+    methods: tuple[str, ...]  # backend names
     bisections: int
     grazing: tuple[tuple[float, float], ...]  # (angle deg, spin rad/s)
     drift_strain: float
@@ -66,8 +70,6 @@ PLANS = {
 
 
 def scene(name: str):
-    from dgem.builders import paper_cell, two_discs
-
     if name == "two-disc 1:1":
         return two_discs(0.006, 0.006, 1.0, 0.0)
     if name == "two-disc 1:5":
@@ -89,58 +91,23 @@ def _with_horizon(sc):
                       observables=("stress", "kinetic"))
 
 
-def judge(res, sc, method: str) -> tuple[bool, str]:
-    """The stability criterion applied to a finished run's samples (the
-    part of it that the run guards do not already apply)."""
-    s = res.series
-    finite = np.isfinite(s[["tau", "ke_trans", "ke_rot"]].to_numpy(dtype=float)).all()
-    if not finite:
-        return False, "non-finite samples"
-    # the energy guard, applied to every backend alike from its samples (the
-    # engines have no in-run guard): kinetic energy above twice the initial
-    # energy plus the work put in
-    k0 = float(res.meta.get("ke0") or _kinetic0(sc))
-    ke = (s.ke_trans + s.ke_rot).to_numpy(dtype=float)
-    bound = config.ENERGY_GROWTH_FACTOR * (k0 + np.maximum(s.work.to_numpy(dtype=float), 0.0))
-    if np.any(ke > bound):
-        return False, "kinetic energy grew beyond the energy put in"
-    if method == "dgem":
-        frac = float(s["unconverged"].sum()) / max(int(res.meta["steps"]), 1)
-        if frac > UNCONVERGED_MAX:
-            return False, f"{frac:.1%} of steps unconverged"
-    return True, ""
-
-
-def is_stable(sc, method: str, dt: float, work: Path) -> tuple[bool, str]:
-    """Apply the stability criterion to one run."""
-    from comparisons.bench import run_method
-
-    folder = work / f"{method}-{dt:.6g}"
+def is_stable(sc, backend: Backend, dt: float, work: Path) -> tuple[bool, str]:
+    """Apply the stability criterion (``trials.judge``) to one run."""
+    folder = work / f"{backend.name}-{dt:.6g}"
     try:
-        res, fail = run_method(sc, method, folder, dt=dt)
-        return (False, fail) if res is None else judge(res, sc, method)
+        res, fail = run_method(sc, backend, folder, dt=dt)
+        return (False, fail) if res is None else judge(res, sc)
     finally:
         shutil.rmtree(folder, ignore_errors=True)
 
 
-def _kinetic0(sc) -> float:
-    from dgem.scene import particle_params
-
-    p, pp = sc.particles.arrays(), particle_params(sc)
-    inner = p["wall"] == 0
-    return float(np.sum(0.5 * pp["m"][inner] * (p["vx"][inner] ** 2 + p["vy"][inner] ** 2)
-                        + 0.5 * pp["inertia"][inner] * p["omega"][inner] ** 2))
-
-
-def largest_stable(name: str, method: str, bisections: int, work: Path) -> dict:
-    from dgem.stability import omega_max
-
-    sc = _with_horizon(scene(name))
+def largest_stable(name: str, backend: Backend, bisections: int, work: Path) -> dict:
+    sc = backend.with_law(_with_horizon(scene(name)))
     w = omega_max(sc)
     lo, hi = BRACKET
-    ok_lo, why_lo = is_stable(sc, method, lo / w, work)
-    ok_hi, why_hi = is_stable(sc, method, hi / w, work)
-    row = {"scene": name, "method": method, "omega_max": w, "theory_w_dt": THEORY[method],
+    ok_lo, why_lo = is_stable(sc, backend, lo / w, work)
+    ok_hi, why_hi = is_stable(sc, backend, hi / w, work)
+    row = {"scene": name, "method": backend.name, "omega_max": w, "theory_w_dt": backend.stability_factor,
            "paper_dt_w_dt": config.DT * w}
     if not ok_lo:
         row.update(w_dt_crit=math.nan, note=f"unstable already at w dt = {lo}: {why_lo}")
@@ -150,7 +117,7 @@ def largest_stable(name: str, method: str, bisections: int, work: Path) -> dict:
         why = why_hi
         for _ in range(bisections):
             mid = math.sqrt(lo * hi)
-            ok, reason = is_stable(sc, method, mid / w, work)
+            ok, reason = is_stable(sc, backend, mid / w, work)
             if ok:
                 lo = mid
             else:
@@ -159,59 +126,50 @@ def largest_stable(name: str, method: str, bisections: int, work: Path) -> dict:
     row["dt_crit_s"] = row["w_dt_crit"] / w if math.isfinite(row["w_dt_crit"]) else row["w_dt_crit"]
     row["stable_at_paper_dt"] = bool(row["w_dt_crit"] >= config.DT * w) if math.isfinite(row["w_dt_crit"]) \
         else bool(row["w_dt_crit"] == math.inf)
-    row["ratio_to_theory"] = row["w_dt_crit"] / THEORY[method]
+    row["ratio_to_theory"] = row["w_dt_crit"] / backend.stability_factor
     return row
 
 
-def grazing(angle: float, spin: float, method: str, dt: float, work: Path) -> dict:
+def grazing(angle: float, spin: float, backend: Backend, dt: float, work: Path) -> dict:
     """Kinetic energy (translation + rotation) of a frictional grazing impact
     must never exceed its value before contact."""
-    from dgem.builders import two_discs
-
-    sc = two_discs(0.006, 0.010, 1.0, angle, spin1=spin, law={"lammps": "lammps", "liggghts": "liggghts"}.get(
-        method, "kishino"), dt=dt)
-    folder = work / f"graze-{method}-{angle}-{spin}-{dt:.3g}"
-    if method in ("lammps", "liggghts"):
-        from baselines.engine import run as run_engine
-
-        run_engine(sc.replace(run={"duration": sc.duration / 10.0}), method, folder, force=True)
-    else:
-        from dgem.run import run
-
-        run(sc, method, folder, progress=False, force=True)
-    z = np.load(folder / "trajectory.npz")
-    ini = pd.read_csv(folder / "initial_state.csv")
+    sc = two_discs(0.006, 0.010, 1.0, angle, spin1=spin, law=backend.contact_law, dt=dt)
+    if not backend.native:
+        # engines run their whole duration (no stop at separation): keep it to a contact and a half
+        sc = sc.replace(run={"duration": sc.duration / 10.0})
+    folder = work / f"graze-{backend.name}-{angle}-{spin}-{dt:.3g}"
+    backend.run(sc, folder, force=True)
+    run = RunFolder(folder)
+    z = run.trajectory()
+    ini = run.state("initial")
     m, r = ini.m.to_numpy(), 0.5 * ini.d.to_numpy()
-    ke = 0.5 * (m * (z["vx"] ** 2 + z["vy"] ** 2)).sum(1) + 0.5 * (0.4 * m * r * r * z["omega"] ** 2).sum(1)
+    ke = 0.5 * (m * (z.vx ** 2 + z.vy ** 2)).sum(1) + 0.5 * (0.4 * m * r * r * z.omega ** 2).sum(1)
     rise = float((ke.max() - ke[0]) / ke[0])
     shutil.rmtree(folder, ignore_errors=True)
-    return {"angle": angle, "spin": spin, "method": method, "dt": dt, "ke_max_rise": rise,
+    return {"angle": angle, "spin": spin, "method": backend.name, "dt": dt, "ke_max_rise": rise,
             "ke_final_over_initial": float(ke[-1] / ke[0]), "pass": bool(rise <= 1e-12)}
 
 
-def drift(method: str, strain: float, work: Path) -> dict:
-    from dgem.builders import paper_cell
-    from dgem.run import run
-
+def drift(backend: Backend, strain: float, work: Path) -> dict:
+    """Energy-ledger drift over a long run (native backends: they keep the ledger)."""
     sc = paper_cell("paper-A", 0.55, 10.0, strain=strain, seed=4, sample_strain=min(0.05, strain / 20))
-    s = run(sc, method, work / f"drift-{method}", progress=False, force=True).series
+    s = backend.run(sc, work / f"drift-{backend.name}", force=True).series
     rel = (s.energy_residual.abs() / s.work.where(s.work > 0)).to_numpy()
     half = float(rel[len(rel) // 2 - 1])
     end = float(rel[-1])
-    return {"method": method, "strain": strain, "residual_over_work_at_half": half, "residual_over_work_at_end": end,
+    return {"method": backend.name, "strain": strain, "residual_over_work_at_half": half, "residual_over_work_at_end": end,
             "pass": bool(end <= DRIFT_MAX * half + 1e-12)}
 
 
-def run_stress(out: str | Path = "bench/stress", profile: str = "full") -> Path:
-    from comparisons.bench import _available, workspace
-    from dgem.io import atomic_write_text
-
+def run_stress(out: str | Path, profile: str, registry) -> Path:
+    """Run the stress test; write the tables.  ``registry``: the backends
+    (``harness.registry.BACKENDS``)."""
     with workspace(out, profile, PLANS, "stress") as (plan, out, work):
-        methods = [m for m in plan.methods if _available(m)]
+        methods = [b for b in (registry[n] for n in plan.methods) if b.available()]
         stab = pd.DataFrame([largest_stable(s, m, plan.bisections, work) for s in plan.scenes for m in methods])
         graze = pd.DataFrame([grazing(a, w, m, dt, work) for a, w in plan.grazing for m in methods
                               for dt in (config.DT, 4 * config.DT)])
-        dr = pd.DataFrame([drift(m, plan.drift_strain, work) for m in methods if m in ("verlet", "dgem")])
+        dr = pd.DataFrame([drift(m, plan.drift_strain, work) for m in methods if m.native])
     rows = [{"test": f"stability: {r.scene}", "method": r.method,
              "numbers": f"w dt crit {r.w_dt_crit:.3g} (theory {r.theory_w_dt:.3g}, paper dt at {r.paper_dt_w_dt:.3g}); "
                         f"{r.note}", "pass": r.stable_at_paper_dt} for r in stab.itertuples()]

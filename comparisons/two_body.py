@@ -1,5 +1,5 @@
 """Two-disc collisions: measured restitution and contact time vs the analytic
-linear spring-dashpot values (DESIGN.md section 6).
+linear spring-dashpot values (docs/physics.md, two-disc collision).
 
 Analytic (normal direction, effective mass ``m_eff = m1 m2 / (m1 + m2)``):
 ``w = sqrt(kn / m_eff)``, ``z = cn / (2 sqrt(kn m_eff))``,
@@ -14,8 +14,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
+from baselines.backend import Backend
+from dgem.builders import two_discs
+from dgem.runfolder import RunFolder
 from dgem.scene import Scene, particle_params
 
 
@@ -53,11 +55,12 @@ def measure(out: str | Path) -> Collision:
     line of centres at the start and at the end of contact.
     """
     out = Path(out)
-    z = np.load(out / "trajectory.npz")
-    d = pd.read_csv(out / "initial_state.csv")["d"].to_numpy()
-    t = z["t"]
-    dx = z["x"][:, 0] - z["x"][:, 1]
-    dy = z["y"][:, 0] - z["y"][:, 1]
+    run = RunFolder(out)
+    z = run.trajectory()
+    d = run.state("initial")["d"].to_numpy()
+    t = z.t
+    dx = z.x[:, 0] - z.x[:, 1]
+    dy = z.y[:, 0] - z.y[:, 1]
     g = np.hypot(dx, dy) - 0.5 * (d[0] + d[1])
     inside = np.flatnonzero(g < 0)
     if inside.size == 0:
@@ -71,42 +74,33 @@ def measure(out: str | Path) -> Collision:
 
     def vn(k):
         n = np.array([dx[k], dy[k]]) / math.hypot(dx[k], dy[k])
-        v = np.array([z["vx"][k, 0] - z["vx"][k, 1], z["vy"][k, 0] - z["vy"][k, 1]])
+        v = np.array([z.vx[k, 0] - z.vx[k, 1], z.vy[k, 0] - z.vy[k, 1]])
         return float(v @ n)
 
     e = -vn(-1) / vn(0)
     return Collision(e, te - ts, ts, te)
 
 
-def phase_errors(method: str, dt: float, out: str | Path, *, material=None, law: str = "kishino", phases: int = 12,
-                 d: float = 0.006, speed: float = 1.0, tol: float | None = None,
-                 allow_unstable_dt: bool = False) -> dict:
+def phase_errors(backend: Backend, dt: float, out: str | Path, *, material=None, phases: int = 12,
+                 d: float = 0.006, speed: float = 1.0, allow_unstable_dt: bool = False) -> dict:
     """RMS relative errors of restitution and contact time of a head-on
     collision of two d-discs, over contacts started at ``phases`` evenly spread
     fractions of one step (the contact-end jump makes the error depend on that
-    phase), and the method's wall time per simulated second.
+    phase), and the backend's wall time per simulated second.
 
-    ``method`` is a native method or an engine.  Raises the run's own error
-    when a run fails.
+    ``backend``: any backend (its law and parameters apply).  Raises the
+    run's own error when a run fails.
     """
-    from dgem.builders import two_discs
-
     out = Path(out)
     de, dtc, wall, sim = [], [], 0.0, 0.0
     for k in range(phases):
         gap = 1e-3 + (k + 0.5) / phases * speed * dt / d
-        sc = two_discs(d, d, speed, 0.0, dt=dt, material=material, gap=gap, law=law)
-        folder = out / f"{method}-{law}-{tol}-{dt:.6g}-{k}"
-        if method in ("lammps", "liggghts"):
-            from baselines.engine import run as run_engine
-
-            # the engines run their whole duration: keep it to a contact and a half
-            res = run_engine(sc.replace(run={"duration": sc.duration / 10.0}), method, folder,
-                             allow_unstable_dt=allow_unstable_dt)
-        else:
-            from dgem.run import run
-
-            res = run(sc, method, folder, tol=tol, progress=False, allow_unstable_dt=allow_unstable_dt)
+        sc = two_discs(d, d, speed, 0.0, dt=dt, material=material, gap=gap, law=backend.contact_law)
+        if not backend.native:
+            # engines run their whole duration (no stop at separation): keep it to a contact and a half
+            sc = sc.replace(run={"duration": sc.duration / 10.0})
+        folder = out / f"{backend.name}-{dt:.6g}-{k}"
+        res = backend.run(sc, folder, allow_unstable_dt=allow_unstable_dt)
         got, want = measure(folder), analytic(sc)
         de.append(got.restitution / want.restitution - 1)
         dtc.append(got.contact_time / want.contact_time - 1)

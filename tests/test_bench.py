@@ -8,13 +8,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from harness.registry import BACKENDS
 from comparisons.bench import LONG_REF_DIVISOR, PLANS, TARGETS, _whole_steps, cheapest, run_bench
 
 
 @pytest.fixture(scope="module")
 def results(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench")
-    run_bench(out, "quick")
+    run_bench(out, "quick", BACKENDS)
     return out
 
 
@@ -27,7 +28,7 @@ def test_outputs(results):
                  "throughput.csv", "throughput.png"):
         assert (results / name).exists(), name
     summary = pd.read_csv(results / "summary.csv")
-    methods = {m for m, meth, _ in PLANS["quick"].methods}
+    methods = set(PLANS["quick"].methods)
     for (problem, q), g in summary.groupby(["problem", "quantity"]):
         assert set(g.target) == set(TARGETS) and set(g.method) <= methods
     assert "cost_vs_lammps" in summary.columns
@@ -90,7 +91,7 @@ def test_cheapest_notes():
     df = pd.DataFrame({"problem": "p", "method": ["a", "a", "b", "c"], "dt": [1e-6, 2e-6, 1e-6, 1e-6],
                        "ok": True, "err": [5e-3, 2e-2, 0.5, np.nan], "res": [1e-3, 1e-3, 0.4, np.nan],
                        "wall_per_sim_s": [2.0, 1.0, 1.0, 1.0]})
-    t = cheapest(df, "err", targets=(1e-2,), reference="a", resolution="res").set_index("method")
+    t = cheapest(df, "err", "a", targets=(1e-2,), resolution="res").set_index("method")
     assert t.loc["a", "dt"] == 1e-6 and t.loc["a", "cost_vs_a"] == 1.0
     assert t.loc["b", "note"].startswith("below the statistical resolution")
     assert t.loc["c", "note"] == "not measured for this method"

@@ -21,12 +21,13 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from comparisons import executor
 from comparisons.campaign import PROFILES, RunSpec
 from comparisons.conclusions import AGREEMENT, CONCLUSIONS
-from comparisons.executor import Outcome, entry_ok, execute, run_one
+from comparisons.executor import entry_ok, execute, run_one
 from comparisons.figures import FIGURES
 from comparisons.report import CompareError, analyse, compare, specs_for, write_report
+from dgem.runfolder import RunFolder
+from harness.registry import BACKENDS
 
 STORED = Path(__file__).parent / "regression" / "quick_headline.json"
 VERDICTS = {"reproduced", "not reproduced", "inconclusive", "not tested", "reference"}
@@ -35,7 +36,7 @@ VERDICTS = {"reproduced", "not reproduced", "inconclusive", "not tested", "refer
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     root = tmp_path_factory.mktemp("quick")
-    index, outcomes = compare("quick", runs=root / "runs", reports=root / "reports", workers=2, progress=False)
+    index, outcomes = compare("quick", registry=BACKENDS, runs=root / "runs", reports=root / "reports", workers=2, progress=False)
     return root, index, outcomes
 
 
@@ -45,7 +46,7 @@ def test_quick_report_is_complete(quick):
     # everything runs, except an engine this machine lacks (reported as such)
     bad = [(o.spec.label(), o.reason) for o in outcomes if not (o.ok or o.status == "unavailable")]
     assert not bad, bad
-    assert len(outcomes) == len(specs_for("quick"))
+    assert len(outcomes) == len(specs_for("quick", BACKENDS))
     rep = root / "reports"
     for name in FIGURES:
         for ext in ("png", "csv", "txt"):
@@ -83,12 +84,12 @@ def test_quick_headline_numbers_do_not_regress(quick):
 
 def test_rerun_uses_the_cache(quick):
     root, _, _ = quick
-    again = execute(specs_for("quick"), root / "runs" / "cache", workers=2, progress=False)
+    again = execute(specs_for("quick", BACKENDS), root / "runs" / "cache", workers=2, progress=False)
     assert {o.status for o in again} == {"cached"}
 
 
 def _tiny(friction=None):
-    return [RunSpec("paper-A", p, r, b, 4.0, friction_deg=(friction if b == "dgem" else None))
+    return [RunSpec("paper-A", p, r, BACKENDS[b], 4.0, friction_deg=(friction if b == "dgem" else None))
             for p in (0.4, 0.55) for r in (5.0, 10.0, 20.0) for b in ("dgem", "lammps")]
 
 
@@ -96,7 +97,7 @@ def test_verdicts_follow_the_numbers(tmp_path):
     """A deliberately broken campaign (DGEM without friction) changes the verdicts."""
     tables = {}
     for f in (None, 0.0):
-        _, _, verdicts, _ = analyse(execute(_tiny(f), tmp_path / "cache", workers=2, progress=False))
+        _, _, verdicts, _ = analyse(execute(_tiny(f), tmp_path / "cache", workers=2, progress=False), BACKENDS)
         tables[f] = verdicts.set_index("conclusion")
     assert tables[None].loc[AGREEMENT, "lammps"] == "reproduced"
     assert tables[0.0].loc[AGREEMENT, "lammps"] == "not reproduced"
@@ -117,27 +118,25 @@ def test_corrupt_entries_are_redone_and_campaigns_resume(tmp_path):
 
 
 def test_faults_are_reported_and_the_rest_goes_on(tmp_path, monkeypatch):
-    import dgem.run
-
     spec = _tiny()[0]
 
     def full_disk(*a, **k):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(dgem.run, "run", full_disk)
+    monkeypatch.setattr(RunFolder, "write_series", full_disk)
     o = run_one(spec, str(tmp_path / "cache"))
     assert o.status == "failed" and o.reason.startswith("disk full")
     monkeypatch.undo()
     ok = run_one(_tiny()[2], str(tmp_path / "cache"))
     assert ok.status == "completed"
-    index = write_report([o, ok], tmp_path / "reports", profile="test", elapsed_s=1.0)
+    index = write_report([o, ok], tmp_path / "reports", profile="test", elapsed_s=1.0, registry=BACKENDS)
     missing = pd.read_csv(tmp_path / "reports" / "missing.csv")
     assert list(missing.run) == [spec.label()] and missing.reason[0].startswith("disk full")
     assert "disk full" in index.read_text()
 
 
 def test_unstable_run_is_a_failure_not_a_crash(tmp_path):
-    spec = RunSpec("paper-A", 0.55, 10.0, "verlet", 1.0, dt=2e-4)  # above the stability estimate
+    spec = RunSpec("paper-A", 0.55, 10.0, BACKENDS["verlet"], 1.0, dt=2e-4)  # above the stability estimate
     o = run_one(spec, str(tmp_path))
     assert o.status == "failed" and "stability estimate" in o.reason
     # inside a campaign it is listed and the other runs go on
@@ -155,21 +154,21 @@ def test_existing_scheduler(tmp_path):
 
 def test_full_profile_is_the_paper_grid():
     """The full profile covers Table 1 and every one of its cells builds."""
-    specs = specs_for("full")
+    specs = specs_for("full", BACKENDS)
     a = {(s.packing, s.rate) for s in specs if s.model == "paper-A"}
     b = {(s.packing, s.rate) for s in specs if s.model == "paper-B"}
     assert len({p for p, _ in a}) == 9 and {0.1, 0.5, 1.0, 5.0, 10.0} <= {r for _, r in a}
     assert len({p for p, _ in b}) == 9 and len({r for _, r in b}) == 26
     cells = {(s.model, s.packing) for s in specs}
     for model, packing in sorted(cells):
-        RunSpec(model, packing, 10.0, "dgem", 1.0).scene()
+        RunSpec(model, packing, 10.0, BACKENDS["dgem"], 1.0).scene()
 
 
 def test_bad_profile_and_backend():
     with pytest.raises(CompareError, match=r"profile = 'huge': unknown profile \(allowed: quick, full\)"):
-        specs_for("huge")
+        specs_for("huge", BACKENDS)
     with pytest.raises(CompareError, match=r"backend = 'pfc3d': unknown"):
-        specs_for("quick", ["dgem", "pfc3d"])
-    p = subprocess.run([sys.executable, "-m", "dgem.cli", "compare", "--profile", "huge"], capture_output=True,
+        specs_for("quick", BACKENDS, ["dgem", "pfc3d"])
+    p = subprocess.run([sys.executable, "-m", "harness.cli", "compare", "--profile", "huge"], capture_output=True,
                        text=True)
     assert p.returncode == 2 and "unknown profile" in p.stderr and "Traceback" not in p.stderr

@@ -6,13 +6,14 @@ import math
 import pandas as pd
 import pytest
 
-from comparisons.stress import THEORY, run_stress
+from comparisons.stress import run_stress
+from harness.registry import BACKENDS
 
 
 @pytest.fixture(scope="module")
 def results(tmp_path_factory):
     out = tmp_path_factory.mktemp("stress")
-    run_stress(out, "quick")
+    run_stress(out, "quick", BACKENDS)
     return out
 
 
@@ -32,7 +33,8 @@ def test_two_disc_limits_match_theory(results):
     for m in two.index:
         crit = two.loc[m, "w_dt_crit"]
         assert math.isfinite(crit)
-        assert 0.8 * THEORY[m] <= crit <= 1.4 * THEORY[m], (m, crit)
+        theory = BACKENDS[m].stability_factor
+        assert 0.8 * theory <= crit <= 1.4 * theory, (m, crit)
     assert st.stable_at_paper_dt.all()
 
 

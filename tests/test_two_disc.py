@@ -1,7 +1,7 @@
 """Two-disc collisions against the analytic linear spring-dashpot solution.
 
 Head-on: restitution ``e = exp(-pi z / sqrt(1 - z^2))`` and contact time
-``pi / (w sqrt(1 - z^2))`` (DESIGN.md section 6).  With a dashpot the contact
+``pi / (w sqrt(1 - z^2))`` (docs/physics.md).  With a dashpot the contact
 force jumps from ``-cn v_n`` to zero when the contact opens between two
 steps, so every fixed-step method makes an O(dt) restitution error whose sign
 depends on where in a step the contact ends.  The error is therefore
@@ -21,14 +21,15 @@ paper's lever ``r`` (contact points ``delta`` apart) changes it by at most
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from baselines.backend import Backend
 from comparisons import two_body
 from dgem import builders, run
+from dgem.runfolder import RunFolder
 from dgem.scene import Material
 
 SPEED = 1.0
@@ -38,7 +39,8 @@ DTS = (4e-6, 2e-6, 1e-6, 5e-7)
 
 
 def _rms_errors(tmp_path, method, material):
-    rows = [two_body.phase_errors(method, dt, tmp_path, material=material, phases=PHASES) for dt in DTS]
+    backend = Backend(method, method, "kishino")
+    rows = [two_body.phase_errors(backend, dt, tmp_path, material=material, phases=PHASES) for dt in DTS]
     err = np.array([[r["e_restitution"], r["e_contact_time"]] for r in rows])
     order = [np.polyfit(np.log(DTS), np.log(err[:, c]), 1)[0] for c in (0, 1)]
     return err, order
@@ -75,7 +77,7 @@ def test_oblique_gross_sliding(tmp_path, method, law):
     sc = builders.two_discs(d0, d1, SPEED, 80.0, law=law, dt=1e-6)
     out = tmp_path / "oblique"
     assert run.run(sc, method, out, progress=False).status == "separated"
-    z = np.load(out / "trajectory.npz")
+    z = vars(RunFolder(out).trajectory())
     ini = pd.read_csv(out / "initial_state.csv")
     r = 0.5 * ini["d"].to_numpy()
     m = ini["m"].to_numpy()
