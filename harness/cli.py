@@ -1,9 +1,11 @@
-"""Command line: ``dgem scene ...``, ``dgem run ...``, ``dgem compare``, ``dgem test``.
+"""Command line: ``dgem scene ...``, ``dgem run ...``, ``dgem compare``,
+``dgem bench``, ``dgem stress``, ``dgem test``.
 
 The forms ``dgem scene paper-A|paper-B --packing P --rate G [--strain S]
-[--seed N] [--law L]``, ``dgem scene two-discs --d1 D --d2 D --speed V --angle
+[--seed N] [--law L]``, ``dgem scene scaled --n N --packing P --rate G``,
+``dgem scene two-discs --d1 D --d2 D --speed V --angle
 DEG [--spin1 W] [--spin2 W] [--friction-deg F] [--law L]`` and ``dgem run
-SCENE.toml --method dgem|verlet [--dt S] [--tol X] --out DIR`` are a contract
+SCENE.toml --method dgem|verlet|lammps|liggghts [--dt S] [--tol X] --out DIR`` are a contract
 (other tools and tests call them).  Errors print one line naming the field and
 the allowed range, and exit with status 2 (bad input, a missing engine, a
 scene an engine cannot express), 3 (run unstable) or 4 (an engine failed;
@@ -16,7 +18,17 @@ from pathlib import Path
 
 import click
 
-from . import config
+from baselines.backend import run as run_solver
+from baselines.common import CannotExpress, EngineError, EngineUnavailable
+from baselines.engine import ENGINES
+from dgem import builders, config
+from dgem.contact import LAWS
+from dgem.integrators import INTEGRATORS
+from dgem.registry import UnknownName
+from dgem.run import RunError, RunFailed
+from dgem.scene import SceneError, load, save
+
+from .registry import BACKENDS
 
 EXIT_INPUT, EXIT_UNSTABLE, EXIT_ENGINE = 2, 3, 4
 
@@ -30,14 +42,9 @@ class _Group(click.Group):
     """Turns the package's input errors into one-line messages, no traceback."""
 
     def invoke(self, ctx):
-        from baselines.common import CannotExpress, EngineError, EngineUnavailable
-
-        from .run import RunError, RunFailed
-        from .scene import SceneError
-
         try:
             return super().invoke(ctx)
-        except (SceneError, RunError, CannotExpress, EngineUnavailable) as e:
+        except (SceneError, RunError, UnknownName, CannotExpress, EngineUnavailable) as e:
             _fail(str(e))
         except RunFailed as e:
             _fail(str(e), EXIT_UNSTABLE)
@@ -57,7 +64,7 @@ def scene() -> None:
     """Print a scene TOML on stdout (or to -o FILE)."""
 
 
-_law = click.option("--law", type=click.Choice(config.LAWS), default=config.DEFAULT_LAW, show_default=True,
+_law = click.option("--law", type=click.Choice(list(LAWS)), default=config.DEFAULT_LAW, show_default=True,
                     help="contact law")
 _output = click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
                        help="write the TOML here instead of stdout")
@@ -65,37 +72,48 @@ _dt = click.option("--dt", type=float, default=config.DT, show_default=True, hel
 
 
 def _emit(sc, output: Path | None) -> None:
-    from .scene import save
-
     if output is None:
         click.echo(sc.to_toml(), nl=False)
     else:
         save(sc, output)
 
 
+def _cell_options(fn):
+    """The options every sheared-cell builder takes (packing, rate, run length, seed, law, dt, output)."""
+    for opt in reversed((
+            click.option("--packing", type=float, required=True, help=f"packing fraction, (0, {config.PACKING_MAX}]"),
+            click.option("--rate", type=float, required=True, help="shear rate gammadot (1/s), > 0"),
+            click.option("--strain", type=float, default=config.DEFAULT_STRAIN, show_default=True,
+                         help="run length as shear strain"),
+            click.option("--sample-strain", type=float, default=config.DEFAULT_SAMPLE_STRAIN, show_default=True,
+                         help="averaging interval as shear strain"),
+            click.option("--seed", type=int, default=config.DEFAULT_SEED, show_default=True, help="packing seed"),
+            _law, _dt, _output)):
+        fn = opt(fn)
+    return fn
+
+
 def _paper_command(model: str):
     @scene.command(model, help=f"The paper's {model} shear cell (Table 1); h is solved from the packing.")
-    @click.option("--packing", type=float, required=True, help=f"packing fraction, (0, {config.PACKING_MAX}]")
-    @click.option("--rate", type=float, required=True, help="shear rate gammadot (1/s), > 0")
-    @click.option("--strain", type=float, default=config.DEFAULT_STRAIN, show_default=True,
-                  help="run length as shear strain")
-    @click.option("--sample-strain", type=float, default=config.DEFAULT_SAMPLE_STRAIN, show_default=True,
-                  help="averaging interval as shear strain")
-    @click.option("--seed", type=int, default=config.DEFAULT_SEED, show_default=True, help="packing seed")
-    @_law
-    @_dt
-    @_output
+    @_cell_options
     def cmd(packing, rate, strain, sample_strain, seed, law, dt, output):
-        from .builders import paper_cell
-
-        _emit(paper_cell(model, packing, rate, strain=strain, sample_strain=sample_strain, seed=seed, law=law,
-                         dt=dt), output)
+        _emit(builders.paper_cell(model, packing, rate, strain=strain, sample_strain=sample_strain, seed=seed,
+                                  law=law, dt=dt), output)
 
     return cmd
 
 
 for _m in config.PRESETS:
     _paper_command(_m)
+
+
+@scene.command("scaled")
+@click.option("--n", "n_interior", type=int, required=True, help="interior discs (about), >= 10")
+@_cell_options
+def scaled_cmd(n_interior, packing, rate, strain, sample_strain, seed, law, dt, output):
+    """Model B scaled to about N interior discs at the same packing (the bench's 1e3-1e5 disc cells)."""
+    _emit(builders.scaled_cell(n_interior, packing, rate, strain=strain, sample_strain=sample_strain, seed=seed,
+                               law=law, dt=dt), output)
 
 
 @scene.command("two-discs")
@@ -112,16 +130,15 @@ for _m in config.PRESETS:
 @_output
 def two_discs_cmd(d1, d2, speed, angle, spin1, spin2, friction_deg, law, dt, output):
     """Two free discs a small gap apart; the run ends once they separate."""
-    from .builders import two_discs
-
-    _emit(two_discs(d1, d2, speed, angle, spin1=spin1, spin2=spin2, friction_deg=friction_deg, law=law, dt=dt),
+    _emit(builders.two_discs(d1, d2, speed, angle, spin1=spin1, spin2=spin2, friction_deg=friction_deg, law=law, dt=dt),
           output)
 
 
 # ------------------------------------------------------------------ run ----
 @main.command("run")
 @click.argument("scene_file", type=click.Path(path_type=Path))
-@click.option("--method", required=True, help="dgem, verlet (native), lammps or liggghts (engines)")
+@click.option("--method", required=True, help=f"a native integrator ({', '.join(INTEGRATORS)}) or an engine "
+              f"({', '.join(ENGINES)})")
 @click.option("--dt", type=float, default=None, help="time step (s); default the scene's run.dt")
 @click.option("--tol", type=float, default=None, help=f"DGEM tolerance, (0, 1); default {config.DGEM_TOL:g}")
 @click.option("--max-iter", type=int, default=None, help=f"DGEM force evaluations per step; default {config.DGEM_MAX_ITER}")
@@ -135,19 +152,9 @@ def run_cmd(scene_file, method, dt, tol, max_iter, out, allow_unstable_dt, force
 
     The engines use their own contact law (meta.json records it beside the
     scene's) and write their deck, log and dumps to OUT/engine."""
-    from .run import run
-    from .scene import load
-
     sc = load(scene_file)
-    if method in config.ENGINES:
-        from baselines.engine import run as run_engine
-
-        if tol is not None or max_iter is not None:
-            _fail(f"--tol, --max-iter: only for --method dgem, not {method}")
-        res = run_engine(sc, method, out, dt=dt, allow_unstable_dt=allow_unstable_dt, force=force)
-    else:
-        res = run(sc, method, out, dt=dt, tol=tol, max_iter=max_iter, allow_unstable_dt=allow_unstable_dt,
-                  progress=not quiet, resume=not no_resume, force=force)
+    res = run_solver(sc, method, out, dt=dt, allow_unstable_dt=allow_unstable_dt, progress=not quiet,
+                     resume=not no_resume, force=force, tol=tol, max_iter=max_iter)
     if not quiet:
         m = res.meta
         click.echo(f"{m['method']} {m['status']}: {m['steps']} steps, {m['particles']} discs, "
@@ -172,7 +179,7 @@ def compare_cmd(profile, backends, runs, reports, scheduler, workers):
     from comparisons.report import CompareError, compare
 
     try:
-        index, outcomes = compare(profile, backends=backends.split(",") if backends else None, runs=runs,
+        index, outcomes = compare(profile, registry=BACKENDS, backends=backends.split(",") if backends else None, runs=runs,
                                   reports=reports, scheduler=scheduler, workers=workers)
     except CompareError as e:
         _fail(str(e))
@@ -194,7 +201,7 @@ def bench_cmd(profile, out):
 
     if profile not in PLANS:
         _fail(f"profile = {profile!r}: unknown bench profile (allowed: {', '.join(PLANS)})")
-    click.echo(f"bench results: {run_bench(out, profile)}")
+    click.echo(f"bench results: {run_bench(out, profile, BACKENDS)}")
 
 
 # --------------------------------------------------------------- stress ----
@@ -208,7 +215,7 @@ def stress_cmd(profile, out):
 
     if profile not in PLANS:
         _fail(f"profile = {profile!r}: unknown stress profile (allowed: {', '.join(PLANS)})")
-    res = run_stress(out, profile)
+    res = run_stress(out, profile, BACKENDS)
     click.echo((res / "table.md").read_text())
 
 

@@ -5,13 +5,12 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
 from dgem import scene
 
-DGEM = [sys.executable, "-m", "dgem.cli"]
+DGEM = [sys.executable, "-m", "harness.cli"]
 
 
 def _dgem(*args, cwd=None):
@@ -32,7 +31,7 @@ def test_scene_paper_and_run(tmp_path):
     assert meta["dt"] == 5e-6 and meta["method"] == "verlet" and meta["law"] == "lammps"
     r = _dgem("run", f, "--method", "dgem", "--tol", 1e-6, "--out", tmp_path / "dg", "-q")
     assert r.returncode == 0 and r.stdout == ""
-    assert json.loads((tmp_path / "dg" / "meta.json").read_text())["tol"] == 1e-6
+    assert json.loads((tmp_path / "dg" / "meta.json").read_text())["params"] == {"tol": 1e-6, "max_iter": 100}
 
 
 def test_scene_paper_b_and_two_discs():

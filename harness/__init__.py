@@ -1,0 +1,8 @@
+"""The top layer: the ``dgem`` command line and the backend registry.
+
+Holds ``registry.py`` (:data:`registry.BACKENDS`, every backend the harness
+compares, listed once) and ``cli.py`` (the ``dgem`` command).
+
+May import: dgem, baselines, comparisons, harness.  Nothing imports it
+except tests and the ``dgem`` entry point (docs/architecture.md).
+"""

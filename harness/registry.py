@@ -1,0 +1,35 @@
+"""The backend registry: every backend the harness compares, listed once.
+
+A backend is a solver (native integrator or engine), the contact law its
+scenes are built with, the solver's parameters, and how reports draw and
+name it (:class:`baselines.backend.Backend`).  Campaigns, the bench, the
+stress test and figures receive this registry from the command line (or a
+test) and look backends up by name; no other module lists them.
+
+Adding a backend: one line here.  Adding a solver behind it: a native
+integrator (``dgem/integrators``) or an engine (``baselines/engine.py``);
+see docs/architecture.md.
+"""
+from __future__ import annotations
+
+from baselines.backend import Backend
+from dgem.registry import Registry
+
+BACKENDS = Registry("backend", [
+    # the method this harness is about: every other backend is compared with it
+    Backend("dgem", "dgem", "kishino", label="DGEM", color="C0", marker="o", reference=True),
+    # explicit DEM with the paper's law, then the engines with their own laws
+    Backend("verlet", "verlet", "kishino", label="native DEM (Verlet)", color="C1", marker="s"),
+    Backend("lammps", "lammps", label="LAMMPS", color="C2", marker="^"),
+    Backend("liggghts", "liggghts", label="LIGGGHTS", color="C3", marker="v"),
+    # native Verlet with each engine's law: tells the law from the integrator
+    Backend("verlet-lammps", "verlet", "lammps", label="native DEM, lammps law", color="C4", marker="D"),
+    Backend("verlet-liggghts", "verlet", "liggghts", label="native DEM, liggghts law", color="C5", marker="P"),
+    # DGEM at looser tolerances (work-precision in the bench)
+    Backend("dgem-1e-4", "dgem", "kishino", params=(("tol", 1e-4),), label="DGEM, tol 1e-4", color="C6",
+            marker="o"),
+    Backend("dgem-1e-6", "dgem", "kishino", params=(("tol", 1e-6),), label="DGEM, tol 1e-6", color="C7",
+            marker="o"),
+    Backend("dgem-1e-8", "dgem", "kishino", params=(("tol", 1e-8),), label="DGEM, tol 1e-8", color="C8",
+            marker="o"),
+])
