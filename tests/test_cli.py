@@ -45,6 +45,20 @@ def test_scene_paper_b_and_two_discs():
     assert sc.particles.omega == (5.0, -3.0) and sc.material.friction_deg == 20.0 and sc.run.stop_at_separation
 
 
+def test_scene_scaled():
+    """The bench's scaled Model B cells, from the command line: Model B's four
+    sizes in its proportions (48:40:72:47 of 207) at the requested packing."""
+    p = _dgem("scene", "scaled", "--n", 414, "--packing", 0.6, "--rate", 10, "--strain", 0.1, "--seed", 3)
+    assert p.returncode == 0, p.stderr
+    sc = scene.loads(p.stdout)
+    inner = [d for d, w in zip(sc.particles.d, sc.particles.wall) if w == 0]
+    assert len(inner) == 414 and abs(sc.packing - 0.6) < 1e-12
+    assert sorted({d: inner.count(d) for d in inner}.items()) == [(0.006, 96), (0.008, 80), (0.01, 144),
+                                                                  (0.014, 94)]
+    p = _dgem("scene", "scaled", "--n", 5, "--packing", 0.6, "--rate", 10)
+    assert p.returncode == 2 and "n_interior = 5: must be an integer >= 10" in p.stderr
+
+
 @pytest.mark.parametrize("args,message", [
     (("scene", "paper-A", "--packing", 0.9, "--rate", 1), "error: packing = 0.9: must be in (0, 0.8]"),
     (("scene", "paper-A", "--packing", 0.5, "--rate", -1), "error: rate = -1.0: must be > 0"),
@@ -66,6 +80,11 @@ def test_bad_run_input(tmp_path):
     f.write_text(good)
     cases = [
         (("run", f, "--method", "euler", "--out", tmp_path / "o"), "method = 'euler': unknown method"),
+        (("run", f, "--method", "verlet", "--tol", 1e-6, "--out", tmp_path / "o"),
+         "tol: not a parameter of verlet (its parameters: none)"),
+        (("run", f, "--method", "dgem", "--max-iter", 0, "--out", tmp_path / "o"),
+         "max_iter = 0: must be an integer in [1, inf)"),
+        (("run", f, "--method", "dgem", "--tol", 2, "--out", tmp_path / "o"), "tol = 2.0: must be in (0, 1)"),
         (("run", f, "--method", "verlet", "--dt", 1e-4, "--out", tmp_path / "o"), "above the verlet stability estimate"),
         (("run", tmp_path / "none.toml", "--method", "verlet", "--out", tmp_path / "o"), "cannot read"),
     ]

@@ -26,11 +26,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from baselines.backend import Backend
 from comparisons import two_body
 from dgem import builders, run
 from dgem.runfolder import RunFolder
 from dgem.scene import Material
+from harness.registry import BACKENDS
 
 SPEED = 1.0
 D = 0.006
@@ -39,8 +39,7 @@ DTS = (4e-6, 2e-6, 1e-6, 5e-7)
 
 
 def _rms_errors(tmp_path, method, material):
-    backend = Backend(method, method, "kishino")
-    rows = [two_body.phase_errors(backend, dt, tmp_path, material=material, phases=PHASES) for dt in DTS]
+    rows = [two_body.phase_errors(BACKENDS[method], dt, tmp_path, material=material, phases=PHASES) for dt in DTS]
     err = np.array([[r["e_restitution"], r["e_contact_time"]] for r in rows])
     order = [np.polyfit(np.log(DTS), np.log(err[:, c]), 1)[0] for c in (0, 1)]
     return err, order
