@@ -179,8 +179,9 @@ def compare_cmd(profile, backends, runs, reports, scheduler, workers):
     from comparisons.report import CompareError, compare
 
     try:
-        index, outcomes = compare(profile, registry=BACKENDS, backends=backends.split(",") if backends else None, runs=runs,
-                                  reports=reports, scheduler=scheduler, workers=workers)
+        names = backends.split(",") if backends is not None else None  # "" is a bad name, not "all"
+        index, outcomes = compare(profile, registry=BACKENDS, backends=names, runs=runs, reports=reports,
+                                  scheduler=scheduler, workers=workers)
     except CompareError as e:
         _fail(str(e))
     bad = [o for o in outcomes if not o.ok]
