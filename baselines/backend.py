@@ -47,6 +47,14 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
                       progress=progress, resume=resume, **params)
 
 
+def tagged(registry, tag: str) -> list[str]:
+    """Names of the registry's backends that carry ``tag``, in registry order."""
+    names = [name for name, b in registry.items() if tag in b.tags]
+    if not names:
+        raise ValueError(f"tag = {tag!r}: no backend of the registry carries it")
+    return names
+
+
 @dataclass(frozen=True)
 class Backend:
     """One backend of the comparison.
@@ -60,6 +68,8 @@ class Backend:
     params : the solver's parameters as (name, value) pairs (part of the run key).
     label, color, marker : how figures name and draw it.
     reference : the backend the others are compared against (one per registry).
+    tags : the campaign profiles, bench and stress plans it takes part in
+        (each profile or plan names a tag; :func:`tagged` finds its backends).
     """
 
     name: str
@@ -70,6 +80,7 @@ class Backend:
     color: str = "k"
     marker: str = "o"
     reference: bool = False
+    tags: tuple[str, ...] = ()
 
     def __post_init__(self):
         desc = solver(self.solver)

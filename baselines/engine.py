@@ -63,6 +63,8 @@ class Engine:
         return INTEGRATORS[self.integrator].stability_factor
 
     params = ()
+    #: the deck writers and readers are part of the result, beside the native laws and observables
+    sources = ("dgem", "baselines")
 
     def resolve_params(self, given: dict[str, Any] | None = None) -> dict[str, Any]:
         for k, v in (given or {}).items():

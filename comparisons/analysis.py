@@ -43,9 +43,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
 from dgem.builders import paper_cell
-from dgem.config import BAGNOLD_MAX_RATE, CLUSTERED, PRESETS, PROFILE_BINS, REFERENCE_SEEDS
+from dgem.config import BAGNOLD_MAX_RATE, BLOCKS, CLUSTERED, PRESETS, PROFILE_BINS, REFERENCE_SEEDS
 from dgem.runfolder import RunFolder
 
 from .stats import CONFIDENCE, block_mean, steady
@@ -182,16 +183,67 @@ class Fit:
         return f"{self.value:.4g} ± {self.ci:.2g} (n={self.n})"
 
 
-def _se(ci: np.ndarray) -> np.ndarray:
-    # block CIs are t-based; back to a standard error with the same quantile family
-    from scipy import stats as st
-
-    return np.maximum(np.asarray(ci, float) / st.t.ppf(0.5 + CONFIDENCE / 2, 9), 1e-300)
+def _block_se(ci) -> np.ndarray:
+    """Standard error from a block CI of one run (Student t with BLOCKS - 1 dof)."""
+    return np.maximum(np.asarray(ci, float) / stats.t.ppf(0.5 + CONFIDENCE / 2, BLOCKS - 1), 1e-300)
 
 
-def fit_a(rate, y, ci) -> Fit:
-    """y = a rate^2 through the origin, weighted by the block standard errors."""
-    rate, y, se = np.asarray(rate, float), np.asarray(y, float), _se(ci)
+def _t_half(se: float, dof: int) -> float:
+    """95% half-width from a standard error with ``dof`` degrees of freedom."""
+    return float(stats.t.ppf(0.5 + CONFIDENCE / 2, dof) * se)
+
+
+#: per-run steady means an ensemble averages; each has a block CI ("_ci") in the run table
+ENSEMBLE_QUANTITIES = ("tau", "sigma_yy", "tau_R", "tau_R_total", "ke_density_trans", "ke_density_rot",
+                       "coordination", "ratio")
+#: per-run values an ensemble reports as their mean over replicas
+ENSEMBLE_MEANS = ("clustering", "contrast", "contrast_ref", "plug", "dense_central", "drifting",
+                  "energy_residual_rel", "evals_per_step")
+POINT = ["model", "packing", "rate", "backend"]
+
+
+def ensembles(runs: pd.DataFrame) -> pd.DataFrame:
+    """One row per campaign point (model, packing, rate, backend) from its
+    replicas (independent seeds) in the run table of :func:`summarize`.
+
+    Each quantity of ``ENSEMBLE_QUANTITIES`` is the mean of the replicas'
+    steady means; with R >= 2 replicas its CI is ``t(R-1) sd / sqrt(R)``
+    over the replicas (``ci_source`` "replicas"); ``q_block_ci`` is the
+    within-run block CI of the same mean, ``sqrt(sum ci_i^2) / R``, kept as a
+    diagnostic (``tau_ci_over_block``: how much the blocks understate the
+    spread).  With one replica the block CI is all there is
+    (``ci_source`` "blocks"), and it is known to understate the uncertainty
+    at high packing.  ``q_se`` is the standard error the fits use.
+    """
+    rows = []
+    for key, g in runs.groupby(POINT, sort=False):
+        reps = len(g)
+        row = dict(zip(POINT, key)) | {"strain": g["strain"].iloc[0], "replicas": reps,
+                                       "seeds": " ".join(str(int(x)) for x in sorted(g["seed"])),
+                                       "ci_source": "replicas" if reps >= 2 else "blocks"}
+        for q in ENSEMBLE_QUANTITIES:
+            v = g[q].to_numpy(float)
+            block_ci = float(np.sqrt(np.sum(g[q + "_ci"].to_numpy(float) ** 2)) / reps)
+            if reps >= 2:
+                se = float(v.std(ddof=1) / math.sqrt(reps))
+                ci = _t_half(se, reps - 1)
+            else:
+                se, ci = float(_block_se(block_ci)), block_ci
+            row |= {q: float(v.mean()), q + "_se": se, q + "_ci": ci, q + "_block_ci": block_ci}
+        row["tau_ci_over_block"] = row["tau_ci"] / row["tau_block_ci"] if row["tau_block_ci"] > 0 else math.nan
+        for q in ENSEMBLE_MEANS:
+            row[q] = float(g[q].astype(float).mean())
+        row["unconverged"] = float(g["unconverged"].sum())
+        row["wall_s"] = float(g["wall_s"].sum())
+        row["steps"] = int(g["steps"].iloc[0])
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def fit_a(rate, y, se) -> Fit:
+    """y = a rate^2 through the origin, weighted by the standard errors ``se``
+    (taken as known: the half-width is 1.96 standard errors)."""
+    rate, y, se = np.asarray(rate, float), np.asarray(y, float), np.maximum(np.asarray(se, float), 1e-300)
     if len(rate) == 0:
         return Fit(math.nan, math.nan, 0)
     w = 1.0 / se**2
@@ -202,9 +254,9 @@ def fit_a(rate, y, ci) -> Fit:
     return Fit(a, Z95 * sea, len(rate), chi2)
 
 
-def fit_exponent(rate, y, ci) -> Fit:
+def fit_exponent(rate, y, se) -> Fit:
     """log y = n log rate + c, weighted; needs y > 0 and at least two rates."""
-    rate, y, se = np.asarray(rate, float), np.asarray(y, float), _se(ci)
+    rate, y, se = np.asarray(rate, float), np.asarray(y, float), np.maximum(np.asarray(se, float), 1e-300)
     ok = y > 0
     if ok.sum() < 2 or len(np.unique(rate[ok])) < 2:
         return Fit(math.nan, math.nan, int(ok.sum()))
@@ -218,10 +270,64 @@ def fit_exponent(rate, y, ci) -> Fit:
     return Fit(float(beta[0]), Z95 * math.sqrt(cov[0, 0]), int(ok.sum()), chi2)
 
 
-def bagnold_range(df: pd.DataFrame) -> tuple[pd.DataFrame, float | None, float | None]:
-    """Apply the Bagnold-range rule to the runs of one (model, backend, packing).
+def fit_slope(x, y, se) -> Fit:
+    """Weighted straight line y = s x + c; returns the slope."""
+    x, y, se = np.asarray(x, float), np.asarray(y, float), np.maximum(np.asarray(se, float), 1e-300)
+    if len(np.unique(x)) < 2:
+        return Fit(math.nan, math.nan, len(x))
+    w = 1.0 / se**2
+    X = np.stack([x, np.ones_like(x)], 1)
+    cov = np.linalg.inv(X.T @ (w[:, None] * X))
+    beta = cov @ (X.T @ (w * y))
+    return Fit(float(beta[0]), Z95 * math.sqrt(cov[0, 0]), len(x))
 
-    Returns (runs in range, last rate in range, first rate beyond it or None).
+
+def weighted_mean(y, se) -> Fit:
+    """Inverse-variance weighted mean of ``y``."""
+    y, se = np.asarray(y, float), np.maximum(np.asarray(se, float), 1e-300)
+    if not len(y):
+        return Fit(math.nan, math.nan, 0)
+    w = 1.0 / se**2
+    return Fit(float(np.sum(w * y) / np.sum(w)), Z95 / math.sqrt(float(np.sum(w))), len(y))
+
+
+def over_replicas(fit, points: pd.DataFrame, runs: pd.DataFrame | None, x: str, y: str) -> Fit:
+    """``fit(points[x], points[y], points[y + "_se"])`` with a CI from the replicas.
+
+    ``points``: ensemble rows of one (model, backend, packing) over some
+    rates; ``runs``: their replicas' rows.  With at least two seeds that ran
+    every rate of ``points``, the same fit (same weights) is made to each
+    seed's own values, and the CI is ``t(S-1) sd / sqrt(S)`` over the S
+    per-seed results: the replicas of one seed share an initial packing
+    across rates, and this spread carries that correlation, which a fit to
+    the means with independent errors would ignore.  With fewer seeds the
+    fit to the ensemble means and its own CI (from ``se``) is returned.
+    """
+    if not len(points):
+        return Fit(math.nan, math.nan, 0)
+    xv = np.log(points["rate"].to_numpy(float)) if x == "log_rate" else points[x].to_numpy(float)
+    se = points[y + "_se"].to_numpy(float)
+    base = fit(xv, points[y].to_numpy(float), se)
+    if runs is None or not len(runs):
+        return base
+    rates = list(points["rate"])
+    per_seed = []
+    for _, g in runs[runs["rate"].isin(rates)].groupby("seed"):
+        yv = g.set_index("rate")[y].reindex(rates).to_numpy(float)
+        if np.isnan(yv).any():
+            continue  # a seed missing a rate does not enter the spread
+        per_seed.append(fit(xv, yv, se).value)
+    vals = np.array([v for v in per_seed if np.isfinite(v)])
+    if len(vals) < 2:
+        return base
+    return Fit(float(vals.mean()), _t_half(float(vals.std(ddof=1) / math.sqrt(len(vals))), len(vals) - 1),
+               base.n, base.chi2)
+
+
+def bagnold_range(df: pd.DataFrame) -> tuple[pd.DataFrame, float | None, float | None]:
+    """Apply the Bagnold-range rule to the points of one (model, backend, packing).
+
+    Returns (points in range, last rate in range, first rate beyond it or None).
     """
     d = df.sort_values("rate")
     taken = []
@@ -229,7 +335,7 @@ def bagnold_range(df: pd.DataFrame) -> tuple[pd.DataFrame, float | None, float |
         trial = [*taken, row]
         t = pd.DataFrame(trial)
         clustered = row["clustering"] > CLUSTERED
-        fit = fit_a(t["rate"], t["tau"], t["tau_ci"])
+        fit = fit_a(t["rate"], t["tau"], t["tau_se"])
         agree = all(abs(r["tau"] - fit.value * r["rate"] ** 2) <= math.hypot(r["tau_ci"], fit.ci * r["rate"] ** 2)
                     for r in trial)
         if clustered or not agree:
@@ -239,40 +345,32 @@ def bagnold_range(df: pd.DataFrame) -> tuple[pd.DataFrame, float | None, float |
     return pd.DataFrame(taken), (float(taken[-1]["rate"]) if taken else None), None
 
 
-def bagnold_table(summary: pd.DataFrame) -> pd.DataFrame:
-    """Per (model, backend, packing): a (rates <= BAGNOLD_MAX_RATE inside the
-    range), the exponents of tau and tau_R over the range, tau_R / tau, and
-    the limit."""
+def bagnold_table(summary: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Per (model, backend, packing) of the ensemble table ``summary``: a
+    (rates <= BAGNOLD_MAX_RATE inside the range), the exponents of tau and
+    tau_R over the range, tau_R / tau and its slope on ln(gammadot), and the
+    limit.  ``runs`` (the replicas) gives the CIs of :func:`over_replicas`."""
     rows = []
+    nothing = Fit(math.nan, math.nan, 0)
     for (model, backend, packing), d in summary.groupby(["model", "backend", "packing"]):
+        mine = None if runs is None else runs[(runs.model == model) & (runs.backend == backend)
+                                              & (runs.packing == packing)]
         rng, last, first_bad = bagnold_range(d)
         low = rng[rng["rate"] <= BAGNOLD_MAX_RATE] if len(rng) else rng
-        a = fit_a(low["rate"], low["tau"], low["tau_ci"]) if len(low) else Fit(math.nan, math.nan, 0)
-        n_tau = fit_exponent(rng["rate"], rng["tau"], rng["tau_ci"]) if len(rng) else Fit(math.nan, math.nan, 0)
-        n_tr = fit_exponent(rng["rate"], rng["tau_R"], rng["tau_R_ci"]) if len(rng) else Fit(math.nan, math.nan, 0)
+        a = over_replicas(fit_a, low, mine, "rate", "tau") if len(low) else nothing
+        n_tau = over_replicas(fit_exponent, rng, mine, "rate", "tau") if len(rng) else nothing
+        n_tr = over_replicas(fit_exponent, rng, mine, "rate", "tau_R") if len(rng) else nothing
         if len(low):
-            w = 1.0 / _se(low["ratio_ci"]) ** 2
-            ratio = float(np.sum(w * low["ratio"]) / np.sum(w))
-            ratio_ci = Z95 / math.sqrt(float(np.sum(w)))
-            slope = fit_slope(np.log(low["rate"]), low["ratio"], low["ratio_ci"])
+            ratio = over_replicas(lambda x, y, se: weighted_mean(y, se), low, mine, "rate", "ratio")
+            slope = over_replicas(fit_slope, low, mine, "log_rate", "ratio")
         else:
-            ratio, ratio_ci, slope = math.nan, math.nan, Fit(math.nan, math.nan, 0)
-        rows.append({"model": model, "backend": backend, "packing": packing,
+            ratio, slope = nothing, nothing
+        reps = int(d["replicas"].min()) if "replicas" in d else 1
+        rows.append({"model": model, "backend": backend, "packing": packing, "replicas": reps,
                      "a": a.value, "a_ci": a.ci, "a_n": a.n,
                      "n_tau": n_tau.value, "n_tau_ci": n_tau.ci, "n_tau_n": n_tau.n,
                      "n_tauR": n_tr.value, "n_tauR_ci": n_tr.ci,
-                     "ratio": ratio, "ratio_ci": ratio_ci, "ratio_slope": slope.value, "ratio_slope_ci": slope.ci,
+                     "ratio": ratio.value, "ratio_ci": ratio.ci, "ratio_slope": slope.value,
+                     "ratio_slope_ci": slope.ci,
                      "range_max": last, "limit": first_bad, "rates": ",".join(f"{r:g}" for r in sorted(d["rate"]))})
     return pd.DataFrame(rows)
-
-
-def fit_slope(x, y, ci) -> Fit:
-    """Weighted straight line y = s x + c; returns the slope."""
-    x, y, se = np.asarray(x, float), np.asarray(y, float), _se(ci)
-    if len(np.unique(x)) < 2:
-        return Fit(math.nan, math.nan, len(x))
-    w = 1.0 / se**2
-    X = np.stack([x, np.ones_like(x)], 1)
-    cov = np.linalg.inv(X.T @ (w[:, None] * X))
-    beta = cov @ (X.T @ (w * y))
-    return Fit(float(beta[0]), Z95 * math.sqrt(cov[0, 0]), len(x))

@@ -58,7 +58,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from baselines.backend import Backend
+from baselines.backend import Backend, tagged
 from dgem import config
 from dgem.builders import paper_cell, scaled_cell, two_discs
 from dgem.io import atomic_write_json, atomic_write_text
@@ -70,8 +70,6 @@ from .stats import block_mean, steady
 from .trials import judge, run_method, workspace
 from .two_body import phase_errors
 
-#: backends compared (names in the registry given to run_bench)
-METHODS = ("dgem-1e-4", "dgem-1e-6", "dgem-1e-8", "verlet", "lammps", "liggghts")
 TARGETS = (1e-2, 1e-3)
 REF_DIVISOR = 16
 LONG_REF_DIVISOR = 2
@@ -111,11 +109,11 @@ class Plan:
     long_cells: tuple[Cell, ...]
     long_dts: tuple[float, ...]
     long_sample_strain: float = 0.1
-    methods: tuple[str, ...] = METHODS  # backend names
+    methods: str = "bench"  # the registry's backends with this tag are compared
     max_dt_factor: float = 8.0  # stop the sweep beyond this many stability estimates
     sizes: tuple[int, ...] = (1000, 10000, 100000)  # interior discs of the scaled cells
-    #: backends timed on the scaled cells too
-    scaled_methods: tuple[str, ...] = ("dgem-1e-4", "dgem-1e-6", "dgem-1e-8", "verlet", "lammps")
+    #: tag of the backends timed on the scaled cells too
+    scaled_methods: str = "scaled"
     particle_steps: float = 2e7  # work per throughput point (steps = this / N, at least 50)
     #: the native integrator of the converged references (it holds the engines' bits with their laws)
     reference: str = "verlet"
@@ -137,14 +135,13 @@ PLANS = {
     "quick": Plan(dts=(2e-6, 4e-6, 8e-6), phases=2, cells=(Cell("paper-A", 0.55, 10.0),), horizon=1e-3,
                   cell_dts=(5e-6, 1e-5), long_cells=(Cell("paper-A", 0.55, 10.0, strain=4.0, seeds=2),),
                   long_dts=(5e-6, 1e-5), long_sample_strain=0.05,
-                  methods=(METHODS[1], METHODS[3], METHODS[4]), scaled_methods=(METHODS[1], METHODS[3], METHODS[4]),
-                  sizes=(1000,), particle_steps=2e5),
+                  methods="bench-quick", scaled_methods="bench-quick", sizes=(1000,), particle_steps=2e5),
 }
 
 
-def _chosen(names, registry) -> list[Backend]:
-    """The named backends of the registry that this machine can run."""
-    return [b for b in (registry[n] for n in names) if b.available()]
+def _chosen(tag: str, registry) -> list[Backend]:
+    """The registry's backends with ``tag`` that this machine can run."""
+    return [b for b in (registry[n] for n in tagged(registry, tag)) if b.available()]
 
 
 def two_disc(plan: Plan, work: Path, registry) -> pd.DataFrame:
@@ -443,8 +440,7 @@ def run_bench(out: str | Path, profile: str, registry) -> Path:
     """Run the work-precision benchmark; write CSVs, plots and the summary.
     ``registry``: the backends (``harness.registry.BACKENDS``)."""
     with workspace(out, profile, PLANS, "bench") as (plan, out, work):
-        for name in (*plan.methods, *plan.scaled_methods, plan.cost_reference):
-            registry[name]  # an unknown name fails here, before any work
+        tagged(registry, plan.methods), tagged(registry, plan.scaled_methods), registry[plan.cost_reference]
         td = two_disc(plan, work, registry)
         sh = short_horizon(plan, work, registry)
         div = [divergence_time(c, plan.horizon, work / c.slug, plan.reference) for c in plan.cells]

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.backend import Backend
+from baselines.backend import Backend, tagged
 from dgem import config
 from dgem.builders import paper_cell
 from dgem.registry import Registry
@@ -88,14 +88,26 @@ class Profile:
     name: str
     strain: dict  # model -> run length as shear strain
     points: tuple[tuple[str, float, float], ...]  # (model, packing, rate)
-    backends: tuple[str, ...]
+    tag: str  # the registry's backends with this tag run in the profile
     description: str = ""
+    replicas: int = 1  # independent seeds per point (1..replicas)
     extra: dict = field(default_factory=dict)
 
-    def specs(self, registry: Registry, backends: tuple[str, ...] | None = None, **overrides) -> list[RunSpec]:
-        """Every (point, backend) run; backend names looked up in ``registry``."""
-        chosen = [registry[b] for b in (self.backends if backends is None else backends)]
-        return [RunSpec(m, p, r, b, self.strain[m], **overrides) for (m, p, r) in self.points for b in chosen]
+    def backends(self, registry: Registry) -> tuple[str, ...]:
+        """The profile's backends: the registry's with its tag."""
+        return tuple(tagged(registry, self.tag))
+
+    def specs(self, registry: Registry, backends: tuple[str, ...] | None = None, *, replicas: int | None = None,
+              **overrides) -> list[RunSpec]:
+        """Every (point, backend, seed) run; backends: the names given, else
+        the registry's backends tagged with the profile's tag; seeds
+        1..replicas (default: the profile's)."""
+        chosen = [registry[b] for b in (self.backends(registry) if backends is None else backends)]
+        reps = self.replicas if replicas is None else replicas
+        if isinstance(reps, bool) or not isinstance(reps, int) or reps < 1:
+            raise ValueError(f"replicas = {reps!r}: must be an integer >= 1")
+        return [RunSpec(m, p, r, b, self.strain[m], seed=seed, **overrides)
+                for (m, p, r) in self.points for b in chosen for seed in range(1, reps + 1)]
 
 
 def _unique(points):
@@ -117,8 +129,10 @@ QUICK = Profile(
         *[("paper-B", 0.55, r) for r in (20.0, 40.0, 70.0, 100.0)],
         ("paper-A", *FIG5), ("paper-B", *FIG5),
     ]),
-    backends=("dgem", "verlet", "lammps", "liggghts", "verlet-lammps"),
-    description="representative subset of Table 1, strain 10 (Model A) and 20 (Model B), minutes on 2 cores")
+    tag="quick",
+    replicas=4,
+    description="representative subset of Table 1, strain 10 (Model A) and 20 (Model B), 4 seeds per point, "
+                "about 10 minutes on 2 cores")
 
 FULL = Profile(
     name="full", strain={"paper-A": 40.0, "paper-B": 40.0},
@@ -127,8 +141,9 @@ FULL = Profile(
         *[("paper-A", p, r) for p in PAPER_PACKINGS for r in (40.0, 100.0)],
         *[("paper-B", p, r) for p in PAPER_PACKINGS for r in PAPER_RATES["paper-B"]],
     ]),
-    backends=("dgem", "verlet", "lammps", "liggghts", "verlet-lammps", "verlet-liggghts"),
-    description="the whole of Table 1, strain 40 (hours on 2 cores)")
+    tag="full",
+    replicas=4,
+    description="the whole of Table 1, strain 40, 4 seeds per point (many hours on 2 cores: a Dask cluster)")
 
 PROFILES = {p.name: p for p in (QUICK, FULL)}
 

@@ -19,14 +19,14 @@ from .analysis import CLUSTERED, fit_exponent
 REPRODUCED, NOT, INCONCLUSIVE, UNTESTED = "reproduced", "not reproduced", "inconclusive", "not tested"
 
 CONCLUSIONS = (
-    "1. Below a packing-dependent limit shear rate, tau = a gammadot^2 (Bagnold).",
-    "2. a grows with packing fraction, and grows faster at high packing.",
-    "3. The Reynolds stress also scales with gammadot^2.",
-    "4. tau_R / tau depends on packing only (not on shear rate) and falls with packing.",
-    "5. Above the limit Bagnold fails and the flow clusters in the middle with dilute layers at the walls.",
-    "6. At still higher rates an apparent gammadot^2 law returns, belonging to the boundary layers.",
-    "7. Inside the Bagnold range, a(packing) is nearly independent of the particle count (Models A and B).",
-    "8. The limit itself depends strongly on the particle count.",
+    "1. tau = a gammadot^2 (Bagnold scaling) holds up to a limit shear rate that depends on the packing.",
+    "2. The Bagnold coefficient a increases with packing, more and more steeply at high packing.",
+    "3. The Reynolds (kinetic) stress follows gammadot^2 as well.",
+    "4. tau_R / tau is set by the packing alone (no rate dependence) and decreases as the packing rises.",
+    "5. Beyond the limit rate Bagnold scaling breaks down: a dense cluster forms mid-gap, dilute layers at the walls.",
+    "6. At even higher rates tau again looks like gammadot^2, but that belongs to the wall layers only.",
+    "7. Within the Bagnold range, a at a given packing barely changes with the particle count (Model A vs B).",
+    "8. The limit rate, by contrast, changes strongly with the particle count.",
 )
 
 
@@ -120,7 +120,7 @@ def c6(s, b):
         return UNTESTED, "fewer than three Model B rates at 40/s or above"
     ev, ok = [], []
     for p, g in d.groupby("packing"):
-        f = fit_exponent(g.rate, g.tau, g.tau_ci)
+        f = fit_exponent(g.rate, g.tau, g.tau_se)
         cl = g.clustering.mean()
         ok.append(abs(f.value - 2) <= f.ci and cl > CLUSTERED)
         ev.append(f"{p:g}: n = {_fmt(f.value, f.ci)} over {f.n} rates >= 40/s, clustering {cl:.2f}")
@@ -175,13 +175,14 @@ def c8(s, b):
     return (REPRODUCED if all(decided) else NOT), "; ".join(ev)
 
 
-AGREEMENT = "9. (harness) This backend agrees with DGEM on a and tau_R / tau within the combined 95% CI."
+AGREEMENT = ("9. (harness) This backend agrees with the reference backend on a and tau_R / tau within the "
+             "combined 95% CI.")
 
 
 def agreement(summary: pd.DataFrame, bagnold: pd.DataFrame, backend: str, reference: str):
     """The harness' own question: does a backend give DGEM's a and tau_R/tau?"""
     if backend == reference:
-        return "reference", "DGEM is the reference"
+        return "reference", f"{reference} is the reference"
     d = differences(bagnold[bagnold.backend.isin([backend, reference])], reference)
     d = d[(d.backend == backend) & d["diff_ci"].notna()] if "diff_ci" in d else d.iloc[0:0]
     d = d[np.isfinite(d["value"]) & np.isfinite(d["diff_ci"])] if len(d) else d
@@ -189,7 +190,7 @@ def agreement(summary: pd.DataFrame, bagnold: pd.DataFrame, backend: str, refere
         return UNTESTED, "no (model, packing) fitted by both"
     bad = d[d.significant.astype(bool)]
     diff = "diff_vs_" + reference
-    ev = "; ".join(f"{r['model'][-1]} {r['packing']:g} {r['quantity']}: {r['value']:.3g}, difference from DGEM "
+    ev = "; ".join(f"{r['model'][-1]} {r['packing']:g} {r['quantity']}: {r['value']:.3g}, difference from {reference} "
                    f"{r[diff]:.2g} ± {r['diff_ci']:.2g}" for _, r in bad.iterrows()) or f"all {len(d)} values agree"
     return (REPRODUCED if not len(bad) else NOT), ev
 

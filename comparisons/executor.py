@@ -106,12 +106,19 @@ def _warm_up() -> None:
 
 def execute(specs: list[RunSpec], cache: str | Path, *, scheduler: str | None = None, workers: int | None = None,
             progress: bool = True) -> list[Outcome]:
-    """Run every spec (cached ones are not recomputed); outcomes in spec order."""
+    """Run every spec (cached ones are not recomputed); outcomes in spec order.
+
+    Specs with the same run key (two backend names for one configuration)
+    are run once; each gets that run's outcome.  ``workers``: local worker
+    processes (default one per core), 0 to run in this process."""
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
+        raise ValueError(f"workers = {workers!r}: must be an integer >= 0 (0: in this process, no Dask)")
     cache = Path(cache)
     cache.mkdir(parents=True, exist_ok=True)
     outcomes: list[Outcome | None] = []
     todo = []
     keyed = []
+    first: dict[str, int] = {}  # run key -> index of the spec that runs it
     for i, s in enumerate(specs):
         try:
             k = s.key()
@@ -124,7 +131,9 @@ def execute(specs: list[RunSpec], cache: str | Path, *, scheduler: str | None = 
             outcomes.append(Outcome(s, k, cache / k, "cached"))
         else:
             outcomes.append(None)
-            todo.append((i, s))
+            if k not in first:
+                first[k] = i
+                todo.append((i, s))
     if todo and workers == 0:
         for i, s in todo:
             outcomes[i] = run_one(s, str(cache))
@@ -159,4 +168,8 @@ def execute(specs: list[RunSpec], cache: str | Path, *, scheduler: str | None = 
             client.close()
             if cluster is not None:
                 cluster.close()
+    for i, o in enumerate(outcomes):
+        if o is None:  # a duplicate key: the outcome of the spec that ran it, under this spec
+            o0 = outcomes[first[keyed[i][1]]]
+            outcomes[i] = Outcome(specs[i], o0.key, o0.path, o0.status, o0.reason, o0.wall_s)
     return outcomes  # type: ignore[return-value]

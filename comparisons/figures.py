@@ -35,6 +35,19 @@ def _backends(df: pd.DataFrame, backends) -> list[str]:
     return [b for b in backends if b in set(df["backend"])]
 
 
+def _one_replica(outcomes):
+    """The finished run of each campaign point with the lowest seed: figures
+    that draw one run's series or snapshot draw that one."""
+    best = {}
+    for o in outcomes:
+        if not o.ok:
+            continue
+        k = (o.spec.model, o.spec.packing, o.spec.rate, o.spec.backend.name)
+        if k not in best or o.spec.seed < best[k].spec.seed:
+            best[k] = o
+    return list(best.values())
+
+
 def _offset(shown, b, scale):
     """Small horizontal offsets so that error bars of backends do not overlap."""
     k = shown.index(b)
@@ -46,7 +59,7 @@ def fig05(summary, bagnold, outcomes, out, backends):
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     rows, lines = [], []
     for ax, model in zip(axes, ("paper-A", "paper-B")):
-        for o in outcomes:
+        for o in _one_replica(outcomes):
             s = o.spec
             if not (o.ok and s.model == model and (s.packing, s.rate) == FIG5):
                 continue
@@ -208,7 +221,7 @@ def fig12(summary, bagnold, outcomes, out, backends):
             if rate is None or pd.isna(rate):
                 ax.axis("off")
                 continue
-            o = next((o for o in outcomes if o.ok and o.spec.model == "paper-B" and o.spec.backend.name == b
+            o = next((o for o in _one_replica(outcomes) if o.spec.model == "paper-B" and o.spec.backend.name == b
                       and o.spec.packing == p and o.spec.rate == rate), None)
             if o is None:
                 ax.axis("off")
@@ -250,7 +263,7 @@ def fig13(summary, bagnold, outcomes, out, backends):
                      title="Model B, high shear rates (>= 40/s)")
     txt = []
     for (b, p), g in d.groupby(["backend", "packing"]):
-        f = fit_exponent(g.rate, g.tau, g.tau_ci)
+        f = fit_exponent(g.rate, g.tau, g.tau_se)
         txt.append(f"{b} {p:g}: exponent {f.value:.2f} ± {f.ci:.2f} over {f.n} rates, "
                    f"mean clustering index K {g.clustering.mean():.2f}")
     return "Model B at rates of 40/s and above: apparent exponent of tau against gammadot. " + "; ".join(txt)
@@ -273,7 +286,7 @@ def profiles(summary, bagnold, outcomes, out, backends):
     fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharey="row")
     rows = []
     for col, model in enumerate(("paper-A", "paper-B")):
-        sel = [o for o in outcomes if o.ok and o.spec.model == model and o.spec.packing == 0.55
+        sel = [o for o in _one_replica(outcomes) if o.spec.model == model and o.spec.packing == 0.55
                and o.spec.backend.name in pair]
         rates = sorted({o.spec.rate for o in sel})
         cmap = plt.get_cmap("viridis")

@@ -37,15 +37,22 @@ def resolve_backends(names: list[str] | None, default: tuple[str, ...], registry
     bad = [n for n in names if n not in registry]
     if bad:
         raise CompareError(f"backend = {bad[0]!r}: unknown (allowed: {', '.join(registry)})")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise CompareError(f"backends: {', '.join(twice)} named more than once")
     return tuple(names)
 
 
-def specs_for(profile: str, registry, backends: list[str] | None = None) -> list[RunSpec]:
-    """The profile's runs with the named backends (default: the profile's), looked up in ``registry``."""
+def specs_for(profile: str, registry, backends: list[str] | None = None, replicas: int | None = None) -> list[RunSpec]:
+    """The profile's runs with the named backends (default: the profile's),
+    looked up in ``registry``, and ``replicas`` seeds per point (default: the profile's)."""
     if profile not in PROFILES:
         raise CompareError(f"profile = {profile!r}: unknown profile (allowed: {', '.join(PROFILES)})")
     p = PROFILES[profile]
-    return p.specs(registry, resolve_backends(backends, p.backends, registry))
+    try:
+        return p.specs(registry, resolve_backends(backends, p.backends(registry), registry), replicas=replicas)
+    except ValueError as e:
+        raise CompareError(str(e)) from None
 
 
 def reference_of(registry) -> str:
@@ -58,13 +65,15 @@ def reference_of(registry) -> str:
 
 
 def analyse(outcomes: list[Outcome], registry):
-    summary = analysis.summarize(outcomes)
-    if not len(summary):
-        return summary, pd.DataFrame(), pd.DataFrame(), pd.DataFrame()
-    bagnold = analysis.bagnold_table(summary)
+    """(ensemble summary, Bagnold table, verdicts, differences, run table)."""
+    runs = analysis.summarize(outcomes)
+    if not len(runs):
+        return runs, pd.DataFrame(), pd.DataFrame(), pd.DataFrame(), runs
+    summary = analysis.ensembles(runs)
+    bagnold = analysis.bagnold_table(summary, runs)
     backends = [b for b in registry if b in set(summary.backend)]
     ref = reference_of(registry)
-    return (summary, bagnold, verdict_table(summary, bagnold, backends, ref), differences(bagnold, ref))
+    return (summary, bagnold, verdict_table(summary, bagnold, backends, ref), differences(bagnold, ref), runs)
 
 
 def headline(bagnold: pd.DataFrame) -> list[dict]:
@@ -83,10 +92,10 @@ def headline(bagnold: pd.DataFrame) -> list[dict]:
 def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s: float, registry) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    summary, bagnold, verdicts, diffs = analyse(outcomes, registry)
+    summary, bagnold, verdicts, diffs, runs = analyse(outcomes, registry)
     missing = pd.DataFrame([{"run": o.spec.label(), "status": o.status, "reason": o.reason.splitlines()[0]
                              if o.reason else ""} for o in outcomes if not o.ok], columns=["run", "status", "reason"])
-    for name, df in (("summary", summary), ("bagnold", bagnold), ("verdicts", verdicts),
+    for name, df in (("summary", summary), ("runs", runs), ("bagnold", bagnold), ("verdicts", verdicts),
                      ("differences", diffs), ("missing", missing)):
         atomic_write_text(out / f"{name}.csv", df.to_csv(index=False, float_format="%.6g"))
     texts = {}
@@ -103,18 +112,41 @@ def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s:
     return out / "index.html"
 
 
-def compare(profile: str = "quick", *, registry, backends: list[str] | None = None, runs: Path = Path("runs"),
-            reports: Path = Path("reports"), scheduler: str | None = None, workers: int | None = None,
-            progress: bool = True) -> tuple[Path, list[Outcome]]:
+def compare(profile: str = "quick", *, registry, backends: list[str] | None = None, replicas: int | None = None,
+            runs: Path = Path("runs"), reports: Path = Path("reports"), scheduler: str | None = None,
+            workers: int | None = None, progress: bool = True) -> tuple[Path, list[Outcome]]:
     """Run (or reuse) a profile's campaign and write the report.  ``registry``:
     the backends (``harness.registry.BACKENDS``); ``backends``: names to run
-    (default: the profile's)."""
-    specs = specs_for(profile, registry, backends)
+    (default: the profile's); ``replicas``: seeds per point (default: the
+    profile's; more replicas reuse the cached ones)."""
+    specs = specs_for(profile, registry, backends, replicas)
     reference_of(registry)
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
+        raise CompareError(f"workers = {workers!r}: must be an integer >= 0 (0: in this process, no Dask)")
     t0 = time.perf_counter()
     outcomes = execute(specs, Path(runs) / "cache", scheduler=scheduler, workers=workers, progress=progress)
     index = write_report(outcomes, reports, profile=profile, elapsed_s=time.perf_counter() - t0, registry=registry)
     return index, outcomes
+
+
+def _uncertainty(summary: pd.DataFrame) -> str:
+    """One paragraph: where the CIs come from and how far the block CIs are off."""
+    if summary is None or not len(summary):
+        return "No runs."
+    reps = sorted(set(int(r) for r in summary["replicas"]))
+    src = ", ".join(sorted(set(summary["ci_source"])))
+    ratio = summary["tau_ci_over_block"].replace([np.inf, -np.inf], np.nan).dropna()
+    text = (f"Every point is an ensemble of {'/'.join(map(str, reps))} independent replicas (seeds: different "
+            f"initial packings); confidence intervals (95%) come from: {src}. ")
+    if "replicas" in set(summary["ci_source"]) and len(ratio):
+        by_model = "; ".join(f"{m}: median {g.median():.2f} (range {g.min():.2f}-{g.max():.2f})"
+                             for m, g in ratio.groupby(summary.loc[ratio.index, "model"]))
+        text += ("Replica CI of the steady tau over the within-run block CI (a ratio above 1: one run's blocks "
+                 f"understate the spread; the t quantile of few replicas adds to it): {by_model}. "
+                 "The block CI stays in summary.csv as a diagnostic.")
+    else:
+        text += "With one replica the within-run block CI is all there is; it understates the spread at high packing."
+    return html.escape(text)
 
 
 # --------------------------------------------------------------------------
@@ -161,6 +193,7 @@ def _html(outcomes, summary, bagnold, verdicts, diffs, missing, texts, profile, 
         f"<p>{html.escape(texts.get(n, ''))}</p><p><a href='{n}.csv'>{n}.csv</a></p>"
         for n in FIGURES if n in texts)
     rules = html.escape(analysis.__doc__ or "")
+    uncertainty = _uncertainty(summary)
     return f"""<!doctype html><html><head><meta charset="utf-8"><title>DGEM vs explicit DEM: {profile}</title>
 <style>body{{font-family:sans-serif;max-width:1200px;margin:1em auto;padding:0 1em}}
 table{{border-collapse:collapse;margin:0.5em 0;font-size:0.85em}}td,th{{border:1px solid #ccc;padding:3px 6px;
@@ -171,12 +204,15 @@ vertical-align:top}}.ok{{background:#dfd}}.bad{{background:#fdd}}.warn{{backgrou
 <p>Profile <b>{profile}</b>; {len(outcomes)} runs ({", ".join(f"{k}: {v}" for k, v in counts.items())});
 campaign time {elapsed_s:.0f} s; dgem-harness {__version__}, Python {platform.python_version()},
 {time.strftime("%Y-%m-%d %H:%M")}.  Backends: {", ".join(backends)}.</p>
+<h2>Uncertainty</h2>
+<p>{uncertainty}</p>
 <h2>The paper's conclusions</h2>
 <p>Each verdict is computed from the numbers below by the rules at the end of this page (hover or read the
 evidence under each verdict).</p>
 {vt}
 <h2>Backends compared: a and tau_R / tau</h2>
-<p>Values with 95% confidence intervals; differences from DGEM with the combined 95% CI; "significant" when the
+<p>Values with 95% confidence intervals; differences from the reference backend ({html.escape(reference_of(registry))})
+with the combined 95% CI; "significant" when the
 difference exceeds it.</p>
 {_table(diffs, fmt=dfmt)}
 <h2>Runs missing from this report</h2>

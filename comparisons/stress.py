@@ -33,7 +33,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from baselines.backend import Backend
+from baselines.backend import Backend, tagged
 from dgem import config
 from dgem.builders import paper_cell, two_discs
 from dgem.io import atomic_write_text
@@ -53,7 +53,7 @@ BRACKET = (0.25, 8.0)
 @dataclass(frozen=True)
 class StressPlan:
     scenes: tuple[str, ...]
-    methods: tuple[str, ...]  # backend names
+    methods: str  # the registry's backends with this tag are tested
     bisections: int
     grazing: tuple[tuple[float, float], ...]  # (angle deg, spin rad/s)
     drift_strain: float
@@ -62,9 +62,9 @@ class StressPlan:
 PLANS = {
     "full": StressPlan(scenes=("two-disc 1:1", "two-disc 1:5", "A 0.70", "A 0.75", "B 0.70", "A 100/s", "A 200/s",
                                "A sizes 1:5"),
-                       methods=("verlet", "dgem", "lammps", "liggghts"), bisections=7,
+                       methods="stress", bisections=7,
                        grazing=((85.0, 0.0), (89.0, 0.0), (85.0, 300.0)), drift_strain=100.0),
-    "quick": StressPlan(scenes=("two-disc 1:1", "A 0.70"), methods=("verlet", "dgem"), bisections=4,
+    "quick": StressPlan(scenes=("two-disc 1:1", "A 0.70"), methods="stress-quick", bisections=4,
                         grazing=((85.0, 0.0),), drift_strain=5.0),
 }
 
@@ -165,7 +165,7 @@ def run_stress(out: str | Path, profile: str, registry) -> Path:
     """Run the stress test; write the tables.  ``registry``: the backends
     (``harness.registry.BACKENDS``)."""
     with workspace(out, profile, PLANS, "stress") as (plan, out, work):
-        methods = [b for b in (registry[n] for n in plan.methods) if b.available()]
+        methods = [b for b in (registry[n] for n in tagged(registry, plan.methods)) if b.available()]
         stab = pd.DataFrame([largest_stable(s, m, plan.bisections, work) for s in plan.scenes for m in methods])
         graze = pd.DataFrame([grazing(a, w, m, dt, work) for a, w in plan.grazing for m in methods
                               for dt in (config.DT, 4 * config.DT)])

@@ -17,13 +17,14 @@ __version__ = "0.1.0"
 
 
 @functools.lru_cache(maxsize=None)
-def source_hash() -> str:
-    """Hash of the code that determines a run's result: every .py file of
-    ``dgem`` and ``baselines``.  Run keys include it, so a change of solver,
-    law or deck writer never reuses a cached run."""
+def source_hash(packages: tuple[str, ...] = ("dgem",)) -> str:
+    """Hash of every .py file of the named top-level packages (folders beside
+    this one).  A solver's descriptor names the packages its results depend
+    on (``sources``); run keys include their hash, so a change of solver, law
+    or deck writer never reuses a cached run."""
     h = hashlib.sha256()
     top = Path(__file__).resolve().parents[1]
-    for pkg in ("dgem", "baselines"):
+    for pkg in packages:
         root = top / pkg
         for p in sorted(root.rglob("*.py")) if root.is_dir() else ():
             h.update(p.relative_to(top).as_posix().encode())

@@ -55,10 +55,14 @@ class RunFailed(RuntimeError):
 
 @dataclass
 class RunResult:
+    """A finished run: its folder, status, series and meta.json; ``reused``
+    when it was found finished in the folder rather than computed."""
+
     out: Path
     status: str
     series: pd.DataFrame
     meta: dict[str, Any]
+    reused: bool = False
 
 
 @dataclass(frozen=True)
@@ -73,6 +77,7 @@ class RunConfig:
     dt_limit: float
     omega_max: float
     allow_unstable_dt: bool
+    code: str  # hash of the sources the solver's results depend on
 
     @property
     def param_dict(self) -> dict[str, float | int]:
@@ -82,8 +87,8 @@ class RunConfig:
 def resolve(scene: Scene, solver, *, dt: float | None = None, params: dict[str, Any] | None = None,
             allow_unstable_dt: bool = False) -> RunConfig:
     """Validate the run arguments against the scene and the solver's
-    descriptor (``name``, ``stability_factor``, ``resolve_params``); raise
-    :class:`RunError`."""
+    descriptor (``name``, ``stability_factor``, ``resolve_params``,
+    ``sources``); raise :class:`RunError`."""
     dt = scene.run.dt if dt is None else dt
     if isinstance(dt, bool) or not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise RunError(f"dt = {dt!r}: must be a finite number > 0 (s)")
@@ -100,16 +105,16 @@ def resolve(scene: Scene, solver, *, dt: float | None = None, params: dict[str, 
     if scene.duration < dt:
         raise RunError(f"run length {scene.duration:g} s: shorter than one step (dt = {dt:g} s)")
     return RunConfig(solver.name, float(dt), tuple(values.items()), float(lim), float(omega_max(scene)),
-                     bool(allow_unstable_dt))
+                     bool(allow_unstable_dt), source_hash(tuple(solver.sources)))
 
 
 def run_key(scene: Scene, rc: RunConfig) -> str:
     """Hash of everything that determines a run's result: the scene, the
-    solver, dt, every solver parameter, and the code (source hash)."""
+    solver, dt, every solver parameter, and the code (hash of the solver's sources)."""
     h = hashlib.sha256()
     h.update(scene.to_toml().encode())
     h.update(json.dumps([rc.method, repr(rc.dt), [[k, repr(v)] for k, v in rc.params], __version__,
-                         source_hash()]).encode())
+                         rc.code]).encode())
     return h.hexdigest()[:20]
 
 
@@ -117,12 +122,7 @@ def cached(out: Path, key: str) -> RunResult | None:
     """The finished run in ``out`` if it has this key, else None."""
     folder = RunFolder(out)
     meta = folder.finished(key)
-    if meta is None:
-        return None
-    try:
-        return RunResult(folder.path, meta["status"], folder.series(), meta)
-    except (OSError, ValueError):
-        return None
+    return None if meta is None else RunResult(folder.path, meta["status"], folder.series(), meta, reused=True)
 
 
 def base_meta(scene: Scene, rc: RunConfig, key: str, law: str) -> dict[str, Any]:

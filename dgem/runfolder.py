@@ -103,14 +103,17 @@ class RunFolder:
             return Trajectory(*(np.array(z[k]) for k in ("t", "x", "y", "vx", "vy", "omega")))
 
     def finished(self, key: str) -> dict[str, Any] | None:
-        """meta.json of a finished run with this key (and its series present), else None."""
+        """meta.json of a finished run with this key whose series.csv holds the
+        samples meta.json promises, else None."""
         try:
             meta = self.meta()
-        except (OSError, ValueError):
+            if meta.get("key") != key or meta.get("status") not in FINISHED:
+                return None
+            if len(self.series()) != int(meta["samples"]):
+                return None
+        except (OSError, ValueError, KeyError, TypeError):
             return None
-        if meta.get("key") == key and meta.get("status") in FINISHED and self.has(self.SERIES):
-            return meta
-        return None
+        return meta
 
     def read_checkpoint(self) -> dict[str, np.ndarray] | None:
         """The checkpoint's arrays (loaded, file closed), or None when absent or unreadable."""

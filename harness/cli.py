@@ -50,6 +50,9 @@ class _Group(click.Group):
             _fail(str(e), EXIT_UNSTABLE)
         except EngineError as e:
             _fail(str(e), EXIT_ENGINE)
+        except OSError as e:  # a path that cannot be read or written: the user's input
+            where = f"{e.filename}: " if e.filename else ""
+            _fail(f"{where}{e.strerror or e}")
 
 
 @click.group(cls=_Group)
@@ -85,20 +88,29 @@ def _cell_options(fn):
             click.option("--rate", type=float, required=True, help="shear rate gammadot (1/s), > 0"),
             click.option("--strain", type=float, default=config.DEFAULT_STRAIN, show_default=True,
                          help="run length as shear strain"),
-            click.option("--sample-strain", type=float, default=config.DEFAULT_SAMPLE_STRAIN, show_default=True,
-                         help="averaging interval as shear strain"),
+            click.option("--sample-strain", type=float, default=None,
+                         help=f"averaging interval as shear strain [default: {config.DEFAULT_SAMPLE_STRAIN:g}, or "
+                              "the run's strain if that is shorter]"),
             click.option("--seed", type=int, default=config.DEFAULT_SEED, show_default=True, help="packing seed"),
             _law, _dt, _output)):
         fn = opt(fn)
     return fn
 
 
+def _sample(sample_strain: float | None, strain: float) -> float:
+    """The averaging interval: as given, else the default or the whole run if shorter."""
+    if sample_strain is not None:
+        return sample_strain
+    return min(config.DEFAULT_SAMPLE_STRAIN, strain) if strain > 0 else config.DEFAULT_SAMPLE_STRAIN
+
+
 def _paper_command(model: str):
-    @scene.command(model, help=f"The paper's {model} shear cell (Table 1); h is solved from the packing.")
+    @scene.command(model, help=f"The paper's Model {model[-1]} shear cell (Table 1); h is solved from the "
+                              "packing.")
     @_cell_options
     def cmd(packing, rate, strain, sample_strain, seed, law, dt, output):
-        _emit(builders.paper_cell(model, packing, rate, strain=strain, sample_strain=sample_strain, seed=seed,
-                                  law=law, dt=dt), output)
+        _emit(builders.paper_cell(model, packing, rate, strain=strain, sample_strain=_sample(sample_strain, strain),
+                                  seed=seed, law=law, dt=dt), output)
 
     return cmd
 
@@ -112,8 +124,8 @@ for _m in config.PRESETS:
 @_cell_options
 def scaled_cmd(n_interior, packing, rate, strain, sample_strain, seed, law, dt, output):
     """Model B scaled to about N interior discs at the same packing (the bench's 1e3-1e5 disc cells)."""
-    _emit(builders.scaled_cell(n_interior, packing, rate, strain=strain, sample_strain=sample_strain, seed=seed,
-                               law=law, dt=dt), output)
+    _emit(builders.scaled_cell(n_interior, packing, rate, strain=strain, sample_strain=_sample(sample_strain, strain),
+                               seed=seed, law=law, dt=dt), output)
 
 
 @scene.command("two-discs")
@@ -135,30 +147,47 @@ def two_discs_cmd(d1, d2, speed, angle, spin1, spin2, friction_deg, law, dt, out
 
 
 # ------------------------------------------------------------------ run ----
+def _solver_params(fn):
+    """One option per integrator parameter, from the descriptors (flag, help, default)."""
+    seen = {}
+    for integrator in INTEGRATORS.values():
+        for p in integrator.params:
+            seen.setdefault(p.name, (p, []))[1].append(integrator.name)
+    for name, (p, owners) in reversed(list(seen.items())):
+        kind = int if p.integer else float
+        default = int(p.default) if p.integer else p.default
+        fn = click.option(p.option or "--" + name.replace("_", "-"), name, type=kind, default=None,
+                          help=f"{p.help}, {p.allowed()}; default {default:g} ({', '.join(owners)} only)")(fn)
+    return fn
+
+
 @main.command("run")
 @click.argument("scene_file", type=click.Path(path_type=Path))
 @click.option("--method", required=True, help=f"a native integrator ({', '.join(INTEGRATORS)}) or an engine "
               f"({', '.join(ENGINES)})")
 @click.option("--dt", type=float, default=None, help="time step (s); default the scene's run.dt")
-@click.option("--tol", type=float, default=None, help=f"DGEM tolerance, (0, 1); default {config.DGEM_TOL:g}")
-@click.option("--max-iter", type=int, default=None, help=f"DGEM force evaluations per step; default {config.DGEM_MAX_ITER}")
+@_solver_params
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True, help="run folder")
 @click.option("--allow-unstable-dt", is_flag=True, help="run even above the stability estimate")
 @click.option("--force", is_flag=True, help="recompute even if OUT holds this finished run")
 @click.option("--no-resume", is_flag=True, help="ignore a checkpoint in OUT")
 @click.option("-q", "--quiet", is_flag=True, help="no progress bar or summary")
-def run_cmd(scene_file, method, dt, tol, max_iter, out, allow_unstable_dt, force, no_resume, quiet):
+def run_cmd(scene_file, method, dt, out, allow_unstable_dt, force, no_resume, quiet, **params):
     """Run SCENE_FILE; write series.csv, states and meta.json to OUT.
 
     The engines use their own contact law (meta.json records it beside the
     scene's) and write their deck, log and dumps to OUT/engine."""
     sc = load(scene_file)
     res = run_solver(sc, method, out, dt=dt, allow_unstable_dt=allow_unstable_dt, progress=not quiet,
-                     resume=not no_resume, force=force, tol=tol, max_iter=max_iter)
+                     resume=not no_resume, force=force, **params)
     if not quiet:
         m = res.meta
-        click.echo(f"{m['method']} {m['status']}: {m['steps']} steps, {m['particles']} discs, "
-                   f"wall {m['wall_s']:.3f} s, setup {m['setup_s']:.2f} s -> {out}")
+        if res.reused:
+            click.echo(f"{m['method']} {m['status']}: reused the finished run with the same key in {out} "
+                       f"(--force to redo)")
+        else:
+            click.echo(f"{m['method']} {m['status']}: {m['steps']} steps, {m['particles']} discs, "
+                       f"wall {m['wall_s']:.3f} s, setup {m['setup_s']:.2f} s -> {out}")
         if m.get("unconverged_steps"):
             click.echo(f"warning: {m['unconverged_steps']} DGEM steps reached max_iter without converging", err=True)
 
@@ -173,15 +202,18 @@ def run_cmd(scene_file, method, dt, tol, max_iter, out, allow_unstable_dt, force
               show_default=True, help="report folder")
 @click.option("--scheduler", default=None, help="Dask scheduler address (default: $DASK_SCHEDULER_ADDRESS, "
               "else a local cluster)")
-@click.option("--workers", type=int, default=None, help="local cluster size (default: one per core)")
-def compare_cmd(profile, backends, runs, reports, scheduler, workers):
+@click.option("--workers", type=int, default=None,
+              help="local worker processes, >= 0 (default: one per core; 0: in this process, no Dask)")
+@click.option("--replicas", type=int, default=None,
+              help="independent seeds per campaign point, >= 1 (default: the profile's; cached seeds are reused)")
+def compare_cmd(profile, backends, runs, reports, scheduler, workers, replicas):
     """Run the paper's campaigns with every backend and write reports/index.html."""
     from comparisons.report import CompareError, compare
 
     try:
         names = backends.split(",") if backends is not None else None  # "" is a bad name, not "all"
-        index, outcomes = compare(profile, registry=BACKENDS, backends=names, runs=runs, reports=reports,
-                                  scheduler=scheduler, workers=workers)
+        index, outcomes = compare(profile, registry=BACKENDS, backends=names, replicas=replicas, runs=runs,
+                                  reports=reports, scheduler=scheduler, workers=workers)
     except CompareError as e:
         _fail(str(e))
     bad = [o for o in outcomes if not o.ok]
@@ -225,7 +257,10 @@ def stress_cmd(profile, out):
 @click.argument("pytest_args", nargs=-1, type=click.UNPROCESSED)
 def test_cmd(pytest_args):
     """Run the test suite (pytest) of this checkout."""
-    import pytest
+    try:
+        import pytest
+    except ImportError:
+        _fail("pytest is not installed: pip install 'dgem-harness[test]' (make setup installs it)")
 
     root = Path(__file__).resolve().parents[1]
     tests = root / "tests"

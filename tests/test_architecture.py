@@ -126,8 +126,10 @@ def test_the_checker_sees_upward_and_lazy_imports(tmp_path):
 
 
 def test_no_comment_points_outside_the_repository():
-    hits = [str(p.relative_to(ROOT)) for layer in (*LAYERS, "tests") for p in (ROOT / layer).rglob("*.py")
-            if re.search(r"DESIGN\.md|ENGINES\.md|shared/", p.read_text()) and p.name != "test_architecture.py"]
+    files = [p for layer in (*LAYERS, "tests", "docs", "baselines") for p in (ROOT / layer).rglob("*")
+             if p.suffix in (".py", ".md", ".sh") and p.name != "test_architecture.py"]
+    files += [ROOT / "README.md", ROOT / "Makefile", ROOT / "pyproject.toml"]
+    hits = [str(p.relative_to(ROOT)) for p in files if re.search(r"DESIGN\.md|ENGINES\.md|shared/", p.read_text())]
     assert not hits, hits
     for name in ("physics.md", "dgem-step.md", "engines.md", "architecture.md"):
         assert (ROOT / "docs" / name).exists(), name
@@ -162,14 +164,15 @@ def test_a_throwaway_backend_goes_through_run_key_campaign_and_figures(tmp_path)
     """One registry entry, nothing else: a native Verlet with the liggghts law
     without stale history, and DGEM at a loose tolerance."""
     fresh = Backend("verlet-fresh", "verlet", "liggghts-fresh", label="throw-away: Verlet, fresh history",
-                    color="C9", marker="x")
+                    color="C9", marker="x", tags=("throwaway",))
     loose = Backend("dgem-loose", "dgem", "kishino", params=(("tol", 1e-3),), label="throw-away: DGEM tol 1e-3",
-                    color="C8", marker="*")
+                    color="C8", marker="*", tags=("throwaway",))
     registry = BACKENDS.extended(fresh, loose)
     assert "verlet-fresh" not in BACKENDS  # the original registry is unchanged
-    profile = Profile(name="throwaway", strain={"paper-A": 1.0}, backends=("dgem", "verlet-fresh", "dgem-loose"),
+    profile = Profile(name="throwaway", strain={"paper-A": 1.0}, tag="throwaway",
                       points=(("paper-A", 0.5, 10.0), ("paper-A", 0.5, 20.0), ("paper-A", 0.5, 40.0)))
-    specs = profile.specs(registry)
+    assert profile.backends(registry) == ("verlet-fresh", "dgem-loose")  # found by its tag, nothing else
+    specs = profile.specs(registry, ("dgem", "verlet-fresh", "dgem-loose"))
     keys = {s.backend.name: s.key() for s in specs if s.rate == 10.0}
     assert len(set(keys.values())) == 3  # its own cache entries
     outcomes = execute(specs, tmp_path / "cache", workers=0, progress=False)

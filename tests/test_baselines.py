@@ -13,7 +13,6 @@ the bounds below keep a factor 10-20 over those.
 """
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
@@ -235,7 +234,7 @@ def test_cli_runs_an_engine(tmp_path):
     p = subprocess.run([sys.executable, "-m", "harness.cli", "run", str(f), "--method", "lammps", "--out",
                         str(tmp_path / "o"), "-q"], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
-    meta = json.loads((tmp_path / "o" / "meta.json").read_text())
+    meta = RunFolder(tmp_path / "o").meta()
     assert meta["method"] == "lammps" and meta["engine"] == "lammps" and meta["wall_s"] > 0
     for name in ("series.csv", "initial_state.csv", "final_state.csv", "engine/log.lammps"):
         assert (tmp_path / "o" / name).exists()

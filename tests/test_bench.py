@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from baselines.backend import tagged
 from harness.registry import BACKENDS
 from comparisons.bench import LONG_REF_DIVISOR, PLANS, TARGETS, _whole_steps, cheapest, run_bench
 
@@ -28,7 +29,7 @@ def test_outputs(results):
                  "throughput.csv", "throughput.png"):
         assert (results / name).exists(), name
     summary = pd.read_csv(results / "summary.csv")
-    methods = set(PLANS["quick"].methods)
+    methods = set(tagged(BACKENDS, PLANS["quick"].methods))
     for (problem, q), g in summary.groupby(["problem", "quantity"]):
         assert set(g.target) == set(TARGETS) and set(g.method) <= methods
     assert "cost_vs_lammps" in summary.columns

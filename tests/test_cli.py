@@ -1,7 +1,6 @@
 """The CLI contract: the documented forms work, bad input gives one line."""
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -9,6 +8,7 @@ import sys
 import pytest
 
 from dgem import scene
+from dgem.runfolder import RunFolder
 
 DGEM = [sys.executable, "-m", "harness.cli"]
 
@@ -27,11 +27,13 @@ def test_scene_paper_and_run(tmp_path):
     f.write_text(p.stdout)
     r = _dgem("run", f, "--method", "verlet", "--dt", 5e-6, "--out", tmp_path / "out")
     assert r.returncode == 0, r.stderr
-    meta = json.loads((tmp_path / "out" / "meta.json").read_text())
+    meta = RunFolder(tmp_path / "out").meta()
     assert meta["dt"] == 5e-6 and meta["method"] == "verlet" and meta["law"] == "lammps"
     r = _dgem("run", f, "--method", "dgem", "--tol", 1e-6, "--out", tmp_path / "dg", "-q")
     assert r.returncode == 0 and r.stdout == ""
-    assert json.loads((tmp_path / "dg" / "meta.json").read_text())["params"] == {"tol": 1e-6, "max_iter": 100}
+    r = _dgem("run", f, "--method", "dgem", "--tol", 1e-6, "--out", tmp_path / "dg")
+    assert r.returncode == 0 and "reused the finished run with the same key" in r.stdout
+    assert RunFolder(tmp_path / "dg").meta()["params"] == {"tol": 1e-6, "max_iter": 100}
 
 
 def test_scene_paper_b_and_two_discs():
@@ -85,6 +87,7 @@ def test_bad_run_input(tmp_path):
         (("run", f, "--method", "dgem", "--max-iter", 0, "--out", tmp_path / "o"),
          "max_iter = 0: must be an integer in [1, inf)"),
         (("run", f, "--method", "dgem", "--tol", 2, "--out", tmp_path / "o"), "tol = 2.0: must be in (0, 1)"),
+        (("run", f, "--method", "verlet", "--out", "/proc/dgem-nope/o"), "error: /proc/dgem-nope"),
         (("run", f, "--method", "verlet", "--dt", 1e-4, "--out", tmp_path / "o"), "above the verlet stability estimate"),
         (("run", tmp_path / "none.toml", "--method", "verlet", "--out", tmp_path / "o"), "cannot read"),
     ]

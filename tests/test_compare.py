@@ -30,13 +30,16 @@ from dgem.runfolder import RunFolder
 from harness.registry import BACKENDS
 
 STORED = Path(__file__).parent / "regression" / "quick_headline.json"
+#: seeds per point in the suite's quick campaign (make compare runs the profile's 4;
+#: two keep the suite within its time and still give replica CIs)
+TEST_REPLICAS = 2
 VERDICTS = {"reproduced", "not reproduced", "inconclusive", "not tested", "reference"}
 
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     root = tmp_path_factory.mktemp("quick")
-    index, outcomes = compare("quick", registry=BACKENDS, runs=root / "runs", reports=root / "reports", workers=2, progress=False)
+    index, outcomes = compare("quick", registry=BACKENDS, replicas=TEST_REPLICAS, runs=root / "runs", reports=root / "reports", workers=2, progress=False)
     return root, index, outcomes
 
 
@@ -46,14 +49,14 @@ def test_quick_report_is_complete(quick):
     # everything runs, except an engine this machine lacks (reported as such)
     bad = [(o.spec.label(), o.reason) for o in outcomes if not (o.ok or o.status == "unavailable")]
     assert not bad, bad
-    assert len(outcomes) == len(specs_for("quick", BACKENDS))
+    assert len(outcomes) == len(specs_for("quick", BACKENDS, replicas=TEST_REPLICAS))
     rep = root / "reports"
     for name in FIGURES:
         for ext in ("png", "csv", "txt"):
             assert (rep / f"{name}.{ext}").exists(), f"{name}.{ext}"
     v = pd.read_csv(rep / "verdicts.csv")
     assert list(v.conclusion) == [*CONCLUSIONS, AGREEMENT]
-    for b in PROFILES["quick"].backends:
+    for b in PROFILES["quick"].backends(BACKENDS):
         assert set(v[b]) <= VERDICTS
         assert v[b + "_evidence"].notna().all()
     html = index.read_text()
@@ -84,7 +87,7 @@ def test_quick_headline_numbers_do_not_regress(quick):
 
 def test_rerun_uses_the_cache(quick):
     root, _, _ = quick
-    again = execute(specs_for("quick", BACKENDS), root / "runs" / "cache", workers=2, progress=False)
+    again = execute(specs_for("quick", BACKENDS, replicas=TEST_REPLICAS), root / "runs" / "cache", workers=2, progress=False)
     assert {o.status for o in again} == {"cached"}
 
 
@@ -97,11 +100,11 @@ def test_verdicts_follow_the_numbers(tmp_path):
     """A deliberately broken campaign (DGEM without friction) changes the verdicts."""
     tables = {}
     for f in (None, 0.0):
-        _, _, verdicts, _ = analyse(execute(_tiny(f), tmp_path / "cache", workers=2, progress=False), BACKENDS)
+        _, _, verdicts, _, _ = analyse(execute(_tiny(f), tmp_path / "cache", workers=2, progress=False), BACKENDS)
         tables[f] = verdicts.set_index("conclusion")
     assert tables[None].loc[AGREEMENT, "lammps"] == "reproduced"
     assert tables[0.0].loc[AGREEMENT, "lammps"] == "not reproduced"
-    assert "difference from DGEM" in tables[0.0].loc[AGREEMENT, "lammps_evidence"]
+    assert "difference from dgem" in tables[0.0].loc[AGREEMENT, "lammps_evidence"]
 
 
 def test_corrupt_entries_are_redone_and_campaigns_resume(tmp_path):
@@ -142,6 +145,19 @@ def test_unstable_run_is_a_failure_not_a_crash(tmp_path):
     # inside a campaign it is listed and the other runs go on
     outs = execute([spec, _tiny()[1]], tmp_path, workers=1, progress=False)
     assert [o.status for o in outs] == ["failed", "completed"]
+
+
+def test_backends_with_one_run_key_run_once(tmp_path):
+    """dgem-1e-8 is dgem (1e-8 is the default tolerance): one cache entry, run once."""
+    specs = [RunSpec("paper-A", 0.5, 10.0, BACKENDS[b], 0.5) for b in ("dgem", "dgem-1e-8")]
+    assert specs[0].key() == specs[1].key()
+    outs = execute(specs, tmp_path, workers=0, progress=False)
+    assert [o.status for o in outs] == ["completed", "completed"] and outs[0].path == outs[1].path
+    assert [o.spec.backend.name for o in outs] == ["dgem", "dgem-1e-8"]
+    with pytest.raises(CompareError, match="backends: dgem named more than once"):
+        specs_for("quick", BACKENDS, ["dgem", "dgem"])
+    with pytest.raises(ValueError, match=r"workers = -1: must be an integer >= 0"):
+        execute(specs, tmp_path, workers=-1)
 
 
 def test_existing_scheduler(tmp_path):

@@ -1,7 +1,6 @@
 """Run outputs, instability handling, checkpoint/resume and the run cache."""
 from __future__ import annotations
 
-import json
 
 import numpy as np
 import pandas as pd
@@ -10,6 +9,7 @@ import pytest
 from dgem import builders, config, run
 from dgem import run as run_mod
 from dgem.observables import SERIES_COLUMNS
+from dgem.runfolder import RunFolder
 
 REQUIRED = ("t", "strain", "tau", "sigma_yy", "tau_R", "tau_R_total", "ke_trans", "ke_rot", "work", "elastic",
             "diss_viscous", "diss_friction", "energy_residual", "iterations_mean", "iterations_max")
@@ -23,16 +23,16 @@ def cell():
 @pytest.mark.parametrize("method", ["verlet", "dgem"])
 def test_outputs(tmp_path, cell, method):
     res = run.run(cell, method, tmp_path, progress=False)
-    s = pd.read_csv(tmp_path / "series.csv")
+    s = RunFolder(tmp_path).series()
     assert set(REQUIRED) <= set(s.columns) and list(s.columns) == list(SERIES_COLUMNS)
     assert len(s) == round(cell.duration / cell.sample_interval) == 10
     np.testing.assert_allclose(s["strain"], 10.0 * s["t"])
-    for name in ("initial_state.csv", "final_state.csv"):
-        st = pd.read_csv(tmp_path / name)
+    for which in ("initial", "final"):
+        st = RunFolder(tmp_path).state(which)
         assert list(st.columns)[:9] == ["id", "x", "y", "vx", "vy", "omega", "d", "m", "boundary"]
         assert len(st) == cell.particles.n and st["boundary"].sum() == cell.n_boundary
         assert ((st["x"] >= 0) & (st["x"] < cell.domain.length)).all()
-    meta = json.loads((tmp_path / "meta.json").read_text())
+    meta = RunFolder(tmp_path).meta()
     for k in ("scene", "method", "dt", "params", "versions", "steps", "particles", "wall_s", "setup_s"):
         assert k in meta
     assert meta["particles"] == 52 and meta["steps"] == 5000 and meta["status"] == "completed"
@@ -64,11 +64,11 @@ def test_unstable_run_stops_and_keeps_what_it_had(tmp_path, cell, method):
     with pytest.raises(run.RunFailed) as e:
         run.run(cell, method, tmp_path, dt=dt, allow_unstable_dt=True, progress=False, **extra)
     assert f"run unstable at step {e.value.step}" in str(e.value)
-    meta = json.loads((tmp_path / "meta.json").read_text())
+    meta = RunFolder(tmp_path).meta()
     assert meta["status"] == "unstable" and meta["failure"]["step"] == e.value.step
-    good = pd.read_csv(tmp_path / "last_good_state.csv")
+    good = RunFolder(tmp_path).state("last_good")
     assert np.isfinite(good[["x", "y", "vx", "vy", "omega"]].to_numpy()).all()
-    s = pd.read_csv(tmp_path / "series.csv")
+    s = RunFolder(tmp_path).series()
     assert (s["step"] < e.value.step).all()
     assert not (tmp_path / "final_state.csv").exists()
 
@@ -96,10 +96,33 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, cell, monkeypatch)
     pd.testing.assert_frame_equal(res.series, ref)
 
 
-def test_damaged_checkpoint_is_not_used(tmp_path, cell):
-    (tmp_path / "checkpoint.npz").write_bytes(b"not a checkpoint")
+@pytest.mark.parametrize("damage", [b"not a checkpoint", b"", b"PK\x03\x04 truncated zip"])
+def test_damaged_checkpoint_is_not_used(tmp_path, cell, damage):
+    (tmp_path / "checkpoint.npz").write_bytes(damage)
     res = run.run(cell, "verlet", tmp_path, progress=False)
     assert not res.meta["resumed"] and res.status == "completed"
+
+
+def test_output_files_follow_the_umask(tmp_path, cell):
+    """Atomic writes go through a private temporary file; the result must still
+    get the mode an ordinary write would (shared caches, published reports)."""
+    import os
+
+    old = os.umask(0o022)
+    try:
+        run.run(cell, "verlet", tmp_path, progress=False)
+    finally:
+        os.umask(old)
+    for name in ("series.csv", "meta.json", "final_state.csv"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == 0o644, name
+
+
+def test_a_truncated_series_is_not_served_from_the_cache(tmp_path, cell):
+    first = run.run(cell, "verlet", tmp_path, progress=False)
+    text = (tmp_path / "series.csv").read_text().splitlines()
+    (tmp_path / "series.csv").write_text("\n".join(text[:-2]) + "\n")  # two samples lost
+    again = run.run(cell, "verlet", tmp_path, progress=False)
+    assert not again.reused and len(again.series) == len(first.series)
 
 
 def test_finished_run_is_not_recomputed(tmp_path, cell):

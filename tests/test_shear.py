@@ -14,10 +14,10 @@
 from __future__ import annotations
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from dgem import builders, config, run
+from dgem.runfolder import RunFolder
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +29,7 @@ def cell():
 def test_momentum_balance(tmp_path, cell, method):
     res = run.run(cell, method, tmp_path, progress=False)
     s = res.series
-    ini = pd.read_csv(tmp_path / "initial_state.csv")
+    ini = RunFolder(tmp_path).state("initial")
     inner = ini["boundary"] == 0
     p0 = np.array([(ini["m"] * ini["vx"])[inner].sum(), (ini["m"] * ini["vy"])[inner].sum()])
     dp = s[["momentum_x", "momentum_y"]].to_numpy() - p0

@@ -23,7 +23,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from comparisons import two_body
@@ -77,7 +76,7 @@ def test_oblique_gross_sliding(tmp_path, method, law):
     out = tmp_path / "oblique"
     assert run.run(sc, method, out, progress=False).status == "separated"
     z = vars(RunFolder(out).trajectory())
-    ini = pd.read_csv(out / "initial_state.csv")
+    ini = RunFolder(out).state("initial")
     r = 0.5 * ini["d"].to_numpy()
     m = ini["m"].to_numpy()
     inertia = 0.4 * m * r * r

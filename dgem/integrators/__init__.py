@@ -89,6 +89,8 @@ class Integrator:
     stability_factor: float
     params: tuple[Param, ...] = ()
     summary: str = ""
+    #: packages whose code determines this integrator's results (in the run key)
+    sources: tuple[str, ...] = ("dgem",)
 
     def resolve_params(self, given: Mapping[str, Any] | None = None) -> dict[str, float | int]:
         """Every parameter, from ``given`` (None entries: the default),

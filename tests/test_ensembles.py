@@ -1,0 +1,110 @@
+"""Replica ensembles: CIs from independent seeds, and fits whose CIs carry
+the correlation between the rates of one seed.
+
+Synthetic run tables stand in for campaigns: the statistics are checked
+against hand computations and, by simulation, for coverage (a 95% interval
+must contain the true value about 95% of the time; the within-run block CI
+and a fit to the means that ignores the seed correlation must be shown to
+fail where they do).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from comparisons.analysis import ENSEMBLE_MEANS, ENSEMBLE_QUANTITIES, ensembles, fit_a, over_replicas
+
+T975 = {2: stats.t.ppf(0.975, 1), 4: stats.t.ppf(0.975, 3), 6: stats.t.ppf(0.975, 5)}
+
+
+def _runs(values_by_seed: dict[int, dict[float, float]], block_ci: float = 1e-3, packing: float = 0.5):
+    """A run table: one row per (seed, rate) with tau = the value and every other
+    quantity filled so that ensembles() can average it."""
+    rows = []
+    for seed, by_rate in values_by_seed.items():
+        for rate, tau in by_rate.items():
+            row = {"model": "paper-A", "packing": packing, "rate": rate, "backend": "x", "strain": 10.0,
+                   "seed": seed, "unconverged": 0.0, "wall_s": 1.0, "steps": 100}
+            for q in ENSEMBLE_QUANTITIES:
+                row[q], row[q + "_ci"] = tau, block_ci
+            for q in ENSEMBLE_MEANS:
+                row[q] = 1.0
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def test_replica_ci_is_student_t_over_the_seeds():
+    taus = [1.0, 1.4, 0.8, 1.2]
+    ens = ensembles(_runs({s + 1: {10.0: t} for s, t in enumerate(taus)}, block_ci=0.01)).iloc[0]
+    se = np.std(taus, ddof=1) / 2.0
+    assert ens.replicas == 4 and ens.ci_source == "replicas" and ens.seeds == "1 2 3 4"
+    assert ens.tau == pytest.approx(np.mean(taus))
+    assert ens.tau_se == pytest.approx(se) and ens.tau_ci == pytest.approx(T975[4] * se)
+    assert ens.tau_block_ci == pytest.approx(math.sqrt(4 * 0.01**2) / 4)
+    assert ens.tau_ci_over_block == pytest.approx(T975[4] * se / 0.005)
+
+
+def test_one_replica_falls_back_to_the_block_ci_and_says_so():
+    ens = ensembles(_runs({1: {10.0: 2.0}}, block_ci=0.3)).iloc[0]
+    assert ens.replicas == 1 and ens.ci_source == "blocks"
+    assert ens.tau_ci == pytest.approx(0.3) and ens.tau_se == pytest.approx(0.3 / stats.t.ppf(0.975, 9))
+
+
+def _campaign(rng, a_true, seeds, rates, seed_sd, noise_sd):
+    """tau = a gammadot^2 (1 + seed effect shared by every rate + independent noise)."""
+    out = {}
+    for s in range(1, seeds + 1):
+        shared = rng.normal(0.0, seed_sd)
+        out[s] = {r: a_true * r * r * (1.0 + shared + rng.normal(0.0, noise_sd)) for r in rates}
+    return out
+
+
+def test_fit_ci_from_replicas_covers_the_true_value_where_the_naive_one_does_not():
+    """A seed's packing is shared by its runs at every rate, so their errors are
+    correlated.  The per-seed fit spread (over_replicas) must cover the true a
+    at about the nominal rate; the fit to the ensemble means with independent
+    errors must be shown to undercover on the same data (else the test could
+    not tell the two apart)."""
+    rng = np.random.default_rng(20261214)
+    a_true, rates, trials = 3e-4, (1.0, 5.0, 10.0), 400
+    hit_rep = hit_naive = 0
+    for _ in range(trials):
+        runs = _runs(_campaign(rng, a_true, 4, rates, seed_sd=0.3, noise_sd=0.05))
+        ens = ensembles(runs)
+        rep = over_replicas(fit_a, ens, runs, "rate", "tau")
+        naive = fit_a(ens.rate, ens.tau, ens.tau_se)
+        hit_rep += abs(rep.value - a_true) <= rep.ci
+        hit_naive += abs(naive.value - a_true) <= naive.ci
+    # binomial sd at p = 0.95 over 400 trials is 1.1%: 0.90-0.99 is > 4 sd wide
+    assert 0.90 <= hit_rep / trials <= 0.99, hit_rep / trials
+    assert hit_naive / trials < 0.90, hit_naive / trials
+    assert rep.value == pytest.approx(naive.value)  # same weights: the mean of the fits is the fit of the means
+
+
+def test_block_cis_of_correlated_runs_undercover():
+    """The within-run block CI ignores the seed-to-seed spread: on data whose
+    seeds differ by more than their blocks resolve it must undercover, while
+    the replica CI keeps its nominal coverage."""
+    rng = np.random.default_rng(7)
+    truth, trials, hit_rep, hit_block = 1.0, 400, 0, 0
+    for _ in range(trials):
+        taus = truth * (1.0 + rng.normal(0.0, 0.3, size=6))
+        ens = ensembles(_runs({s + 1: {10.0: t} for s, t in enumerate(taus)}, block_ci=0.1)).iloc[0]
+        hit_rep += abs(ens.tau - truth) <= ens.tau_ci
+        hit_block += abs(ens.tau - truth) <= ens.tau_block_ci
+    assert 0.90 <= hit_rep / trials <= 0.99
+    assert hit_block / trials < 0.6
+
+
+def test_a_seed_missing_a_rate_is_left_out_of_the_spread():
+    values = {1: {1.0: 1e-4, 10.0: 1e-2}, 2: {1.0: 2e-4, 10.0: 2e-2}, 3: {1.0: 3e-4}}
+    runs = _runs(values)
+    ens = ensembles(runs)
+    rep = over_replicas(fit_a, ens, runs, "rate", "tau")
+    per_seed = [fit_a(ens.rate, [values[s][1.0], values[s][10.0]], ens.tau_se).value for s in (1, 2)]
+    assert rep.value == pytest.approx(np.mean(per_seed))
+    assert rep.ci == pytest.approx(T975[2] * np.std(per_seed, ddof=1) / math.sqrt(2))
