@@ -23,16 +23,19 @@ Rules (every figure and verdict uses these, and nothing else):
   window's position says where the cluster sits.  A velocity index is kept
   for information: ``plug = 1 - (smallest velocity slope over a window of
   half the gap) / (slope over the whole gap)``.
-* **Bagnold range and limit** per (model, backend, packing): rates are taken
-  in ascending order and added while the run is not clustered and every
-  point so far agrees with ``tau = a gammadot^2`` fitted to them (each
-  ``|tau - a gammadot^2|`` within the combined 95% CI of the point and of
-  ``a gammadot^2``).  The first rate that breaks this is the limit (the
-  paper's dashed line in Fig. 11 lies between the last good and this rate).
+* **Replicas**: every campaign point is an ensemble of independent seeds;
+  its 95% CI is Student t over the replicas' steady means (``ensembles``),
+  the within-run block CI is kept beside it as a diagnostic.
+* **Bagnold range and limit** per (model, backend, packing): a sequential
+  departure test with Bonferroni control (``bagnold_range``): the limit is
+  the first rate from which every point departs, to the same side, from
+  ``tau = a gammadot^2`` fitted to the rates below it (the paper's dashed
+  line in Fig. 11 lies between the last rate in range and this one).
 * **Fits**: ``a`` by weighted least squares of ``tau = a gammadot^2`` through
   the origin, exponents ``n`` by weighted least squares of ``log tau`` on
-  ``log gammadot``; weights from the block standard errors, which are taken
-  as known, so the 95% half-width is ``1.96 x`` the standard error.
+  ``log gammadot``, weights from the replica standard errors; each fit is
+  made per seed and its CI is Student t over the per-seed results
+  (``over_replicas``), one replica: the fit's own CI from block errors.
 """
 from __future__ import annotations
 
@@ -46,7 +49,8 @@ import pandas as pd
 from scipy import stats
 
 from dgem.builders import paper_cell
-from dgem.config import BAGNOLD_MAX_RATE, BLOCKS, CLUSTERED, PRESETS, PROFILE_BINS, REFERENCE_SEEDS
+from dgem.config import (BAGNOLD_MAX_RATE, BLOCKS, LIMIT_ALPHA, PRESETS, PROFILE_BINS, REFERENCE_SEEDS,
+                         TARGET_RESOLUTION)
 from dgem.runfolder import RunFolder
 
 from .stats import CONFIDENCE, block_mean, steady
@@ -159,12 +163,15 @@ def summarize(outcomes) -> pd.DataFrame:
         if not o.ok:
             continue
         row = {"model": o.spec.model, "packing": o.spec.packing, "rate": o.spec.rate, "backend": o.spec.backend.name,
-               "strain": o.spec.strain, "seed": o.spec.seed, "key": o.key, "path": str(o.path)}
+               "strain": o.spec.strain, "seed": o.spec.seed, "dt": o.spec.dt, "role": o.spec.role,
+               "law": o.spec.backend.contact_law, "key": o.key, "path": str(o.path)}
         row.update(run_summary(o.path))
-        r, t = row["tau_R"], row["tau"]
-        row["ratio"] = r / t if t else math.nan
-        row["ratio_ci"] = abs(row["ratio"]) * math.hypot(row["tau_R_ci"] / r if r else 0.0,
-                                                         row["tau_ci"] / t if t else 0.0)
+        t = row["tau"]
+        for name, col in (("ratio", "tau_R"), ("ratio_total", "tau_R_total")):  # eq. 49 / eq. 48, eq. 51 / eq. 48
+            r = row[col]
+            row[name] = r / t if t else math.nan
+            row[name + "_ci"] = abs(row[name]) * math.hypot(row[col + "_ci"] / r if r else 0.0,
+                                                            row["tau_ci"] / t if t else 0.0)
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -195,11 +202,11 @@ def _t_half(se: float, dof: int) -> float:
 
 #: per-run steady means an ensemble averages; each has a block CI ("_ci") in the run table
 ENSEMBLE_QUANTITIES = ("tau", "sigma_yy", "tau_R", "tau_R_total", "ke_density_trans", "ke_density_rot",
-                       "coordination", "ratio")
+                       "coordination", "ratio", "ratio_total")
 #: per-run values an ensemble reports as their mean over replicas
 ENSEMBLE_MEANS = ("clustering", "contrast", "contrast_ref", "plug", "dense_central", "drifting",
                   "energy_residual_rel", "evals_per_step")
-POINT = ["model", "packing", "rate", "backend"]
+POINT = ["model", "packing", "rate", "backend", "dt"]
 
 
 def ensembles(runs: pd.DataFrame) -> pd.DataFrame:
@@ -218,7 +225,7 @@ def ensembles(runs: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for key, g in runs.groupby(POINT, sort=False):
         reps = len(g)
-        row = dict(zip(POINT, key)) | {"strain": g["strain"].iloc[0], "replicas": reps,
+        row = dict(zip(POINT, key)) | {"strain": g["strain"].iloc[0], "law": g["law"].iloc[0], "replicas": reps,
                                        "seeds": " ".join(str(int(x)) for x in sorted(g["seed"])),
                                        "ci_source": "replicas" if reps >= 2 else "blocks"}
         for q in ENSEMBLE_QUANTITIES:
@@ -325,24 +332,37 @@ def over_replicas(fit, points: pd.DataFrame, runs: pd.DataFrame | None, x: str, 
 
 
 def bagnold_range(df: pd.DataFrame) -> tuple[pd.DataFrame, float | None, float | None]:
-    """Apply the Bagnold-range rule to the points of one (model, backend, packing).
+    """The Bagnold range and limit of one (model, backend, packing) from its ensemble points.
+
+    With the rates ascending, for m = 2, 3, ...: fit ``tau = a gammadot^2``
+    to the first m points and standardise the points above,
+    ``z = (tau - a gammadot^2) / sqrt(se^2 + (gammadot^2 se_a)^2)``.  The
+    first m at which the next point departs (``|z| > z_c``) **and** every
+    point above it departs to the same side with a combined ``|sum z| /
+    sqrt(n) > z_c`` sets the limit there.  ``z_c`` is the Bonferroni
+    quantile for ``LIMIT_ALPHA`` over the sequential tests of this packing,
+    so pure Bagnold data show a spurious limit in at most about LIMIT_ALPHA
+    of the packings, and a single outlier does not end the range.
+    Clustering plays no part here (conclusion 5 looks at it above the limit).
+    Fewer than three points: no test, every point is in range.
 
     Returns (points in range, last rate in range, first rate beyond it or None).
     """
-    d = df.sort_values("rate")
-    taken = []
-    for _, row in d.iterrows():
-        trial = [*taken, row]
-        t = pd.DataFrame(trial)
-        clustered = row["clustering"] > CLUSTERED
-        fit = fit_a(t["rate"], t["tau"], t["tau_se"])
-        agree = all(abs(r["tau"] - fit.value * r["rate"] ** 2) <= math.hypot(r["tau_ci"], fit.ci * r["rate"] ** 2)
-                    for r in trial)
-        if clustered or not agree:
-            last = float(taken[-1]["rate"]) if taken else None
-            return pd.DataFrame(taken), last, float(row["rate"])
-        taken.append(row)
-    return pd.DataFrame(taken), (float(taken[-1]["rate"]) if taken else None), None
+    d = df.sort_values("rate").reset_index(drop=True)
+    k = len(d)
+    if k < 3:
+        return d, (float(d["rate"].iloc[-1]) if k else None), None
+    zc = float(stats.norm.ppf(1.0 - LIMIT_ALPHA / (2.0 * (k - 2))))
+    rate, tau, se = (d[c].to_numpy(float) for c in ("rate", "tau", "tau_se"))
+    for m in range(2, k):
+        fit = fit_a(rate[:m], tau[:m], se[:m])
+        sea = fit.ci / Z95
+        x = rate[m:] ** 2
+        z = (tau[m:] - fit.value * x) / np.sqrt(se[m:] ** 2 + (x * sea) ** 2)
+        same_side = np.all(np.sign(z) == np.sign(z[0]))
+        if abs(z[0]) > zc and same_side and abs(z.sum()) / math.sqrt(len(z)) > zc:
+            return d.iloc[:m], float(rate[m - 1]), float(rate[m])
+    return d, float(rate[-1]), None
 
 
 def bagnold_table(summary: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.DataFrame:
@@ -360,17 +380,82 @@ def bagnold_table(summary: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd
         a = over_replicas(fit_a, low, mine, "rate", "tau") if len(low) else nothing
         n_tau = over_replicas(fit_exponent, rng, mine, "rate", "tau") if len(rng) else nothing
         n_tr = over_replicas(fit_exponent, rng, mine, "rate", "tau_R") if len(rng) else nothing
-        if len(low):
-            ratio = over_replicas(lambda x, y, se: weighted_mean(y, se), low, mine, "rate", "ratio")
-            slope = over_replicas(fit_slope, low, mine, "log_rate", "ratio")
-        else:
-            ratio, slope = nothing, nothing
+        # tau_R / tau over every rate up to BAGNOLD_MAX_RATE (its rate independence is tested, not assumed)
+        rr = d[d["rate"] <= BAGNOLD_MAX_RATE].sort_values("rate")
+        ratios = {}
+        for q in ("ratio", "ratio_total"):
+            if len(rr):
+                ratios[q] = over_replicas(lambda x, y, se: weighted_mean(y, se), rr, mine, "rate", q)
+                ratios[q + "_slope"] = over_replicas(fit_slope, rr, mine, "log_rate", q)
+            else:
+                ratios[q], ratios[q + "_slope"] = nothing, nothing
         reps = int(d["replicas"].min()) if "replicas" in d else 1
         rows.append({"model": model, "backend": backend, "packing": packing, "replicas": reps,
                      "a": a.value, "a_ci": a.ci, "a_n": a.n,
                      "n_tau": n_tau.value, "n_tau_ci": n_tau.ci, "n_tau_n": n_tau.n,
                      "n_tauR": n_tr.value, "n_tauR_ci": n_tr.ci,
-                     "ratio": ratio.value, "ratio_ci": ratio.ci, "ratio_slope": slope.value,
-                     "ratio_slope_ci": slope.ci,
-                     "range_max": last, "limit": first_bad, "rates": ",".join(f"{r:g}" for r in sorted(d["rate"]))})
+                     **{k: f.value for k, f in ratios.items()}, **{k + "_ci": f.ci for k, f in ratios.items()},
+                     "ratio_rate_min": float(rr["rate"].min()) if len(rr) else math.nan,
+                     "ratio_rate_max": float(rr["rate"].max()) if len(rr) else math.nan,
+                     "range_max": last, "range_n": len(rng), "limit": first_bad, "rates": ",".join(f"{r:g}" for r in sorted(d["rate"]))})
+    return pd.DataFrame(rows)
+
+
+#: quantities of the answer table: the steady shear stress and the Reynolds ratio
+ANSWER_QUANTITIES = (("tau", "tau (eq. 48)"), ("ratio", "tau_R / tau (eq. 49 / eq. 48)"))
+
+
+def references(ladder: pd.DataFrame) -> pd.DataFrame:
+    """The dt-converged reference per (point, law) from the ensembles of the
+    reference ladder (one row per point, law and dt).
+
+    The reference is the finest level; it counts as converged for a quantity
+    when the two finest levels agree within their combined 95% CI (same
+    seeds), and the difference between them is reported either way."""
+    rows = []
+    for (model, packing, rate, law), g in ladder.groupby(["model", "packing", "rate", "law"], sort=False):
+        g = g.sort_values("dt", ascending=False)
+        fine = g.iloc[-1]
+        row = {"model": model, "packing": packing, "rate": rate, "law": law, "dt": float(fine["dt"]),
+               "levels": " ".join(f"{x:g}" for x in g["dt"]), "replicas": int(fine["replicas"])}
+        for q, _ in ANSWER_QUANTITIES:
+            row[q], row[q + "_ci"] = float(fine[q]), float(fine[q + "_ci"])
+            if len(g) >= 2:
+                coarse = g.iloc[-2]
+                step, step_ci = float(coarse[q] - fine[q]), math.hypot(coarse[q + "_ci"], fine[q + "_ci"])
+                row[q + "_level_step"], row[q + "_level_step_ci"] = step, step_ci
+                row[q + "_converged"] = bool(abs(step) <= step_ci)
+            else:
+                row[q + "_level_step"], row[q + "_level_step_ci"], row[q + "_converged"] = math.nan, math.nan, False
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def answer(summary: pd.DataFrame, refs: pd.DataFrame) -> pd.DataFrame:
+    """Each backend's error at the paper's dt against the reference of its law.
+
+    Per reference point, backend and quantity: the backend's ensemble value
+    and CI, the reference's, the error ``value - reference`` with the CI
+    ``hypot(ci, ci_ref)`` (independent replicas), both in % of the
+    reference, ``resolved`` when the error exceeds its CI, and the replicas
+    that would bring the CI to ``TARGET_RESOLUTION`` (it shrinks as
+    1/sqrt(replicas))."""
+    rows = []
+    for ref in refs.itertuples(index=False):
+        at = summary[(summary.model == ref.model) & (summary.packing == ref.packing) & (summary.rate == ref.rate)
+                     & (summary.law == ref.law)]
+        for b in at.itertuples(index=False):
+            for q, label in ANSWER_QUANTITIES:
+                v, ci = float(getattr(b, q)), float(getattr(b, q + "_ci"))
+                rv, rci = float(getattr(ref, q)), float(getattr(ref, q + "_ci"))
+                err, eci = v - rv, math.hypot(ci, rci)
+                pct = 100.0 / abs(rv) if rv else math.nan
+                rows.append({"model": ref.model, "packing": ref.packing, "rate": ref.rate, "backend": b.backend,
+                             "law": ref.law, "quantity": label, "value": v, "ci": ci, "reference": rv,
+                             "reference_ci": rci, "reference_dt": ref.dt,
+                             "reference_converged": bool(getattr(ref, q + "_converged")),
+                             "replicas": int(b.replicas), "error_pct": err * pct, "error_ci_pct": eci * pct,
+                             "resolved": bool(abs(err) > eci),
+                             "replicas_for_target": math.ceil(b.replicas * (eci * pct / TARGET_RESOLUTION) ** 2)
+                             if math.isfinite(eci * pct) else math.nan})
     return pd.DataFrame(rows)

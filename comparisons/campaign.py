@@ -51,6 +51,11 @@ PAPER_RATES = {
     "paper-B": tuple(float(r) for r in [*range(1, 11), *range(13, 41, 3), *range(50, 101, 10)]),
 }
 FIG5 = (0.5, 10.0)  # the case of the paper's Fig. 5
+#: where the answer table measures each backend's error at the paper's dt
+ANSWER_POINTS = (("paper-A", 0.4, 10.0), ("paper-A", 0.55, 10.0), ("paper-A", 0.7, 10.0),
+                 ("paper-B", 0.4, 10.0), ("paper-B", 0.55, 10.0))
+REFERENCE_LEVELS = (2, 4)
+REFERENCE_INTEGRATOR = "verlet"
 
 
 @dataclass(frozen=True)
@@ -66,6 +71,7 @@ class RunSpec:
     seed: int = config.DEFAULT_SEED
     dt: float = config.DT
     friction_deg: float | None = None
+    role: str = "campaign"  # or "reference": a run of the dt-converged reference ladder
 
     def scene(self) -> Scene:
         mat = None if self.friction_deg is None else dataclasses.replace(Material(), friction_deg=self.friction_deg)
@@ -77,7 +83,8 @@ class RunSpec:
         return self.backend.key(scene or self.scene())
 
     def label(self) -> str:
-        return f"{self.model} packing={self.packing:g} rate={self.rate:g} {self.backend.name}"
+        dt = "" if self.dt == config.DT else f" dt={self.dt:g}"
+        return f"{self.model} packing={self.packing:g} rate={self.rate:g} {self.backend.name}{dt} seed={self.seed}"
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -91,6 +98,13 @@ class Profile:
     tag: str  # the registry's backends with this tag run in the profile
     description: str = ""
     replicas: int = 1  # independent seeds per point (1..replicas)
+    #: points where each backend's error at the paper's dt is measured against a
+    #: dt-converged reference of its contact law (the answer table)
+    reference_points: tuple[tuple[str, float, float], ...] = ()
+    #: the reference ladder: the paper's dt divided by these, finest last
+    reference_levels: tuple[int, ...] = REFERENCE_LEVELS
+    #: the native integrator that runs the ladder
+    reference_integrator: str = REFERENCE_INTEGRATOR
     extra: dict = field(default_factory=dict)
 
     def backends(self, registry: Registry) -> tuple[str, ...]:
@@ -108,6 +122,24 @@ class Profile:
             raise ValueError(f"replicas = {reps!r}: must be an integer >= 1")
         return [RunSpec(m, p, r, b, self.strain[m], seed=seed, **overrides)
                 for (m, p, r) in self.points for b in chosen for seed in range(1, reps + 1)]
+
+    def reference_backend(self, law: str) -> Backend:
+        """The backend of the reference ladder for contact law ``law``."""
+        return Backend(f"reference-{law}", self.reference_integrator, law,
+                       label=f"reference ({self.reference_integrator}, {law} law, small dt)", color="k", marker="x")
+
+    def reference_specs(self, registry: Registry, backends: tuple[str, ...] | None = None, *,
+                        replicas: int | None = None) -> list[RunSpec]:
+        """The reference ladder: at every reference point, for the contact law
+        of every chosen backend, the reference integrator at dt / level for
+        each level, with the same seeds as the campaign."""
+        chosen = [registry[b] for b in (self.backends(registry) if backends is None else backends)]
+        laws = list(dict.fromkeys(b.contact_law for b in chosen))
+        reps = self.replicas if replicas is None else replicas
+        return [RunSpec(m, p, r, self.reference_backend(law), self.strain[m], seed=seed, dt=config.DT / level,
+                        role="reference")
+                for (m, p, r) in self.reference_points for law in laws for level in self.reference_levels
+                for seed in range(1, reps + 1)]
 
 
 def _unique(points):
@@ -131,6 +163,7 @@ QUICK = Profile(
     ]),
     tag="quick",
     replicas=4,
+    reference_points=ANSWER_POINTS,
     description="representative subset of Table 1, strain 10 (Model A) and 20 (Model B), 4 seeds per point, "
                 "about 10 minutes on 2 cores")
 
@@ -143,6 +176,7 @@ FULL = Profile(
     ]),
     tag="full",
     replicas=4,
+    reference_points=ANSWER_POINTS,
     description="the whole of Table 1, strain 40, 4 seeds per point (many hours on 2 cores: a Dask cluster)")
 
 PROFILES = {p.name: p for p in (QUICK, FULL)}

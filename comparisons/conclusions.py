@@ -1,11 +1,20 @@
-"""The paper's eight conclusions (docs/physics.md), judged per backend
-from the analysis tables, and the cross-backend differences.
+"""The paper's conclusions (docs/physics.md), judged per backend from the
+analysis tables, and the cross-backend differences.
 
 Each judge returns ``(verdict, evidence)`` where the verdict is one of
 ``reproduced``, ``not reproduced``, ``inconclusive`` (the data exist but the
 confidence intervals cannot decide) or ``not tested`` (the campaign has no
 data for it), and the evidence states the deciding numbers.  Nothing here
 knows the paper's answer: change the numbers and the verdicts follow.
+
+Every rule can fail.  Claims of a value ("the exponent is 2", "equal",
+"independent of the rate") are equivalence tests: reproduced only when the
+95% CI lies inside a stated margin (``config.EXPONENT_MARGIN``,
+``EQUALITY_MARGIN``, ``RATE_INDEPENDENCE_MARGIN``), not reproduced when it
+lies outside it or when the CI excludes the claimed value by more than the
+margin, inconclusive in between.  Claims of a change ("a grows") need the
+change to be resolved.  The tests feed synthetic tables for which each
+verdict must come out "not reproduced" (tests/test_verdicts.py).
 """
 from __future__ import annotations
 
@@ -14,7 +23,9 @@ import math
 import numpy as np
 import pandas as pd
 
-from .analysis import CLUSTERED, fit_exponent
+from dgem.config import CLUSTERED, EQUALITY_MARGIN, EXPONENT_MARGIN, RATE_INDEPENDENCE_MARGIN
+
+from .analysis import fit_exponent
 
 REPRODUCED, NOT, INCONCLUSIVE, UNTESTED = "reproduced", "not reproduced", "inconclusive", "not tested"
 
@@ -27,21 +38,70 @@ CONCLUSIONS = (
     "6. At even higher rates tau again looks like gammadot^2, but that belongs to the wall layers only.",
     "7. Within the Bagnold range, a at a given packing barely changes with the particle count (Model A vs B).",
     "8. The limit rate, by contrast, changes strongly with the particle count.",
+    "Fig. 5. At packing 0.5 and 10/s Models A and B give the same steady shear and normal stresses.",
 )
+FIG5 = (0.5, 10.0)
 
 
 def _fmt(x, ci):
     return f"{x:.3g} ± {ci:.2g}"
 
 
+def equivalence(value: float, ci: float, target: float, margin: float) -> str:
+    """Is ``value`` (95% half-width ``ci``) equal to ``target`` within ``margin``?
+
+    REPRODUCED when the whole CI lies within ``target +- margin``; NOT when it
+    lies wholly outside (the value differs by more than the margin, resolved);
+    INCONCLUSIVE otherwise; UNTESTED for a value that is not finite."""
+    if not (math.isfinite(value) and math.isfinite(ci)):
+        return UNTESTED
+    dev = abs(value - target)
+    if dev + ci <= margin:
+        return REPRODUCED
+    if dev - ci > margin:
+        return NOT
+    return INCONCLUSIVE
+
+
+def _combine(verdicts: list[str]) -> str:
+    """All reproduced -> reproduced; any not reproduced -> not; else inconclusive."""
+    decided = [v for v in verdicts if v != UNTESTED]
+    if not decided:
+        return UNTESTED
+    if NOT in decided:
+        return NOT
+    return REPRODUCED if all(v == REPRODUCED for v in decided) else INCONCLUSIVE
+
+
+def _low_rates(s: pd.DataFrame, model: str, packing: float, range_max, at_least: int = 3) -> pd.DataFrame:
+    """The points of the Bagnold range, or the lowest ``at_least`` rates when
+    the range is shorter (a range of one or two rates is no evidence of
+    Bagnold scaling, and the exponent over the lowest rates tests it)."""
+    d = s[(s.model == model) & (s.packing == packing)].sort_values("rate")
+    in_range = d[d.rate <= float(range_max)] if range_max is not None and pd.notna(range_max) else d.iloc[0:0]
+    return in_range if len(in_range) >= at_least else d.iloc[:at_least]
+
+
+def _exponent_verdicts(s, b, column: str, what: str):
+    ev, verdicts = [], []
+    for r in b.itertuples():
+        d = _low_rates(s, r.model, r.packing, r.range_max)
+        if len(d) < 3:
+            continue
+        f = fit_exponent(d.rate, d[column], d[column + "_se"])
+        v = equivalence(f.value, f.ci, 2.0, EXPONENT_MARGIN)
+        verdicts.append(v)
+        ev.append(f"{r.model[-1]} {r.packing:g}: n = {_fmt(f.value, f.ci)} over {f.n} rates "
+                  f"{d.rate.min():g}-{d.rate.max():g}/s ({v})")
+    return verdicts, ev
+
+
 def c1(s, b):
-    d = b[b.n_tau_n >= 3]
-    if not len(d):
-        return UNTESTED, "no packing has three rates inside the Bagnold range"
-    ok = [abs(r.n_tau - 2) <= r.n_tau_ci for r in d.itertuples()]
-    ev = "; ".join(f"{r.model[-1]} {r.packing:g}: n = {_fmt(r.n_tau, r.n_tau_ci)} over {r.n_tau_n} rates"
-                   for r in d.itertuples())
-    return (REPRODUCED if all(ok) else NOT), "exponent of tau on gammadot inside the range: " + ev
+    verdicts, ev = _exponent_verdicts(s, b, "tau", "tau")
+    if not verdicts:
+        return UNTESTED, "no packing has three rates"
+    return _combine(verdicts), (f"exponent of tau over the Bagnold range (at least the three lowest rates), "
+                                f"equal to 2 within ±{EXPONENT_MARGIN:g}: " + "; ".join(ev))
 
 
 def c2(s, b):
@@ -49,68 +109,78 @@ def c2(s, b):
     if len(d) < 3:
         return UNTESTED, "fewer than three Model A packings with a fitted a"
     a, ci, p = d.a.to_numpy(), d.a_ci.to_numpy(), d.packing.to_numpy()
-    inc = [a[k + 1] - a[k] > math.hypot(ci[k + 1], ci[k]) for k in range(len(a) - 1)]
-    # growing faster: the slope of log a or of a itself increases between successive intervals
+    steps = [(a[k + 1] - a[k], math.hypot(ci[k + 1], ci[k])) for k in range(len(a) - 1)]
     slopes = np.diff(a) / np.diff(p)
     sl_ci = np.hypot(ci[1:], ci[:-1]) / np.diff(p)
-    conv = [slopes[k + 1] - slopes[k] for k in range(len(slopes) - 1)]
-    conv_ci = [math.hypot(sl_ci[k + 1], sl_ci[k]) for k in range(len(slopes) - 1)]
+    conv = [(slopes[k + 1] - slopes[k], math.hypot(sl_ci[k + 1], sl_ci[k])) for k in range(len(slopes) - 1)]
     ev = (", ".join(f"a({pp:g}) = {_fmt(x, c)}" for pp, x, c in zip(p, a, ci))
-          + "; slope increase " + ", ".join(_fmt(x, c) for x, c in zip(conv, conv_ci)))
-    if not all(inc):
-        return NOT if any(a[k + 1] < a[k] - math.hypot(ci[k + 1], ci[k]) for k in range(len(a) - 1)) else \
-            INCONCLUSIVE, ev
-    if all(x - c > 0 for x, c in zip(conv, conv_ci)):
+          + "; slope increase " + ", ".join(_fmt(x, c) for x, c in conv))
+    # a flat a (every step within the equality margin of the lower value) or a resolved fall: not reproduced
+    flat = all(abs(x) + c <= EQUALITY_MARGIN * abs(a[k]) for k, (x, c) in enumerate(steps))
+    if flat or any(x + c < 0 for x, c in steps):
+        return NOT, ev + (" (a does not change with packing)" if flat else " (a falls somewhere)")
+    if not all(x - c > 0 for x, c in steps):
+        return INCONCLUSIVE, ev + " (not every increase is resolved)"
+    if all(x - c > 0 for x, c in conv):
         return REPRODUCED, ev
-    if any(x + c < 0 for x, c in zip(conv, conv_ci)):
-        return NOT, ev
+    if any(x + c < 0 for x, c in conv):
+        return NOT, ev + " (a grows, but more slowly at high packing)"
     return INCONCLUSIVE, ev + " (a grows, but the CIs cannot tell whether faster)"
 
 
 def c3(s, b):
-    d = b[b.n_tau_n >= 3]
-    if not len(d):
-        return UNTESTED, "no packing has three rates inside the Bagnold range"
-    ok = [abs(r.n_tauR - 2) <= r.n_tauR_ci for r in d.itertuples()]
-    ev = "; ".join(f"{r.model[-1]} {r.packing:g}: n = {_fmt(r.n_tauR, r.n_tauR_ci)}" for r in d.itertuples())
-    return (REPRODUCED if all(ok) else NOT), "exponent of tau_R on gammadot inside the range: " + ev
+    verdicts, ev = _exponent_verdicts(s, b, "tau_R", "tau_R")
+    if not verdicts:
+        return UNTESTED, "no packing has three rates"
+    return _combine(verdicts), (f"exponent of tau_R over the Bagnold range (at least the three lowest rates), "
+                                f"equal to 2 within ±{EXPONENT_MARGIN:g}: " + "; ".join(ev))
 
 
 def c4(s, b):
-    d = b[(b.model == "paper-A") & np.isfinite(b.ratio) & (b.a_n >= 2)].sort_values("packing")
+    """tau_R / tau (eq. 51, as the paper computed it; eq. 49 beside it):
+    independent of the rate within RATE_INDEPENDENCE_MARGIN over the rates
+    run, and falling with packing (Model A)."""
+    d = b[(b.model == "paper-A") & np.isfinite(b.ratio_total) & (b.a_n >= 2)].sort_values("packing")
     if len(d) < 2:
         return UNTESTED, "fewer than two Model A packings"
-    flat = [abs(r.ratio_slope) <= r.ratio_slope_ci for r in d.itertuples() if np.isfinite(r.ratio_slope)]
-    falls = [d.ratio.iloc[k] - d.ratio.iloc[k + 1] > math.hypot(d.ratio_ci.iloc[k], d.ratio_ci.iloc[k + 1])
-             for k in range(len(d) - 1)]
-    ev = ("tau_R/tau: " + ", ".join(f"{r.packing:g}: {_fmt(r.ratio, r.ratio_ci)}" for r in d.itertuples())
-          + "; slope on ln(gammadot): " + ", ".join(f"{r.packing:g}: {_fmt(r.ratio_slope, r.ratio_slope_ci)}"
-                                                   for r in d.itertuples()))
-    if not flat:
-        return UNTESTED, ev
-    if all(flat) and all(falls):
-        return REPRODUCED, ev
-    rises = [d.ratio.iloc[k + 1] - d.ratio.iloc[k] > math.hypot(d.ratio_ci.iloc[k], d.ratio_ci.iloc[k + 1])
-             for k in range(len(d) - 1)]
-    if not all(flat) or any(rises):
+    flat = []
+    for r in d.itertuples():
+        # change over the rates used: slope on ln(rate) times ln(rate range), relative to the mean ratio
+        span = math.log(r.ratio_rate_max / r.ratio_rate_min) if r.ratio_rate_min > 0 else math.nan
+        rel, rel_ci = (r.ratio_total_slope * span / abs(r.ratio_total), r.ratio_total_slope_ci * span / abs(r.ratio_total)) \
+            if r.ratio_total else (math.nan, math.nan)
+        flat.append(equivalence(rel, rel_ci, 0.0, RATE_INDEPENDENCE_MARGIN) if math.isfinite(span) and span > 0
+                    else UNTESTED)
+    vals, cis = d.ratio_total.to_numpy(), d.ratio_total_ci.to_numpy()
+    falls = [vals[k] - vals[k + 1] > math.hypot(cis[k], cis[k + 1]) for k in range(len(d) - 1)]
+    rises = [vals[k + 1] - vals[k] > math.hypot(cis[k], cis[k + 1]) for k in range(len(d) - 1)]
+    ev = ("tau_R/tau (eq. 51): " + ", ".join(f"{r.packing:g}: {_fmt(r.ratio_total, r.ratio_total_ci)}"
+                                           for r in d.itertuples())
+          + "; eq. 49 beside it: " + ", ".join(f"{r.packing:g}: {_fmt(r.ratio, r.ratio_ci)}" for r in d.itertuples())
+          + f"; rate independence within ±{RATE_INDEPENDENCE_MARGIN:.0%}: " + ", ".join(
+              f"{r.packing:g}: {v}" for r, v in zip(d.itertuples(), flat)))
+    rate = _combine(flat)
+    if rate == NOT or any(rises):
         return NOT, ev
-    return INCONCLUSIVE, ev
+    if rate == REPRODUCED and all(falls):
+        return REPRODUCED, ev
+    return (UNTESTED if rate == UNTESTED else INCONCLUSIVE), ev
 
 
 def c5(s, b):
     d = b[(b.model == "paper-B") & b.limit.notna()]
-    if not len(b[b.model == "paper-B"]):
+    if not len(s[s.model == "paper-B"]):
         return UNTESTED, "no Model B runs"
     if not len(d):
-        return NOT, "no Model B packing left the Bagnold range within the rates run"
+        return NOT, "no Model B packing departs from tau = a gammadot^2 within the rates run"
     ev, ok = [], []
     for r in d.itertuples():
         above = s[(s.model == "paper-B") & (s.packing == r.packing) & (s.rate >= r.limit)]
         cl = above.clustering.mean()
         central = float(above.dense_central.mean())
         ok.append(cl > CLUSTERED and central >= 0.5)
-        ev.append(f"{r.packing:g}: limit at {r.limit:g}/s; above it clustering index K = {cl:.2f} "
-                  f"(threshold {CLUSTERED}), dense block in the middle in {central:.0%} of the runs")
+        ev.append(f"{r.packing:g}: tau departs from a gammadot^2 from {r.limit:g}/s; above it clustering index "
+                  f"K = {cl:.2f} (threshold {CLUSTERED}), dense block in the middle in {central:.0%} of the runs")
     return (REPRODUCED if all(ok) else NOT), "; ".join(ev)
 
 
@@ -118,13 +188,23 @@ def c6(s, b):
     d = s[(s.model == "paper-B") & (s.rate >= 40.0)]
     if d.rate.nunique() < 3:
         return UNTESTED, "fewer than three Model B rates at 40/s or above"
-    ev, ok = [], []
+    ev, verdicts = [], []
     for p, g in d.groupby("packing"):
         f = fit_exponent(g.rate, g.tau, g.tau_se)
         cl = g.clustering.mean()
-        ok.append(abs(f.value - 2) <= f.ci and cl > CLUSTERED)
-        ev.append(f"{p:g}: n = {_fmt(f.value, f.ci)} over {f.n} rates >= 40/s, clustering {cl:.2f}")
-    return (REPRODUCED if all(ok) else NOT), "; ".join(ev)
+        v = equivalence(f.value, f.ci, 2.0, EXPONENT_MARGIN)
+        verdicts.append(v if cl > CLUSTERED or v != REPRODUCED else NOT)
+        ev.append(f"{p:g}: n = {_fmt(f.value, f.ci)} over {f.n} rates >= 40/s ({v}), clustering {cl:.2f}")
+    return _combine(verdicts), f"exponent 2 within ±{EXPONENT_MARGIN:g}, with clustering: " + "; ".join(ev)
+
+
+def _ratio_equivalence(x, xci, y, yci, margin):
+    """y / x equal to 1 within ``margin`` (CI of the ratio by error propagation)."""
+    if not (x and math.isfinite(x) and math.isfinite(y)):
+        return UNTESTED, math.nan, math.nan
+    q = y / x
+    qci = abs(q) * math.hypot(xci / x, yci / y if y else 0.0)
+    return equivalence(q, qci, 1.0, margin), q, qci
 
 
 def c7(s, b):
@@ -133,13 +213,13 @@ def c7(s, b):
     common = sorted(set(A.index) & set(B.index))
     if not common:
         return UNTESTED, "no packing with a fitted a in both models"
-    ev, ok = [], []
+    ev, verdicts = [], []
     for p in common:
         ra, rb = A.loc[p], B.loc[p]
-        d, dci = rb.a - ra.a, math.hypot(ra.a_ci, rb.a_ci)
-        ok.append(abs(d) <= dci)
-        ev.append(f"{p:g}: a_A = {_fmt(ra.a, ra.a_ci)}, a_B = {_fmt(rb.a, rb.a_ci)}")
-    return (REPRODUCED if all(ok) else NOT), "; ".join(ev)
+        v, q, qci = _ratio_equivalence(ra.a, ra.a_ci, rb.a, rb.a_ci, EQUALITY_MARGIN)
+        verdicts.append(v)
+        ev.append(f"{p:g}: a_A = {_fmt(ra.a, ra.a_ci)}, a_B = {_fmt(rb.a, rb.a_ci)}, a_B/a_A = {_fmt(q, qci)} ({v})")
+    return _combine(verdicts), f"a_B / a_A = 1 within ±{EQUALITY_MARGIN:.0%}: " + "; ".join(ev)
 
 
 def c8(s, b):
@@ -159,28 +239,46 @@ def c8(s, b):
     for p in common:
         ra, rb = A.loc[p], B.loc[p]
         ev.append(f"{p:g}: limit A {describe(ra)}, B {describe(rb)}")
-        # the limits differ when one model has left the Bagnold range at a rate
-        # the other is still inside it (or, both found, by a factor of 2 or more)
-        if pd.notna(ra.limit) and pd.notna(rb.limit):
+        # a model without a Bagnold range (fewer than three rates before its limit: no
+        # evidence of gammadot^2 at all) contradicts conclusion 1 rather than supporting 8
+        if any(pd.notna(r.limit) and r.range_n < 3 for r in (ra, rb)):
+            ok.append(False)
+        elif pd.notna(ra.limit) and pd.notna(rb.limit):
             ok.append(max(ra.limit, rb.limit) / min(ra.limit, rb.limit) >= 2.0)
-        elif pd.notna(rb.limit) and pd.notna(ra.range_max):
+        elif pd.notna(rb.limit):
             ok.append(rb.limit <= ra.range_max)
-        elif pd.notna(ra.limit) and pd.notna(rb.range_max):
+        elif pd.notna(ra.limit):
             ok.append(ra.limit <= rb.range_max)
         else:
             ok.append(None)
     decided = [o for o in ok if o is not None]
     if not decided:
         return INCONCLUSIVE, "; ".join(ev) + " (neither model reached a limit)"
-    return (REPRODUCED if all(decided) else NOT), "; ".join(ev)
+    return (REPRODUCED if all(decided) else NOT), "; ".join(ev) + (
+        "" if all(decided) else " (a model without a Bagnold range of three rates, or limits within a factor of 2)")
 
 
-AGREEMENT = ("9. (harness) This backend agrees with the reference backend on a and tau_R / tau within the "
-             "combined 95% CI.")
+def fig5(s, b):
+    d = s[(s.packing == FIG5[0]) & (s.rate == FIG5[1])].set_index("model")
+    if not {"paper-A", "paper-B"} <= set(d.index):
+        return UNTESTED, "the Fig. 5 case did not run in both models"
+    ev, verdicts = [], []
+    for q in ("tau", "sigma_yy"):
+        ra, rb = d.loc["paper-A"], d.loc["paper-B"]
+        v, r, rci = _ratio_equivalence(ra[q], ra[q + "_ci"], rb[q], rb[q + "_ci"], EQUALITY_MARGIN)
+        verdicts.append(v)
+        ev.append(f"{q}: A {_fmt(ra[q], ra[q + '_ci'])}, B {_fmt(rb[q], rb[q + '_ci'])} N/m, B/A = {_fmt(r, rci)} "
+                  f"({v})")
+    return _combine(verdicts), f"B / A = 1 within ±{EQUALITY_MARGIN:.0%}: " + "; ".join(ev)
+
+
+AGREEMENT = (f"9. (harness) This backend agrees with the reference backend on a and tau_R / tau (within "
+             f"±{EQUALITY_MARGIN:.0%}, an equivalence test on the 95% CI).")
 
 
 def agreement(summary: pd.DataFrame, bagnold: pd.DataFrame, backend: str, reference: str):
-    """The harness' own question: does a backend give DGEM's a and tau_R/tau?"""
+    """The harness' own question: does a backend give the reference's a and
+    tau_R/tau?  Equal within EQUALITY_MARGIN (relative), per (model, packing)."""
     if backend == reference:
         return "reference", f"{reference} is the reference"
     d = differences(bagnold[bagnold.backend.isin([backend, reference])], reference)
@@ -188,14 +286,22 @@ def agreement(summary: pd.DataFrame, bagnold: pd.DataFrame, backend: str, refere
     d = d[np.isfinite(d["value"]) & np.isfinite(d["diff_ci"])] if len(d) else d
     if not len(d):
         return UNTESTED, "no (model, packing) fitted by both"
-    bad = d[d.significant.astype(bool)]
     diff = "diff_vs_" + reference
+    verdicts = []
+    for _, r in d.iterrows():
+        ref = r["value"] - r[diff]
+        verdicts.append(equivalence(r[diff] / ref, r["diff_ci"] / abs(ref), 0.0, EQUALITY_MARGIN) if ref
+                        else UNTESTED)
+    d = d.assign(verdict=verdicts)
+    off = d[d.verdict == NOT]
+    shown = off if len(off) else d[d.verdict != REPRODUCED]
     ev = "; ".join(f"{r['model'][-1]} {r['packing']:g} {r['quantity']}: {r['value']:.3g}, difference from {reference} "
-                   f"{r[diff]:.2g} ± {r['diff_ci']:.2g}" for _, r in bad.iterrows()) or f"all {len(d)} values agree"
-    return (REPRODUCED if not len(bad) else NOT), ev
+                   f"{r[diff]:.2g} ± {r['diff_ci']:.2g} ({r['verdict']})" for _, r in shown.iterrows()) \
+        or f"all {len(d)} values agree within ±{EQUALITY_MARGIN:.0%}"
+    return _combine(verdicts), ev
 
 
-JUDGES = (c1, c2, c3, c4, c5, c6, c7, c8)
+JUDGES = (c1, c2, c3, c4, c5, c6, c7, c8, fig5)
 
 
 def verdict_table(summary: pd.DataFrame, bagnold: pd.DataFrame, backends: list[str], reference: str) -> pd.DataFrame:

@@ -17,10 +17,16 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from matplotlib.collections import EllipseCollection  # noqa: E402
+from matplotlib.colors import Normalize  # noqa: E402
+
 from dgem.runfolder import RunFolder  # noqa: E402
 
 from .analysis import fit_exponent, gap_profiles  # noqa: E402
 from .campaign import FIG5  # noqa: E402
+
+_SPEED = Normalize(0.0, 1.0)  # snapshot colours: speed over the wall speed
+
 
 def _save(fig, out: Path, name: str, table: pd.DataFrame) -> None:
     out.mkdir(parents=True, exist_ok=True)
@@ -175,14 +181,14 @@ def _ratio_vs_packing(summary, backends, model, out, name, max_rate):
 def fig08(summary, bagnold, outcomes, out, backends):
     _ratio_vs_packing(summary, backends, "paper-A", out, "fig08", 10.0)
     b = bagnold[bagnold.model == "paper-A"]
-    return "Model A, tau_R/tau against packing, one point per rate. Weighted means: " + "; ".join(
+    return "Model A, tau_R/tau against packing, one point per rate. Weighted means over the rates up to 10/s (eq. 49): " + "; ".join(
         f"{r.backend} {r.packing:g}: {r.ratio:.3f} ± {r.ratio_ci:.2g}" for r in b.itertuples())
 
 
 def fig10(summary, bagnold, outcomes, out, backends):
     _ratio_vs_packing(summary, backends, "paper-B", out, "fig10", 10.0)
     b = bagnold[bagnold.model == "paper-B"]
-    return "Model B, tau_R/tau against packing (rates up to 10/s). Weighted means over the Bagnold range: " + \
+    return "Model B, tau_R/tau against packing (rates up to 10/s). Weighted means over those rates (eq. 49): " + \
         "; ".join(f"{r.backend} {r.packing:g}: {r.ratio:.3f} ± {r.ratio_ci:.2g}" for r in b.itertuples())
 
 
@@ -205,7 +211,9 @@ def fig12(summary, bagnold, outcomes, out, backends):
         fb = fb[fb.limit.notna()]
         if not len(fb):
             continue
-        r = fb.iloc[0]
+        # prefer a packing with a rate on both sides of its limit
+        both = fb[fb.range_max.notna()]
+        r = both.iloc[0] if len(both) else fb.iloc[0]
         below = r.range_max
         pick.append((b, r.packing, below, r.limit))
     if not pick:
@@ -214,17 +222,21 @@ def fig12(summary, bagnold, outcomes, out, backends):
         ax.axis("off")
         _save(fig, out, "fig12", pd.DataFrame())
         return "No backend showed a Bagnold limit in these runs, so there is nothing to show below and above it."
-    fig, axes = plt.subplots(len(pick), 2, figsize=(9, 3.0 * len(pick)), squeeze=False)
+    # one column per backend, the rate below the limit on top, the first rate beyond it below
+    fig, axes = plt.subplots(2, len(pick), figsize=(1.9 * len(pick) + 1.4, 8.4), squeeze=False)
     rows = []
-    for (b, p, below, above), axr in zip(pick, axes):
-        for ax, rate in zip(axr, (below, above)):
-            if rate is None or pd.isna(rate):
-                ax.axis("off")
-                continue
-            o = next((o for o in _one_replica(outcomes) if o.spec.model == "paper-B" and o.spec.backend.name == b
-                      and o.spec.packing == p and o.spec.rate == rate), None)
+    for col, (b, p, below, above) in enumerate(pick):
+        for row_i, rate in enumerate((below, above)):
+            ax = axes[row_i, col]
+            o = None if rate is None or pd.isna(rate) else next(
+                (o for o in _one_replica(outcomes) if o.spec.model == "paper-B" and o.spec.backend.name == b
+                 and o.spec.packing == p and o.spec.rate == rate), None)
             if o is None:
-                ax.axis("off")
+                ax.text(0.5, 0.5, "no rate run\nbelow the limit" if row_i == 0 else "run missing", ha="center",
+                        va="center", fontsize=7, transform=ax.transAxes)
+                ax.set_title(f"{backends[b].label}, packing {p:g}", fontsize=7)
+                ax.set_xticks([])
+                ax.set_yticks([])
                 continue
             run = RunFolder(o.path)
             z = run.trajectory()
@@ -232,30 +244,33 @@ def fig12(summary, bagnold, outcomes, out, backends):
             dd = np.array(meta["scene"]["particles"]["d"])
             speed = np.hypot(z.vx[-1], z.vy[-1])
             vu = abs(0.5 * rate * meta["scene"]["boundary"]["height"])
-            from matplotlib.collections import EllipseCollection
-
             ec = EllipseCollection(dd, dd, 0.0, units="x", offsets=np.stack([z.x[-1], z.y[-1]], 1),
-                                   transOffset=ax.transData, cmap="viridis")
+                                   offset_transform=ax.transData, cmap="viridis", norm=_SPEED)
             ec.set_array(speed / vu)
-            ec.set_clim(0, 1)
             ax.add_collection(ec)
             L = meta["scene"]["domain"]["length"]
             h = meta["scene"]["boundary"]["height"]
             ax.set_xlim(0, L)
             ax.set_ylim(-h / 2 - 0.006, h / 2 + 0.006)
             ax.set_aspect("equal")
+            ax.tick_params(labelsize=6)
             cl = summary[(summary.model == "paper-B") & (summary.backend == b) & (summary.packing == p)
                          & (summary.rate == rate)].clustering.iloc[0]
-            ax.set_title(f"{backends[b].label}, packing {p:g}, {rate:g}/s, K = {cl:.2f}", fontsize=8)
-            rows.append({"backend": b, "packing": p, "rate": rate, "clustering": cl})
-    fig.subplots_adjust(right=0.85)
-    fig.colorbar(ec, cax=fig.add_axes([0.88, 0.15, 0.02, 0.7]), label="speed / wall speed")
+            ax.set_title(f"{backends[b].label}\npacking {p:g}, {rate:g}/s, K = {cl:.2f}", fontsize=7)
+            rows.append({"backend": b, "packing": p, "rate": rate, "clustering": cl,
+                         "side": "below" if row_i == 0 else "above"})
+    fig.subplots_adjust(left=0.06, right=0.86, top=0.93, bottom=0.04, wspace=0.35, hspace=0.25)
+    fig.colorbar(plt.cm.ScalarMappable(norm=_SPEED, cmap="viridis"), cax=fig.add_axes([0.89, 0.2, 0.02, 0.6]),
+                 label="speed / wall speed")
+    fig.suptitle("Model B, last frames: top at the last rate inside the Bagnold range, bottom at the first beyond it",
+                 fontsize=8)
+    out.mkdir(parents=True, exist_ok=True)
     fig.savefig(out / "fig12.png", dpi=110)
     plt.close(fig)
     pd.DataFrame(rows).to_csv(out / "fig12.csv", index=False, float_format="%.6g")
-    return ("Last frames of Model B runs at the last rate inside the Bagnold range (left) and the first outside "
-            "(right), coloured by speed over the wall speed; K is the clustering index. " + "; ".join(
-                f"{r['backend']} {r['rate']:g}/s: K = {r['clustering']:.2f}" for r in rows))
+    return ("Last frames of Model B runs at the last rate inside the Bagnold range (top) and the first outside "
+            "(bottom), coloured by speed over the wall speed; K is the clustering index. " + "; ".join(
+                f"{r['backend']} {r['rate']:g}/s ({r['side']}): K = {r['clustering']:.2f}" for r in rows))
 
 
 def fig13(summary, bagnold, outcomes, out, backends):

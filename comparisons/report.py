@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import html
 import math
+from dataclasses import dataclass
 import platform
 import time
 from pathlib import Path
@@ -20,8 +21,10 @@ import pandas as pd
 from dgem import __version__
 from dgem.io import atomic_write_json, atomic_write_text
 
-from . import analysis
-from .campaign import PROFILES, RunSpec
+from dgem.config import DT, TARGET_RESOLUTION
+
+from . import analysis, conclusions
+from .campaign import PROFILES, REFERENCE_LEVELS as PROFILE_LEVELS, RunSpec
 from .conclusions import REPRODUCED, differences, verdict_table
 from .executor import Outcome, execute
 from .figures import CAPTIONS, FIGURES
@@ -45,12 +48,14 @@ def resolve_backends(names: list[str] | None, default: tuple[str, ...], registry
 
 def specs_for(profile: str, registry, backends: list[str] | None = None, replicas: int | None = None) -> list[RunSpec]:
     """The profile's runs with the named backends (default: the profile's),
-    looked up in ``registry``, and ``replicas`` seeds per point (default: the profile's)."""
+    looked up in ``registry``, and ``replicas`` seeds per point (default: the
+    profile's), followed by its reference ladder for the answer table."""
     if profile not in PROFILES:
         raise CompareError(f"profile = {profile!r}: unknown profile (allowed: {', '.join(PROFILES)})")
     p = PROFILES[profile]
     try:
-        return p.specs(registry, resolve_backends(backends, p.backends(registry), registry), replicas=replicas)
+        names = resolve_backends(backends, p.backends(registry), registry)
+        return [*p.specs(registry, names, replicas=replicas), *p.reference_specs(registry, names, replicas=replicas)]
     except ValueError as e:
         raise CompareError(str(e)) from None
 
@@ -64,16 +69,39 @@ def reference_of(registry) -> str:
     return refs[0]
 
 
-def analyse(outcomes: list[Outcome], registry):
-    """(ensemble summary, Bagnold table, verdicts, differences, run table)."""
+@dataclass
+class Analysis:
+    """Every table of a report: ``runs`` one row per run (campaign and
+    reference ladder), ``summary`` one row per campaign point (replica
+    ensembles), ``bagnold`` fits and limits, ``verdicts``, ``differences``
+    from the reference backend, ``references`` (the dt-converged values per
+    law) and ``answer`` (each backend's error at the paper's dt)."""
+
+    runs: pd.DataFrame
+    summary: pd.DataFrame
+    bagnold: pd.DataFrame
+    verdicts: pd.DataFrame
+    differences: pd.DataFrame
+    references: pd.DataFrame
+    answer: pd.DataFrame
+
+
+def analyse(outcomes: list[Outcome], registry) -> Analysis:
     runs = analysis.summarize(outcomes)
+    empty = pd.DataFrame()
     if not len(runs):
-        return runs, pd.DataFrame(), pd.DataFrame(), pd.DataFrame(), runs
-    summary = analysis.ensembles(runs)
-    bagnold = analysis.bagnold_table(summary, runs)
+        return Analysis(runs, empty, empty, empty, empty, empty, empty)
+    campaign, ladder = runs[runs.role == "campaign"], runs[runs.role == "reference"]
+    summary = analysis.ensembles(campaign) if len(campaign) else empty
+    if not len(summary):
+        return Analysis(runs, summary, empty, empty, empty, empty, empty)
+    bagnold = analysis.bagnold_table(summary, campaign)
     backends = [b for b in registry if b in set(summary.backend)]
     ref = reference_of(registry)
-    return (summary, bagnold, verdict_table(summary, bagnold, backends, ref), differences(bagnold, ref), runs)
+    refs = analysis.references(analysis.ensembles(ladder)) if len(ladder) else empty
+    answer = analysis.answer(summary, refs) if len(refs) else empty
+    return Analysis(runs, summary, bagnold, verdict_table(summary, bagnold, backends, ref), differences(bagnold, ref),
+                    refs, answer)
 
 
 def headline(bagnold: pd.DataFrame) -> list[dict]:
@@ -92,22 +120,25 @@ def headline(bagnold: pd.DataFrame) -> list[dict]:
 def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s: float, registry) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    summary, bagnold, verdicts, diffs, runs = analyse(outcomes, registry)
+    an = analyse(outcomes, registry)
+    summary, bagnold, verdicts, diffs = an.summary, an.bagnold, an.verdicts, an.differences
     missing = pd.DataFrame([{"run": o.spec.label(), "status": o.status, "reason": o.reason.splitlines()[0]
                              if o.reason else ""} for o in outcomes if not o.ok], columns=["run", "status", "reason"])
-    for name, df in (("summary", summary), ("runs", runs), ("bagnold", bagnold), ("verdicts", verdicts),
-                     ("differences", diffs), ("missing", missing)):
+    for name, df in (("summary", summary), ("runs", an.runs), ("bagnold", bagnold), ("verdicts", verdicts),
+                     ("differences", diffs), ("missing", missing), ("references", an.references),
+                     ("answer", an.answer)):
         atomic_write_text(out / f"{name}.csv", df.to_csv(index=False, float_format="%.6g"))
     texts = {}
+    campaign = [o for o in outcomes if o.spec.role == "campaign"]
     if len(summary):
         for name, fn in FIGURES.items():
             try:
-                texts[name] = fn(summary, bagnold, outcomes, out, registry)
+                texts[name] = fn(summary, bagnold, campaign, out, registry)
             except Exception as e:  # a figure without data must not lose the report
                 texts[name] = f"(figure not drawn: {type(e).__name__}: {e})"
             atomic_write_text(out / f"{name}.txt", texts[name] + "\n")
     atomic_write_json(out / "headline.json", {"profile": profile, "values": headline(bagnold) if len(bagnold) else []})
-    page = _html(outcomes, summary, bagnold, verdicts, diffs, missing, texts, profile, elapsed_s, registry)
+    page = _html(outcomes, an, missing, texts, profile, elapsed_s, registry)
     atomic_write_text(out / "index.html", page)
     return out / "index.html"
 
@@ -127,6 +158,42 @@ def compare(profile: str = "quick", *, registry, backends: list[str] | None = No
     outcomes = execute(specs, Path(runs) / "cache", scheduler=scheduler, workers=workers, progress=progress)
     index = write_report(outcomes, reports, profile=profile, elapsed_s=time.perf_counter() - t0, registry=registry)
     return index, outcomes
+
+
+def _answer_view(ans: pd.DataFrame) -> pd.DataFrame:
+    """The answer table as shown: value, reference and error with their CIs."""
+    if ans is None or not len(ans):
+        return ans
+    f = lambda x, c: f"{x:.4g} ± {c:.2g}"  # noqa: E731
+    return pd.DataFrame({
+        "cell": [f"{m[-1]} {p:g}, {r:g}/s" for m, p, r in zip(ans.model, ans.packing, ans.rate)],
+        "quantity": ans.quantity, "backend": ans.backend, "law": ans.law,
+        "value": [f(x, c) for x, c in zip(ans.value, ans.ci)],
+        "reference": [f(x, c) + ("" if ok else " (not converged)")
+                      for x, c, ok in zip(ans.reference, ans.reference_ci, ans.reference_converged)],
+        "error %": [f"{e:+.1f} ± {c:.1f}" for e, c in zip(ans.error_pct, ans.error_ci_pct)],
+        "resolved": ["yes" if x else "no" for x in ans.resolved],
+        "replicas": ans.replicas, f"replicas for ±{TARGET_RESOLUTION:g}%": ans.replicas_for_target})
+
+
+def _answer_text(ans: pd.DataFrame, refs: pd.DataFrame) -> str:
+    if ans is None or not len(ans):
+        return "No reference ladder in this campaign (the profile names no reference points)."
+    tau = ans[ans.quantity.str.startswith("tau (")]
+    res = tau[tau.resolved]
+    conv = refs["tau_converged"].mean() if len(refs) else math.nan
+    step_ci = (100 * refs["tau_level_step_ci"] / refs["tau"].abs()).median() if len(refs) else math.nan
+    lead = (f"Error = backend at the paper's dt ({DT:g} s) minus the reference of its contact law (native Verlet "
+            f"at dt/{' and dt/'.join(map(str, PROFILE_LEVELS))}, the finest taken, same seeds), in % of the "
+            f"reference, with the 95% CI of the difference of independent replica means. ")
+    lead += (f"The tau error is resolved (its CI excludes zero) for {len(res)} of {len(tau)} backend-cell pairs"
+             + (": " + "; ".join(f"{r.backend} {r.model[-1]} {r.packing:g}: {r.error_pct:+.1f} ± {r.error_ci_pct:.1f}%"
+                                 for r in res.itertuples()) if len(res) else "") + ". ")
+    lead += (f"Resolution reached: median ±{tau.error_ci_pct.median():.1f}% (best ±{tau.error_ci_pct.min():.1f}%); "
+             f"±{TARGET_RESOLUTION:g}% would need about {int(tau.replicas_for_target.median())} replicas per point "
+             f"(median; the Dask path). References converged (dt/2 and dt/4 agree within their CI) in {conv:.0%} of "
+             f"the cells, a check only as sharp as that CI (median ±{step_ci:.1f}% of the reference).")
+    return lead
 
 
 def _uncertainty(summary: pd.DataFrame) -> str:
@@ -166,7 +233,8 @@ def _table(df: pd.DataFrame, cols: list[str] | None = None, fmt=None) -> str:
     return f"<table><tr>{head}</tr>{''.join(body)}</table>"
 
 
-def _html(outcomes, summary, bagnold, verdicts, diffs, missing, texts, profile, elapsed_s, registry) -> str:
+def _html(outcomes, an: Analysis, missing, texts, profile, elapsed_s, registry) -> str:
+    summary, verdicts, diffs = an.summary, an.verdicts, an.differences
     counts = pd.Series([o.status for o in outcomes]).value_counts().to_dict()
     backends = [b for b in registry if any(o.spec.backend.name == b for o in outcomes)]
     vt = ""
@@ -192,7 +260,7 @@ def _html(outcomes, summary, bagnold, verdicts, diffs, missing, texts, profile, 
         f"<h3 id='{n}'>{html.escape(CAPTIONS[n])}</h3><img src='{n}.png' alt='{n}'>"
         f"<p>{html.escape(texts.get(n, ''))}</p><p><a href='{n}.csv'>{n}.csv</a></p>"
         for n in FIGURES if n in texts)
-    rules = html.escape(analysis.__doc__ or "")
+    rules = html.escape((analysis.__doc__ or "") + "\nVerdicts\n--------\n" + (conclusions.__doc__ or ""))
     uncertainty = _uncertainty(summary)
     return f"""<!doctype html><html><head><meta charset="utf-8"><title>DGEM vs explicit DEM: {profile}</title>
 <style>body{{font-family:sans-serif;max-width:1200px;margin:1em auto;padding:0 1em}}
@@ -204,6 +272,9 @@ vertical-align:top}}.ok{{background:#dfd}}.bad{{background:#fdd}}.warn{{backgrou
 <p>Profile <b>{profile}</b>; {len(outcomes)} runs ({", ".join(f"{k}: {v}" for k, v in counts.items())});
 campaign time {elapsed_s:.0f} s; dgem-harness {__version__}, Python {platform.python_version()},
 {time.strftime("%Y-%m-%d %H:%M")}.  Backends: {", ".join(backends)}.</p>
+<h2>The answer: each backend's error at the paper's dt</h2>
+<p>{html.escape(_answer_text(an.answer, an.references))}</p>
+{_table(_answer_view(an.answer))}
 <h2>Uncertainty</h2>
 <p>{uncertainty}</p>
 <h2>The paper's conclusions</h2>

@@ -153,5 +153,18 @@ CLUSTERED = 1.5
 REFERENCE_SEEDS = 16
 #: highest shear rate used for the Bagnold coefficient a (the paper fits below 10/s)
 BAGNOLD_MAX_RATE = 10.0
+#: family-wise false-alarm rate of the Bagnold-limit test per (backend, packing)
+#: (Bonferroni over the sequential departure tests of one packing)
+LIMIT_ALPHA = 0.05
+#: equivalence margins of the verdicts (two one-sided tests: the 95% CI must lie inside):
+#: the Bagnold exponent 2 +- EXPONENT_MARGIN
+EXPONENT_MARGIN = 0.3
+#: "independent of the rate": tau_R / tau changes by less than this fraction over the rates run
+RATE_INDEPENDENCE_MARGIN = 0.25
+#: "equal": two values (Models A and B, a backend and the reference) within this fraction
+EQUALITY_MARGIN = 0.25
 #: samples between trajectory frames in campaign runs (profiles, Fig. 12)
 TRAJECTORY_EVERY = 5
+#: the answer table's target: each backend's error at the paper's dt resolved
+#: to this 95% half-width, in % of the reference (the replicas it would take are reported)
+TARGET_RESOLUTION = 3.0

@@ -18,6 +18,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -64,6 +65,15 @@ def test_quick_report_is_complete(quick):
     missing = pd.read_csv(rep / "missing.csv")
     assert list(missing.columns) == ["run", "status", "reason"]
     assert set(missing.status) <= {"unavailable"}
+    # the answer table: every backend that ran, at every reference point, against its law's dt/4 reference
+    refs, ans = pd.read_csv(rep / "references.csv"), pd.read_csv(rep / "answer.csv")
+    points = PROFILES["quick"].reference_points
+    ran = {o.spec.backend.name for o in outcomes if o.ok and o.spec.role == "campaign"}
+    assert len(refs) == len(points) * len({BACKENDS[b].contact_law for b in ran})
+    assert (refs["dt"] == 2.5e-6).all() and (refs["replicas"] == TEST_REPLICAS).all()
+    assert set(ans.backend) == ran and len(ans) == 2 * len(points) * len(ran)
+    assert np.isfinite(ans[["error_pct", "error_ci_pct"]].to_numpy()).all() and (ans.error_ci_pct > 0).all()
+    assert "The answer: each backend's error at the paper's dt" in html
 
 
 def test_quick_headline_numbers_do_not_regress(quick):
@@ -100,7 +110,7 @@ def test_verdicts_follow_the_numbers(tmp_path):
     """A deliberately broken campaign (DGEM without friction) changes the verdicts."""
     tables = {}
     for f in (None, 0.0):
-        _, _, verdicts, _, _ = analyse(execute(_tiny(f), tmp_path / "cache", workers=2, progress=False), BACKENDS)
+        verdicts = analyse(execute(_tiny(f), tmp_path / "cache", workers=2, progress=False), BACKENDS).verdicts
         tables[f] = verdicts.set_index("conclusion")
     assert tables[None].loc[AGREEMENT, "lammps"] == "reproduced"
     assert tables[0.0].loc[AGREEMENT, "lammps"] == "not reproduced"

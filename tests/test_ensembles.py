@@ -16,7 +16,8 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from comparisons.analysis import ENSEMBLE_MEANS, ENSEMBLE_QUANTITIES, ensembles, fit_a, over_replicas
+from comparisons.analysis import (ENSEMBLE_MEANS, ENSEMBLE_QUANTITIES, answer, ensembles, fit_a, over_replicas,
+                                  references)
 
 T975 = {2: stats.t.ppf(0.975, 1), 4: stats.t.ppf(0.975, 3), 6: stats.t.ppf(0.975, 5)}
 
@@ -28,7 +29,7 @@ def _runs(values_by_seed: dict[int, dict[float, float]], block_ci: float = 1e-3,
     for seed, by_rate in values_by_seed.items():
         for rate, tau in by_rate.items():
             row = {"model": "paper-A", "packing": packing, "rate": rate, "backend": "x", "strain": 10.0,
-                   "seed": seed, "unconverged": 0.0, "wall_s": 1.0, "steps": 100}
+                   "seed": seed, "dt": 1e-5, "law": "kishino", "unconverged": 0.0, "wall_s": 1.0, "steps": 100}
             for q in ENSEMBLE_QUANTITIES:
                 row[q], row[q + "_ci"] = tau, block_ci
             for q in ENSEMBLE_MEANS:
@@ -108,3 +109,54 @@ def test_a_seed_missing_a_rate_is_left_out_of_the_spread():
     per_seed = [fit_a(ens.rate, [values[s][1.0], values[s][10.0]], ens.tau_se).value for s in (1, 2)]
     assert rep.value == pytest.approx(np.mean(per_seed))
     assert rep.ci == pytest.approx(T975[2] * np.std(per_seed, ddof=1) / math.sqrt(2))
+
+
+def _ladder_and_point(bias: float, spread: float, seeds: int = 4):
+    """A reference ladder (dt/2, dt/4) of the kishino law and one backend at the
+    paper's dt whose mean is off by ``bias`` (fraction); replica spread ``spread``."""
+    rng = np.random.default_rng(3)
+    rows = []
+    for dt, backend, role, scale in ((5e-6, "reference-kishino", "reference", 1.0),
+                                     (2.5e-6, "reference-kishino", "reference", 1.0),
+                                     (1e-5, "verlet", "campaign", 1.0 + bias)):
+        for s in range(1, seeds + 1):
+            tau = scale * (1.0 + spread * rng.normal())
+            rows.append({"seed": s, "dt": dt, "backend": backend, "role": role, "tau": tau})
+    return rows
+
+
+def _table(rows):
+    out = []
+    for r in rows:
+        row = {"model": "paper-A", "packing": 0.7, "rate": 10.0, "backend": r["backend"], "strain": 10.0,
+               "seed": r["seed"], "dt": r["dt"], "role": r["role"], "law": "kishino", "unconverged": 0.0,
+               "wall_s": 1.0, "steps": 100}
+        for q in ENSEMBLE_QUANTITIES:
+            row[q], row[q + "_ci"] = r["tau"], 1e-3
+        for q in ENSEMBLE_MEANS:
+            row[q] = 1.0
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+@pytest.mark.parametrize("bias,spread,resolved", [(0.10, 0.01, True), (0.10, 0.30, False), (0.0, 0.01, False)])
+def test_answer_resolves_a_bias_only_when_the_replicas_do(bias, spread, resolved):
+    runs = _table(_ladder_and_point(bias, spread))
+    refs = references(ensembles(runs[runs.role == "reference"]))
+    assert len(refs) == 1 and refs.iloc[0]["dt"] == 2.5e-6 and refs.iloc[0]["levels"] == "5e-06 2.5e-06"
+    ans = answer(ensembles(runs[runs.role == "campaign"]), refs)
+    tau = ans[ans.quantity.str.startswith("tau (")].iloc[0]
+    assert bool(tau.resolved) is resolved
+    assert tau.error_pct == pytest.approx(100 * (tau.value - tau.reference) / tau.reference)
+    # the CI of the error combines both replica CIs, and the replicas for the target follow 1/sqrt(R)
+    assert tau.error_ci_pct == pytest.approx(100 * math.hypot(tau.ci, tau.reference_ci) / tau.reference)
+    assert tau.replicas_for_target == math.ceil(4 * (tau.error_ci_pct / 3.0) ** 2)
+
+
+def test_reference_not_converged_when_the_levels_disagree():
+    rows = _ladder_and_point(0.0, 0.001)
+    for r in rows:
+        if r["dt"] == 5e-6:
+            r["tau"] *= 1.2  # dt/2 is 20% off dt/4, far outside their CIs
+    refs = references(ensembles(_table([r for r in rows if r["role"] == "reference"])))
+    assert not refs.iloc[0].tau_converged and refs.iloc[0].tau_level_step > 0
