@@ -419,7 +419,7 @@ def references(ladder: pd.DataFrame) -> pd.DataFrame:
         row = {"model": model, "packing": packing, "rate": rate, "law": law, "dt": float(fine["dt"]),
                "levels": " ".join(f"{x:g}" for x in g["dt"]), "replicas": int(fine["replicas"])}
         for q, _ in ANSWER_QUANTITIES:
-            row[q], row[q + "_ci"] = float(fine[q]), float(fine[q + "_ci"])
+            row[q], row[q + "_ci"], row[q + "_se"] = float(fine[q]), float(fine[q + "_ci"]), float(fine[q + "_se"])
             if len(g) >= 2:
                 coarse = g.iloc[-2]
                 step, step_ci = float(coarse[q] - fine[q]), math.hypot(coarse[q + "_ci"], fine[q + "_ci"])
@@ -438,8 +438,10 @@ def answer(summary: pd.DataFrame, refs: pd.DataFrame) -> pd.DataFrame:
     and CI, the reference's, the error ``value - reference`` with the CI
     ``hypot(ci, ci_ref)`` (independent replicas), both in % of the
     reference, ``resolved`` when the error exceeds its CI, and the replicas
-    that would bring the CI to ``TARGET_RESOLUTION`` (it shrinks as
-    1/sqrt(replicas))."""
+    (per point, backend and reference alike) that would bring the CI to
+    ``TARGET_RESOLUTION``: ``R (1.96 se / target)^2`` from the standard
+    error of the difference (the t quantile of few replicas, which widens
+    the CI itself, tends to 1.96 for many)."""
     rows = []
     for ref in refs.itertuples(index=False):
         at = summary[(summary.model == ref.model) & (summary.packing == ref.packing) & (summary.rate == ref.rate)
@@ -449,6 +451,7 @@ def answer(summary: pd.DataFrame, refs: pd.DataFrame) -> pd.DataFrame:
                 v, ci = float(getattr(b, q)), float(getattr(b, q + "_ci"))
                 rv, rci = float(getattr(ref, q)), float(getattr(ref, q + "_ci"))
                 err, eci = v - rv, math.hypot(ci, rci)
+                ese = math.hypot(float(getattr(b, q + "_se")), float(getattr(ref, q + "_se")))
                 pct = 100.0 / abs(rv) if rv else math.nan
                 rows.append({"model": ref.model, "packing": ref.packing, "rate": ref.rate, "backend": b.backend,
                              "law": ref.law, "quantity": label, "value": v, "ci": ci, "reference": rv,
@@ -456,6 +459,6 @@ def answer(summary: pd.DataFrame, refs: pd.DataFrame) -> pd.DataFrame:
                              "reference_converged": bool(getattr(ref, q + "_converged")),
                              "replicas": int(b.replicas), "error_pct": err * pct, "error_ci_pct": eci * pct,
                              "resolved": bool(abs(err) > eci),
-                             "replicas_for_target": math.ceil(b.replicas * (eci * pct / TARGET_RESOLUTION) ** 2)
-                             if math.isfinite(eci * pct) else math.nan})
+                             "replicas_for_target": math.ceil(b.replicas * (Z95 * ese * pct / TARGET_RESOLUTION) ** 2)
+                             if math.isfinite(ese * pct) else math.nan})
     return pd.DataFrame(rows)

@@ -148,9 +148,10 @@ def test_answer_resolves_a_bias_only_when_the_replicas_do(bias, spread, resolved
     tau = ans[ans.quantity.str.startswith("tau (")].iloc[0]
     assert bool(tau.resolved) is resolved
     assert tau.error_pct == pytest.approx(100 * (tau.value - tau.reference) / tau.reference)
-    # the CI of the error combines both replica CIs, and the replicas for the target follow 1/sqrt(R)
+    # the CI of the error combines both replica CIs; the replicas for the target follow 1/sqrt(R) from its se
     assert tau.error_ci_pct == pytest.approx(100 * math.hypot(tau.ci, tau.reference_ci) / tau.reference)
-    assert tau.replicas_for_target == math.ceil(4 * (tau.error_ci_pct / 3.0) ** 2)
+    se_pct = tau.error_ci_pct / T975[4]
+    assert tau.replicas_for_target == math.ceil(4 * (1.959963984540054 * se_pct / 3.0) ** 2)
 
 
 def test_reference_not_converged_when_the_levels_disagree():
