@@ -10,9 +10,9 @@ knows the paper's answer: change the numbers and the verdicts follow.
 Every rule can fail.  Claims of a value ("the exponent is 2", "equal",
 "independent of the rate") are equivalence tests: reproduced only when the
 95% CI lies inside a stated margin (``config.EXPONENT_MARGIN``,
-``EQUALITY_MARGIN``, ``RATE_INDEPENDENCE_MARGIN``), not reproduced when it
-lies outside it or when the CI excludes the claimed value by more than the
-margin, inconclusive in between.  Claims of a change ("a grows") need the
+``EQUALITY_MARGIN``, ``RATE_INDEPENDENCE_MARGIN``), not reproduced when the
+CI excludes the claimed value (and does not fit in the margin),
+inconclusive in between.  Claims of a change ("a grows") need the
 change to be resolved.  The tests feed synthetic tables for which each
 verdict must come out "not reproduced" (tests/test_verdicts.py).
 """
@@ -50,15 +50,17 @@ def _fmt(x, ci):
 def equivalence(value: float, ci: float, target: float, margin: float) -> str:
     """Is ``value`` (95% half-width ``ci``) equal to ``target`` within ``margin``?
 
-    REPRODUCED when the whole CI lies within ``target +- margin``; NOT when it
-    lies wholly outside (the value differs by more than the margin, resolved);
-    INCONCLUSIVE otherwise; UNTESTED for a value that is not finite."""
+    REPRODUCED when the whole CI lies within ``target +- margin`` (equal, to
+    the margin); otherwise NOT when the CI excludes ``target`` (a resolved
+    difference that is not shown to be small); INCONCLUSIVE when it neither
+    excludes the target nor fits in the margin; UNTESTED for a value that is
+    not finite."""
     if not (math.isfinite(value) and math.isfinite(ci)):
         return UNTESTED
     dev = abs(value - target)
     if dev + ci <= margin:
         return REPRODUCED
-    if dev - ci > margin:
+    if dev > ci:
         return NOT
     return INCONCLUSIVE
 

@@ -112,7 +112,8 @@ def test_verdicts_follow_the_numbers(tmp_path):
     for f in (None, 0.0):
         verdicts = analyse(execute(_tiny(f), tmp_path / "cache", workers=2, progress=False), BACKENDS).verdicts
         tables[f] = verdicts.set_index("conclusion")
-    assert tables[None].loc[AGREEMENT, "lammps"] == "reproduced"
+    # one seed, strain 4: agreement within the 25% margin cannot be shown, but no difference is resolved
+    assert tables[None].loc[AGREEMENT, "lammps"] in ("reproduced", "inconclusive")
     assert tables[0.0].loc[AGREEMENT, "lammps"] == "not reproduced"
     assert "difference from dgem" in tables[0.0].loc[AGREEMENT, "lammps_evidence"]
 
