@@ -13,6 +13,7 @@ its log stays in OUT/engine).
 """
 from __future__ import annotations
 
+import importlib
 import sys
 from pathlib import Path
 
@@ -223,33 +224,27 @@ def compare_cmd(profile, backends, runs, reports, scheduler, workers, replicas):
                    err=True)
 
 
-# ---------------------------------------------------------------- bench ----
-@main.command("bench")
-@click.option("--profile", default="full", show_default=True, help="full or quick")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("bench/results"),
-              show_default=True)
-def bench_cmd(profile, out):
-    """Work-precision: error against wall time for every method over dt sweeps."""
-    from comparisons.bench import PLANS, run_bench
+# ------------------------------------------------------- bench, stress ----
+def _study(name: str, default_out: str, summary: str, show):
+    """``dgem bench`` / ``dgem stress``: run ``comparisons.<name>`` with a plan
+    profile (checked before any work) and the backend registry."""
+    @main.command(name, help=summary)
+    @click.option("--profile", default="full", show_default=True, help="full or quick")
+    @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path(default_out),
+                  show_default=True)
+    def cmd(profile, out):
+        study = importlib.import_module(f"comparisons.{name}")
+        if profile not in study.PLANS:
+            _fail(f"profile = {profile!r}: unknown {name} profile (allowed: {', '.join(study.PLANS)})")
+        show(getattr(study, f"run_{name}")(out, profile, BACKENDS))
 
-    if profile not in PLANS:
-        _fail(f"profile = {profile!r}: unknown bench profile (allowed: {', '.join(PLANS)})")
-    click.echo(f"bench results: {run_bench(out, profile, BACKENDS)}")
+    return cmd
 
 
-# --------------------------------------------------------------- stress ----
-@main.command("stress")
-@click.option("--profile", default="full", show_default=True, help="full or quick")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("bench/stress"),
-              show_default=True)
-def stress_cmd(profile, out):
-    """Largest stable dt per method and scene, grazing impacts, long-run drift."""
-    from comparisons.stress import PLANS, run_stress
-
-    if profile not in PLANS:
-        _fail(f"profile = {profile!r}: unknown stress profile (allowed: {', '.join(PLANS)})")
-    res = run_stress(out, profile, BACKENDS)
-    click.echo((res / "table.md").read_text())
+_study("bench", "bench/results", "Work-precision: error against wall time for every method over dt sweeps.",
+       lambda res: click.echo(f"bench results: {res}"))
+_study("stress", "bench/stress", "Largest stable dt per method and scene, grazing impacts, long-run drift.",
+       lambda res: click.echo((res / "table.md").read_text()))
 
 
 # ----------------------------------------------------------------- test ----

@@ -112,3 +112,10 @@ def test_unstable_run_exit_status(tmp_path):
     assert p.returncode == 3, p.stderr
     assert "error: run unstable at step" in p.stderr and "Traceback" not in p.stderr
     assert (tmp_path / "o" / "last_good_state.csv").exists()
+
+
+@pytest.mark.parametrize("study", ["bench", "stress"])
+def test_unknown_study_profile_is_refused_before_any_work(tmp_path, study):
+    p = _dgem(study, "--profile", "huge", "--out", tmp_path / "o")
+    assert p.returncode == 2 and p.stderr.startswith(f"error: profile = 'huge': unknown {study} profile")
+    assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
