@@ -397,7 +397,8 @@ def bagnold_table(summary: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd
                      **{k: f.value for k, f in ratios.items()}, **{k + "_ci": f.ci for k, f in ratios.items()},
                      "ratio_rate_min": float(rr["rate"].min()) if len(rr) else math.nan,
                      "ratio_rate_max": float(rr["rate"].max()) if len(rr) else math.nan,
-                     "range_max": last, "range_n": len(rng), "limit": first_bad, "rates": ",".join(f"{r:g}" for r in sorted(d["rate"]))})
+                     "range_max": last, "range_n": len(rng), "limit": first_bad,
+                     "rates": ",".join(f"{r:g}" for r in sorted(d["rate"]))})
     return pd.DataFrame(rows)
 
 

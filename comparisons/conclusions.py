@@ -13,8 +13,11 @@ Every rule can fail.  Claims of a value ("the exponent is 2", "equal",
 ``EQUALITY_MARGIN``, ``RATE_INDEPENDENCE_MARGIN``), not reproduced when the
 CI excludes the claimed value (and does not fit in the margin),
 inconclusive in between.  Claims of a change ("a grows") need the
-change to be resolved.  The tests feed synthetic tables for which each
-verdict must come out "not reproduced" (tests/test_verdicts.py).
+change to be resolved.  A verdict that combines several comparisons (over
+packings, over quantities) widens each CI to a family-wise 95%
+(Bonferroni, :func:`family`), so that one of many is not called resolved
+by chance.  The tests feed synthetic tables for which each verdict must
+come out "not reproduced" (tests/test_verdicts.py).
 """
 from __future__ import annotations
 
@@ -22,6 +25,7 @@ import math
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
 from dgem.config import CLUSTERED, EQUALITY_MARGIN, EXPONENT_MARGIN, RATE_INDEPENDENCE_MARGIN
 
@@ -65,6 +69,13 @@ def equivalence(value: float, ci: float, target: float, margin: float) -> str:
     return INCONCLUSIVE
 
 
+def family(m: int) -> float:
+    """Factor that widens a 95% CI to a family-wise 95% over ``m`` comparisons
+    (Bonferroni, normal quantiles): a verdict that combines m tests must not
+    call one of them resolved by chance."""
+    return float(stats.norm.ppf(1.0 - 0.025 / max(m, 1)) / stats.norm.ppf(0.975))
+
+
 def _combine(verdicts: list[str]) -> str:
     """All reproduced -> reproduced; any not reproduced -> not; else inconclusive."""
     decided = [v for v in verdicts if v != UNTESTED]
@@ -86,12 +97,13 @@ def _low_rates(s: pd.DataFrame, model: str, packing: float, range_max, at_least:
 
 def _exponent_verdicts(s, b, column: str, what: str):
     ev, verdicts = [], []
+    widen = family(len(b))
     for r in b.itertuples():
         d = _low_rates(s, r.model, r.packing, r.range_max)
         if len(d) < 3:
             continue
         f = fit_exponent(d.rate, d[column], d[column + "_se"])
-        v = equivalence(f.value, f.ci, 2.0, EXPONENT_MARGIN)
+        v = equivalence(f.value, widen * f.ci, 2.0, EXPONENT_MARGIN)
         verdicts.append(v)
         ev.append(f"{r.model[-1]} {r.packing:g}: n = {_fmt(f.value, f.ci)} over {f.n} rates "
                   f"{d.rate.min():g}-{d.rate.max():g}/s ({v})")
@@ -146,13 +158,14 @@ def c4(s, b):
     if len(d) < 2:
         return UNTESTED, "fewer than two Model A packings"
     flat = []
+    widen = family(len(d))
     for r in d.itertuples():
         # change over the rates used: slope on ln(rate) times ln(rate range), relative to the mean ratio
         span = math.log(r.ratio_rate_max / r.ratio_rate_min) if r.ratio_rate_min > 0 else math.nan
-        rel, rel_ci = (r.ratio_total_slope * span / abs(r.ratio_total), r.ratio_total_slope_ci * span / abs(r.ratio_total)) \
-            if r.ratio_total else (math.nan, math.nan)
-        flat.append(equivalence(rel, rel_ci, 0.0, RATE_INDEPENDENCE_MARGIN) if math.isfinite(span) and span > 0
-                    else UNTESTED)
+        scale = span / abs(r.ratio_total) if r.ratio_total else math.nan
+        rel, rel_ci = r.ratio_total_slope * scale, r.ratio_total_slope_ci * scale
+        ok = math.isfinite(span) and span > 0
+        flat.append(equivalence(rel, widen * rel_ci, 0.0, RATE_INDEPENDENCE_MARGIN) if ok else UNTESTED)
     vals, cis = d.ratio_total.to_numpy(), d.ratio_total_ci.to_numpy()
     falls = [vals[k] - vals[k + 1] > math.hypot(cis[k], cis[k + 1]) for k in range(len(d) - 1)]
     rises = [vals[k + 1] - vals[k] > math.hypot(cis[k], cis[k + 1]) for k in range(len(d) - 1)]
@@ -191,10 +204,11 @@ def c6(s, b):
     if d.rate.nunique() < 3:
         return UNTESTED, "fewer than three Model B rates at 40/s or above"
     ev, verdicts = [], []
+    widen = family(d.packing.nunique())
     for p, g in d.groupby("packing"):
         f = fit_exponent(g.rate, g.tau, g.tau_se)
         cl = g.clustering.mean()
-        v = equivalence(f.value, f.ci, 2.0, EXPONENT_MARGIN)
+        v = equivalence(f.value, widen * f.ci, 2.0, EXPONENT_MARGIN)
         verdicts.append(v if cl > CLUSTERED or v != REPRODUCED else NOT)
         ev.append(f"{p:g}: n = {_fmt(f.value, f.ci)} over {f.n} rates >= 40/s ({v}), clustering {cl:.2f}")
     return _combine(verdicts), f"exponent 2 within ±{EXPONENT_MARGIN:g}, with clustering: " + "; ".join(ev)
@@ -216,9 +230,10 @@ def c7(s, b):
     if not common:
         return UNTESTED, "no packing with a fitted a in both models"
     ev, verdicts = [], []
+    widen = family(len(common))
     for p in common:
         ra, rb = A.loc[p], B.loc[p]
-        v, q, qci = _ratio_equivalence(ra.a, ra.a_ci, rb.a, rb.a_ci, EQUALITY_MARGIN)
+        v, q, qci = _ratio_equivalence(ra.a, widen * ra.a_ci, rb.a, widen * rb.a_ci, EQUALITY_MARGIN)
         verdicts.append(v)
         ev.append(f"{p:g}: a_A = {_fmt(ra.a, ra.a_ci)}, a_B = {_fmt(rb.a, rb.a_ci)}, a_B/a_A = {_fmt(q, qci)} ({v})")
     return _combine(verdicts), f"a_B / a_A = 1 within ±{EQUALITY_MARGIN:.0%}: " + "; ".join(ev)
@@ -265,9 +280,10 @@ def fig5(s, b):
     if not {"paper-A", "paper-B"} <= set(d.index):
         return UNTESTED, "the Fig. 5 case did not run in both models"
     ev, verdicts = [], []
+    widen = family(2)
     for q in ("tau", "sigma_yy"):
         ra, rb = d.loc["paper-A"], d.loc["paper-B"]
-        v, r, rci = _ratio_equivalence(ra[q], ra[q + "_ci"], rb[q], rb[q + "_ci"], EQUALITY_MARGIN)
+        v, r, rci = _ratio_equivalence(ra[q], widen * ra[q + "_ci"], rb[q], widen * rb[q + "_ci"], EQUALITY_MARGIN)
         verdicts.append(v)
         ev.append(f"{q}: A {_fmt(ra[q], ra[q + '_ci'])}, B {_fmt(rb[q], rb[q + '_ci'])} N/m, B/A = {_fmt(r, rci)} "
                   f"({v})")
@@ -290,9 +306,10 @@ def agreement(summary: pd.DataFrame, bagnold: pd.DataFrame, backend: str, refere
         return UNTESTED, "no (model, packing) fitted by both"
     diff = "diff_vs_" + reference
     verdicts = []
+    widen = family(len(d))
     for _, r in d.iterrows():
         ref = r["value"] - r[diff]
-        verdicts.append(equivalence(r[diff] / ref, r["diff_ci"] / abs(ref), 0.0, EQUALITY_MARGIN) if ref
+        verdicts.append(equivalence(r[diff] / ref, widen * r["diff_ci"] / abs(ref), 0.0, EQUALITY_MARGIN) if ref
                         else UNTESTED)
     d = d.assign(verdict=verdicts)
     off = d[d.verdict == NOT]

@@ -181,7 +181,8 @@ def _ratio_vs_packing(summary, backends, model, out, name, max_rate):
 def fig08(summary, bagnold, outcomes, out, backends):
     _ratio_vs_packing(summary, backends, "paper-A", out, "fig08", 10.0)
     b = bagnold[bagnold.model == "paper-A"]
-    return "Model A, tau_R/tau against packing, one point per rate. Weighted means over the rates up to 10/s (eq. 49): " + "; ".join(
+    return "Model A, tau_R/tau against packing, one point per rate. Weighted means over the rates up to " \
+        "10/s (eq. 49): " + "; ".join(
         f"{r.backend} {r.packing:g}: {r.ratio:.3f} ± {r.ratio_ci:.2g}" for r in b.itertuples())
 
 

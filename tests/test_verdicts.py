@@ -143,6 +143,15 @@ def test_agreement_needs_equivalence_not_just_overlap():
     assert C.agreement(s, bagnold_table(s), "z", "ref")[0] == C.NOT
 
 
+def test_combined_verdicts_use_family_wise_intervals():
+    """Twenty comparisons at 95% each would call one resolved by chance: the
+    factor widens each CI to a family-wise 95% (Bonferroni)."""
+    assert C.family(1) == pytest.approx(1.0)
+    assert C.family(20) == pytest.approx(3.0233 / 1.95996, rel=1e-3)
+    assert C.equivalence(0.5, 0.4, 0.0, 0.1) == C.NOT
+    assert C.equivalence(0.5, 0.4 * C.family(20), 0.0, 0.1) == C.INCONCLUSIVE
+
+
 # ------------------------------------------------------------ the limit test
 
 
