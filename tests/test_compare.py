@@ -101,21 +101,28 @@ def test_rerun_uses_the_cache(quick):
     assert {o.status for o in again} == {"cached"}
 
 
-def _tiny(friction=None):
-    return [RunSpec("paper-A", p, r, BACKENDS[b], 4.0, friction_deg=(friction if b == "dgem" else None))
+def _tiny():
+    return [RunSpec("paper-A", p, r, BACKENDS[b], 4.0)
             for p in (0.4, 0.55) for r in (5.0, 10.0, 20.0) for b in ("dgem", "lammps")]
 
 
 def test_verdicts_follow_the_numbers(tmp_path):
-    """A deliberately broken campaign (DGEM without friction) changes the verdicts."""
-    tables = {}
-    for f in (None, 0.0):
-        verdicts = analyse(execute(_tiny(f), tmp_path / "cache", workers=2, progress=False), BACKENDS).verdicts
-        tables[f] = verdicts.set_index("conclusion")
+    """Change the numbers and the verdicts follow: LAMMPS's stresses tripled in
+    its run folders turn 'agrees with DGEM' into 'not reproduced'."""
+    outcomes = execute(_tiny(), tmp_path / "cache", workers=2, progress=False)
+    before = analyse(outcomes, BACKENDS).verdicts.set_index("conclusion")
     # one seed, strain 4: agreement within the 25% margin cannot be shown, but no difference is resolved
-    assert tables[None].loc[AGREEMENT, "lammps"] in ("reproduced", "inconclusive")
-    assert tables[0.0].loc[AGREEMENT, "lammps"] == "not reproduced"
-    assert "difference from dgem" in tables[0.0].loc[AGREEMENT, "lammps_evidence"]
+    assert before.loc[AGREEMENT, "lammps"] in ("reproduced", "inconclusive")
+    for o in outcomes:
+        if o.spec.backend.name == "lammps":
+            run = RunFolder(o.path)
+            series = run.series()
+            series["tau"] *= 3.0
+            run.write_series(series)
+    after = analyse(outcomes, BACKENDS).verdicts.set_index("conclusion")
+    assert after.loc[AGREEMENT, "lammps"] == "not reproduced"
+    assert "difference from dgem" in after.loc[AGREEMENT, "lammps_evidence"]
+    assert after.loc[AGREEMENT, "dgem"] == "reference"
 
 
 def test_corrupt_entries_are_redone_and_campaigns_resume(tmp_path):
