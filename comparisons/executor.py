@@ -56,11 +56,8 @@ def entry_ok(path: Path, key: str) -> bool:
     at least two trajectory frames (campaign runs record a trajectory)."""
     folder = RunFolder(path)
     try:
-        meta = folder.finished(key)
-        if meta is None:
-            return False
-        series = folder.series()
-        if len(series) != int(meta["samples"]) or series["tau"].isna().any():
+        done = folder.finished(key)
+        if done is None or done[1]["tau"].isna().any():
             return False
         traj = folder.trajectory()
         return traj.frames >= 2 and traj.x.shape[0] == traj.frames

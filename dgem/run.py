@@ -121,8 +121,8 @@ def run_key(scene: Scene, rc: RunConfig) -> str:
 def cached(out: Path, key: str) -> RunResult | None:
     """The finished run in ``out`` if it has this key, else None."""
     folder = RunFolder(out)
-    meta = folder.finished(key)
-    return None if meta is None else RunResult(folder.path, meta["status"], folder.series(), meta, reused=True)
+    done = folder.finished(key)
+    return None if done is None else RunResult(folder.path, done[0]["status"], done[1], done[0], reused=True)
 
 
 def base_meta(scene: Scene, rc: RunConfig, key: str, law: str) -> dict[str, Any]:

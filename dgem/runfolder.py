@@ -102,18 +102,19 @@ class RunFolder:
         with np.load(self.path / self.TRAJECTORY, allow_pickle=False) as z:
             return Trajectory(*(np.array(z[k]) for k in ("t", "x", "y", "vx", "vy", "omega")))
 
-    def finished(self, key: str) -> dict[str, Any] | None:
-        """meta.json of a finished run with this key whose series.csv holds the
-        samples meta.json promises, else None."""
+    def finished(self, key: str) -> tuple[dict[str, Any], pd.DataFrame] | None:
+        """(meta.json, series) of a finished run with this key whose series.csv
+        holds the samples meta.json promises, else None."""
         try:
             meta = self.meta()
             if meta.get("key") != key or meta.get("status") not in FINISHED:
                 return None
-            if len(self.series()) != int(meta["samples"]):
+            series = self.series()
+            if len(series) != int(meta["samples"]):
                 return None
         except (OSError, ValueError, KeyError, TypeError):
             return None
-        return meta
+        return meta, series
 
     def read_checkpoint(self) -> dict[str, np.ndarray] | None:
         """The checkpoint's arrays (loaded, file closed), or None when absent or unreadable."""
