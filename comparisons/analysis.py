@@ -4,8 +4,13 @@ Rules (every figure and verdict uses these, and nothing else):
 
 * **Steady window**: the second half of each run (``stats.STEADY_FROM``); means
   and 95% confidence intervals from 10 contiguous block means (Student t).
-  A run whose two steady quarters differ by more than their combined CI is
-  flagged ``drifting`` (reported, not discarded).
+* **Stationarity**: a campaign point counts (in the fits, limits and
+  verdicts) only if no drift of tau, tau_R (eqs. 49 and 51), the kinetic
+  energy density or the clustering index between the two halves of the steady window is
+  resolved over its replicas (``stationarity``, family-wise
+  ``STATIONARITY_ALPHA``); points that drift are listed in the report with
+  the drift.  A profile may turn this off to analyse as the paper might
+  have (the fixed-time variant), and the list still says which drift.
 * **Profiles across the gap**: the band between the rows' inner tangent
   lines (height ``h - d_b``, the paper's V) is cut into ``PROFILE_BINS``
   horizontal strips; the packing fraction of a strip is the exact area of the
@@ -49,11 +54,12 @@ import pandas as pd
 from scipy import stats
 
 from dgem.builders import paper_cell
-from dgem.config import (BAGNOLD_MAX_RATE, BLOCKS, LIMIT_ALPHA, PRESETS, PROFILE_BINS, REFERENCE_SEEDS,
-                         TARGET_RESOLUTION)
+from dgem.config import (BAGNOLD_MAX_RATE, BLOCKS, INVARIANCE_WINDOWS, LIMIT_ALPHA, PRESETS, PROFILE_BINS,
+                         REFERENCE_SEEDS, STATIONARITY_ALPHA, TARGET_RESOLUTION)
 from dgem.runfolder import RunFolder
+from dgem.scene import particle_params
 
-from .stats import CONFIDENCE, block_mean, steady
+from .stats import CONFIDENCE, STEADY_FROM, block_mean, steady
 
 Z95 = 1.959963984540054  # two-sided 95% normal quantile
 
@@ -95,65 +101,159 @@ def reference_contrast(model: str, packing: float, bins: int = PROFILE_BINS) -> 
     return _contrast(np.mean(phis, axis=0))[0]
 
 
+class RunCell:
+    """One run's cell geometry and trajectory, read once; packing and
+    velocity profiles over any window of the run (fractions of its time)."""
+
+    def __init__(self, folder: Path):
+        run = RunFolder(folder)
+        meta = run.meta()
+        sc = meta["scene"]
+        p = sc["particles"]
+        self.rate = float(sc["boundary"]["rate"])
+        self.height = float(sc["boundary"]["height"])
+        self.length = float(sc["domain"]["length"])
+        self.inner = np.array(p["wall"]) == 0
+        d = np.array(p["d"])
+        self.radius = 0.5 * d[self.inner]
+        self.half = 0.5 * (self.height - float(d[~self.inner].max()))
+        self.duration = float(meta["steps"]) * float(meta["dt"])
+        self.traj = run.trajectory()
+        self.build = dict(sc["scene"].get("build", {}))
+
+    def contrast_ref(self, bins: int) -> float:
+        """The unsheared packings' contrast of this cell (1 for a cell no builder made)."""
+        b = self.build
+        return reference_contrast(b["builder"], float(b["packing"]), bins) if b.get("builder") in PRESETS else 1.0
+
+    def frames(self, lo: float, hi: float) -> np.ndarray:
+        """Mask of the frames with lo <= t / duration < hi (hi = 1 includes the last)."""
+        f = np.round(np.asarray(self.traj.t, float) / self.duration, 9)
+        return (f >= lo) & ((f < hi) | (hi >= 1.0))
+
+    def profiles(self, lo: float = STEADY_FROM, hi: float = 1.0, bins: int = PROFILE_BINS) -> dict:
+        """Packing and velocity profiles across the gap and the clustering
+        index over the frames of [lo, hi) of the run (module docstring)."""
+        keep = self.frames(lo, hi)
+        y = self.traj.y[keep][:, self.inner]
+        vx = self.traj.vx[keep][:, self.inner]
+        if not len(y):
+            return {"clustering": math.nan, "frames": 0}
+        edges, phi = _phi_profile(y, self.radius, self.half, self.length, bins)
+        idx = np.clip(np.digitize(y, edges) - 1, 0, bins - 1)
+        v = np.array([vx[idx == k].mean() if np.any(idx == k) else np.nan for k in range(bins)])
+        contrast, where = _contrast(phi)
+        ref = self.contrast_ref(bins)
+        ys, vs = y.ravel(), vx.ravel()
+
+        def slope(m):
+            return float(np.polyfit(ys[m], vs[m], 1)[0]) if m.sum() > 2 else math.nan
+
+        half = self.half
+        s_all = slope(np.ones_like(ys, dtype=bool))
+        s_min = min(slope(np.abs(ys - c) <= 0.5 * half) for c in np.linspace(-0.5 * half, 0.5 * half, 5))
+        return {"edges": edges, "phi": phi, "vx": v, "rate": self.rate, "half": half,
+                "wall_speed": 0.5 * self.rate * self.height, "clustering": contrast / ref,
+                "contrast": contrast, "contrast_ref": ref, "dense_from": where,
+                "dense_central": bool(where == bins // 4), "plug": 1.0 - s_min / s_all if s_all else math.nan,
+                "frames": int(keep.sum())}
+
+
+@functools.lru_cache(maxsize=None)
+def contact_time(model: str, packing: float) -> float:
+    """Binary contact time (s) of two interior discs of the cell's mean mass
+    under its normal spring and dashpot, ``pi / (w sqrt(1 - z^2))`` with
+    ``w = sqrt(kn / m_eff)``, ``z = cn / (2 sqrt(kn m_eff))``, m_eff = m / 2
+    (docs/physics.md): ``gammadot t_contact << 1`` is the condition under
+    which the dynamics in strain units do not depend on the rate."""
+    sc = paper_cell(model, packing, 1.0, strain=1.0, seed=1)
+    inner = sc.particles.arrays()["wall"] == 0
+    m_eff = 0.5 * float(particle_params(sc)["m"][inner].mean())
+    kn, cn = sc.material.kn, sc.material.cn
+    z = cn / (2.0 * math.sqrt(kn * m_eff))
+    return math.pi / (math.sqrt(kn / m_eff) * math.sqrt(1.0 - z * z))
+
+
 def gap_profiles(folder: Path, bins: int = PROFILE_BINS) -> dict:
-    """Packing and velocity profiles across the gap and the clustering index."""
-    run = RunFolder(folder)
-    meta = run.meta()
-    sc = meta["scene"]
-    h = sc["boundary"]["height"]
-    rate = sc["boundary"]["rate"]
-    L = sc["domain"]["length"]
-    p = sc["particles"]
-    inner = np.array(p["wall"]) == 0
-    d = np.array(p["d"])
-    half = 0.5 * (h - float(d[~inner].max()))
-    traj = run.trajectory()
-    keep = traj.t >= 0.5 * float(meta["steps"]) * float(meta["dt"])
-    y = traj.y[keep][:, inner]
-    vx = traj.vx[keep][:, inner]
-    edges, phi = _phi_profile(y, 0.5 * d[inner], half, L, bins)
-    idx = np.clip(np.digitize(y, edges) - 1, 0, bins - 1)
-    v = np.array([vx[idx == k].mean() if np.any(idx == k) else np.nan for k in range(bins)])
-    contrast, where = _contrast(phi)
-    build = dict(sc["scene"].get("build", {}))
-    ref = reference_contrast(build["builder"], float(build["packing"]), bins) \
-        if build.get("builder") in PRESETS else 1.0
-    ys, vs = y.ravel(), vx.ravel()
+    """Packing and velocity profiles across the gap and the clustering index
+    over the steady window of one run folder."""
+    return RunCell(folder).profiles(bins=bins)
 
-    def slope(m):
-        return float(np.polyfit(ys[m], vs[m], 1)[0]) if m.sum() > 2 else math.nan
 
-    s_all = slope(np.ones_like(ys, dtype=bool))
-    s_min = min(slope(np.abs(ys - c) <= 0.5 * half) for c in np.linspace(-0.5 * half, 0.5 * half, 5))
-    return {"edges": edges, "phi": phi, "vx": v, "rate": rate, "half": half, "wall_speed": 0.5 * rate * h,
-            "clustering": contrast / ref, "contrast": contrast, "contrast_ref": ref,
-            "dense_from": where, "dense_central": bool(where == bins // 4),
-            "plug": 1.0 - s_min / s_all if s_all else math.nan, "frames": int(keep.sum())}
+#: quantities whose drift over the steady window decides stationarity
+DRIFT_QUANTITIES = ("tau", "tau_R", "tau_R_total", "ke_density_trans", "clustering")
+
+
+def _rows(n: int, lo: float, hi: float) -> slice:
+    """Series rows of the window [lo, hi) of a run of n samples (as ``stats.steady``)."""
+    return slice(int(math.floor(lo * n)), int(math.floor(hi * n)) if hi < 1.0 else n)
 
 
 def run_summary(folder: Path) -> dict:
-    """Steady-window statistics of one run folder (one row of the summary)."""
+    """Steady-window statistics of one run folder (one row of the summary).
+
+    Besides the steady means and their block CIs: the drift of each of
+    ``DRIFT_QUANTITIES`` (second half of the steady window minus its first
+    half, with a block CI for the series quantities), the energy ledger over
+    the steady window (``dissipation_over_work``), and per strain window
+    ``k`` of ``INVARIANCE_WINDOWS`` the mean of tau / gammadot^2
+    (``a_w{k}``) and the clustering index (``K_w{k}``)."""
     run = RunFolder(folder)
     s = run.series()
     meta = run.meta()
+    cell = RunCell(folder)
+    n = len(s)
     out: dict = {}
     for col in ("tau", "sigma_yy", "tau_R", "tau_R_total", "ke_density_trans", "ke_density_rot", "coordination"):
         m = block_mean(steady(s[col]))
         out[col], out[col + "_ci"] = m.mean, m.ci
-    st = steady(s["tau"])
-    q1, q2 = block_mean(st[: len(st) // 2], 5), block_mean(st[len(st) // 2:], 5)
-    out["drifting"] = bool(abs(q1.mean - q2.mean) > math.hypot(q1.ci, q2.ci))
+    mid = 0.5 * (STEADY_FROM + 1.0)
+    for col in DRIFT_QUANTITIES[:-1]:
+        q1 = block_mean(s[col].to_numpy(float)[_rows(n, STEADY_FROM, mid)], BLOCKS // 2)
+        q2 = block_mean(s[col].to_numpy(float)[_rows(n, mid, 1.0)], BLOCKS // 2)
+        out[col + "_drift"], out[col + "_drift_ci"] = q2.mean - q1.mean, math.hypot(q1.ci, q2.ci)
+    out["clustering_drift"] = cell.profiles(mid, 1.0)["clustering"] - cell.profiles(STEADY_FROM, mid)["clustering"]
+    out["clustering_drift_ci"] = math.nan  # no within-run CI: replicas give it
+    out.update(_ledger_window(s, STEADY_FROM))
     w = float(s["work"].iloc[-1])
     out["energy_residual_rel"] = abs(float(s["energy_residual"].iloc[-1])) / w if w > 0 else math.nan
     out["evals_per_step"] = float(s["iterations_mean"].mean())
     out["unconverged"] = float(s["unconverged"].sum())
     out["wall_s"] = float(meta["wall_s"])
     out["steps"] = int(meta["steps"])
-    prof = gap_profiles(folder)
+    prof = cell.profiles()
     for k in ("clustering", "contrast", "contrast_ref", "dense_from", "dense_central", "plug"):
         out[k] = prof[k]
     out["phi_profile"] = " ".join(f"{x:.3f}" for x in prof["phi"])
+    rate2 = cell.rate ** 2
+    for k in range(INVARIANCE_WINDOWS):
+        lo, hi = k / INVARIANCE_WINDOWS, (k + 1) / INVARIANCE_WINDOWS
+        out[f"a_w{k}"] = float(s["tau"].to_numpy(float)[_rows(n, lo, hi)].mean() / rate2)
+        out[f"K_w{k}"] = cell.profiles(lo, hi)["clustering"]
     return out
+
+
+def _ledger_window(s: pd.DataFrame, start: float) -> dict:
+    """The energy ledger over the window from ``start`` (fraction of the run) to the end.
+
+    ``work`` is the rows' work W (eq. 45 integrated: tau gammadot V dt), the
+    dissipation D the dashpot and slip work of the ledger; a backend without
+    them (the engines) gives D = W - dK (the elastic energy's change, bounded
+    and small over a long window, unknown there; ``dissipation_source``
+    says which).  Returns D / W, the number eq. 47 predicts to be
+    1 + tau_R / tau and the steady energy balance 1."""
+    n = len(s)
+    i0 = _rows(n, start, 1.0).start - 1  # the row at the window's start (cumulative values)
+    if i0 < 0:
+        return {"dissipation_over_work": math.nan, "dissipation_source": "none"}
+    first, last = s.iloc[i0], s.iloc[-1]
+    work = float(last["work"] - first["work"])
+    diss = float(last["diss_viscous"] + last["diss_friction"] - first["diss_viscous"] - first["diss_friction"])
+    source = "ledger"
+    if not math.isfinite(diss):
+        diss = work - float(last["ke_trans"] + last["ke_rot"] - first["ke_trans"] - first["ke_rot"])
+        source = "W - dK"
+    return {"dissipation_over_work": diss / work if work > 0 else math.nan, "dissipation_source": source}
 
 
 def summarize(outcomes) -> pd.DataFrame:
@@ -200,13 +300,55 @@ def _t_half(se: float, dof: int) -> float:
     return float(stats.t.ppf(0.5 + CONFIDENCE / 2, dof) * se)
 
 
-#: per-run steady means an ensemble averages; each has a block CI ("_ci") in the run table
+#: per-run steady means an ensemble averages; most have a block CI ("_ci") in the run table
 ENSEMBLE_QUANTITIES = ("tau", "sigma_yy", "tau_R", "tau_R_total", "ke_density_trans", "ke_density_rot",
-                       "coordination", "ratio", "ratio_total")
+                       "coordination", "ratio", "ratio_total", "dissipation_over_work",
+                       *(f"{q}_w{k}" for q in ("a", "K") for k in range(INVARIANCE_WINDOWS)))
 #: per-run values an ensemble reports as their mean over replicas
-ENSEMBLE_MEANS = ("clustering", "contrast", "contrast_ref", "plug", "dense_central", "drifting",
+ENSEMBLE_MEANS = ("clustering", "contrast", "contrast_ref", "plug", "dense_central",
                   "energy_residual_rel", "evals_per_step")
 POINT = ["model", "packing", "rate", "backend", "dt"]
+
+
+def _t_test(mean: float, se: float, dof: int) -> float:
+    """Two-sided p value of mean = 0 (Student t with ``dof``); NaN when untestable."""
+    if not (math.isfinite(mean) and math.isfinite(se) and se > 0 and dof >= 1):
+        return math.nan
+    return float(2.0 * stats.t.sf(abs(mean) / se, dof))
+
+
+def stationarity(g: pd.DataFrame) -> dict:
+    """Drift test of one campaign point from its replicas' rows.
+
+    For each of ``DRIFT_QUANTITIES`` the drift (second half of the steady
+    window minus the first, per run) is averaged over the replicas; with
+    R >= 2 its standard error is the replicas' spread (one replica: the
+    run's block CI, clustering untested).  The point is ``stationary``
+    unless some drift is resolved at the family-wise ``STATIONARITY_ALPHA``
+    (Bonferroni over the quantities tested), so a stationary point is
+    flagged by chance at most that often; ``drift_in`` names the drifting
+    quantities with their relative drift."""
+    reps = len(g)
+    row, tested, drifting = {}, {}, []
+    for q in DRIFT_QUANTITIES:
+        d = g[q + "_drift"].to_numpy(float)
+        if reps >= 2:
+            mean, se, dof = float(d.mean()), float(d.std(ddof=1) / math.sqrt(reps)), reps - 1
+        else:
+            mean, dof = float(d[0]), BLOCKS // 2 - 1
+            se = float(g[q + "_drift_ci"].iloc[0]) / float(stats.t.ppf(0.5 + CONFIDENCE / 2, dof))
+        p = _t_test(mean, se, dof)
+        row |= {q + "_drift": mean, q + "_drift_ci": _t_half(se, dof) if math.isfinite(se) else math.nan,
+                q + "_drift_p": p}
+        if math.isfinite(p):
+            tested[q] = p
+    for q, p in tested.items():
+        if p < STATIONARITY_ALPHA / len(tested):
+            level = abs(float(g[q].to_numpy(float).mean()))
+            drifting.append(f"{q} {row[q + '_drift'] / level:+.0%}" if level else q)
+    row["stationary"] = not drifting
+    row["drift_in"] = ", ".join(drifting)
+    return row
 
 
 def ensembles(runs: pd.DataFrame) -> pd.DataFrame:
@@ -220,7 +362,9 @@ def ensembles(runs: pd.DataFrame) -> pd.DataFrame:
     diagnostic (``tau_ci_over_block``: how much the blocks understate the
     spread).  With one replica the block CI is all there is
     (``ci_source`` "blocks"), and it is known to understate the uncertainty
-    at high packing.  ``q_se`` is the standard error the fits use.
+    at high packing; a quantity without a block CI then has none.  ``q_se``
+    is the standard error the fits use.  :func:`stationarity` adds the
+    drift test.
     """
     rows = []
     for key, g in runs.groupby(POINT, sort=False):
@@ -230,16 +374,20 @@ def ensembles(runs: pd.DataFrame) -> pd.DataFrame:
                                        "ci_source": "replicas" if reps >= 2 else "blocks"}
         for q in ENSEMBLE_QUANTITIES:
             v = g[q].to_numpy(float)
-            block_ci = float(np.sqrt(np.sum(g[q + "_ci"].to_numpy(float) ** 2)) / reps)
+            block = g[q + "_ci"].to_numpy(float) if q + "_ci" in g else np.full(reps, np.nan)
+            block_ci = float(np.sqrt(np.sum(block ** 2)) / reps)
             if reps >= 2:
                 se = float(v.std(ddof=1) / math.sqrt(reps))
                 ci = _t_half(se, reps - 1)
             else:
-                se, ci = float(_block_se(block_ci)), block_ci
+                se, ci = float(_block_se(block_ci)) if math.isfinite(block_ci) else math.nan, block_ci
             row |= {q: float(v.mean()), q + "_se": se, q + "_ci": ci, q + "_block_ci": block_ci}
         row["tau_ci_over_block"] = row["tau_ci"] / row["tau_block_ci"] if row["tau_block_ci"] > 0 else math.nan
         for q in ENSEMBLE_MEANS:
             row[q] = float(g[q].astype(float).mean())
+        row["dissipation_source"] = "; ".join(sorted(set(g["dissipation_source"])))
+        row["rate_x_tcontact"] = float(key[2]) * contact_time(key[0], float(key[1]))
+        row |= stationarity(g)
         row["unconverged"] = float(g["unconverged"].sum())
         row["wall_s"] = float(g["wall_s"].sum())
         row["steps"] = int(g["steps"].iloc[0])
@@ -418,7 +566,8 @@ def references(ladder: pd.DataFrame) -> pd.DataFrame:
         g = g.sort_values("dt", ascending=False)
         fine = g.iloc[-1]
         row = {"model": model, "packing": packing, "rate": rate, "law": law, "dt": float(fine["dt"]),
-               "levels": " ".join(f"{x:g}" for x in g["dt"]), "replicas": int(fine["replicas"])}
+               "levels": " ".join(f"{x:g}" for x in g["dt"]), "replicas": int(fine["replicas"]),
+               "stationary": bool(fine["stationary"])}
         for q, _ in ANSWER_QUANTITIES:
             row[q], row[q + "_ci"], row[q + "_se"] = float(fine[q]), float(fine[q + "_ci"]), float(fine[q + "_se"])
             if len(g) >= 2:
@@ -458,7 +607,8 @@ def answer(summary: pd.DataFrame, refs: pd.DataFrame) -> pd.DataFrame:
                              "law": ref.law, "quantity": label, "value": v, "ci": ci, "reference": rv,
                              "reference_ci": rci, "reference_dt": ref.dt,
                              "reference_converged": bool(getattr(ref, q + "_converged")),
-                             "replicas": int(b.replicas), "error_pct": err * pct, "error_ci_pct": eci * pct,
+                             "replicas": int(b.replicas), "stationary": bool(b.stationary and ref.stationary),
+                             "error_pct": err * pct, "error_ci_pct": eci * pct,
                              "resolved": bool(abs(err) > eci),
                              "replicas_for_target": math.ceil(b.replicas * (Z95 * ese * pct / TARGET_RESOLUTION) ** 2)
                              if math.isfinite(ese * pct) else math.nan})

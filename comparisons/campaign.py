@@ -24,6 +24,11 @@ Profiles:
     (1..10, 13..40 step 3, 50..100 step 10)/s, plus Model A at 40 and 100/s,
     strain 40, and native Verlet with each engine's law as extra backends.
     Hours on 2 cores; use ``--scheduler`` to spread it over a Dask cluster.
+``fixed-time`` (``make compare PROFILE=fixed-time``): the paper does not say
+    how long it ran; if it ran the same time at every rate, faster runs
+    reached more strain.  Model B at 0.4 and 0.55 over 2-100/s, 2 s of
+    simulated time at every rate (strain 4 to 200), analysed with every
+    point counted, to see whether that protocol alone produces a limit.
 """
 from __future__ import annotations
 
@@ -105,7 +110,17 @@ class Profile:
     reference_levels: tuple[int, ...] = REFERENCE_LEVELS
     #: the native integrator that runs the ladder
     reference_integrator: str = REFERENCE_INTEGRATOR
+    #: fixed-time variant: model -> simulated time (s) at every rate, so that
+    #: the strain grows with the rate; None runs every rate to ``strain``
+    duration: dict | None = None
+    #: points whose steady window drifts are left out of fits and verdicts
+    #: (analysis.stationarity); off only to analyse as the paper might have
+    require_stationary: bool = True
     extra: dict = field(default_factory=dict)
+
+    def run_strain(self, model: str, rate: float) -> float:
+        """The run length (shear strain) of a point of this profile."""
+        return self.strain[model] if self.duration is None else float(self.duration[model]) * rate
 
     def backends(self, registry: Registry) -> tuple[str, ...]:
         """The profile's backends: the registry's with its tag."""
@@ -120,7 +135,7 @@ class Profile:
         reps = self.replicas if replicas is None else replicas
         if isinstance(reps, bool) or not isinstance(reps, int) or reps < 1:
             raise ValueError(f"replicas = {reps!r}: must be an integer >= 1")
-        return [RunSpec(m, p, r, b, self.strain[m], seed=seed, **overrides)
+        return [RunSpec(m, p, r, b, self.run_strain(m, r), seed=seed, **overrides)
                 for (m, p, r) in self.points for b in chosen for seed in range(1, reps + 1)]
 
     def reference_backend(self, law: str) -> Backend:
@@ -136,7 +151,8 @@ class Profile:
         chosen = [registry[b] for b in (self.backends(registry) if backends is None else backends)]
         laws = list(dict.fromkeys(b.contact_law for b in chosen))
         reps = self.replicas if replicas is None else replicas
-        return [RunSpec(m, p, r, self.reference_backend(law), self.strain[m], seed=seed, dt=config.DT / level,
+        return [RunSpec(m, p, r, self.reference_backend(law), self.run_strain(m, r), seed=seed,
+                        dt=config.DT / level,
                         role="reference")
                 for (m, p, r) in self.reference_points for law in laws for level in self.reference_levels
                 for seed in range(1, reps + 1)]
@@ -179,7 +195,18 @@ FULL = Profile(
     reference_points=ANSWER_POINTS,
     description="the whole of Table 1, strain 40, 4 seeds per point (many hours on 2 cores: a Dask cluster)")
 
-PROFILES = {p.name: p for p in (QUICK, FULL)}
+FIXED_TIME = Profile(
+    name="fixed-time", strain={},
+    points=tuple(("paper-B", p, r) for p in (0.4, 0.55) for r in (2.0, 5.0, 10.0, 20.0, 40.0, 70.0, 100.0)),
+    tag="quick",
+    replicas=4,
+    duration={"paper-B": 2.0},
+    require_stationary=False,
+    description="Model B at packings 0.4 and 0.55, 2-100/s, the same simulated time (2 s, strain 20 at 10/s) at "
+                "every rate: does a fixed time span produce the paper's limit shear rate?  Every point counts, "
+                "stationary or not; about 15 minutes on 2 cores")
+
+PROFILES = {p.name: p for p in (QUICK, FULL, FIXED_TIME)}
 
 
 def campaign_id(specs: list[RunSpec]) -> str:

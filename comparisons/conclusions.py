@@ -27,9 +27,10 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from dgem.config import CLUSTERED, EQUALITY_MARGIN, EXPONENT_MARGIN, RATE_INDEPENDENCE_MARGIN
+from dgem.config import (CLUSTERED, ENERGY_SHARE_MARGIN, EQUALITY_MARGIN, EXPONENT_MARGIN, INVARIANCE_WINDOWS,
+                         RATE_INDEPENDENCE_MARGIN)
 
-from .analysis import fit_exponent
+from .analysis import fit_exponent, weighted_mean
 
 REPRODUCED, NOT, INCONCLUSIVE, UNTESTED = "reproduced", "not reproduced", "inconclusive", "not tested"
 
@@ -43,6 +44,8 @@ CONCLUSIONS = (
     "7. Within the Bagnold range, a at a given packing barely changes with the particle count (Model A vs B).",
     "8. The limit rate, by contrast, changes strongly with the particle count.",
     "Fig. 5. At packing 0.5 and 10/s Models A and B give the same steady shear and normal stresses.",
+    "Eq. 47. The power of the internal stresses, dissipated in steady flow, is (tau + tau_R) gammadot; so "
+    "tau_R / tau (Fig. 8) is a ratio of dissipation rates.",
 )
 FIG5 = (0.5, 10.0)
 
@@ -290,6 +293,77 @@ def fig5(s, b):
     return _combine(verdicts), f"B / A = 1 within ±{EQUALITY_MARGIN:.0%}: " + "; ".join(ev)
 
 
+def energy(s, b):
+    """Eq. 47 against the ledger.  Per point, D / W over the steady window
+    (dissipation over the rows' work, W = integral of tau gammadot V dt);
+    eq. 47 says D / W = 1 + tau_R / tau (eq. 49), the steady energy balance
+    (eq. 46 keeps a term 2 gammadot x2 dv1 whose mean cancels tau_R) says
+    D / W = 1.  The share f = (D / W - 1) / (tau_R / tau) is 1 for eq. 47 and
+    0 for the balance; it is pooled over the points (inverse-variance
+    weights, so that points with a tiny tau_R / tau barely count) and
+    judged as 1 within ENERGY_SHARE_MARGIN."""
+    need = ("dissipation_over_work", "dissipation_over_work_se", "ratio", "ratio_se")
+    if not all(c in s for c in need):
+        return UNTESTED, "no energy ledger in the summary"
+    d = s[np.isfinite(s[list(need)]).all(axis=1) & (s.ratio != 0)]
+    if not len(d):
+        return UNTESTED, "no point with a ledger and replica CIs"
+    e, r = d.dissipation_over_work - 1.0, d.ratio
+    f = e / r
+    f_se = np.hypot(d.dissipation_over_work_se / r, e * d.ratio_se / r**2)
+    pooled = weighted_mean(f, f_se)
+    v = equivalence(pooled.value, pooled.ci, 1.0, ENERGY_SHARE_MARGIN)
+    top = d.loc[(r / d.ratio_se).abs().idxmax()]
+    sources = "; ".join(sorted(set("; ".join(d.dissipation_source).split("; ")))) if "dissipation_source" in d else ""
+    ev = (f"share of tau_R gammadot in the dissipation rate f = {_fmt(pooled.value, pooled.ci)} over {len(d)} points "
+          f"(eq. 47: 1, steady energy balance: 0; 1 within ±{ENERGY_SHARE_MARGIN:g}); best-resolved point "
+          f"{top.model[-1]} {top.packing:g} {top.rate:g}/s: D/W = "
+          f"{_fmt(top.dissipation_over_work, top.dissipation_over_work_ci)} against 1 + tau_R/tau = "
+          f"{1 + top.ratio:.3g} ± {top.ratio_ci:.2g}; "
+          f"dissipation from {sources or 'the ledger'}")
+    return v, ev
+
+
+def invariance(s, b):
+    """The harness' own check of Bagnold's argument: with linear springs and
+    dashpots and gammadot t_contact << 1, tau / gammadot^2 and the
+    clustering index in each of INVARIANCE_WINDOWS strain windows do not
+    depend on the rate.  Every rate of a (model, packing) run to the same
+    strain is compared with its lowest rate, window by window: the ratio
+    equal to 1 within RATE_INDEPENDENCE_MARGIN (family-wise CIs over all
+    comparisons).  A resolved difference says where the collapse breaks."""
+    cols = [f"{q}_w{k}" for q in ("a", "K") for k in range(INVARIANCE_WINDOWS)]
+    if not all(c in s for c in cols):
+        return UNTESTED, "no strain-window values in the summary"
+    pairs = []
+    for (model, packing, strain), g in s.groupby(["model", "packing", "strain"]):
+        g = g.sort_values("rate")
+        base = g.iloc[0]
+        for _, row in g.iloc[1:].iterrows():
+            for c in cols:
+                v, q, qci = _ratio_equivalence(base[c], base[c + "_ci"], row[c], row[c + "_ci"], 0.0)
+                pairs.append((model, packing, base.rate, row.rate, row.get("rate_x_tcontact", math.nan), c, q, qci))
+    pairs = [p for p in pairs if math.isfinite(p[6]) and math.isfinite(p[7])]
+    if not pairs:
+        return UNTESTED, "no (model, packing) with two rates run to the same strain"
+    widen = family(len(pairs))
+    verdicts = [equivalence(q, widen * qci, 1.0, RATE_INDEPENDENCE_MARGIN) for *_, q, qci in pairs]
+    broken = [p for p, v in zip(pairs, verdicts) if v == NOT]
+    counts = {k: verdicts.count(k) for k in (REPRODUCED, INCONCLUSIVE, NOT)}
+    ev = (f"{len(pairs)} comparisons of tau/gammadot^2 (a_w) and the clustering index (K_w) per strain window "
+          f"with the lowest rate, equal within ±{RATE_INDEPENDENCE_MARGIN:.0%}: {counts[REPRODUCED]} equal, "
+          f"{counts[INCONCLUSIVE]} unresolved, {counts[NOT]} different")
+    if broken:
+        ev += "; different: " + "; ".join(
+            f"{m[-1]} {p:g} {c}: {r1:g}/s over {r0:g}/s = {_fmt(q, qci)} (gammadot t_contact {gt:.2g})"
+            for m, p, r0, r1, gt, c, q, qci in broken[:8]) + ("; ..." if len(broken) > 8 else "")
+    return _combine(verdicts), ev
+
+
+INVARIANCE = (f"10. (harness) With gammadot t_contact << 1, tau / gammadot^2 and the clustering index, as "
+              f"functions of strain, do not depend on the rate (within ±{RATE_INDEPENDENCE_MARGIN:.0%}).")
+
+
 AGREEMENT = (f"9. (harness) This backend agrees with the reference backend on a and tau_R / tau (within "
              f"±{EQUALITY_MARGIN:.0%}, an equivalence test on the 95% CI).")
 
@@ -320,7 +394,7 @@ def agreement(summary: pd.DataFrame, bagnold: pd.DataFrame, backend: str, refere
     return _combine(verdicts), ev
 
 
-JUDGES = (c1, c2, c3, c4, c5, c6, c7, c8, fig5)
+JUDGES = (c1, c2, c3, c4, c5, c6, c7, c8, fig5, energy)
 
 
 def verdict_table(summary: pd.DataFrame, bagnold: pd.DataFrame, backends: list[str], reference: str) -> pd.DataFrame:
@@ -338,6 +412,12 @@ def verdict_table(summary: pd.DataFrame, bagnold: pd.DataFrame, backends: list[s
     row = {"conclusion": AGREEMENT}
     for be in backends:
         v, ev = agreement(summary, bagnold, be, reference)
+        row[be], row[be + "_evidence"] = v, ev
+    rows.append(row)
+    row = {"conclusion": INVARIANCE}
+    for be in backends:
+        s = summary[summary.backend == be]
+        v, ev = invariance(s, None) if len(s) else (UNTESTED, "no runs")
         row[be], row[be + "_evidence"] = v, ev
     rows.append(row)
     return pd.DataFrame(rows)

@@ -331,8 +331,48 @@ def profiles(summary, bagnold, outcomes, out, backends):
                 d[d.backend.isin(pair)].sort_values(["model", "backend", "rate"]).itertuples()))
 
 
+def invariance(summary, bagnold, outcomes, out, backends):
+    """tau / gammadot^2 and the clustering index per strain window, one line
+    per rate (packing 0.55 of each model): the reference backend (solid) and
+    the first engine (dashed).  Bagnold's argument says the lines collapse."""
+    ref, other = _profile_pair(outcomes, backends)
+    pair = [b for b in (ref, other) if b]
+    windows = sorted(int(c[3:]) for c in summary.columns if c.startswith("a_w") and c[3:].isdigit())
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex="col")
+    rows = []
+    for col, model in enumerate(("paper-A", "paper-B")):
+        d = summary[(summary.model == model) & (summary.packing == 0.55) & summary.backend.isin(pair)]
+        rates = sorted(set(d.rate))
+        cmap = plt.get_cmap("viridis")
+        for r in d.itertuples():
+            frac = (np.array(windows) + 0.5) / len(windows)
+            x = frac * r.strain
+            c = cmap(rates.index(r.rate) / max(len(rates) - 1, 1))
+            ls = "-" if r.backend == ref else "--"
+            for ax, q in zip(axes[:, col], ("a", "K")):
+                y = np.array([getattr(r, f"{q}_w{k}") for k in windows])
+                e = np.array([getattr(r, f"{q}_w{k}_ci") for k in windows])
+                ax.errorbar(x, y, yerr=e, fmt=ls, color=c, capsize=2, lw=1,
+                            label=f"{r.backend} {r.rate:g}/s (gt_c {r.rate_x_tcontact:.2g})")
+            for k, xx in zip(windows, x):
+                rows.append({"model": model, "backend": r.backend, "rate": r.rate, "strain": xx,
+                             "rate_x_tcontact": r.rate_x_tcontact,
+                             "a": getattr(r, f"a_w{k}"), "a_ci": getattr(r, f"a_w{k}_ci"),
+                             "K": getattr(r, f"K_w{k}"), "K_ci": getattr(r, f"K_w{k}_ci")})
+        axes[0, col].set_title(f"{model}, packing 0.55" + ("" if len(d) else ": not run"), fontsize=9)
+        axes[1, col].set_xlabel("shear strain (window centre)")
+        if len(d):
+            axes[0, col].legend(fontsize=6, ncol=2)
+    axes[0, 0].set_ylabel("tau / gammadot^2 (N s^2/m)")
+    axes[1, 0].set_ylabel("clustering index K")
+    _save(fig, out, "invariance", pd.DataFrame(rows))
+    return ("tau / gammadot^2 and the clustering index in each strain window, replica means with 95% CIs, one "
+            "line per rate (gt_c: gammadot times the binary contact time); verdict 10 tests the collapse.")
+
+
 FIGURES = {"fig05": fig05, "fig06": fig06, "fig07": fig07, "fig08": fig08, "fig09": fig09, "fig10": fig10,
-           "fig11": fig11, "fig12": fig12, "fig13": fig13, "profiles": profiles}
+           "fig11": fig11, "fig12": fig12, "fig13": fig13, "profiles": profiles,
+           "invariance": invariance}
 CAPTIONS = {
     "fig05": "Fig. 5: stresses against strain (packing 0.5, 10/s)",
     "fig06": "Fig. 6: shear stress against shear rate (Model A)",
@@ -344,4 +384,5 @@ CAPTIONS = {
     "fig12": "Fig. 12: flow below and above the limit (Model B)",
     "fig13": "Fig. 13: shear stress at high shear rates (Model B)",
     "profiles": "Profiles across the gap (packing and velocity; the clustering behind Figs. 11-12)",
+    "invariance": "Rate invariance in strain: tau / gammadot^2 and clustering per strain window (verdict 10)",
 }

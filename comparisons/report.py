@@ -21,7 +21,7 @@ import pandas as pd
 from dgem import __version__
 from dgem.io import atomic_write_json, atomic_write_text
 
-from dgem.config import DT, TARGET_RESOLUTION
+from dgem.config import DT, STATIONARITY_ALPHA, TARGET_RESOLUTION
 
 from . import analysis, conclusions
 from .campaign import PROFILES, REFERENCE_LEVELS as PROFILE_LEVELS, RunSpec
@@ -86,7 +86,10 @@ class Analysis:
     answer: pd.DataFrame
 
 
-def analyse(outcomes: list[Outcome], registry) -> Analysis:
+def analyse(outcomes: list[Outcome], registry, *, require_stationary: bool = True) -> Analysis:
+    """Every table of the report from the campaign's outcomes.  Points that
+    are not stationary are left out of the fits and verdicts when
+    ``require_stationary`` (they stay in ``summary``, flagged)."""
     runs = analysis.summarize(outcomes)
     empty = pd.DataFrame()
     if not len(runs):
@@ -95,12 +98,13 @@ def analyse(outcomes: list[Outcome], registry) -> Analysis:
     summary = analysis.ensembles(campaign) if len(campaign) else empty
     if not len(summary):
         return Analysis(runs, summary, empty, empty, empty, empty, empty)
-    bagnold = analysis.bagnold_table(summary, campaign)
+    counted = summary[summary.stationary] if require_stationary else summary
+    bagnold = analysis.bagnold_table(counted, campaign)
     backends = [b for b in registry if b in set(summary.backend)]
     ref = reference_of(registry)
     refs = analysis.references(analysis.ensembles(ladder)) if len(ladder) else empty
     answer = analysis.answer(summary, refs) if len(refs) else empty
-    return Analysis(runs, summary, bagnold, verdict_table(summary, bagnold, backends, ref), differences(bagnold, ref),
+    return Analysis(runs, summary, bagnold, verdict_table(counted, bagnold, backends, ref), differences(bagnold, ref),
                     refs, answer)
 
 
@@ -117,10 +121,14 @@ def headline(bagnold: pd.DataFrame) -> list[dict]:
     return out
 
 
-def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s: float, registry) -> Path:
+def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s: float, registry,
+                 require_stationary: bool = True) -> Path:
+    """Analyse the outcomes and write every table, figure and index.html
+    into ``out``; ``require_stationary``: leave drifting points out of the
+    fits and verdicts (the profile says)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    an = analyse(outcomes, registry)
+    an = analyse(outcomes, registry, require_stationary=require_stationary)
     summary, bagnold, verdicts, diffs = an.summary, an.bagnold, an.verdicts, an.differences
     missing = pd.DataFrame([{"run": o.spec.label(), "status": o.status, "reason": o.reason.splitlines()[0]
                              if o.reason else ""} for o in outcomes if not o.ok], columns=["run", "status", "reason"])
@@ -138,7 +146,7 @@ def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s:
                 texts[name] = f"(figure not drawn: {type(e).__name__}: {e})"
             atomic_write_text(out / f"{name}.txt", texts[name] + "\n")
     atomic_write_json(out / "headline.json", {"profile": profile, "values": headline(bagnold) if len(bagnold) else []})
-    page = _html(outcomes, an, missing, texts, profile, elapsed_s, registry)
+    page = _html(outcomes, an, missing, texts, profile, elapsed_s, registry, require_stationary)
     atomic_write_text(out / "index.html", page)
     return out / "index.html"
 
@@ -156,7 +164,8 @@ def compare(profile: str = "quick", *, registry, backends: list[str] | None = No
         raise CompareError(f"workers = {workers!r}: must be an integer >= 0 (0: in this process, no Dask)")
     t0 = time.perf_counter()
     outcomes = execute(specs, Path(runs) / "cache", scheduler=scheduler, workers=workers, progress=progress)
-    index = write_report(outcomes, reports, profile=profile, elapsed_s=time.perf_counter() - t0, registry=registry)
+    index = write_report(outcomes, reports, profile=profile, elapsed_s=time.perf_counter() - t0, registry=registry,
+                         require_stationary=PROFILES[profile].require_stationary)
     return index, outcomes
 
 
@@ -173,6 +182,7 @@ def _answer_view(ans: pd.DataFrame) -> pd.DataFrame:
                       for x, c, ok in zip(ans.reference, ans.reference_ci, ans.reference_converged)],
         "error %": [f"{e:+.1f} ± {c:.1f}" for e, c in zip(ans.error_pct, ans.error_ci_pct)],
         "resolved": ["yes" if x else "no" for x in ans.resolved],
+        "stationary": ["yes" if x else "no (drifts)" for x in ans.stationary],
         "replicas": ans.replicas, f"replicas for ±{TARGET_RESOLUTION:g}%": ans.replicas_for_target})
 
 
@@ -216,6 +226,22 @@ def _uncertainty(summary: pd.DataFrame) -> str:
     return html.escape(text)
 
 
+def _stationarity(summary: pd.DataFrame, required: bool) -> tuple[str, pd.DataFrame]:
+    """A sentence and the table of the points whose steady window drifts."""
+    if summary is None or not len(summary) or "stationary" not in summary:
+        return "No points.", pd.DataFrame()
+    bad = summary[~summary.stationary.astype(bool)]
+    text = (f"{len(summary) - len(bad)} of {len(summary)} points are stationary: no drift of tau, tau_R (eqs. 49, 51), "
+            "the kinetic energy density or the clustering index between the halves of the steady window is "
+            f"resolved over the replicas (family-wise {STATIONARITY_ALPHA:.0%}, so about that share of stationary "
+            "points is flagged by chance). ")
+    text += ("Points that drift are left out of the fits and verdicts; they stay in summary.csv and the figures."
+             if required else "This profile counts every point, as the paper might have; the list says which drift.")
+    view = bad[["model", "packing", "rate", "backend", "strain", "replicas", "drift_in"]].rename(
+        columns={"drift_in": "drift (second half of the steady window vs first, relative)"})
+    return text, view
+
+
 # --------------------------------------------------------------------------
 def _table(df: pd.DataFrame, cols: list[str] | None = None, fmt=None) -> str:
     if df is None or not len(df):
@@ -233,7 +259,7 @@ def _table(df: pd.DataFrame, cols: list[str] | None = None, fmt=None) -> str:
     return f"<table><tr>{head}</tr>{''.join(body)}</table>"
 
 
-def _html(outcomes, an: Analysis, missing, texts, profile, elapsed_s, registry) -> str:
+def _html(outcomes, an: Analysis, missing, texts, profile, elapsed_s, registry, require_stationary) -> str:
     summary, verdicts, diffs = an.summary, an.verdicts, an.differences
     counts = pd.Series([o.status for o in outcomes]).value_counts().to_dict()
     backends = [b for b in registry if any(o.spec.backend.name == b for o in outcomes)]
@@ -262,6 +288,7 @@ def _html(outcomes, an: Analysis, missing, texts, profile, elapsed_s, registry) 
         for n in FIGURES if n in texts)
     rules = html.escape((analysis.__doc__ or "") + "\nVerdicts\n--------\n" + (conclusions.__doc__ or ""))
     uncertainty = _uncertainty(summary)
+    stationary_text, drifting = _stationarity(summary, require_stationary)
     return f"""<!doctype html><html><head><meta charset="utf-8"><title>DGEM vs explicit DEM: {profile}</title>
 <style>body{{font-family:sans-serif;max-width:1200px;margin:1em auto;padding:0 1em}}
 table{{border-collapse:collapse;margin:0.5em 0;font-size:0.85em}}td,th{{border:1px solid #ccc;padding:3px 6px;
@@ -277,6 +304,9 @@ campaign time {elapsed_s:.0f} s; dgem-harness {__version__}, Python {platform.py
 {_table(_answer_view(an.answer))}
 <h2>Uncertainty</h2>
 <p>{uncertainty}</p>
+<h2>Stationarity</h2>
+<p>{html.escape(stationary_text)}</p>
+{_table(drifting)}
 <h2>The paper's conclusions</h2>
 <p>Each verdict is computed from the numbers below by the rules at the end of this page (hover or read the
 evidence under each verdict).</p>

@@ -168,3 +168,12 @@ TRAJECTORY_EVERY = 5
 #: the answer table's target: each backend's error at the paper's dt resolved
 #: to this 95% half-width, in % of the reference (the replicas it would take are reported)
 TARGET_RESOLUTION = 3.0
+#: family-wise false-alarm rate of the stationarity check of a campaign point
+#: (drift of tau, tau_R and the clustering index between the steady window's halves)
+STATIONARITY_ALPHA = 0.05
+#: equal strain windows per run for the rate-invariance check (tau / gammadot^2
+#: and the clustering index as functions of strain, compared across rates)
+INVARIANCE_WINDOWS = 4
+#: the energy verdict (eq. 47): the share of tau_R gammadot in the dissipation rate
+#: is 1 (the paper) within this margin; the steady energy balance predicts 0
+ENERGY_SHARE_MARGIN = 0.5

@@ -23,7 +23,7 @@ import pandas as pd
 import pytest
 
 from comparisons.campaign import PROFILES, RunSpec
-from comparisons.conclusions import AGREEMENT, CONCLUSIONS
+from comparisons.conclusions import AGREEMENT, CONCLUSIONS, INVARIANCE
 from comparisons.executor import entry_ok, execute, run_one
 from comparisons.figures import FIGURES
 from comparisons.report import CompareError, analyse, compare, specs_for, write_report
@@ -56,7 +56,11 @@ def test_quick_report_is_complete(quick):
         for ext in ("png", "csv", "txt"):
             assert (rep / f"{name}.{ext}").exists(), f"{name}.{ext}"
     v = pd.read_csv(rep / "verdicts.csv")
-    assert list(v.conclusion) == [*CONCLUSIONS, AGREEMENT]
+    assert list(v.conclusion) == [*CONCLUSIONS, AGREEMENT, INVARIANCE]
+    # eq. 47 and the rate invariance are judged on the campaign's own numbers (not "not tested")
+    for row in (CONCLUSIONS[-1], INVARIANCE):
+        judged = v.set_index("conclusion").loc[row, ["dgem", "verlet"]]
+        assert set(judged) <= {"reproduced", "not reproduced", "inconclusive"}, judged
     for b in PROFILES["quick"].backends(BACKENDS):
         assert set(v[b]) <= VERDICTS
         assert v[b + "_evidence"].notna().all()
@@ -74,6 +78,14 @@ def test_quick_report_is_complete(quick):
     assert set(ans.backend) == ran and len(ans) == 2 * len(points) * len(ran)
     assert np.isfinite(ans[["error_pct", "error_ci_pct"]].to_numpy()).all() and (ans.error_ci_pct > 0).all()
     assert "The answer: each backend's error at the paper's dt" in html
+    # stationarity: every point tested, the drifting ones listed and left out of the fits
+    summary = pd.read_csv(rep / "summary.csv")
+    assert summary.stationary.dtype == bool and "Stationarity" in html
+    drifting = summary[~summary.stationary]
+    assert (drifting.drift_in.str.len() > 0).all()
+    # the ledger closes in steady state for the native backends: D / W = 1 - (dK + dU) / W, near 1
+    native = summary[summary.backend.isin(["dgem", "verlet"])]
+    assert ((native.dissipation_over_work - 1).abs() < 0.3).all(), native.dissipation_over_work.describe()
 
 
 def test_quick_headline_numbers_do_not_regress(quick):
@@ -198,8 +210,19 @@ def test_full_profile_is_the_paper_grid():
         RunSpec(model, packing, 10.0, BACKENDS["dgem"], 1.0).scene()
 
 
+def test_fixed_time_profile_runs_the_same_time_at_every_rate():
+    """The fixed-time variant: strain = rate x 2 s, no reference ladder, every
+    point counted (analysed as the paper might have)."""
+    profile = PROFILES["fixed-time"]
+    specs = specs_for("fixed-time", BACKENDS, ["dgem"], replicas=1)
+    assert specs and all(s.strain == pytest.approx(2.0 * s.rate) for s in specs)
+    assert {s.role for s in specs} == {"campaign"} and not profile.require_stationary
+    assert {s.model for s in specs} == {"paper-B"} and {s.packing for s in specs} == {0.4, 0.55}
+    assert PROFILES["quick"].require_stationary
+
+
 def test_bad_profile_and_backend():
-    with pytest.raises(CompareError, match=r"profile = 'huge': unknown profile \(allowed: quick, full\)"):
+    with pytest.raises(CompareError, match=r"profile = 'huge': unknown profile \(allowed: quick, full, fixed-time\)"):
         specs_for("huge", BACKENDS)
     with pytest.raises(CompareError, match=r"backend = 'pfc3d': unknown"):
         specs_for("quick", BACKENDS, ["dgem", "pfc3d"])

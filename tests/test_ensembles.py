@@ -16,8 +16,10 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from comparisons.analysis import (ENSEMBLE_MEANS, ENSEMBLE_QUANTITIES, answer, ensembles, fit_a, over_replicas,
+from comparisons import analysis
+from comparisons.analysis import (DRIFT_QUANTITIES, ENSEMBLE_MEANS, ENSEMBLE_QUANTITIES, answer, ensembles, fit_a, over_replicas,
                                   references)
+from dgem.config import STATIONARITY_ALPHA
 
 T975 = {2: stats.t.ppf(0.975, 1), 4: stats.t.ppf(0.975, 3), 6: stats.t.ppf(0.975, 5)}
 
@@ -30,12 +32,20 @@ def _runs(values_by_seed: dict[int, dict[float, float]], block_ci: float = 1e-3,
         for rate, tau in by_rate.items():
             row = {"model": "paper-A", "packing": packing, "rate": rate, "backend": "x", "strain": 10.0,
                    "seed": seed, "dt": 1e-5, "law": "kishino", "unconverged": 0.0, "wall_s": 1.0, "steps": 100}
-            for q in ENSEMBLE_QUANTITIES:
-                row[q], row[q + "_ci"] = tau, block_ci
-            for q in ENSEMBLE_MEANS:
-                row[q] = 1.0
-            rows.append(row)
+            rows.append(_fill(row, tau, block_ci))
     return pd.DataFrame(rows)
+
+
+def _fill(row: dict, value: float, block_ci: float) -> dict:
+    """Every per-run column ensembles() reads: each quantity = value, no drift."""
+    for q in ENSEMBLE_QUANTITIES:
+        row[q], row[q + "_ci"] = value, block_ci
+    for q in ENSEMBLE_MEANS:
+        row[q] = 1.0
+    for q in DRIFT_QUANTITIES:
+        row[q], row[q + "_drift"], row[q + "_drift_ci"] = value, 0.0, block_ci
+    row["dissipation_source"] = "ledger"
+    return row
 
 
 def test_replica_ci_is_student_t_over_the_seeds():
@@ -131,11 +141,7 @@ def _table(rows):
         row = {"model": "paper-A", "packing": 0.7, "rate": 10.0, "backend": r["backend"], "strain": 10.0,
                "seed": r["seed"], "dt": r["dt"], "role": r["role"], "law": "kishino", "unconverged": 0.0,
                "wall_s": 1.0, "steps": 100}
-        for q in ENSEMBLE_QUANTITIES:
-            row[q], row[q + "_ci"] = r["tau"], 1e-3
-        for q in ENSEMBLE_MEANS:
-            row[q] = 1.0
-        out.append(row)
+        out.append(_fill(row, r["tau"], 1e-3))
     return pd.DataFrame(out)
 
 
@@ -161,3 +167,33 @@ def test_reference_not_converged_when_the_levels_disagree():
             r["tau"] *= 1.2  # dt/2 is 20% off dt/4, far outside their CIs
     refs = references(ensembles(_table([r for r in rows if r["role"] == "reference"])))
     assert not refs.iloc[0].tau_converged and refs.iloc[0].tau_level_step > 0
+
+
+# ------------------------------------------------------------ stationarity
+
+
+def _replicas(drift, spread, reps=4, rng=None):
+    """Run rows of one point whose quantities drift by ``drift`` (relative) between
+    the steady window's halves, with seed-to-seed scatter ``spread``."""
+    rows = []
+    for seed in range(1, reps + 1):
+        row = {"seed": seed}
+        for q in analysis.DRIFT_QUANTITIES:
+            level = 2.0
+            row[q] = level
+            row[q + "_drift"] = level * (drift + spread * rng.normal())
+            row[q + "_drift_ci"] = level * spread
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def test_stationarity_flags_a_drift_and_keeps_its_false_alarm_rate():
+    rng = np.random.default_rng(5)
+    trials = 400
+    alarms = sum(not analysis.stationarity(_replicas(0.0, 0.05, rng=rng))["stationary"] for _ in range(trials))
+    bound = STATIONARITY_ALPHA + 3 * np.sqrt(STATIONARITY_ALPHA * (1 - STATIONARITY_ALPHA) / trials)
+    assert alarms / trials <= bound, alarms / trials
+    hits = sum(not analysis.stationarity(_replicas(0.3, 0.05, rng=rng))["stationary"] for _ in range(50))
+    assert hits >= 48
+    row = analysis.stationarity(_replicas(0.3, 0.01, rng=rng))
+    assert "+30%" in row["drift_in"] and row["tau_drift_p"] < 1e-3

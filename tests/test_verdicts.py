@@ -172,3 +172,48 @@ def test_limit_false_alarm_rate_on_pure_bagnold_data(rates):
         rows = _points("paper-B", 0.55, rates, lambda r: 1e-3 * r * r, rel_se=0.04, rng=rng)
         alarms += bagnold_range(pd.DataFrame(rows))[2] is not None
     assert alarms / trials <= LIMIT_ALPHA + 3 * np.sqrt(LIMIT_ALPHA * (1 - LIMIT_ALPHA) / trials), alarms / trials
+
+
+# ------------------------------------------------------------ eq. 47 and rate invariance
+
+
+def _energy_points(share, ratio=0.3, rel_se=0.02):
+    """Points whose dissipation over work is 1 + share * tau_R / tau."""
+    rows = _points("paper-A", 0.4, A_RATES, lambda r: 1e-3 * r * r, ratio=ratio, rel_se=rel_se)
+    for row in rows:
+        dw = 1.0 + share * ratio
+        row |= {"dissipation_over_work": dw, "dissipation_over_work_se": 0.02,
+                "dissipation_over_work_ci": T975_4 * 0.02, "dissipation_source": "ledger"}
+    return pd.DataFrame(rows)
+
+
+def test_energy_balance_data_do_not_reproduce_eq_47():
+    """Dissipation equal to the rows' work (the steady energy balance) is the
+    negative control of eq. 47; dissipation of (tau + tau_R) gammadot V its
+    positive control; too few resolved points are inconclusive."""
+    v, ev = C.energy(_energy_points(0.0), None)
+    assert v == C.NOT, ev
+    assert C.energy(_energy_points(1.0), None)[0] == C.REPRODUCED
+    weak = _energy_points(0.0, ratio=0.01)
+    assert C.energy(weak, None)[0] == C.INCONCLUSIVE  # tau_R / tau too small to tell the two apart
+
+
+def _window_points(a_of_rate, K=1.8, rel_se=0.03, rates=(5.0, 10.0, 20.0, 40.0)):
+    rows = _points("paper-B", 0.55, rates, lambda r: 1e-3 * r * r)
+    for row in rows:
+        row |= {"strain": 20.0, "rate_x_tcontact": row["rate"] * 2.4e-4}
+        for k in range(4):
+            for q, v in (("a", a_of_rate(row["rate"], k)), ("K", K)):
+                row |= {f"{q}_w{k}": v, f"{q}_w{k}_se": rel_se * v, f"{q}_w{k}_ci": T975_4 * rel_se * v}
+    return pd.DataFrame(rows)
+
+
+def test_rate_invariance_fails_where_the_curves_do_not_collapse():
+    same = _window_points(lambda r, k: 1e-3)
+    assert C.invariance(same, None)[0] == C.REPRODUCED
+    v, ev = C.invariance(_window_points(lambda r, k: 1e-3 * (0.5 if r >= 40 else 1.0)), None)
+    assert v == C.NOT and "40/s over 5/s" in ev, ev
+    noisy = _window_points(lambda r, k: 1e-3, rel_se=0.3)
+    assert C.invariance(noisy, None)[0] == C.INCONCLUSIVE
+    one_rate = _window_points(lambda r, k: 1e-3, rates=(5.0,))
+    assert C.invariance(one_rate, None)[0] == C.UNTESTED
