@@ -24,6 +24,8 @@ Profiles:
     (1..10, 13..40 step 3, 50..100 step 10)/s, plus Model A at 40 and 100/s,
     strain 40, and native Verlet with each engine's law as extra backends.
     Hours on 2 cores; use ``--scheduler`` to spread it over a Dask cluster.
+``answer`` (``make compare PROFILE=answer``): the full profile's answer
+    table without the rest of Table 1 (the same runs, so the same numbers).
 ``fixed-time`` (``make compare PROFILE=fixed-time``): the paper does not say
     how long it ran; if it ran the same time at every rate, faster runs
     reached more strain.  Model B at 0.4 and 0.55 over 2-100/s, 2 s of
@@ -206,7 +208,12 @@ FIXED_TIME = Profile(
                 "every rate: does a fixed time span produce the paper's limit shear rate?  Every point counts, "
                 "stationary or not; about 15 minutes on 2 cores")
 
-PROFILES = {p.name: p for p in (QUICK, FULL, FIXED_TIME)}
+ANSWER = dataclasses.replace(
+    FULL, name="answer", points=ANSWER_POINTS,
+    description="the full profile's answer table alone: its five answer cells (strain 40, 4 seeds) and their "
+                "reference ladders, without the rest of Table 1 (about 15 minutes on 2 cores)")
+
+PROFILES = {p.name: p for p in (QUICK, FULL, FIXED_TIME, ANSWER)}
 
 
 def campaign_id(specs: list[RunSpec]) -> str:

@@ -195,7 +195,7 @@ def run_cmd(scene_file, method, dt, out, allow_unstable_dt, force, no_resume, qu
 
 # -------------------------------------------------------------- compare ----
 @main.command("compare")
-@click.option("--profile", default="quick", show_default=True, help="campaign profile: quick, full or fixed-time")
+@click.option("--profile", default="quick", show_default=True, help="campaign profile: quick, full, answer or fixed-time")
 @click.option("--backends", default=None, help="comma-separated subset, e.g. dgem,lammps (default: the profile's)")
 @click.option("--runs", type=click.Path(file_okay=False, path_type=Path), default=Path("runs"), show_default=True,
               help="run cache folder")

@@ -208,6 +208,11 @@ def test_full_profile_is_the_paper_grid():
     cells = {(s.model, s.packing) for s in specs}
     for model, packing in sorted(cells):
         RunSpec(model, packing, 10.0, BACKENDS["dgem"], 1.0).scene()
+    # the answer profile is the full profile's answer table: the same runs, hence the same numbers
+    full = {s.key() for s in specs if s.role == "reference" or (s.model, s.packing, s.rate) in
+            PROFILES["full"].reference_points}
+    answer = specs_for("answer", BACKENDS)
+    assert answer and {s.key() for s in answer} == full
 
 
 def test_fixed_time_profile_runs_the_same_time_at_every_rate():
@@ -222,7 +227,7 @@ def test_fixed_time_profile_runs_the_same_time_at_every_rate():
 
 
 def test_bad_profile_and_backend():
-    with pytest.raises(CompareError, match=r"profile = 'huge': unknown profile \(allowed: quick, full, fixed-time\)"):
+    with pytest.raises(CompareError, match=r"profile = 'huge': unknown profile \(allowed: quick, full, fixed-time, answer\)"):
         specs_for("huge", BACKENDS)
     with pytest.raises(CompareError, match=r"backend = 'pfc3d': unknown"):
         specs_for("quick", BACKENDS, ["dgem", "pfc3d"])
