@@ -25,8 +25,7 @@ from dgem import config
 from dgem.io import atomic_write_text
 from dgem.observables import SERIES_COLUMNS, series_row
 from dgem.registry import Registry
-from dgem.run import RunResult, base_meta, cached, make_state, resolve, run_key, series_frame, state_frame
-from dgem.runfolder import RunFolder
+from dgem.run import RunResult, base_meta, claim, make_state, resolve, run_key, series_frame, state_frame
 from dgem.scene import Scene, particle_params
 
 from .common import EngineError, EngineUnavailable, raw_samples, read_dump, read_thermo
@@ -110,11 +109,11 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
     exe = runner.executable()
     if exe is None:
         raise EngineUnavailable(f"{engine}: not installed on this machine; {runner.HINT}")
-    folder = RunFolder(out)
-    out = folder.path
     key = run_key(scene, rc)
-    if not force and (done := cached(out, key)) is not None:
+    folder, done, discarded = claim(out, key, force=force)
+    if done is not None:
         return done
+    out = folder.path
     work = folder.engine_dir
     work.mkdir(parents=True, exist_ok=True)
     total = int(round(scene.duration / rc.dt))
@@ -178,7 +177,7 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
         "iterations_mean": 1.0, "unconverged_steps": 0, "resumed": False, "status": status, "failure": None,
     }
     folder.write_meta(meta)
-    return RunResult(out, status, series, meta)
+    return RunResult(out, status, series, meta, discarded=discarded)
 
 
 def _read(path: Path, engine: str, scene: Scene):

@@ -63,6 +63,8 @@ class RunResult:
     series: pd.DataFrame
     meta: dict[str, Any]
     reused: bool = False
+    #: why the folder's earlier contents were discarded ("" when there were none)
+    discarded: str = ""
 
 
 @dataclass(frozen=True)
@@ -118,11 +120,23 @@ def run_key(scene: Scene, rc: RunConfig) -> str:
     return h.hexdigest()[:20]
 
 
-def cached(out: Path, key: str) -> RunResult | None:
-    """The finished run in ``out`` if it has this key, else None."""
+def claim(out: str | Path, key: str, *, force: bool = False, resume: bool = False
+          ) -> tuple[RunFolder, RunResult | None, str]:
+    """Open the run folder ``out`` for the run ``key``.
+
+    Returns ``(folder, done, discarded)``: ``done`` is the finished, intact
+    run with this key found there (reused unless ``force``); otherwise the
+    folder has been cleared of every earlier run's files
+    (:meth:`RunFolder.prepare`; the checkpoint kept when ``resume``) and
+    ``discarded`` says in one line why what was there could not be used."""
     folder = RunFolder(out)
-    done = folder.finished(key)
-    return None if done is None else RunResult(folder.path, done[0]["status"], done[1], done[0], reused=True)
+    done, why = folder.check(key)
+    if done is not None and not force:
+        return folder, RunResult(folder.path, done[0]["status"], done[1], done[0], reused=True), ""
+    if done is not None:
+        why = "recomputed on request (force)"
+    folder.prepare(keep_checkpoint=resume)
+    return folder, None, why
 
 
 def base_meta(scene: Scene, rc: RunConfig, key: str, law: str) -> dict[str, Any]:
@@ -289,12 +303,11 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
                        "engines run through baselines.backend.run)")
     integrator = INTEGRATORS[method]
     rc = resolve(scene, integrator, dt=dt, params=params, allow_unstable_dt=allow_unstable_dt)
-    folder = RunFolder(out)
-    out = folder.path
     key = run_key(scene, rc)
-    if not force and (done := cached(out, key)) is not None:
+    folder, done, discarded = claim(out, key, force=force, resume=resume)
+    if done is not None:
         return done
-    folder.create()
+    out = folder.path
     t_setup = time.perf_counter()
     R = _Runner(scene, rc)
     R.init()
@@ -392,9 +405,9 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
             f"wrote {len(series)} samples and last_good_state.csv (t = {meta['last_good_t']:.6g} s) to {out}",
             step=failure["step"], reason=failure["reason"], out=out)
     folder.write_state("final", state_frame(scene, R.st))
-    folder.write_meta(meta)
     folder.remove_checkpoint()
-    return RunResult(out, meta["status"], series, meta)
+    folder.write_meta(meta)
+    return RunResult(out, meta["status"], series, meta, discarded=discarded)
 
 
 def series_frame(rows: list, scene: Scene) -> pd.DataFrame:

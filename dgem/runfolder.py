@@ -18,15 +18,25 @@ Schema (one folder per run)::
     checkpoint.npz       while a native run is unfinished: its arrays (run.py)
     meta.json            written last: scene, method, law, dt, params, key,
                          status ("completed", "separated", "unstable"),
-                         steps, samples, wall_s, setup_s, versions, ...
+                         steps, samples, wall_s, setup_s, versions, ...,
+                         and "files": the manifest, {path: [bytes, sha256]}
+                         of every other file of the run (engine/ included,
+                         the checkpoint not)
     engine/              engine runs: data file, input script, log, dumps
 
 A run is finished when meta.json has a finished status and the run key the
-caller expects, and series.csv holds the samples meta.json promises.
+caller expects, every file of its manifest is there with the size and
+checksum it lists, and series.csv holds the samples meta.json promises
+(:meth:`RunFolder.check` says which of these fails).  Before a run writes
+anything, :meth:`RunFolder.prepare` removes meta.json and then every file of
+the schema left by an earlier run (never a file the schema does not name),
+so a folder never mixes two runs' files.
 """
 from __future__ import annotations
 
+import hashlib
 import json
+import shutil
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -102,19 +112,64 @@ class RunFolder:
         with np.load(self.path / self.TRAJECTORY, allow_pickle=False) as z:
             return Trajectory(*(np.array(z[k]) for k in ("t", "x", "y", "vx", "vy", "omega")))
 
-    def finished(self, key: str) -> tuple[dict[str, Any], pd.DataFrame] | None:
-        """(meta.json, series) of a finished run with this key whose series.csv
-        holds the samples meta.json promises, else None."""
+    def check(self, key: str) -> tuple[tuple[dict[str, Any], pd.DataFrame] | None, str]:
+        """``((meta, series), "")`` for a finished run with this key whose
+        files all match the manifest, else ``(None, why)``: one line naming
+        what is wrong ("" when the folder holds no run at all)."""
+        if not self.has(self.META):
+            return None, ""
         try:
             meta = self.meta()
-            if meta.get("key") != key or meta.get("status") not in FINISHED:
-                return None
+        except (OSError, ValueError) as e:
+            return None, f"meta.json unreadable ({type(e).__name__})"
+        if not isinstance(meta, dict):
+            return None, "meta.json is not a run's"
+        if meta.get("key") != key:
+            return None, f"another run (key {str(meta.get('key'))[:20]}, wanted {key})"
+        if meta.get("status") not in FINISHED:
+            return None, f"run not finished (status {meta.get('status')!r})"
+        files = meta.get("files")
+        if not isinstance(files, dict) or self.SERIES not in files:
+            return None, "no manifest of its files (an older or damaged meta.json)"
+        for name, entry in sorted(files.items()):
+            why = self._verify(name, entry)
+            if why:
+                return None, why
+        try:
             series = self.series()
-            if len(series) != int(meta["samples"]):
-                return None
-        except (OSError, ValueError, KeyError, TypeError):
-            return None
-        return meta, series
+            samples = int(meta["samples"])
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            return None, f"series.csv unreadable ({type(e).__name__})"
+        if len(series) != samples:
+            return None, f"series.csv holds {len(series)} samples, meta.json promises {samples}"
+        return (meta, series), ""
+
+    def finished(self, key: str) -> tuple[dict[str, Any], pd.DataFrame] | None:
+        """(meta.json, series) of a finished, intact run with this key, else None."""
+        return self.check(key)[0]
+
+    def _verify(self, name: str, entry) -> str:
+        """Why the file ``name`` does not match its manifest entry ("" when it does)."""
+        path = self.path / name
+        try:
+            size, digest = int(entry[0]), str(entry[1])
+        except (TypeError, ValueError, IndexError, KeyError):
+            return f"manifest entry of {name} damaged"
+        if not path.is_file():
+            return f"{name} missing"
+        if path.stat().st_size != size:
+            return f"{name} is {path.stat().st_size} bytes, the manifest says {size}"
+        if _sha256(path) != digest:
+            return f"{name} differs from the checksum in the manifest"
+        return ""
+
+    def manifest(self) -> dict[str, list]:
+        """{relative path: [bytes, sha256]} of the run's files: those the schema
+        names (but meta.json and the checkpoint) and the engine folder's."""
+        names = [self.SERIES, self.TRAJECTORY, *STATES.values()]
+        paths = [self.path / n for n in names] + (sorted(self.engine_dir.rglob("*")) if self.engine_dir.exists() else [])
+        return {p.relative_to(self.path).as_posix(): [p.stat().st_size, _sha256(p)] for p in paths
+                if p.is_file() and not p.name.endswith(".tmp")}
 
     def read_checkpoint(self) -> dict[str, np.ndarray] | None:
         """The checkpoint's arrays (loaded, file closed), or None when absent or unreadable."""
@@ -127,6 +182,25 @@ class RunFolder:
     # ---- writers -----------------------------------------------------------
     def create(self) -> "RunFolder":
         self.path.mkdir(parents=True, exist_ok=True)
+        return self
+
+    def prepare(self, *, keep_checkpoint: bool = False) -> "RunFolder":
+        """Make the folder ready for a new run: meta.json goes first (so the
+        folder is never taken for a finished run while it is cleared), then
+        every other file the schema names, the engine folder and leftover
+        temporary files; the checkpoint stays only if asked (a resume, which
+        checks the checkpoint's key).  Files the schema does not name stay."""
+        self.create()
+        (self.path / self.META).unlink(missing_ok=True)
+        names = [self.SERIES, self.TRAJECTORY, *STATES.values()]
+        if not keep_checkpoint:
+            names.append(self.CHECKPOINT)
+        for name in names:
+            (self.path / name).unlink(missing_ok=True)
+        for tmp in self.path.glob(".*.tmp"):
+            tmp.unlink(missing_ok=True)
+        if self.engine_dir.exists():
+            shutil.rmtree(self.engine_dir)
         return self
 
     def write_series(self, frame: pd.DataFrame) -> None:
@@ -149,5 +223,14 @@ class RunFolder:
         (self.path / self.CHECKPOINT).unlink(missing_ok=True)
 
     def write_meta(self, meta: dict[str, Any]) -> None:
-        """Write meta.json; call it last, after every other file of the run."""
-        atomic_write_json(self.path / self.META, meta)
+        """Write meta.json with the manifest of the run's files; call it last,
+        after every other file of the run."""
+        atomic_write_json(self.path / self.META, {**meta, "files": self.manifest()})
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()

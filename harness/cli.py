@@ -181,6 +181,8 @@ def run_cmd(scene_file, method, dt, out, allow_unstable_dt, force, no_resume, qu
     sc = load(scene_file)
     res = run_solver(sc, method, out, dt=dt, allow_unstable_dt=allow_unstable_dt, progress=not quiet,
                      resume=not no_resume, force=force, **params)
+    if res.discarded:
+        click.echo(f"note: discarded what {out} held before: {res.discarded}", err=True)
     if not quiet:
         m = res.meta
         if res.reused:

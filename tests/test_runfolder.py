@@ -1,0 +1,147 @@
+"""The run folder never serves a wrong result (cache integrity) and never
+mixes two runs' files (stale files are removed before a run writes).
+
+Each damage below was seen to be served as a finished run before the
+manifest existed; now a rerun must recompute, say why in one line, and end
+with the same files an undamaged run writes.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from baselines.backend import run as run_any
+from baselines.engine import available
+from dgem import builders, run
+from dgem.runfolder import RunFolder
+
+
+@pytest.fixture(scope="module")
+def cell():
+    return builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=2).replace(
+        observables=("stress", "reynolds", "kinetic", "coordination", "trajectory"))
+
+
+def _cut_mid_line(p):
+    b = p.read_bytes()
+    p.write_bytes(b[: len(b) - 40])
+
+
+def _header_only(p):
+    p.write_text(p.read_text().splitlines()[0] + "\n")
+
+
+DAMAGES = {
+    "series cut mid-line": ("series.csv", _cut_mid_line),
+    "series header only": ("series.csv", _header_only),
+    "series replaced": ("series.csv", lambda p: p.write_text("hello,world\n")),
+    "series one digit changed": ("series.csv", lambda p: p.write_text(p.read_text().replace("1", "2", 1))),
+    "final state missing": ("final_state.csv", lambda p: p.unlink()),
+    "final state truncated": ("final_state.csv", _cut_mid_line),
+    "trajectory truncated": ("trajectory.npz", _cut_mid_line),
+    "meta.json truncated": ("meta.json", _cut_mid_line),
+}
+
+
+@pytest.mark.parametrize("method", ["verlet", "dgem"])
+@pytest.mark.parametrize("damage", list(DAMAGES))
+def test_a_damaged_run_is_recomputed_and_says_why(tmp_path, cell, method, damage):
+    first = run.run(cell, method, tmp_path, progress=False)
+    name, hurt = DAMAGES[damage]
+    hurt(tmp_path / name)
+    again = run.run(cell, method, tmp_path, progress=False)
+    assert not again.reused and again.status == "completed"
+    assert again.discarded and "\n" not in again.discarded, again.discarded
+    pd.testing.assert_frame_equal(again.series, first.series)
+    assert RunFolder(tmp_path).finished(first.meta["key"]) is not None
+
+
+@pytest.mark.skipif(not available("lammps"), reason="LAMMPS not installed")
+@pytest.mark.parametrize("damage", ["series cut mid-line", "final state missing", "series one digit changed"])
+def test_a_damaged_engine_run_is_recomputed(tmp_path, cell, damage):
+    first = run_any(cell, "lammps", tmp_path)
+    name, hurt = DAMAGES[damage]
+    hurt(tmp_path / name)
+    again = run_any(cell, "lammps", tmp_path)
+    assert not again.reused and again.discarded
+    pd.testing.assert_frame_equal(again.series, first.series)
+    # the manifest covers the engine's own files too
+    assert any(k.startswith("engine/") for k in RunFolder(tmp_path).meta()["files"])
+
+
+def test_an_intact_run_is_reused(tmp_path, cell):
+    first = run.run(cell, "verlet", tmp_path, progress=False)
+    again = run.run(cell, "verlet", tmp_path, progress=False)
+    assert again.reused and not again.discarded
+    files = RunFolder(tmp_path).meta()["files"]
+    assert set(files) == {"series.csv", "initial_state.csv", "final_state.csv", "trajectory.npz"}
+    assert all(size > 0 and len(digest) == 64 for size, digest in files.values())
+    pd.testing.assert_frame_equal(again.series, first.series)
+
+
+def test_another_seed_never_serves_under_this_runs_name(tmp_path, cell, monkeypatch):
+    """Seed 2 runs into the folder that holds seed 1's finished run and fails on
+    meta.json (a full disk); the rerun of seed 1 must not return seed 2's data."""
+    seed1 = run.run(cell, "verlet", tmp_path, progress=False)
+    seed2 = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=3).replace(observables=cell.observables)
+
+    def full_disk(self, meta):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(RunFolder, "write_meta", full_disk)
+    with pytest.raises(OSError):
+        run.run(seed2, "verlet", tmp_path, progress=False)
+    monkeypatch.undo()
+    again = run.run(cell, "verlet", tmp_path, progress=False)
+    assert not again.reused
+    pd.testing.assert_frame_equal(again.series, seed1.series)
+    np.testing.assert_array_equal(RunFolder(tmp_path).state("initial")["x"], cell.particles.arrays()["x"] % cell.domain.length)
+
+
+def test_an_older_meta_without_a_manifest_is_not_trusted(tmp_path, cell):
+    first = run.run(cell, "verlet", tmp_path, progress=False)
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    del meta["files"]
+    (tmp_path / "meta.json").write_text(json.dumps(meta))
+    again = run.run(cell, "verlet", tmp_path, progress=False)
+    assert not again.reused and "manifest" in again.discarded
+    pd.testing.assert_frame_equal(again.series, first.series)
+
+
+# ------------------------------------------------------------ stale files
+
+
+def test_an_unstable_run_leaves_no_final_state_of_an_earlier_run(tmp_path, cell):
+    run.run(cell, "verlet", tmp_path, progress=False)
+    assert (tmp_path / "final_state.csv").exists()
+    with pytest.raises(run.RunFailed):
+        run.run(cell, "verlet", tmp_path, dt=3e-4, allow_unstable_dt=True, progress=False)
+    assert not (tmp_path / "final_state.csv").exists() and (tmp_path / "last_good_state.csv").exists()
+    assert not (tmp_path / "trajectory.npz").exists() or RunFolder(tmp_path).meta()["status"] == "unstable"
+
+
+def test_a_finished_run_leaves_no_last_good_state_and_no_old_trajectory(tmp_path, cell):
+    with pytest.raises(run.RunFailed):
+        run.run(cell, "verlet", tmp_path, dt=3e-4, allow_unstable_dt=True, progress=False)
+    assert (tmp_path / "last_good_state.csv").exists()
+    plain = cell.replace(observables=("stress",))
+    run.run(plain, "verlet", tmp_path, progress=False)
+    assert not (tmp_path / "last_good_state.csv").exists()
+    assert not (tmp_path / "trajectory.npz").exists()  # this run asked for none
+
+
+@pytest.mark.skipif(not available("lammps"), reason="LAMMPS not installed")
+def test_an_engine_run_leaves_no_native_checkpoint(tmp_path, cell):
+    (tmp_path / "checkpoint.npz").write_bytes(b"left by a native run")
+    run_any(cell, "lammps", tmp_path)
+    assert not (tmp_path / "checkpoint.npz").exists()
+
+
+def test_files_the_schema_does_not_name_are_left_alone(tmp_path, cell):
+    (tmp_path / "notes.txt").write_text("mine")
+    run.run(cell, "verlet", tmp_path, progress=False)
+    run.run(cell, "verlet", tmp_path, force=True, progress=False)
+    assert (tmp_path / "notes.txt").read_text() == "mine"
