@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dgem.scene import Scene
+from dgem.scene import Scene, name_error
 
 
 class EngineError(RuntimeError):
@@ -255,12 +255,22 @@ def read_dump(path: str | Path) -> Frames:
     return Frames(np.array(steps), a["x"], a["y"], a["vx"], a["vy"], a["omegaz"], a["radius"], a["mass"])
 
 
+def deck_name(scene: Scene) -> str:
+    """The scene's name as a deck may carry it, checked again here (a Scene
+    can be made without validation): text from a scene never reaches an
+    engine unchecked."""
+    why = name_error(scene.name)
+    if why:
+        raise CannotExpress(f"{why} (refused before it reaches an engine deck)")
+    return scene.name
+
+
 def data_text(scene: Scene, *, zhalf: float, atoms_header: str, version: str) -> str:
     """A data file: the box of :func:`box`, three atom types, Atoms and Velocities."""
     (x0, x1), (y0, y1), (z0, z1) = box(scene, zhalf)
     atoms, vel = data_atoms(scene)
     return "\n".join([
-        f"dgem-harness {version}: {scene.name}", "",
+        f"dgem-harness {version}: {deck_name(scene)}", "",
         f"{len(atoms)} atoms", "3 atom types", "",
         f"{num(x0)} {num(x1)} xlo xhi", f"{num(y0)} {num(y1)} ylo yhi", f"{num(z0)} {num(z1)} zlo zhi", "",
         atoms_header, "", *atoms, "", "Velocities", "", *vel, ""])

@@ -318,9 +318,10 @@ def profiles(summary, bagnold, outcomes, out, backends):
                 rows.append({"model": model, "backend": name, "rate": o.spec.rate, "y_over_half": yc[k],
                              "phi": pr["phi"][k], "vx_over_wall": pr["vx"][k] / pr["wall_speed"],
                              "clustering": pr["clustering"]})
-        axes[0, col].set_title(f"{model}, packing 0.55 ({names})", fontsize=9)
+        axes[0, col].set_title(f"{model}, packing 0.55 ({names})" + ("" if sel else ": not run"), fontsize=9)
         axes[1, col].set_xlabel("y / half-gap")
-        axes[0, col].legend(fontsize=6, ncol=2)
+        if sel:
+            axes[0, col].legend(fontsize=6, ncol=2)
     axes[0, 0].set_ylabel("packing fraction")
     axes[1, 0].set_ylabel("vx / wall speed")
     _save(fig, out, "profiles", pd.DataFrame(rows))

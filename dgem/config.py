@@ -125,6 +125,11 @@ PROGRESS_DELAY_S = 3.0
 #: Initial overlaps allowed in an explicit particle list (fraction of the
 #: smallest diameter): round-off only.
 INITIAL_OVERLAP_TOL = 1.0e-9
+#: a scene's name is written into engine decks: at most this many characters
+#: of printable ASCII, none of the ones an input script or data file treats
+#: specially (comments, continuation, variables, quotes, escapes)
+SCENE_NAME_MAX = 200
+SCENE_NAME_FORBIDDEN = "#$&\"'\\{}`;"
 
 # --------------------------------------------------------------------------
 # Observables

@@ -236,14 +236,24 @@ class Scene:
 # Parsing and validation
 # --------------------------------------------------------------------------
 _SECTIONS = {"scene", "material", "domain", "boundary", "run", "particles"}
+#: fields a scene file must give: each changes the physics, so none is filled
+#: in silently (the others are sampling and bookkeeping, defaults documented)
+REQUIRED = {"material": ("density", "kn", "kt", "cn", "ct", "friction_deg"), "domain": ("length",),
+            "boundary": ("rate", "height"), "run": ("dt",)}
 
 
 def _section(data: dict, name: str, cls: type, errors: list[str]) -> Any:
+    if name not in data and name in REQUIRED:
+        errors.append(f"[{name}]: missing (give {', '.join(name + '.' + f for f in REQUIRED[name])})")
+        return cls()
     raw = data.get(name, {})
     if not isinstance(raw, dict):
         errors.append(f"[{name}] must be a table")
         return cls()
     known = {f.name: f for f in dataclasses.fields(cls)}
+    for k in REQUIRED.get(name, ()):
+        if k not in raw:
+            errors.append(f"{name}.{k}: missing (no default is assumed; e.g. {getattr(cls(), k)!r})")
     kw = {}
     for k, v in raw.items():
         if k not in known:
@@ -297,6 +307,8 @@ def from_dict(data: dict[str, Any]) -> Scene:
                 errors.append(f"particles.{bad}: must be an array")
             elif len(set(lens.values())) != 1:
                 errors.append(f"particles: arrays differ in length ({lens})")
+            elif bad := _non_numeric(praw, cols):
+                errors.append(bad)
             else:
                 try:
                     particles = Particles.from_arrays(**{c: praw[c] for c in cols})
@@ -305,21 +317,38 @@ def from_dict(data: dict[str, Any]) -> Scene:
     for k in head:
         if k not in ("name", "law", "observables", "build"):
             errors.append(f"scene.{k}: unknown field (allowed: name, law, observables, build)")
+    build = head.get("build", {})
+    if not isinstance(build, dict) or not all(isinstance(v, (str, int, float, bool)) for v in build.values()):
+        errors.append(f"scene.build = {build!r}: must be a table of plain values (the builder and its arguments)")
+    obs = head.get("observables", list(config.DEFAULT_OBSERVABLES))
+    if not isinstance(obs, list) or not all(isinstance(o, str) for o in obs):
+        errors.append(f"scene.observables = {obs!r}: must be a list of names ({', '.join(config.OBSERVABLES)})")
     if errors:
         raise SceneError("invalid scene:\n  " + "\n  ".join(errors))
-    obs = head.get("observables", list(config.DEFAULT_OBSERVABLES))
-    build = head.get("build", {})
     particles = _prescribe_rows(particles, boundary)
     scene = Scene(
-        name=str(head.get("name", "unnamed")),
+        name=head.get("name", "unnamed"),
         law=head.get("law", config.DEFAULT_LAW),
         material=material, domain=domain, boundary=boundary, run=run,
         particles=particles,
-        observables=tuple(obs) if isinstance(obs, list) else obs,
-        build=tuple(sorted(build.items())) if isinstance(build, dict) else build,
+        observables=tuple(obs),
+        build=tuple(sorted(build.items())),
     )
     validate(scene)
     return scene
+
+
+def _non_numeric(praw: dict, cols: tuple[str, ...]) -> str:
+    """The first particle entry that is not a plain number ("" when none):
+    no strings, booleans or fractional wall flags are coerced."""
+    for c in cols:
+        for i, v in enumerate(praw[c]):
+            if c == "wall":
+                if isinstance(v, bool) or not isinstance(v, int):
+                    return f"particles.wall[{i}] = {v!r}: must be the integer -1, 0 or 1"
+            elif isinstance(v, bool) or not isinstance(v, (int, float)):
+                return f"particles.{c}[{i}] = {v!r}: must be a number"
+    return ""
 
 
 def _prescribe_rows(particles: Particles, boundary: Boundary) -> Particles:
@@ -346,9 +375,11 @@ def loads(text: str, source: str = "<string>") -> Scene:
 def load(path: str | Path) -> Scene:
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_bytes().decode("utf-8")
     except OSError as e:
         raise SceneError(f"scene file {path}: cannot read ({e.strerror})") from None
+    except UnicodeDecodeError as e:
+        raise SceneError(f"scene file {path}: not UTF-8 text (byte {e.start}); a scene is a TOML file") from None
     return loads(text, str(path))
 
 
@@ -368,9 +399,26 @@ def _nonneg(errors: list[str], name: str, v: float) -> None:
         errors.append(f"{name} = {v!r}: must be a finite number >= 0")
 
 
+def name_error(name: Any) -> str:
+    """Why ``name`` cannot be a scene's name ("" when it can): it goes into
+    engine decks, so one line of printable ASCII, bounded, without the
+    characters decks treat specially (``config.SCENE_NAME_FORBIDDEN``)."""
+    rule = (f"must be 1-{config.SCENE_NAME_MAX} printable ASCII characters on one line, none of "
+            f"{' '.join(config.SCENE_NAME_FORBIDDEN)}")
+    if not isinstance(name, str):
+        return f"scene.name = {name!r}: {rule}"
+    shown = repr(name if len(name) <= 40 else name[:40] + "...")
+    if not (1 <= len(name) <= config.SCENE_NAME_MAX) or not all(" " <= c <= "~" for c in name) \
+            or any(c in config.SCENE_NAME_FORBIDDEN for c in name):
+        return f"scene.name = {shown} ({len(name)} characters): {rule}"
+    return ""
+
+
 def validate(scene: Scene) -> None:
     """Raise :class:`SceneError` naming every invalid field and its allowed range."""
     e: list[str] = []
+    if why := name_error(scene.name):
+        e.append(why)
     m = scene.material
     _positive(e, "material.density", m.density)
     _positive(e, "material.kn", m.kn)
@@ -460,6 +508,19 @@ def _validate_particles(scene: Scene, e: list[str]) -> None:
     if ovl > tol:
         e.append(f"particles: discs {i} and {j} overlap by {ovl:.3e} m (allowed <= {tol:.3e} m, "
                  f"{config.INITIAL_OVERLAP_TOL:g} of the smallest diameter)")
+    # row discs never interact with each other, but overlapping ones are a wrong row
+    for side in (-1, 1):
+        ids = np.flatnonzero(wall == side)
+        if ids.size < 2:
+            continue
+        ids = ids[np.argsort(p["x"][ids], kind="stable")]
+        x, r = p["x"][ids], 0.5 * p["d"][ids]
+        gap = np.diff(x) if L <= 0 else np.diff(np.r_[x, x[0] + L])
+        nxt = np.roll(ids, -1)[: len(gap)]
+        ovl = r[: len(gap)] + 0.5 * p["d"][nxt] - gap
+        k = int(np.argmax(ovl))
+        if ovl[k] > tol:
+            e.append(f"particles: row discs {ids[k]} and {nxt[k]} overlap by {ovl[k]:.3e} m (allowed <= {tol:.3e} m)")
 
 
 def particle_params(scene: Scene) -> dict[str, np.ndarray]:

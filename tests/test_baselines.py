@@ -241,3 +241,55 @@ def test_cli_runs_an_engine(tmp_path):
     p = subprocess.run([sys.executable, "-m", "harness.cli", "run", str(f), "--method", "lammps", "--tol", "1e-6",
                         "--out", str(tmp_path / "o2")], capture_output=True, text=True)
     assert p.returncode == 2 and "tol: not a parameter of lammps (its parameters: none)" in p.stderr
+
+
+# ------------------------------------------------------------ deck injection
+
+PAYLOADS = ("x\nshell touch owned #", "x & \nshell touch owned", "${owned}", 'x" # y', "x" * 5000, "a\x00b")
+
+
+def _toml_with(field, payload):
+    """The paper-A scene as TOML with ``payload`` in one text field."""
+    import tomli_w
+
+    d = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.1).to_dict()
+    if field == "name":
+        d["scene"]["name"] = payload
+    elif field == "law":
+        d["scene"]["law"] = payload
+    elif field == "observables":
+        d["scene"]["observables"] = ["stress", payload]
+    elif field == "build key":
+        d["scene"]["build"][payload] = 1
+    elif field == "build value":
+        d["scene"]["build"]["builder"] = payload
+    return tomli_w.dumps(d)
+
+
+@pytest.mark.parametrize("payload", PAYLOADS, ids=["newline", "continuation", "variable", "quote", "long", "nul"])
+@pytest.mark.parametrize("field", ["name", "law", "observables", "build key", "build value"])
+def test_no_scene_text_reaches_a_deck_unchecked(field, payload):
+    """Every text field of a scene, with a payload an input script or data file
+    would act on: either the scene is refused (naming the field), or the
+    payload appears in no deck or data file."""
+    from dgem.scene import SceneError, loads
+
+    try:
+        scene = loads(_toml_with(field, payload))
+    except SceneError as e:
+        assert ("scene." + field.split()[0]) in str(e) and "Traceback" not in str(e)
+        return
+    for deck in DECKS.values():
+        text = deck.input_script(scene, dt=1e-5, steps=10, every=5, skin=1e-4) + deck.data_file(scene)
+        assert payload not in text
+
+
+@pytest.mark.parametrize("name", ENGINES)
+def test_a_deck_refuses_a_name_that_skipped_validation(name):
+    import dataclasses
+
+    scene = dataclasses.replace(builders.paper_cell("paper-A", 0.5, 10.0, strain=0.1), name="x\nshell touch owned")
+    with pytest.raises(CannotExpress, match="scene.name"):
+        DECKS[name].input_script(scene, dt=1e-5, steps=10, every=5, skin=1e-4)
+    with pytest.raises(CannotExpress, match="scene.name"):
+        DECKS[name].data_file(scene)

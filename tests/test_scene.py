@@ -185,3 +185,76 @@ def test_replace_validates(paper_a):
     sc = paper_a.replace(law="lammps", run={"dt": 5e-6})
     assert sc.law == "lammps" and sc.run.dt == 5e-6
     assert dataclasses.replace(paper_a) == paper_a
+
+
+# ------------------------------------------------------------ strict scene files
+
+
+def _dict(sc):
+    import copy
+
+    return copy.deepcopy(sc.to_dict())
+
+
+@pytest.mark.parametrize("drop,message", [
+    (("domain",), r"\[domain\]: missing \(give domain.length\)"),
+    (("domain", "length"), r"domain.length: missing"),
+    (("material",), r"\[material\]: missing"),
+    (("material", "kn"), r"material.kn: missing"),
+    (("material", "friction_deg"), r"material.friction_deg: missing"),
+    (("boundary", "height"), r"boundary.height: missing"),
+    (("run", "dt"), r"run.dt: missing"),
+])
+def test_a_missing_physical_field_is_refused_not_defaulted(paper_a, drop, message):
+    d = _dict(paper_a)
+    if len(drop) == 1:
+        del d[drop[0]]
+    else:
+        del d[drop[0]][drop[1]]
+    with pytest.raises(SceneError, match=message):
+        scene.from_dict(d)
+
+
+@pytest.mark.parametrize("column,index,value,message", [
+    ("x", 3, "0.01", r"particles.x\[3\] = '0.01': must be a number"),
+    ("d", 0, True, r"particles.d\[0\] = True: must be a number"),
+    ("wall", 2, 0.999, r"particles.wall\[2\] = 0.999: must be the integer -1, 0 or 1"),
+    ("wall", 2, True, r"particles.wall\[2\] = True: must be the integer"),
+])
+def test_particle_entries_are_not_coerced(paper_a, column, index, value, message):
+    d = _dict(paper_a)
+    d["particles"][column][index] = value
+    with pytest.raises(SceneError, match=message):
+        scene.from_dict(d)
+
+
+def test_overlapping_row_discs_are_refused(paper_a):
+    d = _dict(paper_a)
+    rows = [i for i, w in enumerate(d["particles"]["wall"]) if w == 1]
+    d["particles"]["x"][rows[1]] = d["particles"]["x"][rows[0]] + 0.5 * d["particles"]["d"][rows[0]]
+    with pytest.raises(SceneError, match="row discs .* overlap"):
+        scene.from_dict(d)
+
+
+def test_build_and_observables_must_be_plain(paper_a):
+    d = _dict(paper_a)
+    d["scene"]["build"] = "paper-A"
+    with pytest.raises(SceneError, match="scene.build = 'paper-A': must be a table"):
+        scene.from_dict(d)
+    d = _dict(paper_a)
+    d["scene"]["observables"] = "stress"
+    with pytest.raises(SceneError, match="scene.observables = 'stress': must be a list"):
+        scene.from_dict(d)
+
+
+def test_a_non_utf8_scene_file_is_a_clean_error(tmp_path):
+    import subprocess
+    import sys
+
+    bad = tmp_path / "latin1.toml"
+    bad.write_bytes('[scene]\nname = "caf\xe9"\n'.encode("latin-1"))
+    with pytest.raises(SceneError, match="not UTF-8 text"):
+        scene.load(bad)
+    p = subprocess.run([sys.executable, "-m", "harness.cli", "run", str(bad), "--method", "verlet", "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True)
+    assert p.returncode == 2 and "not UTF-8" in p.stderr and "Traceback" not in p.stderr
