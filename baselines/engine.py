@@ -8,8 +8,10 @@ it is kept, whatever happens, so that an engine error can be read there.
 """
 from __future__ import annotations
 
+import ctypes
 import importlib
 import math
+import signal
 import subprocess
 import time
 from dataclasses import dataclass
@@ -126,7 +128,8 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
     atomic_write_text(work / runner.DATA, data)
     atomic_write_text(work / runner.INPUT, script)
     t0 = time.perf_counter()
-    proc = subprocess.run(runner.command(exe), cwd=work, capture_output=True, text=True, timeout=timeout)
+    proc = subprocess.run(runner.command(exe), cwd=work, capture_output=True, text=True, timeout=timeout,
+                          preexec_fn=_die_with_parent)
     elapsed = time.perf_counter() - t0
     atomic_write_text(work / "stdout.txt", proc.stdout + proc.stderr)
     log = work / runner.LOG
@@ -178,6 +181,16 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
     }
     folder.write_meta(meta)
     return RunResult(out, status, series, meta, discarded=discarded)
+
+
+def _die_with_parent() -> None:
+    """In the engine's child process, before it starts: have Linux kill it
+    when the process that started it dies, even by SIGKILL, so that no
+    orphaned engine keeps writing into a run folder a rerun is using."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass  # not Linux: an interrupt (SIGINT) still stops the engine through subprocess.run
 
 
 def _read(path: Path, engine: str, scene: Scene):

@@ -118,8 +118,12 @@ MAX_OVERLAP_FRACTION = 0.5
 #: Kinetic + elastic energy above this factor times (initial energy + boundary
 #: work done so far) is unphysical growth: the run is unstable.
 ENERGY_GROWTH_FACTOR = 2.0
-#: Checkpoint for resume at least this often (wall seconds).
+#: Checkpoint for resume at least this often (wall seconds); an interrupt
+#: (SIGINT, SIGTERM) also writes one, at the step where it arrives.
 CHECKPOINT_EVERY_S = 30.0
+#: One compiled call advances at most this many particle-steps, so that an
+#: interrupt is acted on within a fraction of a second at any size.
+ADVANCE_PARTICLE_STEPS = 1_000_000
 #: Show a progress bar only for runs that last longer than this (s).
 PROGRESS_DELAY_S = 3.0
 #: Initial overlaps allowed in an explicit particle list (fraction of the

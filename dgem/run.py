@@ -19,6 +19,8 @@ import hashlib
 import json
 import math
 import platform
+import signal
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,6 +43,46 @@ from .state import State, grow_pairs, make_pairs, make_work
 
 class RunError(ValueError):
     """Invalid run arguments (method, dt, tolerance); raised before any work."""
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM stopped the run; a checkpoint at the step it arrived
+    was written, and a rerun resumes from it."""
+
+    def __init__(self, message: str, *, step: int, signum: int, out: Path):
+        super().__init__(message)
+        self.step = step
+        self.signum = signum
+        self.out = out
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+class _Interrupts:
+    """While a run steps (main thread only): SIGINT and SIGTERM set a flag
+    instead of raising anywhere, so the loop stops at a consistent step,
+    checkpoints and raises :class:`RunInterrupted`."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signum = 0
+        self._old = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._old[sig] = signal.signal(sig, self._catch)
+        return self
+
+    def _catch(self, signum, frame):
+        self.signum = signum
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        return False
 
 
 class RunFailed(RuntimeError):
@@ -236,14 +278,18 @@ class _Runner:
                         config.ENERGY_GROWTH_FACTOR, config.NEIGHBOUR_FILL, self.sums, self.acc, self.led)
 
     # ---- checkpoint --------------------------------------------------------
-    def save(self, folder: RunFolder, key: str, rows: list, traj: list, traj_t: list, wall_s: float) -> None:
+    def save(self, folder: RunFolder, key: str, rows: list, traj: list, traj_t: list, wall_s: float,
+             in_sample: int = 0) -> None:
+        """Checkpoint everything the loop carries; ``in_sample``: steps already
+        accumulated into the current sample (``acc``), 0 at a sample boundary."""
         k = int(self.nb.n[0])
         arrays = {f"st_{f}": getattr(self.st, f) for f in State._fields}
         arrays.update({f"nb_{f}": getattr(self.nb, f)[:k] for f in ("i", "j", "off", "hist", "touch")})
         arrays.update(nb_xref=self.nb.xref, nb_yref=self.nb.yref, nb_nbuild=self.nb.nbuild,
                       nb_cap=np.array([self.nb.i.shape[0]]), led=self.led, sums=self.sums,
                       step=np.array([self.step]), rows=np.array(rows, dtype=np.float64).reshape(-1, len(SERIES_COLUMNS)),
-                      wall_s=np.array([wall_s]), key=np.array([key]))
+                      wall_s=np.array([wall_s]), key=np.array([key]), acc=self.acc,
+                      in_sample=np.array([in_sample]))
         if traj:
             arrays["traj"] = np.stack(traj)
             arrays["traj_t"] = np.array(traj_t)
@@ -269,11 +315,12 @@ class _Runner:
             self.wk = make_work(len(st.x), nb.i.shape[0])
             self.led[:] = z["led"]
             self.sums[:] = z["sums"]
+            self.acc[:] = z["acc"]
             self.step = int(z["step"][0])
             rows = [list(r) for r in z["rows"]]
             traj = list(z["traj"]) if "traj" in z else []
             traj_t = list(z["traj_t"]) if "traj_t" in z else []
-            return rows, traj, traj_t, float(z["wall_s"][0])
+            return rows, traj, traj_t, float(z["wall_s"][0]), int(z["in_sample"][0])
         except (KeyError, ValueError, IndexError):
             return None  # a damaged checkpoint is ignored, never used
 
@@ -320,64 +367,81 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     want_traj = "trajectory" in scene.observables
     wall_s = 0.0
     resumed = False
+    partial = 0  # steps of the current sample already in R.acc (a resume mid-sample)
     if resume and folder.has(RunFolder.CHECKPOINT):
         got = R.load(folder, key)
         if got is not None:
-            rows, traj, traj_t, wall_s = got
+            rows, traj, traj_t, wall_s, partial = got
             resumed = True
     if want_traj and not traj:
         traj.append(_snapshot(scene, R.st))
         traj_t.append(0.0)
     R.advance(0)  # compile before timing the loop
     setup_s = time.perf_counter() - t_setup
-    good = _copy_state(R.st)
+    good, good_step = _copy_state(R.st), R.step
     status = "completed"
     failure = None
     last_ckpt = time.perf_counter()
     bar = _progress(total, R.step, progress)
     cols = SERIES_COLUMNS
-    at_boundary = True  # the arrays match ``rows`` (a checkpoint may be taken)
+    chunk = max(1, config.ADVANCE_PARTICLE_STEPS // max(len(R.st.x), 1))
+    at_boundary = partial == 0  # the arrays match ``rows`` (a checkpoint may be taken)
+
+    def interrupted(in_sample: int) -> RunInterrupted:
+        R.save(folder, key, rows, traj, traj_t, wall_s, in_sample)
+        name = signal.Signals(stop.signum).name
+        return RunInterrupted(f"interrupted ({name}) at step {R.step} of {total}; checkpoint written to {out}, "
+                              "run the same command again to resume", step=R.step, signum=stop.signum, out=out)
+
     try:
-        while R.step < total:
-            n = min(per_sample, total - R.step)
-            R.acc[:] = 0.0
-            done = 0
-            at_boundary = False
-            while done < n:
-                t0 = time.perf_counter()
-                code, k = R.advance(n - done)
-                wall_s += time.perf_counter() - t0
-                R.step += k
-                done += k
-                if code == GROW:
-                    R.grow(int(config.NEIGHBOUR_GROWTH * R.nb.i.shape[0]))
-                elif code == SEPARATED:
-                    status = "separated"
+        with _Interrupts() as stop:
+            while R.step < total:
+                n = min(per_sample, total - (R.step - partial))
+                if partial == 0:
+                    R.acc[:] = 0.0
+                done, partial = partial, 0
+                at_boundary = False
+                while done < n:
+                    t0 = time.perf_counter()
+                    code, k = R.advance(min(n - done, chunk))
+                    wall_s += time.perf_counter() - t0
+                    R.step += k
+                    done += k
+                    if code == GROW:
+                        R.grow(int(config.NEIGHBOUR_GROWTH * R.nb.i.shape[0]))
+                    elif code == SEPARATED:
+                        status = "separated"
+                        break
+                    elif code != 0:
+                        failure = {"step": R.step + 1, "t": (R.step + 1) * rc.dt, "code": int(code),
+                                   "reason": STATUS_TEXT.get(code, f"status {code}")}
+                        break
+                    if stop.signum and done < n:
+                        raise interrupted(done)
+                if failure:
                     break
-                elif code != 0:
-                    failure = {"step": R.step + 1, "t": (R.step + 1) * rc.dt, "code": int(code),
-                               "reason": STATUS_TEXT.get(code, f"status {code}")}
+                row = series_row(native_raw(R.acc, R.led, R.st), step=R.step, dt=rc.dt, rate=scene.boundary.rate,
+                                 height=scene.boundary.height, area=scene.region_area, n_interior=scene.n_interior)
+                rows.append([row[c] for c in cols])
+                if want_traj and (len(rows) % scene.run.trajectory_every == 0 or status == "separated"):
+                    traj.append(_snapshot(scene, R.st))
+                    traj_t.append(R.step * rc.dt)
+                good, good_step = _copy_state(R.st), R.step
+                at_boundary = True
+                if bar is not None:
+                    bar.update(done)
+                if status == "separated":
                     break
-            if failure:
-                break
-            row = series_row(native_raw(R.acc, R.led, R.st), step=R.step, dt=rc.dt, rate=scene.boundary.rate,
-                             height=scene.boundary.height, area=scene.region_area, n_interior=scene.n_interior)
-            rows.append([row[c] for c in cols])
-            if want_traj and (len(rows) % scene.run.trajectory_every == 0 or status == "separated"):
-                traj.append(_snapshot(scene, R.st))
-                traj_t.append(R.step * rc.dt)
-            good = _copy_state(R.st)
-            at_boundary = True
-            if bar is not None:
-                bar.update(done)
-            if status == "separated":
-                break
-            if time.perf_counter() - last_ckpt > config.CHECKPOINT_EVERY_S:
-                R.save(folder, key, rows, traj, traj_t, wall_s)
-                last_ckpt = time.perf_counter()
+                if stop.signum and R.step < total:
+                    raise interrupted(0)
+                if time.perf_counter() - last_ckpt > config.CHECKPOINT_EVERY_S:
+                    R.save(folder, key, rows, traj, traj_t, wall_s)
+                    last_ckpt = time.perf_counter()
+    except RunInterrupted:
+        raise
     except KeyboardInterrupt:
-        # keep the last consistent point: now if at a sample boundary, else
-        # the last periodic checkpoint stands
+        # raised outside the signal flag (not the main thread): keep the last
+        # consistent point, now if at a sample boundary, else the last periodic checkpoint
         if at_boundary:
             R.save(folder, key, rows, traj, traj_t, wall_s)
         raise
@@ -398,7 +462,7 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     }
     if failure:
         folder.write_state("last_good", state_frame(scene, good))
-        meta["last_good_t"] = float(series["t"].iloc[-1]) if len(series) else 0.0
+        meta["last_good_t"] = good_step * rc.dt
         folder.write_meta(meta)
         raise RunFailed(
             f"run unstable at step {failure['step']} (t = {failure['t']:.6g} s): {failure['reason']}; "

@@ -26,12 +26,12 @@ from dgem import builders, config
 from dgem.contact import LAWS
 from dgem.integrators import INTEGRATORS
 from dgem.registry import UnknownName
-from dgem.run import RunError, RunFailed
+from dgem.run import RunError, RunFailed, RunInterrupted
 from dgem.scene import SceneError, load, save
 
 from .registry import BACKENDS
 
-EXIT_INPUT, EXIT_UNSTABLE, EXIT_ENGINE = 2, 3, 4
+EXIT_INPUT, EXIT_UNSTABLE, EXIT_ENGINE, EXIT_INTERRUPTED = 2, 3, 4, 130
 
 
 def _fail(msg: str, code: int = EXIT_INPUT) -> None:
@@ -49,6 +49,8 @@ class _Group(click.Group):
             _fail(str(e))
         except RunFailed as e:
             _fail(str(e), EXIT_UNSTABLE)
+        except RunInterrupted as e:
+            _fail(str(e), EXIT_INTERRUPTED)
         except EngineError as e:
             _fail(str(e), EXIT_ENGINE)
         except OSError as e:  # a path that cannot be read or written: the user's input

@@ -293,3 +293,45 @@ def test_a_deck_refuses_a_name_that_skipped_validation(name):
         DECKS[name].input_script(scene, dt=1e-5, steps=10, every=5, skin=1e-4)
     with pytest.raises(CannotExpress, match="scene.name"):
         DECKS[name].data_file(scene)
+
+
+@needs("lammps")
+def test_killing_dgem_kills_its_engine(tmp_path):
+    """kill -9 of ``dgem run`` during an engine run: the engine process must
+    not survive it (it would keep writing into the folder a rerun uses)."""
+    import signal as sig
+    import subprocess
+    import sys
+    import time
+
+    from dgem import scene as scene_mod
+
+    sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=5000.0, seed=1)  # minutes of engine time
+    scene_mod.save(sc, tmp_path / "a.toml")
+    p = subprocess.Popen([sys.executable, "-m", "harness.cli", "run", str(tmp_path / "a.toml"), "--method", "lammps",
+                          "--out", str(tmp_path / "o"), "-q"], stderr=subprocess.DEVNULL)
+    work = (tmp_path / "o" / "engine").resolve()
+
+    def engines():
+        found = []
+        for proc in Path("/proc").iterdir():
+            try:
+                if proc.name.isdigit() and Path(os.readlink(proc / "cwd")) == work:
+                    found.append(int(proc.name))
+            except OSError:
+                continue
+        return found
+
+    deadline = time.time() + 60
+    while not engines() and time.time() < deadline:
+        time.sleep(0.05)
+    assert engines(), "the engine never started"
+    p.send_signal(sig.SIGKILL)
+    p.wait(timeout=30)
+    deadline = time.time() + 10
+    while engines() and time.time() < deadline:
+        time.sleep(0.05)
+    left = engines()
+    for pid in left:
+        os.kill(pid, sig.SIGKILL)
+    assert not left, "the engine outlived dgem"

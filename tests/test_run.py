@@ -157,3 +157,65 @@ def test_each_instability_guard(cell, perturb, code):
         R.st.vy[inner] += 0.5
     status, done = R.advance(10)
     assert status == getattr(loop, code) and done == 0
+
+
+@pytest.mark.parametrize("signum", ["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("method", ["verlet", "dgem"])
+def test_a_signal_mid_sample_checkpoints_and_the_rerun_is_bit_identical(tmp_path, cell, monkeypatch, method, signum):
+    """SIGINT / SIGTERM arrive while the loop steps: the run stops at a
+    consistent step (here in the middle of a sample), writes a checkpoint
+    there whatever the checkpoint interval, and the rerun resumes to the
+    uninterrupted result, bit for bit."""
+    import os
+    import signal as sig
+
+    ref = run.run(cell, method, tmp_path / "ref", progress=False).series
+    monkeypatch.setattr(config, "ADVANCE_PARTICLE_STEPS", 52 * 7)  # 7 steps per compiled call: mid-sample stops
+    calls = {"n": 0}
+    real = run_mod._Runner.advance
+
+    def advance_then_signal(self, nsteps):
+        calls["n"] += 1
+        if calls["n"] == 40:
+            os.kill(os.getpid(), getattr(sig, signum))
+        return real(self, nsteps)
+
+    monkeypatch.setattr(run_mod._Runner, "advance", advance_then_signal)
+    with pytest.raises(run.RunInterrupted) as e:
+        run.run(cell, method, tmp_path / "b", progress=False)
+    assert e.value.step % 500 != 0, "the stop should fall inside a sample"
+    assert f"at step {e.value.step} of 5000" in str(e.value) and (tmp_path / "b" / "checkpoint.npz").exists()
+    assert not (tmp_path / "b" / "meta.json").exists()
+    monkeypatch.setattr(run_mod._Runner, "advance", real)
+    res = run.run(cell, method, tmp_path / "b", progress=False)
+    assert res.meta["resumed"]
+    pd.testing.assert_frame_equal(res.series, ref)
+    assert sig.getsignal(sig.SIGINT) is sig.default_int_handler  # handlers restored
+
+
+def test_the_cli_reports_an_interrupt_and_resumes(tmp_path, cell):
+    """A real SIGTERM to ``dgem run``: exit 130 with one line, checkpoint kept, the rerun resumes."""
+    import signal as sig
+    import subprocess
+    import sys
+    import time
+
+    from dgem import scene as scene_mod
+
+    long = cell.replace(run={"strain": 200.0})  # a few seconds of stepping
+    scene_mod.save(long, tmp_path / "a.toml")
+    cmd = [sys.executable, "-m", "harness.cli", "run", str(tmp_path / "a.toml"), "--method", "verlet", "--out",
+           str(tmp_path / "o"), "-q"]
+    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while not (tmp_path / "o" / "initial_state.csv").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.0)
+    p.send_signal(sig.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert "interrupted (SIGTERM) at step" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert (tmp_path / "o" / "checkpoint.npz").exists()
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert RunFolder(tmp_path / "o").meta()["resumed"]
