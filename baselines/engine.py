@@ -27,7 +27,9 @@ from dgem import config
 from dgem.io import atomic_write_text
 from dgem.observables import SERIES_COLUMNS, series_row
 from dgem.registry import Registry
-from dgem.run import RunResult, base_meta, claim, make_state, resolve, run_key, series_frame, state_frame
+from dgem.loop import ENERGY, NONFINITE, OVERLAP, STATUS_TEXT
+from dgem.neighbours import pairs_within
+from dgem.run import RunFailed, RunResult, base_meta, claim, make_state, resolve, run_key, series_frame, state_frame
 from dgem.scene import Scene, particle_params
 
 from .common import EngineError, EngineUnavailable, raw_samples, read_dump, read_thermo
@@ -133,54 +135,146 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
     elapsed = time.perf_counter() - t0
     atomic_write_text(work / "stdout.txt", proc.stdout + proc.stderr)
     log = work / runner.LOG
+    base = base_meta(scene, rc, key, desc.law) | {
+        "steps_requested": total, "steps_per_sample": every, "engine": engine, "engine_executable": exe,
+        "deck": {"input": script, "data": data}, "engine_dir": str(work), "iterations_mean": 1.0,
+        "unconverged_steps": 0, "resumed": False}
+    nan_ledger = {"ke0": _kinetic0(scene), "elastic0": math.nan}
     if proc.returncode != 0:
-        raise EngineError(f"{engine}: exited with status {proc.returncode}: {_last_error(log, proc.stderr)} "
-                          f"(log kept in {work})")
+        error = _last_error(log, proc.stderr)
+        if "Lost atoms" not in error:
+            raise EngineError(f"{engine}: exited with status {proc.returncode}: {error} (log kept in {work})")
+        # discs lost: the engine's own sign of an instability (the native guard's exit status)
+        try:
+            th = read_thermo(log)
+            steps, raws = raw_samples(scene, th, every, rc.dt)
+        except ValueError:
+            steps, raws = [], []
+        rows = [_row(scene, raw | nan_ledger, step, rc.dt) for step, raw in zip(steps, raws)]
+        step = (int(steps[-1]) if len(steps) else 0) + every  # the engine checks at its sample steps
+        _unstable(folder, scene, base, series_frame(rows, scene), [], rc.dt,
+                  {"step": step, "t": step * rc.dt, "code": OVERLAP,
+                   "reason": f"{engine}: {error} (detected at the sample step)"})
     try:
         th = read_thermo(log)
     except ValueError as e:
         raise EngineError(f"{engine}: {e} (log kept in {work})") from None
     _check_initial(scene, work / "initial.lammpstrj", engine)  # reads with read_dump: written before any step
     steps, raws = raw_samples(scene, th, every, rc.dt)
-    nan_ledger = {"ke0": _kinetic0(scene), "elastic0": math.nan}
     rows = []
     status = "completed"
     touched = False
     for step, raw in zip(steps, raws):
         raw.update(nan_ledger)
-        rows.append([series_row(raw, step=step, dt=rc.dt, rate=scene.boundary.rate, height=scene.boundary.height,
-                                area=scene.region_area, n_interior=scene.n_interior)[c] for c in SERIES_COLUMNS])
+        rows.append(_row(scene, raw, step, rc.dt))
         touched = touched or raw["contact_ends"] > 0
         if scene.run.stop_at_separation and touched and raw["contact_ends"] == 0:
             status = "separated"  # the native rule, applied to the engine's samples
             break
     series = series_frame(rows, scene)
     last = int(series["step"].iloc[-1]) if len(series) else 0
-    final = _read(work / "final.lammpstrj", engine, scene)
+    try:
+        final = _read(work / "final.lammpstrj", engine, scene)
+        if want_traj:
+            fr = _read(work / "traj.lammpstrj", engine, scene)
+    except LostDiscs as e:  # an engine that drops discs without an error (LIGGGHTS)
+        failure = _guard(scene, series, [], rc.dt, nan_ledger["ke0"]) or {
+            "step": last, "t": last * rc.dt, "code": OVERLAP, "reason": f"{e} (by the end of the run)"}
+        _unstable(folder, scene, base, series, [], rc.dt, failure)
     frames = None
+    dumped = [(int(final.step[-1]), final)]
     if want_traj:
-        fr = _read(work / "traj.lammpstrj", engine, scene)
         keep = fr.step <= last
         frames = np.stack([fr.x[keep], fr.y[keep], fr.vx[keep], fr.vy[keep], fr.omega[keep]], axis=1)
+        dumped = [(int(fr.step[k]), _frame(fr, k)) for k in np.flatnonzero(keep)] + dumped
         if status == "separated":
             hit = np.flatnonzero(fr.step == last)
             if hit.size:
                 final = _frame(fr, int(hit[0]))
-    folder.create()
+    failure = _guard(scene, series, dumped, rc.dt, nan_ledger["ke0"])
+    if failure:
+        _unstable(folder, scene, base, series, dumped, rc.dt, failure)
     folder.write_series(series)
     folder.write_state("initial", state_frame(scene, make_state(scene)))
     folder.write_state("final", _state_from_frame(scene, final))
     if frames is not None:
         folder.write_trajectory(frames, fr.step[keep] * rc.dt)
-    meta = base_meta(scene, rc, key, desc.law) | {
-        "steps": last if status == "separated" else total, "steps_requested": total, "steps_run": total,
-        "steps_per_sample": every, "samples": len(series), "wall_s": th.loop_s, "setup_s": elapsed - th.loop_s,
-        "engine": engine, "engine_version": th.version, "engine_executable": exe,
-        "deck": {"input": script, "data": data}, "engine_dir": str(work),
-        "iterations_mean": 1.0, "unconverged_steps": 0, "resumed": False, "status": status, "failure": None,
+    meta = base | {
+        "steps": last if status == "separated" else total, "steps_run": total, "samples": len(series),
+        "wall_s": th.loop_s, "setup_s": elapsed - th.loop_s, "engine_version": th.version, "status": status,
+        "failure": None,
     }
     folder.write_meta(meta)
     return RunResult(out, status, series, meta, discarded=discarded)
+
+
+class LostDiscs(EngineError):
+    """An engine's dump holds fewer discs than the scene: they were lost (an instability)."""
+
+
+def _row(scene: Scene, raw: dict, step: int, dt: float) -> list[float]:
+    row = series_row(raw, step=step, dt=dt, rate=scene.boundary.rate, height=scene.boundary.height,
+                     area=scene.region_area, n_interior=scene.n_interior)
+    return [row[c] for c in SERIES_COLUMNS]
+
+
+def _guard(scene: Scene, series: pd.DataFrame, dumped: list, dt: float, ke0: float) -> dict | None:
+    """The native instability guards, as far as an engine's output shows them.
+
+    At every sample end: non-finite stresses or energies, and kinetic energy
+    above ENERGY_GROWTH_FACTOR times (initial kinetic energy + the rows'
+    work) (the engines report no elastic energy; a valid start has none).
+    At every dumped frame (the trajectory when asked, the final state): the
+    largest overlap over the smaller radius of its pair against
+    MAX_OVERLAP_FRACTION.  Returns the earliest failure (step, t, code,
+    reason), or None.  Overlaps between dumps are not seen."""
+    found = []
+    if len(series):
+        k = (series.ke_trans + series.ke_rot).to_numpy(float)
+        w = series.work.to_numpy(float)
+        bad = ~np.isfinite(series[["ke_trans", "ke_rot", "work", "momentum_x", "momentum_y"]].to_numpy(float)).all(axis=1)
+        grew = k > config.ENERGY_GROWTH_FACTOR * (ke0 + np.maximum(w, 0.0)) + 1e-300
+        steps = series.step.to_numpy()
+        for mask, code in ((bad, NONFINITE), (grew, ENERGY)):
+            if mask.any():
+                found.append((int(steps[np.argmax(mask)]), code))
+    p = scene.particles.arrays()
+    r = 0.5 * p["d"]
+    for step, fr in dumped:
+        x, y = fr.x[-1], fr.y[-1]
+        if not (np.isfinite(x).all() and np.isfinite(y).all()):
+            found.append((step, NONFINITE))
+            continue
+        i, j, off = pairs_within(x, y, r, p["wall"], scene.domain.length, 0.0)
+        if len(i):
+            xw = np.mod(x, scene.domain.length) if scene.domain.periodic else x
+            ovl = (r[i] + r[j] - np.hypot(xw[i] - xw[j] - off, y[i] - y[j])) / np.minimum(r[i], r[j])
+            if ovl.max() > config.MAX_OVERLAP_FRACTION:
+                found.append((step, OVERLAP))
+    if not found:
+        return None
+    step, code = min(found)
+    return {"step": step, "t": step * dt, "code": int(code),
+            "reason": STATUS_TEXT[code] + " (checked at the engine's sample ends and dumps)"}
+
+
+def _unstable(folder, scene: Scene, base: dict, series: pd.DataFrame, dumped: list, dt: float, failure: dict):
+    """Write what an unstable engine run keeps (the native rule: the samples
+    before the failure, the last good dumped state, meta.json "unstable")
+    and raise RunFailed."""
+    kept = series[series.step < failure["step"]].reset_index(drop=True)
+    last = int(kept.step.iloc[-1]) if len(kept) else 0
+    good = [fr for step, fr in dumped if step <= last]
+    folder.write_series(kept)
+    folder.write_state("initial", state_frame(scene, make_state(scene)))
+    good_state = _state_from_frame(scene, good[-1]) if good else state_frame(scene, make_state(scene))
+    good_t = float(good[-1].step[-1]) * dt if good else 0.0
+    folder.write_state("last_good", good_state)
+    folder.write_meta(base | {"steps": failure["step"], "samples": len(kept), "status": "unstable",
+                              "failure": failure, "last_good_t": good_t, "wall_s": math.nan, "setup_s": math.nan})
+    raise RunFailed(f"run unstable at step {failure['step']} (t = {failure['t']:.6g} s): {failure['reason']}; wrote "
+                    f"{len(kept)} samples and last_good_state.csv (t = {good_t:.6g} s) to {folder.path}",
+                    step=failure["step"], reason=failure["reason"], out=folder.path)
 
 
 def _die_with_parent() -> None:
@@ -202,7 +296,7 @@ def _read(path: Path, engine: str, scene: Scene):
         raise EngineError(f"{engine}: unreadable output {path.name} ({e}); discs lost? (log kept in {path.parent})") \
             from None
     if fr.x.shape[1] != scene.particles.n:
-        raise EngineError(f"{engine}: {path.name} holds {fr.x.shape[1]} of {scene.particles.n} discs "
+        raise LostDiscs(f"{engine}: {path.name} holds {fr.x.shape[1]} of {scene.particles.n} discs "
                           f"(lost; log kept in {path.parent})")
     return fr
 

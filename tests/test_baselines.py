@@ -210,17 +210,17 @@ def test_scene_an_engine_cannot_express(tmp_path):
 
 
 @needs("lammps")
-def test_engine_failure_keeps_its_log(tmp_path):
-    """An engine's own error: the message names the engine and its ERROR line,
-    and the log stays in OUT/engine."""
-    sc = _tiny_cell()
-    p = sc.particles.arrays()
-    p["vy"][-1] = 2000.0  # leaves the fixed-y box within a step: LAMMPS stops with "Lost atoms"
-    sc = sc.replace(particles=Particles.from_arrays(**p))
+def test_engine_failure_keeps_its_log(tmp_path, monkeypatch):
+    """An engine's own error (here a deck command it does not know): the
+    message names the engine and its ERROR line, the log stays in OUT/engine,
+    and it is an engine failure (exit 4), not an instability."""
+    real = lammps_deck.input_script
+    monkeypatch.setattr(lammps_deck, "input_script", lambda *a, **k: real(*a, **k) + "no_such_command 1\n")
     with pytest.raises(EngineError) as e:
-        engine.run(sc, "lammps", tmp_path)
+        engine.run(_tiny_cell(), "lammps", tmp_path)
     msg = str(e.value)
     assert msg.startswith("lammps: exited with status") and "ERROR" in msg and str(tmp_path / "engine") in msg
+    assert not isinstance(e.value, run.RunFailed)
     assert (tmp_path / "engine" / "log.lammps").exists()
 
 
@@ -335,3 +335,33 @@ def test_killing_dgem_kills_its_engine(tmp_path):
     for pid in left:
         os.kill(pid, sig.SIGKILL)
     assert not left, "the engine outlived dgem"
+
+
+@pytest.mark.parametrize("name", ENGINES)
+def test_an_unstable_engine_run_fails_like_a_native_one(tmp_path, name):
+    """Above its stability limit an engine loses discs (LAMMPS stops with an
+    error, LIGGGHTS drops them silently) or gains energy: either way the run
+    is 'unstable' with exit status 3, the samples before it and
+    last_good_state.csv, as a native run would be, never 'completed'."""
+    if not engine.available(name):
+        pytest.skip(f"{name} is not installed on this machine")
+    import subprocess
+    import sys
+
+    from dgem import scene as scene_mod
+    from dgem.stability import dt_limit
+    from baselines.backend import solver
+
+    sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=1)
+    dt = 3.0 * dt_limit(sc, solver(name).stability_factor)
+    with pytest.raises(run.RunFailed, match="run unstable at step"):
+        engine.run(sc, name, tmp_path / "a", dt=dt, allow_unstable_dt=True)
+    folder = RunFolder(tmp_path / "a")
+    assert folder.meta()["status"] == "unstable" and folder.meta()["failure"]["step"] > 0
+    assert folder.has("last_good_state.csv") and not folder.has("final_state.csv")
+    assert folder.finished(folder.meta()["key"]) is None
+    scene_mod.save(sc, tmp_path / "a.toml")
+    p = subprocess.run([sys.executable, "-m", "harness.cli", "run", str(tmp_path / "a.toml"), "--method", name,
+                        "--dt", repr(dt), "--allow-unstable-dt", "--out", str(tmp_path / "b"), "-q"],
+                       capture_output=True, text=True)
+    assert p.returncode == 3 and "run unstable" in p.stderr and "Traceback" not in p.stderr
