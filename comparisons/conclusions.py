@@ -218,11 +218,16 @@ def c6(s, b):
 
 
 def _ratio_equivalence(x, xci, y, yci, margin):
-    """y / x equal to 1 within ``margin`` (CI of the ratio by error propagation)."""
+    """y / x equal to 1 within ``margin`` (CI of the ratio by error propagation).
+
+    The linear propagation holds only for a well-resolved denominator: when
+    x's CI reaches half of x, the ratio is not resolved (inconclusive)."""
     if not (x and math.isfinite(x) and math.isfinite(y)):
         return UNTESTED, math.nan, math.nan
     q = y / x
     qci = abs(q) * math.hypot(xci / x, yci / y if y else 0.0)
+    if not abs(xci) < 0.5 * abs(x):
+        return INCONCLUSIVE, q, qci
     return equivalence(q, qci, 1.0, margin), q, qci
 
 
@@ -341,13 +346,16 @@ def invariance(s, b):
         base = g.iloc[0]
         for _, row in g.iloc[1:].iterrows():
             for c in cols:
-                v, q, qci = _ratio_equivalence(base[c], base[c + "_ci"], row[c], row[c + "_ci"], 0.0)
-                pairs.append((model, packing, base.rate, row.rate, row.get("rate_x_tcontact", math.nan), c, q, qci))
-    pairs = [p for p in pairs if math.isfinite(p[6]) and math.isfinite(p[7])]
+                pairs.append((model, packing, base.rate, row.rate, row.get("rate_x_tcontact", math.nan), c,
+                              base[c], base[c + "_ci"], row[c], row[c + "_ci"]))
+    pairs = [p for p in pairs if all(math.isfinite(v) for v in p[6:])]
     if not pairs:
         return UNTESTED, "no (model, packing) with two rates run to the same strain"
     widen = family(len(pairs))
-    verdicts = [equivalence(q, widen * qci, 1.0, RATE_INDEPENDENCE_MARGIN) for *_, q, qci in pairs]
+    judged = [_ratio_equivalence(x, widen * xci, y, widen * yci, RATE_INDEPENDENCE_MARGIN)
+              for *_, x, xci, y, yci in pairs]
+    verdicts = [v for v, _, _ in judged]
+    pairs = [(*p[:6], q, qci / widen) for p, (_, q, qci) in zip(pairs, judged)]
     broken = [p for p, v in zip(pairs, verdicts) if v == NOT]
     counts = {k: verdicts.count(k) for k in (REPRODUCED, INCONCLUSIVE, NOT)}
     ev = (f"{len(pairs)} comparisons of tau/gammadot^2 (a_w) and the clustering index (K_w) per strain window "

@@ -145,7 +145,7 @@ def execute(specs: list[RunSpec], cache: str | Path, *, scheduler: str | None = 
         else:
             n = workers or os.cpu_count() or 1
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   silence_logs=logging.ERROR)
+                                   silence_logs=logging.CRITICAL)  # no shutdown-race tracebacks
             client = Client(cluster)
         try:
             futures = {client.submit(run_one, s, str(cache), pure=False): i for i, s in todo}

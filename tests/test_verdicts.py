@@ -217,3 +217,11 @@ def test_rate_invariance_fails_where_the_curves_do_not_collapse():
     assert C.invariance(noisy, None)[0] == C.INCONCLUSIVE
     one_rate = _window_points(lambda r, k: 1e-3, rates=(5.0,))
     assert C.invariance(one_rate, None)[0] == C.UNTESTED
+
+
+def test_a_ratio_over_an_unresolved_denominator_is_not_called_different():
+    """Linear error propagation fails when the denominator's CI reaches half of
+    it (one replica far off): such a ratio is unresolved, never 'different'."""
+    assert C._ratio_equivalence(1.0, 0.6, 0.1, 0.01, 0.25)[0] == C.INCONCLUSIVE
+    assert C._ratio_equivalence(1.0, 0.1, 0.5, 0.01, 0.25)[0] == C.NOT
+    assert C._ratio_equivalence(1.0, 0.01, 1.02, 0.01, 0.25)[0] == C.REPRODUCED
