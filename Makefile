@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test compare bench stress setup engines clean
+.PHONY: test compare bench stress fuzz setup engines clean
 
 setup: $(STAMP) engines
 
@@ -30,6 +30,9 @@ bench: setup
 
 stress: setup
 	$(BIN)/dgem stress --profile full
+
+fuzz: setup
+	$(BIN)/dgem fuzz --examples 10000
 
 clean:
 	rm -rf $(VENV) runs reports

@@ -268,5 +268,25 @@ def test_cmd(pytest_args):
     sys.exit(pytest.main([str(tests), "-q", *pytest_args]))
 
 
+@main.command("fuzz")
+@click.option("--examples", type=click.IntRange(min=1), default=10_000, show_default=True,
+              help="generated scenes per native method")
+def fuzz_cmd(examples):
+    """Property-based tests on freshly drawn random scenes (tests/test_fuzz.py)."""
+    import os
+
+    try:
+        import pytest
+    except ImportError:
+        _fail("pytest is not installed: pip install 'dgem-harness[test]' (make setup installs it)")
+    target = Path(__file__).resolve().parents[1] / "tests" / "test_fuzz.py"
+    if not target.is_file():
+        _fail(f"{target} not found (run from a source checkout)")
+    os.environ["DGEM_FUZZ_EXAMPLES"] = str(examples)
+    os.environ["DGEM_FUZZ_FRESH"] = "1"
+    click.echo(f"{examples} fresh random scenes per native method")
+    sys.exit(pytest.main([str(target), "-q", "-p", "no:cacheprovider"]))
+
+
 if __name__ == "__main__":
     main()

@@ -119,3 +119,15 @@ def test_unknown_study_profile_is_refused_before_any_work(tmp_path, study):
     p = _dgem(study, "--profile", "huge", "--out", tmp_path / "o")
     assert p.returncode == 2 and p.stderr.startswith(f"error: profile = 'huge': unknown {study} profile")
     assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
+
+
+def test_fuzz_command_runs_fresh_examples():
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "harness.cli", "fuzz", "--examples", "3"], capture_output=True, text=True,
+                       timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "3 fresh random scenes per native method" in p.stdout and "2 passed" in p.stdout
+    bad = subprocess.run([sys.executable, "-m", "harness.cli", "fuzz", "--examples", "0"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
