@@ -337,14 +337,12 @@ def test_killing_dgem_kills_its_engine(tmp_path):
     assert not left, "the engine outlived dgem"
 
 
-@pytest.mark.parametrize("name", ENGINES)
+@pytest.mark.parametrize("name", [pytest.param(n, marks=needs(n)) for n in ENGINES])
 def test_an_unstable_engine_run_fails_like_a_native_one(tmp_path, name):
     """Above its stability limit an engine loses discs (LAMMPS stops with an
     error, LIGGGHTS drops them silently) or gains energy: either way the run
     is 'unstable' with exit status 3, the samples before it and
     last_good_state.csv, as a native run would be, never 'completed'."""
-    if not engine.available(name):
-        pytest.skip(f"{name} is not installed on this machine")
     import subprocess
     import sys
 
