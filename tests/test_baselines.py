@@ -363,3 +363,16 @@ def test_an_unstable_engine_run_fails_like_a_native_one(tmp_path, name):
                         "--dt", repr(dt), "--allow-unstable-dt", "--out", str(tmp_path / "b"), "-q"],
                        capture_output=True, text=True)
     assert p.returncode == 3 and "run unstable" in p.stderr and "Traceback" not in p.stderr
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=needs(n)) for n in ENGINES])
+def test_free_discs_are_never_lost_by_the_engine_box(tmp_path, name):
+    """A fast grazing impact: the discs leave the starting box long before the
+    run ends (the engines run on past the separation that ends the native
+    run).  The box follows free discs, so the run completes as native does
+    instead of losing a disc (it once ended in 'Lost atoms')."""
+    sc = builders.two_discs(0.006, 0.01, 20.0, 80.0)
+    res = engine.run(sc, name, tmp_path / "e")
+    native = run.run(sc.replace(law=name), "verlet", tmp_path / "n", progress=False)
+    assert res.status == native.status == "separated"
+    assert len(res.series) == len(native.series)
