@@ -42,7 +42,7 @@ class Outcome:
     key: str
     path: Path
     status: str  # "cached", "completed", "failed", "unavailable"
-    reason: str = ""
+    reason: str = ""  # why it failed, or for a completed run why a cached entry was redone
     wall_s: float = 0.0
 
     @property
@@ -75,11 +75,14 @@ def run_one(spec: RunSpec, cache: str) -> Outcome:
     path = Path(cache) / key
     if entry_ok(path, key):
         return Outcome(spec, key, path, "cached")
+    redone = ""
     if path.exists():
+        redone = RunFolder(path).check(key)[1] or "incomplete (no finished run)"
         shutil.rmtree(path, ignore_errors=True)  # partial or corrupt: redo
     try:
         res = spec.backend.run(scene, path)
-        return Outcome(spec, key, path, "completed", wall_s=float(res.meta["wall_s"]))
+        return Outcome(spec, key, path, "completed", f"redone: {redone}" if redone else "",
+                       wall_s=float(res.meta["wall_s"]))
     except EngineUnavailable as e:
         return Outcome(spec, key, path, "unavailable", str(e))
     except (RunFailed, EngineError) as e:

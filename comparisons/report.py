@@ -262,6 +262,9 @@ def _table(df: pd.DataFrame, cols: list[str] | None = None, fmt=None) -> str:
 def _html(outcomes, an: Analysis, missing, texts, profile, elapsed_s, registry, require_stationary) -> str:
     summary, verdicts, diffs = an.summary, an.verdicts, an.differences
     counts = pd.Series([o.status for o in outcomes]).value_counts().to_dict()
+    again = [o for o in outcomes if o.ok and o.reason.startswith("redone")]
+    redone = ("<p>Cache entries found damaged or incomplete and run again: "
+              + "; ".join(html.escape(f"{o.spec.label()} ({o.reason})") for o in again) + "</p>") if again else ""
     backends = [b for b in registry if any(o.spec.backend.name == b for o in outcomes)]
     vt = ""
     if len(verdicts):
@@ -318,6 +321,7 @@ difference exceeds it.</p>
 {_table(diffs, fmt=dfmt)}
 <h2>Runs missing from this report</h2>
 {_table(missing)}
+{redone}
 <h2>Figures</h2>
 {figs}
 <h2>Rules</h2><pre>{rules}</pre>

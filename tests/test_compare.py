@@ -148,6 +148,7 @@ def test_corrupt_entries_are_redone_and_campaigns_resume(tmp_path):
     again = execute(specs, tmp_path, workers=1, progress=False)
     assert [o.status for o in again] == ["completed", "cached"]
     assert entry_ok(again[0].path, again[0].key)
+    assert again[0].reason.startswith("redone: series.csv is 200 bytes") and not again[1].reason
 
 
 def test_faults_are_reported_and_the_rest_goes_on(tmp_path, monkeypatch):
