@@ -4,7 +4,8 @@ Every run lives in ``CACHE/<key>/`` (``key`` from :meth:`RunSpec.key`).  An
 entry counts as done only when it is complete and readable: meta.json with
 the same key and a finished status, a series.csv with the number of samples
 meta.json promises, and the trajectory frames; anything else (a crash, a
-killed worker, a truncated file) is deleted and run again.  Finished runs
+killed worker, a truncated file) is run again: the run clears what was there,
+keeping a native checkpoint of the same key, so that a long run resumes.  Finished runs
 are never recomputed, so an interrupted campaign resumes where it stopped.
 
 Runs are independent tasks on ``dask.distributed``: an embedded
@@ -20,7 +21,6 @@ from __future__ import annotations
 import errno
 import logging
 import os
-import shutil
 import tempfile
 import traceback
 from dataclasses import dataclass
@@ -75,12 +75,16 @@ def run_one(spec: RunSpec, cache: str) -> Outcome:
     path = Path(cache) / key
     if entry_ok(path, key):
         return Outcome(spec, key, path, "cached")
-    redone = ""
+    redone, force = "", False
     if path.exists():
-        redone = RunFolder(path).check(key)[1] or "incomplete (no finished run)"
-        shutil.rmtree(path, ignore_errors=True)  # partial or corrupt: redo
+        # partial or corrupt: the run clears it (keeping a native checkpoint of this key, so it resumes);
+        # a finished run without what a campaign needs (tau, trajectory frames) is recomputed outright
+        done, why = RunFolder(path).check(key)
+        force = done is not None
+        redone = "finished, but without tau in every sample or a trajectory" if force else \
+            (why or "incomplete (no finished run)")
     try:
-        res = spec.backend.run(scene, path)
+        res = spec.backend.run(scene, path, force=force)
         return Outcome(spec, key, path, "completed", f"redone: {redone}" if redone else "",
                        wall_s=float(res.meta["wall_s"]))
     except EngineUnavailable as e:
