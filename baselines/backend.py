@@ -112,7 +112,8 @@ class Backend:
         return self.descriptor.available() if self.solver in ENGINES else True
 
     def dt_limit(self, scene: Scene) -> float:
-        return dt_limit(scene, self.stability_factor)
+        """The stability estimate of this backend's solver on ``scene`` (dashpots included)."""
+        return dt_limit(scene, self.stability_factor, self.descriptor.damped_limit)
 
     def with_law(self, scene: Scene) -> Scene:
         """``scene`` with this backend's contact law."""

@@ -65,6 +65,10 @@ class Engine:
     def stability_factor(self) -> float:
         return INTEGRATORS[self.integrator].stability_factor
 
+    @property
+    def damped_limit(self):
+        return INTEGRATORS[self.integrator].damped_limit
+
     params = ()
     #: the deck writers and readers are part of the result, beside the native laws and observables
     sources = ("dgem", "baselines")

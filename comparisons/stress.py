@@ -108,7 +108,8 @@ def largest_stable(name: str, backend: Backend, bisections: int, work: Path) -> 
     ok_lo, why_lo = is_stable(sc, backend, lo / w, work)
     ok_hi, why_hi = is_stable(sc, backend, hi / w, work)
     row = {"scene": name, "method": backend.name, "omega_max": w, "theory_w_dt": backend.stability_factor,
-           "paper_dt_w_dt": config.DT * w}
+           # the estimate with the dashpots (the limiting mode's bound), in units of 1 / omega_max
+           "theory_w_dt_damped": backend.dt_limit(sc) * w, "paper_dt_w_dt": config.DT * w}
     if not ok_lo:
         row.update(w_dt_crit=math.nan, note=f"unstable already at w dt = {lo}: {why_lo}")
     elif ok_hi:

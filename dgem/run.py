@@ -37,7 +37,7 @@ from .loop import GROW, SEPARATED, STATUS_TEXT, _advance
 from .observables import N_ACC, N_LED, SERIES_COLUMNS, _ledger_start, native_raw, series_row
 from .runfolder import RunFolder
 from .scene import Scene, particle_params
-from .stability import dt_limit, omega_max
+from .stability import omega_max, stiffest
 from .state import State, grow_pairs, make_pairs, make_work
 
 
@@ -140,12 +140,12 @@ def resolve(scene: Scene, solver, *, dt: float | None = None, params: dict[str, 
         values = solver.resolve_params(params)
     except ParamError as e:
         raise RunError(str(e)) from None
-    lim = dt_limit(scene, solver.stability_factor)
+    lim, w, z = stiffest(scene, solver.damped_limit)
     if dt > lim and not allow_unstable_dt:
         raise RunError(
-            f"dt = {dt:g} s: above the {solver.name} stability estimate {lim:.4g} s "
-            f"({solver.stability_factor:.4g} / omega_max, omega_max = {omega_max(scene):.4g} rad/s of the "
-            "stiffest contact); allowed range is (0, {:.4g}] s, or pass --allow-unstable-dt".format(lim))
+            f"dt = {dt:g} s: above the {solver.name} stability estimate {lim:.4g} s (the limiting contact mode: "
+            f"w = {w:.4g} rad/s, damping ratio {z:.3g}, stable for w dt < {solver.damped_limit(z):.4g}); allowed "
+            f"range is (0, {lim:.4g}] s, or pass --allow-unstable-dt")
     if scene.duration < dt:
         raise RunError(f"run length {scene.duration:g} s: shorter than one step (dt = {dt:g} s)")
     return RunConfig(solver.name, float(dt), tuple(values.items()), float(lim), float(omega_max(scene)),

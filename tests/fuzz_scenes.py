@@ -4,7 +4,8 @@ A scene is drawn from one integer seed: 2-60 discs of sizes up to 1:7 on a
 jittered grid (no initial overlap), free or periodic in x, random
 velocities and spins, a material inside the allowed ranges (stiffness
 1e3-1e6 N/m, damping ratio 0-0.9, friction 0-40 degrees), any contact
-law, and dt between 5% and 100% of the solver's stability estimate.
+law, and dt between 5% and 100% of the solver's stability estimate
+(dashpots included).
 """
 from __future__ import annotations
 
@@ -20,8 +21,9 @@ STEPS = 200  # steps per generated run
 SAMPLE_STEPS = 20
 
 
-def random_scene(seed: int, stability_factor: float) -> Scene:
-    """The scene of ``seed`` with dt at a random fraction of the stability estimate."""
+def random_scene(seed: int, solver) -> Scene:
+    """The scene of ``seed`` with dt at a random fraction of ``solver``'s
+    stability estimate (an integrator descriptor; dashpots included)."""
     rng = np.random.default_rng(seed)
     n = int(rng.integers(2, 61))
     dmax = 0.014
@@ -51,7 +53,7 @@ def random_scene(seed: int, stability_factor: float) -> Scene:
                    friction_deg=mat.friction_deg)
     draft = Scene(name=draft.name, particles=parts, law=law, material=mat, domain=draft.domain,
                   boundary=draft.boundary, run=draft.run, observables=draft.observables)
-    dt = float(rng.uniform(0.05, 1.0)) * dt_limit(draft, stability_factor)
+    dt = float(rng.uniform(0.05, 1.0)) * dt_limit(draft, solver.stability_factor, solver.damped_limit)
     scene = Scene(name=draft.name, particles=parts, law=law, material=mat, domain=draft.domain,
                   boundary=draft.boundary, run=Run(duration=STEPS * dt, dt=dt, sample_interval=SAMPLE_STEPS * dt),
                   observables=draft.observables)
@@ -62,7 +64,7 @@ def random_scene(seed: int, stability_factor: float) -> Scene:
 def damping_number(scene: Scene) -> float:
     """c dt / m_eff of the stiffest dashpot (the two lightest discs, normal and
     tangential with the rotational compliance): explicit damping is stable
-    only below 2, and the stability estimate does not include it (issue 14)."""
+    only below 2 (the stability estimate keeps it there)."""
     pp = particle_params(scene)
     order = np.argsort(pp["m"])
     a, b = order[0], order[min(1, len(order) - 1)]

@@ -16,13 +16,13 @@ clean RunFailed of an instability guard, and a completed run satisfies:
   The ledger is not exact at finite dt: at contact onset the spring's
   energy error is of order (w dt)^2 and the linear dashpot's jump of order
   c dt / m of the event's energy, summed over every event; 1120 probe runs
-  reached 26% of the initial energy near the stability limit.  A missing
-  or wrongly signed term is of the order of the energy dissipated, which
-  this bound catches in the damped scenes that dominate the draw.  Beyond
-  c dt / m_eff = 1 the ledger is not asserted: the stability estimate
-  ignores damping (issue 14), and this test found the case (seed 115356,
-  lammps law, c dt / m_eff about 3: the ledger's dashpot dissipation 7
-  times the initial energy, no guard fired).
+  reached 26% of the initial energy near the (then undamped) stability
+  limit.  A missing or wrongly signed term is of the order of the energy
+  dissipated, which this bound catches in the damped scenes that dominate
+  the draw.  This test found the stability estimate ignoring damping (seed
+  115356 with the lammps law: c dt / m_eff of about 3 accepted, the
+  ledger's dashpot dissipation 7 times the initial energy, no guard
+  fired); the estimate now includes the dashpots.
 
 ``make test`` runs FUZZ_EXAMPLES examples per method with a fixed
 derandomised draw; ``make fuzz`` (``dgem fuzz``) runs 10^4 with fresh ones.
@@ -57,7 +57,7 @@ PHYSICAL = ["t", "ke_trans", "ke_rot", "work", "elastic", "diss_viscous", "diss_
           suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1))
 def test_random_scenes_never_break_the_invariants(method, seed):
-    scene = random_scene(seed, INTEGRATORS[method].stability_factor)
+    scene = random_scene(seed, INTEGRATORS[method])
     with tempfile.TemporaryDirectory() as out:
         try:
             res = run.run(scene, method, out, progress=False)

@@ -258,3 +258,36 @@ def test_a_non_utf8_scene_file_is_a_clean_error(tmp_path):
     p = subprocess.run([sys.executable, "-m", "harness.cli", "run", str(bad), "--method", "verlet", "--out",
                         str(tmp_path / "o")], capture_output=True, text=True)
     assert p.returncode == 2 and "not UTF-8" in p.stderr and "Traceback" not in p.stderr
+
+
+@pytest.mark.parametrize("z", [0.0, 0.1, 0.5, 1.0, 3.0])
+def test_damped_explicit_limit_is_where_the_verlet_recursion_turns_unstable(z):
+    """One spring-dashpot mode under velocity Verlet with the dashpot on the
+    half-step velocity maps (x, u = dt v) to (x + u, -b x + (1 - a - b) u),
+    the matrix [[1, 1], [-b, 1 - a - b]] with a = 2 z w dt, b = (w dt)^2; its
+    spectral radius reaches 1 exactly at stability.explicit_limit(z)."""
+    from dgem.stability import explicit_limit
+
+    def radius(wdt):
+        a, b = 2.0 * z * wdt, wdt * wdt
+        return max(abs(np.linalg.eigvals(np.array([[1.0, 1.0], [-b, 1.0 - a - b]]))))
+
+    lim = explicit_limit(z)
+    assert radius(0.999 * lim) <= 1.0 + 1e-12 < radius(1.001 * lim)
+    assert explicit_limit(0.0) == 2.0
+
+
+def test_the_estimate_includes_the_dashpots():
+    """The case that once passed the estimate: strong tangential dashpots
+    (damping ratio 3.5 at the stiffest mode) between two small discs."""
+    from dgem.integrators import INTEGRATORS
+    from dgem.stability import dt_limit, fixed_point_limit
+
+    mat = scene.Material(kn=1953.29, kt=1780.98, cn=0.97055, ct=0.71262, friction_deg=26.65)
+    sc = builders.two_discs(0.003422, 0.0133, 0.0318, 9.001, material=mat, law="lammps", dt=7.864e-5)
+    verlet = INTEGRATORS["verlet"]
+    damped = dt_limit(sc, verlet.stability_factor, verlet.damped_limit)
+    assert damped < 0.2 * dt_limit(sc, verlet.stability_factor)  # the dashpot, not the spring, limits dt
+    with pytest.raises(run.RunError, match=r"damping ratio 3.48, stable for w dt < 0.28"):
+        run.run(sc, "verlet", "/nonexistent", progress=False)
+    assert fixed_point_limit(0.0) == pytest.approx(np.sqrt(6.0))

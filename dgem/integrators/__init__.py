@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 from numba import njit
 
 from .. import config
 from ..registry import Registry
+from ..stability import explicit_limit, fixed_point_limit
 from ..state import Pairs, State, Work
 from . import dgem as _dgem
 from . import verlet as _verlet
@@ -80,13 +81,15 @@ class Integrator:
 
     ``kernel`` is its branch in :func:`_init` / :func:`_step`;
     ``stability_factor`` the largest stable ``omega_max dt`` of its linear
-    theory (docs/physics.md, section on stability); ``params`` its own
-    numerical parameters (every one is part of the run key).
+    theory, undamped, and ``damped_limit`` the same as a function of the
+    damping ratio of the mode (docs/physics.md, section on stability);
+    ``params`` its own numerical parameters (every one is part of the run key).
     """
 
     name: str
     kernel: int
     stability_factor: float
+    damped_limit: Callable[[float], float]
     params: tuple[Param, ...] = ()
     summary: str = ""
     #: packages whose code determines this integrator's results (in the run key)
@@ -109,9 +112,9 @@ class Integrator:
 
 
 INTEGRATORS = Registry("method", [
-    Integrator("verlet", VERLET, config.EXPLICIT_STABILITY,
+    Integrator("verlet", VERLET, config.EXPLICIT_STABILITY, explicit_limit,
                summary="velocity Verlet in LAMMPS fix nve/sphere order (explicit DEM)"),
-    Integrator("dgem", DGEM, config.DGEM_STABILITY, params=(
+    Integrator("dgem", DGEM, config.DGEM_STABILITY, fixed_point_limit, params=(
         Param("tol", config.DGEM_TOL, 0.0, 1.0, option="--tol", help="relative residual tolerance"),
         Param("max_iter", config.DGEM_MAX_ITER, 1, math.inf, low_open=False, integer=True, option="--max-iter",
               help="force evaluations per step"),
