@@ -319,7 +319,7 @@ def energy(s, b):
     pooled = weighted_mean(f, f_se)
     v = equivalence(pooled.value, pooled.ci, 1.0, ENERGY_SHARE_MARGIN)
     top = d.loc[(r / d.ratio_se).abs().idxmax()]
-    sources = "; ".join(sorted(set("; ".join(d.dissipation_source).split("; ")))) if "dissipation_source" in d else ""
+    sources = "; ".join(sorted({x for v in d.get("dissipation_source", []) for x in v.split("; ")}))
     ev = (f"share of tau_R gammadot in the dissipation rate f = {_fmt(pooled.value, pooled.ci)} over {len(d)} points "
           f"(eq. 47: 1, steady energy balance: 0; 1 within ±{ENERGY_SHARE_MARGIN:g}); best-resolved point "
           f"{top.model[-1]} {top.packing:g} {top.rate:g}/s: D/W = "

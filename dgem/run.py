@@ -55,9 +55,6 @@ class RunInterrupted(KeyboardInterrupt):
         self.signum = signum
         self.out = out
 
-    def __str__(self) -> str:
-        return str(self.args[0])
-
 
 class _Interrupts:
     """While a run steps (main thread only): SIGINT and SIGTERM set a flag
