@@ -57,9 +57,26 @@ AVERAGED = (
 )
 #: instantaneous values at the sample's last step
 END = ("c_ke", "c_erot", "v_px", "v_py")
+#: the last column: the sample's extreme of the per-step contact guard (its
+#: minimum or its maximum, see :func:`guard_block`)
+GUARD_COLUMNS = ("f_guard[3]", "f_guard[4]")
 
 
-def sample_block(scene: Scene, every: int, ramp: bool) -> str:
+def guard_block(every: int, per_pair: str, reduce: str, extreme: int) -> tuple[str, str]:
+    """Deck text of the per-step contact guard: a per-pair quantity
+    (``per_pair``: the compute's style and arguments) reduced over the pairs
+    every step (``reduce``: "min" or "max" and the column), and its extreme
+    over each sample by ``fix ave/histo`` (entry ``extreme``: 3 the minimum,
+    4 the maximum of the values it saw; the thermo column of
+    :data:`GUARD_COLUMNS`).  An empty pair list reduces to +-1e20.  What the
+    value bounds is in docs/engines.md.  Returns (deck text, column)."""
+    return (f"compute         gpair all {per_pair}\n"
+            f"compute         gred all reduce {reduce}\n"
+            f"fix             guard all ave/histo 1 {every} {every} 0.0 1.0 1 c_gred mode scalar\n",
+            GUARD_COLUMNS[extreme - 3])
+
+
+def sample_block(scene: Scene, every: int, ramp: bool, guard: tuple[str, str]) -> str:
     """Deck text of the in-engine reductions and the sample thermo table.
 
     Requires groups ``lower``, ``upper`` and ``interior``.  Only built-in
@@ -74,8 +91,9 @@ def sample_block(scene: Scene, every: int, ramp: bool) -> str:
     counted over all atoms and reduced over the interior: LIGGGHTS'
     contact/atom skips a pair whose first atom is outside the compute's
     group, which would lose disc-row contacts listed from the row.
+    ``guard``: the engine's :func:`guard_block`.
     """
-    cols = " ".join(c for c, _ in AVERAGED) + " " + " ".join(END)
+    cols = " ".join([c for c, _ in AVERAGED] + list(END) + [guard[1]])
     rate = scene.boundary.rate
     if not (scene.n_boundary and rate != 0.0):  # no imposed profile: the fluctuation is the velocity
         profile, rs = "", "c_T[4]"
@@ -98,7 +116,7 @@ compute         T interior temp
 {profile}compute         cc all contact/atom
 compute         ccs interior reduce sum c_cc
 fix             samp all ave/time 1 {every} {every} c_fL[1] c_fL[2] c_fU[1] c_fU[2] {rs} c_T[4] c_ke c_erot c_ccs
-variable        px equal vcm(interior,x)*mass(interior)
+{guard[0]}variable        px equal vcm(interior,x)*mass(interior)
 variable        py equal vcm(interior,y)*mass(interior)
 thermo          {every}
 thermo_style    custom step {cols}
@@ -132,7 +150,7 @@ class Thermo:
     """The sample table of a finished engine run."""
 
     steps: np.ndarray  # (S,) step numbers
-    values: np.ndarray  # (S, len(AVERAGED) + len(END))
+    values: np.ndarray  # (S, len(AVERAGED) + len(END) + 1): the guard last
     loop_s: float  # engine's own run time (s)
     version: str
 
@@ -144,10 +162,11 @@ def read_thermo(log: str | Path) -> Thermo:
     # LIGGGHTS prints the header without the f_/c_ prefixes
     bare = lambda w: re.sub(r"^[fcv]_", "", w)  # noqa: E731
     want = [bare(w) for w in ("Step", *[c for c, _ in AVERAGED], *END)]
+    guards = [bare(w) for w in GUARD_COLUMNS]
     rows, loop_s, inside = [], math.nan, False
     for line in lines:
         words = line.split()
-        if [bare(w) for w in words] == want:
+        if len(words) == len(want) + 1 and [bare(w) for w in words[:-1]] == want and bare(words[-1]) in guards:
             inside = True
             continue
         m = _LOOP.match(line.strip())
@@ -155,7 +174,7 @@ def read_thermo(log: str | Path) -> Thermo:
             loop_s = float(m.group(1))
             inside = False
             continue
-        if inside and len(words) == len(want):
+        if inside and len(words) == len(want) + 1:
             try:
                 rows.append([float(w) for w in words])
             except ValueError:
@@ -191,7 +210,7 @@ def raw_samples(scene: Scene, th: Thermo, every: int, dt: float) -> tuple[list[i
             "ke_trans": v[9], "ke_rot": v[10], "px": v[11], "py": v[12],
             "work": work, "elastic": nan, "diss_viscous": nan, "diss_friction": nan, "ke0": nan, "elastic0": nan,
             "impulse_x": jx, "impulse_y": jy, "overlap_max": nan, "its": n, "itmax": 1.0, "unconv": 0.0,
-            "resmax": 0.0, "stale": nan,
+            "resmax": 0.0, "stale": nan, "guard": v[13],
         })
         steps.append(int(step))
     return steps, out
@@ -276,13 +295,32 @@ def data_text(scene: Scene, *, zhalf: float, atoms_header: str, version: str) ->
         atoms_header, "", *atoms, "", "Velocities", "", *vel, ""])
 
 
-def run_block(scene: Scene, *, steps: int, every: int, dump_every: int, format_kw: str, ramp: bool) -> str:
+def replay_dump(windows: list[tuple[int, int]], format_kw: str) -> str:
+    """Deck text of a dump at every step in each of ``windows`` ((first, last)
+    step, sorted, disjoint) and at no other step, for an exact replay of
+    the guard (docs/engines.md).  ``dump_modify every v_`` asks for the next
+    dump step: the next step inside a window, else the next window's first."""
+    s = "step"
+    inside = "+".join(f"({s}+1>={a})*({s}+1<={b})" for a, b in windows)
+    nxt = "+".join(f"({s}>={prev})*({s}<{a})*{a}" for prev, (a, _) in zip([-1] + [b for _, b in windows], windows))
+    big = windows[-1][1] + 10 ** 9  # after the last window: never again
+    return (f'variable        replay equal "({inside})*({s}+1)+(1-({inside}))*(({nxt})+({s}>={windows[-1][1]})*{big})"\n'
+            f"{dump_commands('replay', 1, 'replay.lammpstrj', format_kw)}"
+            f"dump_modify     replay every v_replay\n")
+
+
+def run_block(scene: Scene, *, steps: int, every: int, dump_every: int, format_kw: str, ramp: bool,
+              guard: tuple[str, str],
+              replay: list[tuple[int, int]] | None = None) -> str:
     """The deck's tail: sample block, optional trajectory dump, the initial and
     final states around the one ``run`` (``format_kw`` as in :func:`dump_commands`,
-    ``ramp`` as in :func:`sample_block`)."""
+    ``ramp`` and ``guard`` as in :func:`sample_block`; ``replay``: the
+    windows of :func:`replay_dump`)."""
     dump = dump_commands("traj", dump_every, "traj.lammpstrj", format_kw) if dump_every else ""
+    if replay:
+        dump += replay_dump(replay, format_kw)
     state = f'id type x y z vx vy vz omegaz radius mass modify sort id {format_kw} "{DUMP_FORMAT}"'
-    return (f"{sample_block(scene, every, ramp)}{dump}"
+    return (f"{sample_block(scene, every, ramp, guard)}{dump}"
             f"write_dump      all custom initial.lammpstrj {state}\n"
             f"run             {steps}\n"
             f"write_dump      all custom final.lammpstrj {state}\n")
@@ -302,6 +340,14 @@ def data_atoms(scene: Scene) -> tuple[list[str], list[str]]:
              for k in range(len(x))]
     vel = [f"{k + 1} {num(p['vx'][k])} {num(p['vy'][k])} 0.0 0.0 0.0 {num(p['omega'][k])}" for k in range(len(x))]
     return atoms, vel
+
+
+def in_plane_boundary(scene: Scene) -> str:
+    """The x and y boundary styles: periodic x for a periodic scene, fixed y
+    just outside the rows of a sheared cell, and otherwise shrink-wrapped
+    (``m``: the box follows the discs, with :func:`box` as its minimum, so
+    no free disc is lost)."""
+    return f"{'p' if scene.domain.periodic else 'm'} {'f' if scene.n_boundary else 'm'}"
 
 
 def box(scene: Scene, zhalf: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:

@@ -62,6 +62,12 @@ class Engine:
         return importlib.import_module(f"baselines.{self.package}.runner")
 
     @property
+    def guard(self) -> str:
+        """What the deck's per-step contact guard reduces: "distance" (the
+        smallest centre distance) or "overlap" (the largest overlap)."""
+        return self.deck.GUARD
+
+    @property
     def stability_factor(self) -> float:
         return INTEGRATORS[self.integrator].stability_factor
 
@@ -196,6 +202,11 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
             if hit.size:
                 final = _frame(fr, int(hit[0]))
     failure = _guard(scene, series, dumped, rc.dt, nan_ledger["ke0"])
+    per_step = _per_step_guard(scene, desc, np.asarray(series["step"], dtype=np.int64),
+                               np.array([raw["guard"] for raw in raws[:len(series)]]), every, rc.dt,
+                               lambda windows: _replay(scene, desc, exe, work, rc.dt, every, skin, windows),
+                               before=failure["step"] if failure else None)
+    failure = min([f for f in (failure, per_step) if f], key=lambda f: f["step"], default=None)
     if failure:
         _unstable(folder, scene, base, series, dumped, rc.dt, failure)
     folder.write_series(series)
@@ -242,24 +253,90 @@ def _guard(scene: Scene, series: pd.DataFrame, dumped: list, dt: float, ke0: flo
         for mask, code in ((bad, NONFINITE), (grew, ENERGY)):
             if mask.any():
                 found.append((int(steps[np.argmax(mask)]), code))
-    p = scene.particles.arrays()
-    r = 0.5 * p["d"]
     for step, fr in dumped:
         x, y = fr.x[-1], fr.y[-1]
         if not (np.isfinite(x).all() and np.isfinite(y).all()):
             found.append((step, NONFINITE))
-            continue
-        i, j, off = pairs_within(x, y, r, p["wall"], scene.domain.length, 0.0)
-        if len(i):
-            xw = np.mod(x, scene.domain.length) if scene.domain.periodic else x
-            ovl = (r[i] + r[j] - np.hypot(xw[i] - xw[j] - off, y[i] - y[j])) / np.minimum(r[i], r[j])
-            if ovl.max() > config.MAX_OVERLAP_FRACTION:
-                found.append((step, OVERLAP))
+        elif _overlap_fraction(scene, x, y) > config.MAX_OVERLAP_FRACTION:
+            found.append((step, OVERLAP))
     if not found:
         return None
     step, code = min(found)
     return {"step": step, "t": step * dt, "code": int(code),
             "reason": STATUS_TEXT[code] + " (checked at the engine's sample ends and dumps)"}
+
+
+def _overlap_fraction(scene: Scene, x: np.ndarray, y: np.ndarray) -> float:
+    """The largest contact overlap over the smaller radius of its pair in one
+    frame (positions (N,), m); 0 without contacts."""
+    p = scene.particles.arrays()
+    r = 0.5 * p["d"]
+    i, j, off = pairs_within(x, y, r, p["wall"], scene.domain.length, 0.0)
+    if not len(i):
+        return 0.0
+    xw = np.mod(x, scene.domain.length) if scene.domain.periodic else x
+    return float(((r[i] + r[j] - np.hypot(xw[i] - xw[j] - off, y[i] - y[j])) / np.minimum(r[i], r[j])).max())
+
+
+def _per_step_guard(scene: Scene, desc: Engine, steps: np.ndarray, values: np.ndarray, every: int, dt: float,
+                    replay, before: int | None) -> dict | None:
+    """The overlap guard at every step, from the per-sample extreme of the
+    engine's per-step reduction (``desc.guard``; docs/engines.md).
+
+    With f = MAX_OVERLAP_FRACTION, a pair overlaps by more than f times its
+    smaller radius exactly when its centre distance is below its larger
+    radius + (1 - f) times its smaller one.  So a centre distance below
+    (2 - f) r_min, or an overlap above f r_max (radii over the scene), is a
+    failure whatever the pair: the sample fails.  An overlap between f r_min
+    and f r_max may or may not be one.  The undecided samples before the
+    first sure one (and before ``before``), and that one, are replayed with
+    a dump at every step (``replay(windows)`` -> the first failing step or
+    None) and checked exactly, which also gives the failing step.  Valid
+    contacts of unequal discs lie at centre distances below (2 - f) r_max,
+    so a distance guard leaves no sample undecided and misses the failures
+    between the bounds.  Returns the failure (step, t, code, reason) or None."""
+    f = config.MAX_OVERLAP_FRACTION
+    r = 0.5 * np.asarray(scene.particles.d, dtype=float)
+    if desc.guard == "distance":
+        sure, unsure = values < (2.0 - f) * r.min(), np.zeros(len(values), bool)
+    else:
+        sure, unsure = values > f * r.max(), values > f * r.min()
+    end = int(steps[np.argmax(sure)]) if sure.any() else None
+    stop = min((s for s in (end, before) if s is not None), default=np.iinfo(np.int64).max)
+    check = steps[unsure & ~sure & (steps < stop)].tolist() + ([end] if end is not None and end == stop else [])
+    step = replay([(int(s) - every + 1, int(s)) for s in check]) if check else None
+    how = "replaying the engine with a dump at every step of the samples its per-step overlap check flagged"
+    if step is not None:
+        return {"step": step, "t": step * dt, "code": int(OVERLAP), "reason": f"{STATUS_TEXT[OVERLAP]} (found by {how})"}
+    if end is None or end != stop:
+        return None  # no sure failure, or only after the one the caller has
+    return {"step": end, "t": end * dt, "code": int(OVERLAP), "reason": STATUS_TEXT[OVERLAP] + (
+        f" (the engine's per-step {desc.guard} check, in the sample ending at this step)")}
+
+
+def _replay(scene: Scene, desc: Engine, exe: str, work: Path, dt: float, every: int, skin: float,
+            windows: list[tuple[int, int]]) -> int | None:
+    """Rerun the engine (deterministic: the same trajectory) with a dump at
+    every step of ``windows``, at most config.ENGINE_REPLAY_VALUES disc
+    positions per rerun, and return the first step whose overlap fails the
+    guard, or None."""
+    n = scene.particles.n
+    per_run = max(1, config.ENGINE_REPLAY_VALUES // (every * n))
+    for k in range(0, len(windows), per_run):
+        batch = windows[k:k + per_run]
+        script = desc.deck.input_script(scene, dt=dt, steps=batch[-1][1], every=every, skin=skin, replay=batch)
+        atomic_write_text(work / "in.replay", script)
+        proc = subprocess.run(desc.runner.command(exe, "in.replay", "log.replay"), cwd=work, capture_output=True,
+                              text=True, preexec_fn=_die_with_parent)
+        if proc.returncode != 0:
+            raise EngineError(f"{desc.name}: the guard's replay failed: {_last_error(work / 'log.replay', proc.stderr)}"
+                              f" (log kept in {work})")
+        fr = _read(work / "replay.lammpstrj", desc.name, scene)
+        (work / "replay.lammpstrj").unlink()
+        for i in range(len(fr.step)):
+            if _overlap_fraction(scene, fr.x[i], fr.y[i]) > config.MAX_OVERLAP_FRACTION:
+                return int(fr.step[i])
+    return None
 
 
 def _unstable(folder, scene: Scene, base: dict, series: pd.DataFrame, dumped: list, dt: float, failure: dict):

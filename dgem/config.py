@@ -118,6 +118,10 @@ MAX_OVERLAP_FRACTION = 0.5
 #: Kinetic + elastic energy above this factor times (initial energy + boundary
 #: work done so far) is unphysical growth: the run is unstable.
 ENERGY_GROWTH_FACTOR = 2.0
+#: Disc positions (frames x discs) one replay of an engine run may dump when
+#: its per-step overlap check could not decide (docs/engines.md): about 50 MB
+#: of dump text.
+ENGINE_REPLAY_VALUES = 500_000
 #: Checkpoint for resume at least this often (wall seconds); an interrupt
 #: (SIGINT, SIGTERM) also writes one, at the step where it arrives.
 CHECKPOINT_EVERY_S = 30.0

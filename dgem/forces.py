@@ -11,6 +11,7 @@ import math
 from numba import njit
 
 from .contact import _contact, _released_energy
+from .state import TOUCH_OPEN_AT_BUILD
 
 # indices of the per-evaluation reductions
 S_U = 0  # elastic energy of touching contacts (J)
@@ -68,11 +69,12 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
         rsq = dx * dx + dy * dy
         radsum = r[i] + r[j]
         if rsq >= radsum * radsum:
-            if touch_in[k] != 0 and update:
+            touched = touch_in[k]  # read before touch_out, which may be the same array
+            if touched != 0 and update:
                 # a contact that just opened
                 sums[S_DF] += _released_energy(kernel, prm, hist_in[k, 0], hist_in[k, 1])
             touch_out[k] = 0
-            if stale:
+            if stale and touched != TOUCH_OPEN_AT_BUILD:
                 hist_out[k, 0] = hist_in[k, 0]
                 hist_out[k, 1] = hist_in[k, 1]
             else:

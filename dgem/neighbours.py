@@ -6,7 +6,10 @@ only when some disc has moved more than ``skin / 2`` since the last build, so
 no contact can be missed in between.  At a rebuild positions are wrapped into
 ``[0, L)``, each pair records which periodic image of ``j`` it sees, and the
 contact history of pairs that were touching is carried over (pairs that were
-not touching lose it: LAMMPS and LIGGGHTS both do this at reneighbouring).
+not touching lose it: LAMMPS and LIGGGHTS both do this at reneighbouring,
+and they also drop it for a pair that is apart at the positions the list is
+built at; here such a pair is flagged and loses it at the next force
+evaluation if it is still apart then, which for Verlet is the same step).
 """
 from __future__ import annotations
 
@@ -14,7 +17,7 @@ import numpy as np
 from numba import njit
 
 from .boundary import _wrap
-from .state import Pairs, State
+from .state import TOUCH_OPEN_AT_BUILD, Pairs, State
 
 
 @njit(cache=True)
@@ -142,8 +145,15 @@ def _build(x, y, r, kind, L, skin, pi, pj, poff):
 
 
 @njit(cache=True)
-def _transfer(nb: Pairs, nold: int, nnew: int) -> None:
-    """Carry history of touching pairs from the old list to the new (both sorted)."""
+def _transfer(nb: Pairs, nold: int, nnew: int, x: np.ndarray, y: np.ndarray, r: np.ndarray) -> None:
+    """Carry history of touching pairs from the old list to the new (both sorted).
+
+    ``x``, ``y`` (N,) the positions (m) the list is built at, ``r`` (N,) radii
+    (m).  A pair that touched at the last force evaluation keeps its history;
+    if it is apart at these positions its touch flag becomes TOUCH_OPEN_AT_BUILD,
+    and it loses the history if it is still apart at the next force
+    evaluation, as the engines' neighbour builds drop it (docs/engines.md).
+    """
     k = 0
     for q in range(nnew):
         iq = nb.i[q]
@@ -153,7 +163,10 @@ def _transfer(nb: Pairs, nold: int, nnew: int) -> None:
         if k < nold and nb.i_old[k] == iq and nb.j_old[k] == jq and nb.touch_old[k] != 0:
             nb.hist[q, 0] = nb.hist_old[k, 0]
             nb.hist[q, 1] = nb.hist_old[k, 1]
-            nb.touch[q] = 1
+            dx = x[iq] - (x[jq] + nb.off[q])
+            dy = y[iq] - y[jq]
+            radsum = r[iq] + r[jq]
+            nb.touch[q] = 1 if dx * dx + dy * dy < radsum * radsum else TOUCH_OPEN_AT_BUILD
         else:
             nb.hist[q, 0] = 0.0
             nb.hist[q, 1] = 0.0
@@ -181,7 +194,7 @@ def _rebuild(st: State, nb: Pairs, L: float, skin: float) -> int:
         # jump past the capacity between two rebuilds only happens in a
         # blow-up, since lists are grown early at NEIGHBOUR_FILL)
         return npairs
-    _transfer(nb, nold, npairs)
+    _transfer(nb, nold, npairs, st.x, st.y, st.r)
     nb.n[0] = npairs
     for q in range(st.x.shape[0]):
         nb.xref[q] = st.x[q]

@@ -44,13 +44,20 @@ class State(NamedTuple):
     img: np.ndarray
 
 
+#: ``Pairs.touch`` of a pair that touched at the last force evaluation but is
+#: apart at the positions a rebuild was made at: it loses its history if it
+#: is still apart at the next force evaluation (the engines' rule, docs/engines.md)
+TOUCH_OPEN_AT_BUILD = 2
+
+
 class Pairs(NamedTuple):
     """Verlet pair list with per-pair contact history, sorted by (i, j), i < j.
 
     ``i, j`` (C,) int64; ``off`` (C,) x-shift of j's periodic image (m), the
     pair vector being ``(x_i - x_j - off, y_i - y_j)``; ``hist`` (C, 2) the
-    contact law's history (tangential spring); ``touch`` (C,) 1 where the
-    pair touched at the last committed force evaluation; ``n`` (1,) pairs in
+    contact law's history (tangential spring); ``touch`` (C,) non-zero where
+    the pair touched at the last committed force evaluation (1, or
+    TOUCH_OPEN_AT_BUILD after a rebuild that found it apart); ``n`` (1,) pairs in
     use; ``xref, yref`` (N,) positions at the last build; ``nbuild`` (1,)
     rebuild count.  The ``*_old`` arrays are the previous list, kept for the
     history transfer of the next rebuild.

@@ -142,7 +142,8 @@ def pair_forces_ref(name, prm, x, y, r, kind, v, w, b, bw, dt, pairs, hist, touc
                 h = hist[k]
                 tot["dDf"] += 0.5 * h[0] ** 2 / prm[1] if name == "kishino" else 0.5 * prm[1] * h @ h
             newt[k] = 0
-            newh[k] = hist[k].copy() if name == "liggghts" else np.zeros(2)
+            # liggghts keeps a stale history, unless the last rebuild found the pair apart
+            newh[k] = hist[k].copy() if name == "liggghts" and touch[k] != 2 else np.zeros(2)
             continue
         h = hist[k] if (touch[k] or name == "liggghts") else np.zeros(2)
         c = law_ref(name, prm, d / dist, r[i] + r[j] - dist, r[i], r[j], v[i] - v[j], w[i], w[j],

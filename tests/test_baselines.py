@@ -13,6 +13,7 @@ the bounds below keep a factor 10-20 over those.
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -89,7 +90,7 @@ def test_engine_two_disc_restitution(tmp_path, name):
     sc = sc.replace(run={"duration": 1.6e-4})  # the engines run to the end; one contact time is 1.06e-4 s
     e = engine.run(sc, name, tmp_path / "e")
     assert e.status == "separated" and e.meta["law"] == name
-    n = run.run(sc, "verlet", tmp_path / "n", progress=False)
+    run.run(sc, "verlet", tmp_path / "n", progress=False)
     got, nat, want = two_body.measure(tmp_path / "e"), two_body.measure(tmp_path / "n"), two_body.analytic(sc)
     # max error of a single contact at this dt: the dashpot jump cn dt / m_eff ~ 1e-3
     assert got.restitution == pytest.approx(want.restitution, rel=2e-3)
@@ -183,7 +184,7 @@ def test_steady_tau_agrees_with_native_verlet(tmp_path):
     The trajectories are chaotic, so this is a statistical comparison."""
     sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=20.0, seed=1, law="lammps")
     e = engine.run(sc, "lammps", tmp_path / "e")
-    n = run.run(sc, "verlet", tmp_path / "n", progress=False)
+    run.run(sc, "verlet", tmp_path / "n", progress=False)
     for col in ("tau", "sigma_yy", "tau_R"):
         a, b = block_mean(steady(e.series[col])), block_mean(steady(n.series[col]))
         assert a.mean > 0 and b.mean > 0
@@ -363,6 +364,93 @@ def test_an_unstable_engine_run_fails_like_a_native_one(tmp_path, name):
                         "--dt", repr(dt), "--allow-unstable-dt", "--out", str(tmp_path / "b"), "-q"],
                        capture_output=True, text=True)
     assert p.returncode == 3 and "run unstable" in p.stderr and "Traceback" not in p.stderr
+
+
+@needs("liggghts")
+def test_a_contact_apart_at_a_rebuild_loses_its_history_as_in_liggghts(tmp_path):
+    """Issue 14, item 1: LIGGGHTS' neighbour build keeps a pair's shear
+    history only if the pair touches at the positions the list is built at;
+    a contact that opens on a rebuild step starts from zero when it closes
+    again.  In this soft paper-A cell (kn 1545 N/m, friction 39.8 deg,
+    dt 5.2e-5 s) that happens before step 430, where the former native rule
+    (keep it until the next rebuild) put a disc 2e-5 m off LIGGGHTS by step
+    600; now native Verlet of the liggghts law stays within round-off
+    (measured 2.3e-15 m)."""
+    sc = builders.paper_cell("paper-A", 0.64, 30.0, strain=1.0, seed=1)
+    dt, steps = 5.2e-5, 600
+    sc = dataclasses.replace(
+        sc, law="liggghts",
+        material=dataclasses.replace(sc.material, kn=1545.0, kt=1236.0, cn=0.3, ct=0.2, friction_deg=39.8),
+        run=dataclasses.replace(sc.run, dt=dt, strain=steps * dt * 30.0, sample_strain=10 * dt * 30.0))
+    run.run(sc, "verlet", tmp_path / "n", allow_unstable_dt=True)
+    engine.run(sc, "liggghts", tmp_path / "e", allow_unstable_dt=True)
+    nat, eng = (RunFolder(tmp_path / k).state("final") for k in ("n", "e"))
+    for col in ("x", "y"):
+        assert np.abs(nat[col] - eng[col]).max() < 1e-12, col  # round-off grown over 600 steps
+
+
+def _fast_disc_cell() -> Scene:
+    """The paper-A cell with one interior disc launched at 100 m/s: its
+    contacts are far too soft to stop it (stopping distance v sqrt(m / kn) of
+    about 0.3 m), so it runs through its neighbours between any two samples."""
+    sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=1)
+    p = sc.particles.arrays()
+    p["vx"][np.flatnonzero(p["wall"] == 0)[0]] = 100.0
+    return dataclasses.replace(sc, particles=Particles.from_arrays(**p))
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=needs(n)) for n in ENGINES])
+def test_a_disc_run_through_its_neighbours_fails_in_the_engines_at_the_native_step(tmp_path, name):
+    """The per-step engine guard: a disc pushed through its neighbours between
+    samples stops the engine run (status unstable, exit 3) at the very step
+    the native guard stops native Verlet of the same law, whichever decision
+    path the engine's reduction takes (LAMMPS: a sure distance bound, then
+    the exact replay of that sample; LIGGGHTS: the replay of a sample its
+    overlap bound could not decide)."""
+    sc = dataclasses.replace(_fast_disc_cell(), law=engine.ENGINES[name].law)
+    with pytest.raises(run.RunFailed) as native:
+        run.run(sc, "verlet", tmp_path / "native")
+    with pytest.raises(run.RunFailed, match="run unstable at step") as got:
+        engine.run(sc, name, tmp_path / "e")
+    assert got.value.step == native.value.step and "overlap" in got.value.reason
+    meta = RunFolder(tmp_path / "e").meta()
+    assert meta["status"] == "unstable" and meta["failure"]["step"] == native.value.step
+    assert not (tmp_path / "e" / "engine" / "replay.lammpstrj").exists()
+
+
+def test_the_per_step_guard_decides_from_the_sample_extremes():
+    """Synthetic per-sample extremes through both readings of the guard:
+    a sure value fails its sample without doubt, an undecided overlap asks
+    for the replay of exactly the undecided samples before the first sure
+    one (and that one), and a quiet run asks for nothing."""
+    from baselines.engine import _per_step_guard
+
+    sc = _tiny_cell()  # radii 0.003 ... 0.007 m: f r_min = 0.0015, f r_max = 0.0035 (f = 0.5)
+    steps, every = np.array([100, 200, 300, 400]), 100
+    asked = []
+
+    def replay(windows, found=None):
+        asked.append(windows)
+        return found
+
+    lig, lmp = engine.ENGINES["liggghts"], engine.ENGINES["lammps"]
+    assert _per_step_guard(sc, lig, steps, np.array([1e-4, 1e-3, 1e-3, -1e20]), every, 1e-5, replay, None) is None
+    assert asked == []
+    got = _per_step_guard(sc, lig, steps, np.array([1e-4, 0.002, 0.004, 0.002]), every, 1e-5, replay, None)
+    assert asked[-1] == [(101, 200), (201, 300)] and got["step"] == 300 and "per-step overlap" in got["reason"]
+    got = _per_step_guard(sc, lig, steps, np.array([0.002, 0.0, 0.0, 0.0]), every, 1e-5,
+                          lambda w: replay(w, found=57), None)
+    assert asked[-1] == [(1, 100)] and got["step"] == 57 and "replaying" in got["reason"]
+    assert _per_step_guard(sc, lig, steps, np.array([0.002, 0.0, 0.0, 0.0]), every, 1e-5, replay, None) is None
+    # a failure found earlier by the sample-end guards (at step 200) bounds what is replayed
+    n = len(asked)
+    assert _per_step_guard(sc, lig, steps, np.array([1e-4, 0.002, 0.004, 0.0]), every, 1e-5, replay, 200) is None
+    assert len(asked) == n
+    # distances: below (2 - f) r_min = 0.0045 m is sure; valid unequal contacts (0.01 m) are not even undecided
+    assert _per_step_guard(sc, lmp, steps, np.array([0.01, 0.008, 0.0101, 1e20]), every, 1e-5, replay, None) is None
+    assert len(asked) == n
+    got = _per_step_guard(sc, lmp, steps, np.array([0.01, 0.004, 0.01, 0.01]), every, 1e-5, replay, None)
+    assert asked[-1] == [(101, 200)] and got["step"] == 200 and got["t"] == pytest.approx(2e-3)
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=needs(n)) for n in ENGINES])

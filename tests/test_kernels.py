@@ -115,7 +115,7 @@ def test_pair_forces_match_reference(law):
     nb.hist[:k] = rng.normal(0, 2e-5, (k, 2)) * (5e4 if law == "kishino" else 1.0)
     if law == "kishino":
         nb.hist[:k, 1] = 0
-    nb.touch[:k] = rng.integers(0, 2, k)
+    nb.touch[:k] = rng.integers(0, 3, k)  # 2: TOUCH_OPEN_AT_BUILD
     hist0, touch0 = nb.hist[:k].copy(), nb.touch[:k].copy()
     pairs = list(zip(nb.i[:k], nb.j[:k], nb.off[:k]))
     v = np.stack([st.vx, st.vy], 1)
@@ -291,6 +291,10 @@ def test_accumulate_matches_numpy():
 
 
 def test_rebuild_transfers_history_of_touching_pairs_only():
+    """History survives a rebuild only for pairs that touched; those of them
+    apart at the build's positions are flagged TOUCH_OPEN_AT_BUILD."""
+    from dgem.state import TOUCH_OPEN_AT_BUILD
+
     sc, st = _cell()
     L = sc.domain.length
     nb = make_pairs(len(st.x))
@@ -303,13 +307,18 @@ def test_rebuild_transfers_history_of_touching_pairs_only():
     st.x[st.kind == 0] += 1e-4  # a small move: same pairs, new list
     neighbours._rebuild(st, nb, L, 0.002)
     assert nb.nbuild[0] == 2
-    for a, b, h, t in zip(nb.i[:nb.n[0]], nb.j[:nb.n[0]], nb.hist[:nb.n[0]], nb.touch[:nb.n[0]]):
+    flagged = 0
+    for a, b, off, h, t in zip(nb.i[:nb.n[0]], nb.j[:nb.n[0]], nb.off[:nb.n[0]], nb.hist[:nb.n[0]],
+                               nb.touch[:nb.n[0]]):
         old = before.get((int(a), int(b)))
         if old is not None and old[1]:
             np.testing.assert_array_equal(h, old[0])
-            assert t == 1
+            apart = np.hypot(st.x[a] - st.x[b] - off, st.y[a] - st.y[b]) >= st.r[a] + st.r[b]
+            assert t == (TOUCH_OPEN_AT_BUILD if apart else 1)
+            flagged += int(apart)
         else:
             assert t == 0 and not h.any()
+    assert flagged > 0  # random flags on near pairs: some "touched" pairs are apart
 
 
 def test_stale_shear_history_resumes_only_in_the_liggghts_law():

@@ -23,8 +23,8 @@ def executable() -> str | None:
     return str(here) if here.exists() else shutil.which("lmp")
 
 
-def command(exe: str) -> list[str]:
-    return [exe, "-in", INPUT, "-log", LOG, "-screen", "none", "-nocite"]
+def command(exe: str, script: str = INPUT, log: str = LOG) -> list[str]:
+    return [exe, "-in", script, "-log", log, "-screen", "none", "-nocite"]
 
 
 HINT = ("install the pinned wheel with `make setup` (lammps[mpi] from requirements.lock), or "

@@ -10,8 +10,8 @@ def executable() -> str | None:
     return shutil.which("liggghts")
 
 
-def command(exe: str) -> list[str]:
-    return [exe, "-in", INPUT, "-log", LOG, "-screen", "none"]
+def command(exe: str, script: str = INPUT, log: str = LOG) -> list[str]:
+    return [exe, "-in", script, "-log", log, "-screen", "none"]
 
 
 HINT = ("install it with `apt-get install -y --no-install-recommends liggghts` "
