@@ -184,7 +184,7 @@ def test_steady_tau_agrees_with_native_verlet(tmp_path):
     The trajectories are chaotic, so this is a statistical comparison."""
     sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=20.0, seed=1, law="lammps")
     e = engine.run(sc, "lammps", tmp_path / "e")
-    run.run(sc, "verlet", tmp_path / "n", progress=False)
+    n = run.run(sc, "verlet", tmp_path / "n", progress=False)
     for col in ("tau", "sigma_yy", "tau_R"):
         a, b = block_mean(steady(e.series[col])), block_mean(steady(n.series[col]))
         assert a.mean > 0 and b.mean > 0
