@@ -32,7 +32,7 @@ stress: setup
 	$(BIN)/dgem stress --profile full
 
 fuzz: setup
-	$(BIN)/dgem fuzz --examples 10000
+	$(BIN)/dgem fuzz --examples 10000 --differential 1000
 
 clean:
 	rm -rf $(VENV) runs reports

@@ -266,8 +266,13 @@ def two_discs(d1: float, d2: float, speed: float, angle_deg: float, *, spin1: fl
     meff = m1 * m2 / (m1 + m2)
     w = math.sqrt(mat.kn / meff)
     z = mat.cn / (2.0 * math.sqrt(mat.kn * meff))
-    tc = math.pi / (w * math.sqrt(max(1.0 - z * z, 1e-12)))
-    duration = t0 + config.TWO_DISC_MAX_CONTACT_TIMES * tc
+    # the contact's time scale: its duration when underdamped, else the time
+    # the overlap takes to decay by e^-pi at its slowest rate (an overdamped
+    # linear contact never reopens exactly), whichever is shorter
+    tc = math.pi / (w * math.sqrt(1.0 - z * z)) if z < 1.0 else math.inf
+    slowest = w * (z - math.sqrt(z * z - 1.0)) if z >= 1.0 else z * w
+    span = min(tc, math.pi / slowest if slowest > 0 else math.inf)
+    duration = t0 + config.TWO_DISC_MAX_CONTACT_TIMES * span
     parts = Particles.from_arrays(x=[x0[0], x1[0]], y=[x0[1], x1[1]], d=dtmp, vx=[v0[0], v1[0]],
                                   vy=[v0[1], v1[1]], omega=[spin1, spin2], wall=[0, 0])
     scene = Scene(

@@ -75,8 +75,9 @@ PACK_OVER_RELAX = 1.2
 # Two-disc scene
 # --------------------------------------------------------------------------
 TWO_DISC_GAP_FRACTION = 1.0e-3  # initial normal gap / smaller diameter
-#: Safety bound on a two-disc run: this many analytic contact times after
-#: the expected first contact; the run normally stops at separation.
+#: Safety bound on a two-disc run: this many analytic contact times (for an
+#: overdamped contact, overlap decay times) after the expected first
+#: contact; the run normally stops at separation.
 TWO_DISC_MAX_CONTACT_TIMES = 20.0
 
 # --------------------------------------------------------------------------
@@ -115,8 +116,10 @@ DGEM_STABILITY = math.sqrt(6.0)
 # --------------------------------------------------------------------------
 #: A contact overlap above this fraction of the smaller radius is a failure.
 MAX_OVERLAP_FRACTION = 0.5
-#: Kinetic + elastic energy above this factor times (initial energy + boundary
-#: work done so far) is unphysical growth: the run is unstable.
+#: Kinetic + elastic + dissipated energy above this factor times (initial
+#: energy + boundary work done so far) is energy the integrator made: the run
+#: is unstable.  (The engines, which report no elastic energy or dissipation,
+#: compare kinetic energy alone.)
 ENERGY_GROWTH_FACTOR = 2.0
 #: Disc positions (frames x discs) one replay of an engine run may dump when
 #: its per-step overlap check could not decide (docs/engines.md): about 50 MB

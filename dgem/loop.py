@@ -13,7 +13,7 @@ from numba import njit
 from .forces import S_NC, S_OVL
 from .integrators import _step
 from .integrators.status import OK, OVERFLOW
-from .observables import L_K, L_K0, L_TOUCHED, L_U, L_U0, L_W, _accumulate
+from .observables import L_DF, L_DV, L_K, L_K0, L_TOUCHED, L_U, L_U0, L_W, _accumulate
 from .state import Pairs, State, Work
 
 # loop status codes (integrator codes pass through)
@@ -27,7 +27,7 @@ STATUS_TEXT = {
     OVERFLOW: "neighbour list overflow (pair count jumped past the capacity between rebuilds)",
     NONFINITE: "non-finite position, velocity or energy",
     OVERLAP: "contact overlap above the allowed fraction of a radius",
-    ENERGY: "kinetic + elastic energy grew beyond the energy put in",
+    ENERGY: "kinetic + elastic + dissipated energy grew beyond the energy put in",
 }
 
 
@@ -61,7 +61,9 @@ def _advance(kernel, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, iprm
             return NONFINITE, s
         if sums[S_OVL] > max_overlap:
             return OVERLAP, s
-        if energy > growth * (led[L_K0] + led[L_U0] + max(led[L_W], 0.0)) + 1e-300:
+        # the energy now plus what the ledger says went out: more than growth
+        # times what came in means the integrator made energy (docs/physics.md)
+        if energy + led[L_DV] + led[L_DF] > growth * (led[L_K0] + led[L_U0] + max(led[L_W], 0.0)) + 1e-300:
             return ENERGY, s
         if stop_at_separation and led[L_TOUCHED] > 0 and sums[S_NC] == 0:
             return SEPARATED, s + 1

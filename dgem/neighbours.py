@@ -5,11 +5,10 @@ pairs excluded: the rows are prescribed and touch each other).  It is rebuilt
 only when some disc has moved more than ``skin / 2`` since the last build, so
 no contact can be missed in between.  At a rebuild positions are wrapped into
 ``[0, L)``, each pair records which periodic image of ``j`` it sees, and the
-contact history of pairs that were touching is carried over (pairs that were
-not touching lose it: LAMMPS and LIGGGHTS both do this at reneighbouring,
-and they also drop it for a pair that is apart at the positions the list is
-built at; here such a pair is flagged and loses it at the next force
-evaluation if it is still apart then, which for Verlet is the same step).
+contact history is carried over as the engines carry it when they
+reneighbour (:func:`_transfer`): a pair keeps it if it touches at the
+positions the list is built at and touched at the last force evaluation
+or, in the ``liggghts`` law, still holds a stale history.
 """
 from __future__ import annotations
 
@@ -146,13 +145,17 @@ def _build(x, y, r, kind, L, skin, pi, pj, poff):
 
 @njit(cache=True)
 def _transfer(nb: Pairs, nold: int, nnew: int, x: np.ndarray, y: np.ndarray, r: np.ndarray) -> None:
-    """Carry history of touching pairs from the old list to the new (both sorted).
+    """Carry contact history from the old list to the new (both sorted), by
+    the engines' rule (docs/engines.md).
 
     ``x``, ``y`` (N,) the positions (m) the list is built at, ``r`` (N,) radii
-    (m).  A pair that touched at the last force evaluation keeps its history;
-    if it is apart at these positions its touch flag becomes TOUCH_OPEN_AT_BUILD,
-    and it loses the history if it is still apart at the next force
-    evaluation, as the engines' neighbour builds drop it (docs/engines.md).
+    (m).  A pair that touched at the last force evaluation keeps its
+    history; if it is apart at these positions its touch flag becomes
+    TOUCH_OPEN_AT_BUILD and it loses the history if it is still apart at the
+    next force evaluation (the engines' builds drop it at once).  A pair
+    that did not touch but still holds a history (the ``liggghts`` law keeps
+    it after opening) keeps it only if it touches again at these positions.
+    Every other pair starts from zero.
     """
     k = 0
     for q in range(nnew):
@@ -160,13 +163,21 @@ def _transfer(nb: Pairs, nold: int, nnew: int, x: np.ndarray, y: np.ndarray, r: 
         jq = nb.j[q]
         while k < nold and (nb.i_old[k] < iq or (nb.i_old[k] == iq and nb.j_old[k] < jq)):
             k += 1
-        if k < nold and nb.i_old[k] == iq and nb.j_old[k] == jq and nb.touch_old[k] != 0:
-            nb.hist[q, 0] = nb.hist_old[k, 0]
-            nb.hist[q, 1] = nb.hist_old[k, 1]
+        found = k < nold and nb.i_old[k] == iq and nb.j_old[k] == jq
+        touching = False
+        if found:
             dx = x[iq] - (x[jq] + nb.off[q])
             dy = y[iq] - y[jq]
             radsum = r[iq] + r[jq]
-            nb.touch[q] = 1 if dx * dx + dy * dy < radsum * radsum else TOUCH_OPEN_AT_BUILD
+            touching = dx * dx + dy * dy < radsum * radsum
+        if found and nb.touch_old[k] != 0:
+            nb.hist[q, 0] = nb.hist_old[k, 0]
+            nb.hist[q, 1] = nb.hist_old[k, 1]
+            nb.touch[q] = 1 if touching else TOUCH_OPEN_AT_BUILD
+        elif found and touching and (nb.hist_old[k, 0] != 0.0 or nb.hist_old[k, 1] != 0.0):
+            nb.hist[q, 0] = nb.hist_old[k, 0]
+            nb.hist[q, 1] = nb.hist_old[k, 1]
+            nb.touch[q] = 1
         else:
             nb.hist[q, 0] = 0.0
             nb.hist[q, 1] = 0.0

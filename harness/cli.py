@@ -269,23 +269,30 @@ def test_cmd(pytest_args):
 
 
 @main.command("fuzz")
-@click.option("--examples", type=click.IntRange(min=1), default=10_000, show_default=True,
-              help="generated scenes per native method")
-def fuzz_cmd(examples):
-    """Property-based tests on freshly drawn random scenes (tests/test_fuzz.py)."""
+@click.option("--examples", type=click.IntRange(min=0), default=10_000, show_default=True,
+              help="generated scenes per native method (tests/test_fuzz.py)")
+@click.option("--differential", type=click.IntRange(min=0), default=1000, show_default=True,
+              help="generated scenes per installed engine against native Verlet (tests/test_differential.py)")
+def fuzz_cmd(examples, differential):
+    """Property-based tests on freshly drawn random scenes."""
     import os
 
     try:
         import pytest
     except ImportError:
         _fail("pytest is not installed: pip install 'dgem-harness[test]' (make setup installs it)")
-    target = Path(__file__).resolve().parents[1] / "tests" / "test_fuzz.py"
-    if not target.is_file():
-        _fail(f"{target} not found (run from a source checkout)")
+    tests = Path(__file__).resolve().parents[1] / "tests"
+    targets = [tests / name for name, n in (("test_fuzz.py", examples), ("test_differential.py", differential)) if n]
+    for target in targets:
+        if not target.is_file():
+            _fail(f"{target} not found (run from a source checkout)")
+    if not targets:
+        _fail("--examples and --differential are both 0: nothing to run")
     os.environ["DGEM_FUZZ_EXAMPLES"] = str(examples)
+    os.environ["DGEM_DIFF_EXAMPLES"] = str(differential)
     os.environ["DGEM_FUZZ_FRESH"] = "1"
-    click.echo(f"{examples} fresh random scenes per native method")
-    sys.exit(pytest.main([str(target), "-q", "-p", "no:cacheprovider"]))
+    click.echo(f"{examples} fresh random scenes per native method, {differential} per engine against native Verlet")
+    sys.exit(pytest.main([*map(str, targets), "-q", "-p", "no:cacheprovider", "-rs"]))
 
 
 if __name__ == "__main__":

@@ -389,6 +389,61 @@ def test_a_contact_apart_at_a_rebuild_loses_its_history_as_in_liggghts(tmp_path)
         assert np.abs(nat[col] - eng[col]).max() < 1e-12, col  # round-off grown over 600 steps
 
 
+@needs("liggghts")
+def test_a_stale_history_touching_again_at_a_rebuild_resumes_as_in_liggghts(tmp_path):
+    """Issue 14, item 1, the other half, found by the differential test: a
+    pair that opened after the last rebuild and touches again at the
+    positions of the next one resumes its stale shear in LIGGGHTS 3.8 (it
+    still counts as a contact partner).  The former native rule (history
+    only for pairs touching at the last force evaluation) jumped 6e-5 m/s
+    off LIGGGHTS at step 44 of this paper-A cell (kn 1000 N/m, friction
+    19 deg); now the two agree by the differential rule over 150 steps."""
+    from dgem import scene as scene_mod
+
+    from .differential import compare
+
+    sc = scene_mod.load(Path(__file__).parent / "regression" / "liggghts-retouch-at-rebuild.toml")
+    run.run(sc, "verlet", tmp_path / "n", progress=False)
+    engine.run(sc, "liggghts", tmp_path / "e")
+    verdict = compare(sc, RunFolder(tmp_path / "n").trajectory(), RunFolder(tmp_path / "e").trajectory())
+    assert verdict.ok, verdict.why
+
+
+@needs("lammps")
+def test_strong_dashpots_inside_the_damped_limit_trip_no_guard(tmp_path):
+    """Issue 14, item 2, the guard's half.  The lammps law's shear history
+    after a Coulomb rescale is -(F_t + ct v_t) / kt: it holds the dashpot's
+    share, and 0.5 kt |h|^2 is the energy of the spring in the state the law
+    keeps (released when the contact opens, so the ledger closes with it).
+    The guard's misfire on this case came from a dt five times its damped
+    limit, which the estimate now refuses (tests/test_scene.py).  At 0.9 of
+    that limit native Verlet runs the overdamped impact (normal damping
+    ratio 2.4) without a guard firing, its K + U falls from the start, and
+    LAMMPS agrees with it by the differential rule."""
+    from dgem.integrators import INTEGRATORS
+    from dgem.scene import Material
+    from dgem.stability import dt_limit
+
+    from .differential import compare
+
+    mat = Material(kn=1953.29, kt=1780.98, cn=0.97055, ct=0.71262, friction_deg=26.65)
+    sc = builders.two_discs(0.003422, 0.0133, 0.0318, 9.001, material=mat, law="lammps", dt=7.864e-5)
+    verlet = INTEGRATORS["verlet"]
+    dt = 0.9 * dt_limit(sc, verlet.stability_factor, verlet.damped_limit)
+    sc = sc.replace(run={"dt": dt, "sample_interval": dt, "stop_at_separation": False,
+                         "duration": min(sc.run.duration, 400 * dt)})
+    native = run.run(sc, "verlet", tmp_path / "n", progress=False)
+    assert native.status == "completed"
+    s = native.series
+    energy = (s.ke_trans + s.ke_rot + s.elastic).to_numpy() / engine._kinetic0(sc)
+    # passive (no rows): K + U never rises above its start (measured: 1.0, then down to 0.017); the guard allows 2
+    assert energy.max() <= 1.0 + 1e-6 and energy[-1] < 0.1
+    eng = engine.run(sc, "lammps", tmp_path / "e")
+    assert eng.status == "completed"
+    verdict = compare(sc, RunFolder(tmp_path / "n").trajectory(), RunFolder(tmp_path / "e").trajectory())
+    assert verdict.ok, verdict.why
+
+
 def _fast_disc_cell() -> Scene:
     """The paper-A cell with one interior disc launched at 100 m/s: its
     contacts are far too soft to stop it (stopping distance v sqrt(m / kn) of

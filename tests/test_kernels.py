@@ -290,9 +290,11 @@ def test_accumulate_matches_numpy():
     np.testing.assert_allclose(led[observables.L_DF], sums[forces.S_DF])
 
 
-def test_rebuild_transfers_history_of_touching_pairs_only():
-    """History survives a rebuild only for pairs that touched; those of them
-    apart at the build's positions are flagged TOUCH_OPEN_AT_BUILD."""
+def test_rebuild_transfers_history_by_the_engines_rule():
+    """A rebuild keeps a pair's history when the pair touches at the build's
+    positions and touched at the last force evaluation or holds a (stale)
+    history; a pair that touched but is apart now keeps it flagged
+    TOUCH_OPEN_AT_BUILD; every other pair starts from zero."""
     from dgem.state import TOUCH_OPEN_AT_BUILD
 
     sc, st = _cell()
@@ -302,23 +304,29 @@ def test_rebuild_transfers_history_of_touching_pairs_only():
     k = int(nb.n[0])
     rng = np.random.default_rng(9)
     nb.hist[:k] = rng.normal(size=(k, 2))
+    nb.hist[:k][rng.random(k) < 0.3] = 0.0
     nb.touch[:k] = rng.integers(0, 2, k)
     before = {(int(a), int(b)): (h.copy(), int(t)) for a, b, h, t in zip(nb.i[:k], nb.j[:k], nb.hist[:k], nb.touch[:k])}
     st.x[st.kind == 0] += 1e-4  # a small move: same pairs, new list
     neighbours._rebuild(st, nb, L, 0.002)
     assert nb.nbuild[0] == 2
-    flagged = 0
+    seen = {"flagged": 0, "stale kept": 0, "stale dropped": 0}
     for a, b, off, h, t in zip(nb.i[:nb.n[0]], nb.j[:nb.n[0]], nb.off[:nb.n[0]], nb.hist[:nb.n[0]],
                                nb.touch[:nb.n[0]]):
         old = before.get((int(a), int(b)))
+        touching = np.hypot(st.x[a] - st.x[b] - off, st.y[a] - st.y[b]) < st.r[a] + st.r[b]
         if old is not None and old[1]:
             np.testing.assert_array_equal(h, old[0])
-            apart = np.hypot(st.x[a] - st.x[b] - off, st.y[a] - st.y[b]) >= st.r[a] + st.r[b]
-            assert t == (TOUCH_OPEN_AT_BUILD if apart else 1)
-            flagged += int(apart)
+            assert t == (1 if touching else TOUCH_OPEN_AT_BUILD)
+            seen["flagged"] += int(not touching)
+        elif old is not None and old[0].any() and touching:
+            np.testing.assert_array_equal(h, old[0])
+            assert t == 1
+            seen["stale kept"] += 1
         else:
             assert t == 0 and not h.any()
-    assert flagged > 0  # random flags on near pairs: some "touched" pairs are apart
+            seen["stale dropped"] += int(old is not None and old[0].any())
+    assert all(seen.values()), seen  # every branch of the rule was exercised
 
 
 def test_stale_shear_history_resumes_only_in_the_liggghts_law():

@@ -118,3 +118,46 @@ def test_oblique_gross_sliding(tmp_path, method, law):
         assert 0 < dL <= delta_max * abs(jt[0])
     else:
         assert dL <= 1e-12 * lscale
+
+
+def _ledger_residuals(tmp_path, law, angle, friction_deg):
+    """RMS over contact phases of the ledger residual at the end of an
+    elastic (undamped) oblique impact, over E0, for each dt of DTS."""
+    mat = dataclasses.replace(Material(), cn=0.0, ct=0.0, friction_deg=friction_deg)
+    out = []
+    for dt in DTS:
+        errs = []
+        for phase in range(PHASES):
+            gap = 1e-3 + (phase / PHASES) * SPEED * dt / D  # contacts starting at spread fractions of a step
+            sc = builders.two_discs(D, D, SPEED, angle, material=mat, law=law, dt=dt, gap=gap)
+            s = run.run(sc, "verlet", tmp_path / "ledger", progress=False, force=True).series
+            errs.append(s.energy_residual.iloc[-1] / (s.ke_trans.iloc[0] + s.ke_rot.iloc[0]))
+        out.append(float(np.sqrt(np.mean(np.square(errs)))))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("law", ["kishino", "liggghts"])
+def test_elastic_contacts_keep_the_ledger_to_second_order(tmp_path, law):
+    """Issue 14, item 4, measured: with elastic contacts (no dashpot) the
+    energy ledger closes to O(dt^2), also with a tangential spring sticking
+    (30 deg, friction 40 deg) or sliding (60 deg, friction 5 deg), when the
+    laws' rotation and lever use the same radii.  (Measured orders 1.96-2.19
+    over dt 4e-6 ... 5e-7 s, RMS and maximum over contact phases alike; a
+    dense elastic paper-A cell, 1.97.)  The first-order energy error of a
+    contact's first step belongs to the dashpot's jump, not to the spring."""
+    for angle, mu in ((30.0, 40.0), (60.0, 5.0)):
+        err = _ledger_residuals(tmp_path, law, angle, mu)
+        order = np.polyfit(np.log(DTS), np.log(err), 1)[0]
+        assert order > 1.8, (angle, err, order)
+
+
+def test_the_lammps_law_leaves_a_dt_independent_energy_residual(tmp_path):
+    """LAMMPS' linear_history takes the tangential velocity with the full
+    radii but applies the torque with the contact radii r - delta/2, so the
+    tangential force's work on the spins is not what its spring stores: the
+    model itself, not the integration, fails to conserve energy, by about
+    delta / 2r of the tangential energy (measured: 6.6e-4 of E0 for the
+    30 deg sticking impact, the same at every dt from 2e-6 s down).  The
+    native copy inherits it, bit for bit."""
+    err = _ledger_residuals(tmp_path, "lammps", 30.0, 40.0)
+    assert err[-1] > 3e-4 and abs(err[-1] / err[-2] - 1.0) < 0.05, err
