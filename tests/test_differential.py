@@ -11,6 +11,7 @@ DIFF_FAILURES/<engine>.toml for ``dgem run`` to reproduce.
 """
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -19,7 +20,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 
 from baselines import engine
-from dgem import run
+from dgem import config, run
 from dgem import scene as scene_mod
 from dgem.runfolder import RunFolder
 
@@ -38,12 +39,17 @@ def _differential(name: str):
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
     @given(scene=scenes(law))
     def test(scene):
-        with tempfile.TemporaryDirectory() as out:
+        # the dynamics are compared, not the guards: the energy and overlap
+        # guards measure different things in the two codes (docs/physics.md)
+        # and are tested on their own (tests/test_baselines.py)
+        with tempfile.TemporaryDirectory() as out, pytest.MonkeyPatch.context() as mp:
+            mp.setattr(config, "ENERGY_GROWTH_FACTOR", math.inf)
+            mp.setattr(config, "MAX_OVERLAP_FRACTION", math.inf)
             out = Path(out)
             try:
                 run.run(scene, "verlet", out / "native", progress=False)
             except run.RunFailed as native_failed:
-                # the engine must refuse the same run, at the same step
+                # only non-finite values are left to stop it: the engine must stop there too
                 with pytest.raises(run.RunFailed) as got:
                     engine.run(scene, name, out / "engine")
                 assert got.value.step == native_failed.step, _keep(scene, name, "failed at another step")
