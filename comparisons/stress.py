@@ -3,7 +3,7 @@
 **Stability criterion.** A run at time step dt is *stable* when it covers
 ``HORIZON_STEPS`` steps of the paper's dt (5 ms) without tripping the run
 guards (non-finite state, an overlap above half a radius, kinetic + elastic
-energy above twice the energy put in; an engine's own error, such as discs
++ dissipated energy above twice the energy put in; an engine's own error, such as discs
 lost through a wall, counts the same; kinetic energy above twice the initial
 energy plus the work put in is checked from every backend's samples)
 and, for DGEM, with at most 1% of its steps unconverged (its fixed-point
@@ -12,6 +12,10 @@ bisection in ``w dt`` (w = ``stability.omega_max``, the stiffest single
 contact) between 0.25 and 8, and set against the theory of docs/physics.md
 (stability): ``w dt < 2`` for Verlet (and the engines), about ``sqrt(6)`` for
 the eq. 38 iteration, ``2 sqrt(3)`` for the linear acceleration method itself.
+Beside it, the packing's own highest mode ``w_max`` (``dgem.stiffness``:
+the contact network of the final state of the stable run at w dt = 0.25,
+rotations included) and the limit in units of ``1 / w_max``, the frequency
+that actually bounds it.
 
 **Scenes**: two discs head-on (1:1 and 1:5 sizes); paper cells at packing
 0.70 and 0.75 (Model A) and 0.70 (Model B); Model A at 100/s and 200/s; a
@@ -39,6 +43,7 @@ from dgem.builders import paper_cell, two_discs
 from dgem.io import atomic_write_text
 from dgem.runfolder import RunFolder
 from dgem.stability import omega_max
+from dgem.stiffness import network_omega_max
 
 from .trials import judge, run_method, workspace
 
@@ -91,12 +96,19 @@ def _with_horizon(sc):
                       observables=("stress", "kinetic"))
 
 
-def is_stable(sc, backend: Backend, dt: float, work: Path) -> tuple[bool, str]:
-    """Apply the stability criterion (``trials.judge``) to one run."""
+def is_stable(sc, backend: Backend, dt: float, work: Path, network: dict | None = None) -> tuple[bool, str]:
+    """Apply the stability criterion (``trials.judge``) to one run.  With
+    ``network`` (a dict), a stable run's final state also gives the contact
+    network's highest mode: ``network["omega"]`` (rad/s, NaN without contacts)."""
     folder = work / f"{backend.name}-{dt:.6g}"
     try:
         res, fail = run_method(sc, backend, folder, dt=dt)
-        return (False, fail) if res is None else judge(res, sc)
+        ok, why = (False, fail) if res is None else judge(res, sc)
+        if ok and network is not None:
+            final = RunFolder(folder).state("final")
+            # NaN when no contact is left (a two-disc run ends apart)
+            network["omega"] = network_omega_max(sc, final.x.to_numpy(), final.y.to_numpy()) or math.nan
+        return ok, why
     finally:
         shutil.rmtree(folder, ignore_errors=True)
 
@@ -105,11 +117,14 @@ def largest_stable(name: str, backend: Backend, bisections: int, work: Path) -> 
     sc = backend.with_law(_with_horizon(scene(name)))
     w = omega_max(sc)
     lo, hi = BRACKET
-    ok_lo, why_lo = is_stable(sc, backend, lo / w, work)
+    network = {"omega": math.nan}
+    ok_lo, why_lo = is_stable(sc, backend, lo / w, work, network)
     ok_hi, why_hi = is_stable(sc, backend, hi / w, work)
     row = {"scene": name, "method": backend.name, "omega_max": w, "theory_w_dt": backend.stability_factor,
            # the estimate with the dashpots (the limiting mode's bound), in units of 1 / omega_max
-           "theory_w_dt_damped": backend.dt_limit(sc) * w, "paper_dt_w_dt": config.DT * w}
+           "theory_w_dt_damped": backend.dt_limit(sc) * w, "paper_dt_w_dt": config.DT * w,
+           # the packing's own highest mode after the horizon at the smallest dt (dgem.stiffness)
+           "omega_network": network["omega"]}
     if not ok_lo:
         row.update(w_dt_crit=math.nan, note=f"unstable already at w dt = {lo}: {why_lo}")
     elif ok_hi:
@@ -128,6 +143,8 @@ def largest_stable(name: str, backend: Backend, bisections: int, work: Path) -> 
     row["stable_at_paper_dt"] = bool(row["w_dt_crit"] >= config.DT * w) if math.isfinite(row["w_dt_crit"]) \
         else bool(row["w_dt_crit"] == math.inf)
     row["ratio_to_theory"] = row["w_dt_crit"] / backend.stability_factor
+    # the same limit against the frequency that bounds it in the packing
+    row["w_net_dt_crit"] = row["dt_crit_s"] * network["omega"]
     return row
 
 
@@ -173,6 +190,7 @@ def run_stress(out: str | Path, profile: str, registry) -> Path:
         dr = pd.DataFrame([drift(m, plan.drift_strain, work) for m in methods if m.native])
     rows = [{"test": f"stability: {r.scene}", "method": r.method,
              "numbers": f"w dt crit {r.w_dt_crit:.3g} (theory {r.theory_w_dt:.3g}, paper dt at {r.paper_dt_w_dt:.3g}); "
+                        f"packing's w_max {r.omega_network / r.omega_max:.3g} x w, w_max dt crit {r.w_net_dt_crit:.3g}; "
                         f"{r.note}", "pass": r.stable_at_paper_dt} for r in stab.itertuples()]
     rows += [{"test": f"grazing {r.angle:g} deg, spin {r.spin:g}, dt {r.dt:.2g}", "method": r.method,
               "numbers": f"max KE rise {r.ke_max_rise:.2e}, KE after/before {r.ke_final_over_initial:.4f}",

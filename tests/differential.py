@@ -21,13 +21,16 @@ Every step is sampled and dumped; impacts start up to 40 steps before
 contact.
 
 The rule (:func:`compare`): up to the first step where an interior disc has
-three or more contacts, native Verlet and the engine agree to round-off.
-With at most two contacts per disc every force sum has the same terms in
-an order that cannot change its value (a + b == b + a in floating point),
-so what remains is the rounding of the engines' own arithmetic.  After
-that step the summation order differs and a one-ulp difference may grow:
-by about 1.056 per step in a dense frictionless cell (docs/engines.md), so
-the bound allows growth by GROWTH per step from the deviation at that step.
+three or more contacts, native Verlet and the engine agree to round-off
+(ROUNDOFF rounding units).  With at most two contacts per disc every force
+sum has the same terms in an order that cannot change its value (a + b ==
+b + a in floating point); what remains is rounding the two codes do
+differently, such as a periodic image of a pair taken from the other side
+(``x_i - (x_j + L)`` against ``(x_i - L) - x_j``).  After that step the
+summation order differs and a one-ulp difference grows with the chaos of
+the flow, faster at a larger w dt, so the bound allows growth by
+``exp(GROWTH_RATE w dt)`` per step from the deviation at that step, until
+that allowance reaches GROWTH_SPAN (docs/physics.md, comparing codes).
 """
 from __future__ import annotations
 
@@ -42,20 +45,33 @@ from dgem import builders
 from dgem.neighbours import pairs_within
 from dgem.runfolder import Trajectory
 from dgem.scene import Boundary, Domain, Material, Particles, Run, Scene, SceneError, particle_params, validate
-from dgem.stability import dt_limit
+from dgem.stability import dt_limit, omega_max
 
 STEPS = 150  # steps per differential run, every one dumped
 #: deviation allowed before the first disc with three contacts, in units of
-#: the scene's scales (positions: the largest diameter; velocities: the
-#: largest speed; spins: the largest spin or speed over the smallest radius)
-ROUNDOFF = 1e-11
-#: growth of the deviation per step allowed after it (measured: 1.056)
-GROWTH = 1.15
+#: the rounding that two correct codes may differ by: eps, the spacing of
+#: doubles at the scene's largest coordinate (m), for positions; w eps for
+#: velocities and w eps / r_min for spins, w the stiffest single contact's
+#: frequency (a position rounded differently, such as a periodic image
+#: taken from the other side, moves a contact force by kn eps).  Measured
+#: over 700 scenes: up to 18 units (LAMMPS) and 55 (LIGGGHTS, discs sliding
+#: on a row for a hundred steps); a 1e-7 relative change of the Coulomb
+#: limit gives thousands.
+ROUNDOFF = 1000.0
+#: growth of the deviation allowed per step after it: exp(GROWTH_RATE w dt)
+#: (measured: 0.01-0.03 per radian of w dt in paper cells at the paper's
+#: dt, 0.18 in a soft cell at w dt 1.24)
+GROWTH_RATE = 0.5
+#: the comparison after the first three-contact step ends when the allowed
+#: growth reaches this factor: beyond it the trajectories hold no information
+GROWTH_SPAN = 1e6
 DMAX = 0.01  # m, largest diameter drawn (sizes down to DMAX / 5)
 
 
 def _fraction(lo: float = 0.0, hi: float = 1.0):
-    return st.floats(lo, hi, allow_nan=False, allow_infinity=False)
+    """A value in [lo, hi] on a grid of 10^6 steps: physical values only
+    (no subnormal or 1e-300 corner of the float strategy), shrinking to lo."""
+    return st.integers(0, 10**6).map(lambda k: lo + (hi - lo) * k / 10**6)
 
 
 @st.composite
@@ -235,19 +251,19 @@ def compare(scene: Scene, native: Trajectory, other: Trajectory) -> Verdict:
     steps, ia, ib = np.intersect1d(sa, sb, return_indices=True)
     if len(steps) < STEPS // 2:
         return Verdict(False, None, math.nan, f"only {len(steps)} common frames")
-    lscale = float(p["d"].max())
-    vscale = max(float(np.abs(np.r_[native.vx[0], native.vy[0]]).max()), 1e-3)
-    wscale = max(float(np.abs(native.omega[0]).max()), vscale / float(r.min()))
+    big = np.nanmax(np.abs(np.r_[native.x.ravel(), native.y.ravel(), L]))
+    eps = float(np.spacing(big))
+    w = omega_max(scene)
+    units = (eps, eps, w * eps, w * eps, w * eps / float(r.min()))
     dev = np.empty(len(steps))
     threes = np.zeros(len(steps), bool)
     for k, (a, b) in enumerate(zip(ia, ib)):
         dx = native.x[a] - other.x[b]
         if L > 0:
             dx = (dx + 0.5 * L) % L - 0.5 * L
-        dev[k] = max(np.abs(dx[inner]).max() / lscale, np.abs(native.y[a] - other.y[b])[inner].max() / lscale,
-                     np.abs(native.vx[a] - other.vx[b])[inner].max() / vscale,
-                     np.abs(native.vy[a] - other.vy[b])[inner].max() / vscale,
-                     np.abs(native.omega[a] - other.omega[b])[inner].max() / wscale)
+        diffs = (dx, native.y[a] - other.y[b], native.vx[a] - other.vx[b], native.vy[a] - other.vy[b],
+                 native.omega[a] - other.omega[b])
+        dev[k] = max(float(np.abs(d[inner]).max()) / u for d, u in zip(diffs, units))
         i, j, _ = pairs_within(native.x[a], native.y[a], r, p["wall"], L, 0.0)
         counts = np.bincount(np.r_[i, j], minlength=len(r))
         threes[k] = bool((counts[inner] >= 3).any())
@@ -258,15 +274,18 @@ def compare(scene: Scene, native: Trajectory, other: Trajectory) -> Verdict:
     if worst > ROUNDOFF:
         at = int(steps[int(np.argmax(dev[:first] > ROUNDOFF))])
         return Verdict(False, None if first == len(steps) else int(steps[first]), worst,
-                       f"deviation {worst:.3g} (scaled) before any disc has three contacts, first above "
+                       f"deviation {worst:.3g} rounding units before any disc has three contacts, first above "
                        f"{ROUNDOFF:g} at step {at}")
     if first < len(steps):
         base = max(float(dev[first]), ROUNDOFF)
-        allowed = base * GROWTH ** (steps[first:] - steps[first]).astype(float)
-        over = dev[first:] > allowed
+        growth = math.exp(GROWTH_RATE * w * dt)
+        span = steps[first] + math.log(GROWTH_SPAN) / math.log(growth)
+        inside = np.flatnonzero(steps[first:] <= span) + first
+        allowed = base * growth ** (steps[inside] - steps[first]).astype(float)
+        over = dev[inside] > allowed
         if over.any():
-            k = int(np.argmax(over))
+            k = int(inside[np.argmax(over)])
             return Verdict(False, int(steps[first]), worst,
-                           f"deviation {dev[first + k]:.3g} at step {steps[first + k]} grew faster than "
-                           f"{GROWTH} per step from {base:.3g} at step {steps[first]} (first disc with three contacts)")
+                           f"deviation {dev[k]:.3g} rounding units at step {steps[k]} grew faster than {growth:.3g} "
+                           f"per step from {base:.3g} at step {steps[first]} (first disc with three contacts)")
     return Verdict(True, None if first == len(steps) else int(steps[first]), worst, "agree")

@@ -163,3 +163,40 @@ def pair_forces_ref(name, prm, x, y, r, kind, v, w, b, bw, dt, pairs, hist, touc
                 tot["fu" if kind[bb] > 0 else "fl"] += f
                 tot["pb"] += f @ v[bb]
     return F, T, newh, newt, tot
+
+
+def network_stiffness_ref(x, y, r, kind, L, kn, kt):
+    """Dense stiffness (3M, 3M) of the contact network over the M interior
+    discs' (x..., y..., theta...), assembled pair by pair from B vectors:
+    normal kn b_n b_n^T (b_n = (n, -n)), geometric -(kn delta / d) b_t b_t^T
+    (b_t = (t, -t): 1 - n n^T = t t^T in 2D) and tangential kt b_s b_s^T
+    (b_s = (t, -t, -r_i, -r_j)); rows fixed."""
+    inner = np.flatnonzero(np.asarray(kind) == 0)
+    col = {int(q): c for c, q in enumerate(inner)}
+    m = len(inner)
+    K = np.zeros((3 * m, 3 * m))
+    n = len(x)
+    for i in range(n):
+        for j in range(i + 1, n):
+            if kind[i] != 0 and kind[j] != 0:
+                continue
+            for shift in ((-L, 0.0, L) if L > 0 else (0.0,)):
+                d = np.array([x[i] - x[j] - shift, y[i] - y[j]])
+                dist = np.linalg.norm(d)
+                delta = r[i] + r[j] - dist
+                if delta <= 0:
+                    continue
+                nv = d / dist
+                tv = np.array([-nv[1], nv[0]])
+                b = {"n": np.zeros(3 * m), "t": np.zeros(3 * m), "s": np.zeros(3 * m)}
+                for q, sign, rad in ((i, 1.0, r[i]), (j, -1.0, r[j])):
+                    if q not in col:
+                        continue
+                    c = col[q]
+                    b["n"][[c, m + c]] += sign * nv
+                    b["t"][[c, m + c]] += sign * tv
+                    b["s"][[c, m + c]] += sign * tv
+                    b["s"][2 * m + c] -= rad
+                K += kn * np.outer(b["n"], b["n"]) - kn * delta / dist * np.outer(b["t"], b["t"])
+                K += kt * np.outer(b["s"], b["s"])
+    return K

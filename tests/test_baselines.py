@@ -333,9 +333,14 @@ def test_killing_dgem_kills_its_engine(tmp_path):
     while engines() and time.time() < deadline:
         time.sleep(0.05)
     left = engines()
+    names = []
     for pid in left:
-        os.kill(pid, sig.SIGKILL)
-    assert not left, "the engine outlived dgem"
+        try:
+            names.append(Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0].decode(errors="replace"))
+            os.kill(pid, sig.SIGKILL)
+        except OSError:
+            pass
+    assert not left, f"the engine outlived dgem: {names}"
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=needs(n)) for n in ENGINES])

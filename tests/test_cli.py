@@ -125,9 +125,10 @@ def test_fuzz_command_runs_fresh_examples():
     import subprocess
     import sys
 
-    p = subprocess.run([sys.executable, "-m", "harness.cli", "fuzz", "--examples", "3"], capture_output=True, text=True,
-                       timeout=600)
+    p = subprocess.run([sys.executable, "-m", "harness.cli", "fuzz", "--examples", "3", "--differential", "2"],
+                       capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stdout + p.stderr
-    assert "3 fresh random scenes per native method" in p.stdout and "2 passed" in p.stdout
-    bad = subprocess.run([sys.executable, "-m", "harness.cli", "fuzz", "--examples", "0"], capture_output=True, text=True)
-    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+    assert "3 fresh random scenes per native method, 2 per engine" in p.stdout and "4 passed" in p.stdout
+    bad = subprocess.run([sys.executable, "-m", "harness.cli", "fuzz", "--examples", "0", "--differential", "0"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "nothing to run" in bad.stderr and "Traceback" not in bad.stderr

@@ -43,7 +43,7 @@ def _differential(name: str):
         # guards measure different things in the two codes (docs/physics.md)
         # and are tested on their own (tests/test_baselines.py)
         with tempfile.TemporaryDirectory() as out, pytest.MonkeyPatch.context() as mp:
-            mp.setattr(config, "ENERGY_GROWTH_FACTOR", math.inf)
+            mp.setattr(config, "ENERGY_GROWTH_FACTOR", 1e100)  # finite: inf * 0 would warn
             mp.setattr(config, "MAX_OVERLAP_FRACTION", math.inf)
             out = Path(out)
             try:
