@@ -121,6 +121,11 @@ MAX_OVERLAP_FRACTION = 0.5
 #: is unstable.  (The engines, which report no elastic energy or dissipation,
 #: compare kinetic energy alone.)
 ENERGY_GROWTH_FACTOR = 2.0
+#: The contact network's highest mode (dgem.stiffness): relative tolerance
+#: of the Lanczos iteration, and the size (unknowns) below which the dense
+#: eigenvalue problem is solved instead.
+NETWORK_MODE_TOL = 1e-8
+NETWORK_MODE_DENSE_BELOW = 60
 #: Disc positions (frames x discs) one replay of an engine run may dump when
 #: its per-step overlap check could not decide (docs/engines.md): about 50 MB
 #: of dump text.

@@ -23,11 +23,10 @@ import math
 import numpy as np
 from numba import njit
 
+from . import config
 from .neighbours import pairs_within
 from .scene import Scene, particle_params
 
-#: below this many degrees of freedom the dense eigenvalue problem is solved
-DENSE_BELOW = 60
 
 
 @njit(cache=True)
@@ -79,7 +78,7 @@ def _stiffness_matvec(x, y, r, kind, pi, pj, poff, kn, kt, ux, uy, uth, ox, oy, 
             oth[j] -= kt * s * r[j]
 
 
-def network_omega_max(scene: Scene, x=None, y=None, tol: float = 1e-8) -> float:
+def network_omega_max(scene: Scene, x=None, y=None, tol: float = config.NETWORK_MODE_TOL) -> float:
     """The network's highest angular frequency w_max (rad/s) at the scene's
     positions, or at ``x``, ``y`` (N,) m: the square root of the largest
     eigenvalue of ``M^-1 K`` over the interior discs' (x, y, theta), by
@@ -117,7 +116,7 @@ def network_omega_max(scene: Scene, x=None, y=None, tol: float = 1e-8) -> float:
                           o[0], o[1], o[2])
         return scale * np.concatenate([o[c][inner] for c in range(3)])
 
-    if 3 * m <= DENSE_BELOW:  # small: the dense matrix, column by column
+    if 3 * m <= config.NETWORK_MODE_DENSE_BELOW:  # small: the dense matrix, column by column
         dense = np.column_stack([product(e) for e in np.eye(3 * m)])
         lam = float(np.linalg.eigvalsh(0.5 * (dense + dense.T)).max())
     else:
