@@ -169,6 +169,7 @@ def test_a_signal_mid_sample_checkpoints_and_the_rerun_is_bit_identical(tmp_path
     import os
     import signal as sig
 
+    handlers = (sig.getsignal(sig.SIGINT), sig.getsignal(sig.SIGTERM))  # whatever the test runner set
     ref = run.run(cell, method, tmp_path / "ref", progress=False).series
     monkeypatch.setattr(config, "ADVANCE_PARTICLE_STEPS", 52 * 7)  # 7 steps per compiled call: mid-sample stops
     calls = {"n": 0}
@@ -190,7 +191,7 @@ def test_a_signal_mid_sample_checkpoints_and_the_rerun_is_bit_identical(tmp_path
     res = run.run(cell, method, tmp_path / "b", progress=False)
     assert res.meta["resumed"]
     pd.testing.assert_frame_equal(res.series, ref)
-    assert sig.getsignal(sig.SIGINT) is sig.default_int_handler  # handlers restored
+    assert (sig.getsignal(sig.SIGINT), sig.getsignal(sig.SIGTERM)) == handlers  # handlers restored
 
 
 def test_the_cli_reports_an_interrupt_and_resumes(tmp_path, cell):
