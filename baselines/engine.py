@@ -314,16 +314,39 @@ def _per_step_guard(scene: Scene, desc: Engine, steps: np.ndarray, values: np.nd
         f" (the engine's per-step {desc.guard} check, in the sample ending at this step)")}
 
 
+def _replay_batches(windows: list[tuple[int, int]], n: int):
+    """The reruns of a replay: ``windows`` ((first, last) step, sorted)
+    merged where they touch, cut so that no rerun dumps more than
+    config.ENGINE_REPLAY_VALUES positions of ``n`` discs, and at most
+    config.ENGINE_REPLAY_WINDOWS windows per rerun (each is a term of the
+    deck's dump-step expression).  Yields lists of windows."""
+    merged: list[tuple[int, int]] = []
+    for a, b in windows:
+        if merged and a == merged[-1][1] + 1:
+            merged[-1] = (merged[-1][0], b)
+        else:
+            merged.append((a, b))
+    frames = max(1, config.ENGINE_REPLAY_VALUES // n)
+    batch, used = [], 0
+    for a, b in merged:
+        for s in range(a, b + 1, frames):
+            piece = (s, min(s + frames - 1, b))
+            size = piece[1] - piece[0] + 1
+            if batch and (used + size > frames or len(batch) >= config.ENGINE_REPLAY_WINDOWS):
+                yield batch
+                batch, used = [], 0
+            batch.append(piece)
+            used += size
+    if batch:
+        yield batch
+
+
 def _replay(scene: Scene, desc: Engine, exe: str, work: Path, dt: float, every: int, skin: float,
             windows: list[tuple[int, int]]) -> int | None:
     """Rerun the engine (deterministic: the same trajectory) with a dump at
-    every step of ``windows``, at most config.ENGINE_REPLAY_VALUES disc
-    positions per rerun, and return the first step whose overlap fails the
-    guard, or None."""
-    n = scene.particles.n
-    per_run = max(1, config.ENGINE_REPLAY_VALUES // (every * n))
-    for k in range(0, len(windows), per_run):
-        batch = windows[k:k + per_run]
+    every step of ``windows`` (in the reruns of :func:`_replay_batches`) and
+    return the first step whose overlap fails the guard, or None."""
+    for batch in _replay_batches(windows, scene.particles.n):
         script = desc.deck.input_script(scene, dt=dt, steps=batch[-1][1], every=every, skin=skin, replay=batch)
         atomic_write_text(work / "in.replay", script)
         proc = subprocess.run(desc.runner.command(exe, "in.replay", "log.replay"), cwd=work, capture_output=True,

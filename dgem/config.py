@@ -130,6 +130,8 @@ NETWORK_MODE_DENSE_BELOW = 60
 #: its per-step overlap check could not decide (docs/engines.md): about 50 MB
 #: of dump text.
 ENGINE_REPLAY_VALUES = 500_000
+#: ... and at most this many separate windows (terms of its dump-step expression)
+ENGINE_REPLAY_WINDOWS = 32
 #: Checkpoint for resume at least this often (wall seconds); an interrupt
 #: (SIGINT, SIGTERM) also writes one, at the step where it arrives.
 CHECKPOINT_EVERY_S = 30.0

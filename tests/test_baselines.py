@@ -449,6 +449,24 @@ def test_strong_dashpots_inside_the_damped_limit_trip_no_guard(tmp_path):
     assert verdict.ok, verdict.why
 
 
+def test_replay_windows_merge_and_stay_within_the_budget(monkeypatch):
+    """Touching windows merge (a run sampled every step makes many); no rerun
+    dumps more than the budget or holds more windows than the cap; every
+    step asked for is dumped exactly once."""
+    from baselines.engine import _replay_batches
+    from dgem import config
+
+    monkeypatch.setattr(config, "ENGINE_REPLAY_VALUES", 100)  # 10 frames of 10 discs
+    monkeypatch.setattr(config, "ENGINE_REPLAY_WINDOWS", 3)
+    assert list(_replay_batches([(1, 1), (2, 2), (3, 3)], 10)) == [[(1, 3)]]
+    windows = [(1, 4), (5, 8), (20, 44)] + [(100 + 10 * k, 100 + 10 * k) for k in range(7)]
+    batches = list(_replay_batches(windows, 10))
+    steps = [s for batch in batches for a, b in batch for s in range(a, b + 1)]
+    assert sorted(steps) == sorted(s for a, b in windows for s in range(a, b + 1)) and len(set(steps)) == len(steps)
+    assert all(sum(b - a + 1 for a, b in batch) <= 10 and len(batch) <= 3 for batch in batches)
+    assert batches[0] == [(1, 8)]
+
+
 def _fast_disc_cell() -> Scene:
     """The paper-A cell with one interior disc launched at 100 m/s: its
     contacts are far too soft to stop it (stopping distance v sqrt(m / kn) of
