@@ -210,7 +210,7 @@ def raw_samples(scene: Scene, th: Thermo, every: int, dt: float) -> tuple[list[i
             "ke_trans": v[9], "ke_rot": v[10], "px": v[11], "py": v[12],
             "work": work, "elastic": nan, "diss_viscous": nan, "diss_friction": nan, "ke0": nan, "elastic0": nan,
             "impulse_x": jx, "impulse_y": jy, "overlap_max": nan, "its": n, "itmax": 1.0, "unconv": 0.0,
-            "resmax": 0.0, "stale": nan, "guard": v[13],
+            "resmax": 0.0, "stale": nan, "matvecs": 0.0, "frozen": 0.0, "guard": v[13],
         })
         steps.append(int(step))
     return steps, out

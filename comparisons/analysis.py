@@ -219,6 +219,7 @@ def run_summary(folder: Path) -> dict:
     out["energy_residual_rel"] = abs(float(s["energy_residual"].iloc[-1])) / w if w > 0 else math.nan
     out["evals_per_step"] = float(s["iterations_mean"].mean())
     out["unconverged"] = float(s["unconverged"].sum())
+    out["frozen_contacts"] = float(s["frozen_contacts"].sum())
     out["wall_s"] = float(meta["wall_s"])
     out["steps"] = int(meta["steps"])
     prof = cell.profiles()
@@ -389,6 +390,7 @@ def ensembles(runs: pd.DataFrame) -> pd.DataFrame:
         row["rate_x_tcontact"] = float(key[2]) * contact_time(key[0], float(key[1]))
         row |= stationarity(g)
         row["unconverged"] = float(g["unconverged"].sum())
+        row["frozen_contacts"] = float(g["frozen_contacts"].sum())
         row["wall_s"] = float(g["wall_s"].sum())
         row["steps"] = int(g["steps"].iloc[0])
         rows.append(row)

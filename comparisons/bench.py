@@ -353,12 +353,20 @@ def throughput(plan: Plan, work: Path, registry) -> pd.DataFrame:
             folder = work / f"tp-{name.replace(' ', '')}-{label}"
             res = backend.run(sc, folder, force=True)
             wall = float(res.meta["wall_s"])
-            evals = float(res.series["iterations_mean"].mean())
+            s = res.series
             rows.append({"cell": name, "particles": n, "method": label, "steps": int(res.meta["steps"]),
                          "wall_s": wall, "particle_steps_per_s": n * res.meta["steps"] / wall,
-                         "ns_per_particle_step": 1e9 * wall / (n * res.meta["steps"]), "evals_per_step": evals})
+                         "ns_per_particle_step": 1e9 * wall / (n * res.meta["steps"]),
+                         "evals_per_step": float(s["iterations_mean"].mean()),
+                         "matvecs_per_step": float(s["matvecs_mean"].mean()),
+                         "unconverged_steps": int(s["unconverged"].sum()),
+                         "frozen_contacts": int(s["frozen_contacts"].sum())})
             shutil.rmtree(folder, ignore_errors=True)
-    return pd.DataFrame(rows)
+    df = pd.DataFrame(rows)
+    # each method's cost per step against native Verlet's on the same cell, same process
+    verlet = df[df.method == plan.reference].set_index("cell").ns_per_particle_step
+    df["cost_vs_" + plan.reference] = df.ns_per_particle_step / df.cell.map(verlet)
+    return df
 
 
 def _plot_throughput(df: pd.DataFrame, path: Path) -> None:

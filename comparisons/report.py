@@ -226,6 +226,22 @@ def _uncertainty(summary: pd.DataFrame) -> str:
     return html.escape(text)
 
 
+def _solver_health(runs: pd.DataFrame) -> str:
+    """One sentence per backend with an iterative solver: steps that reached
+    its max_iter (committed unconverged) and contacts frozen open within a
+    step (docs/dgem-step.md), over every run of the report."""
+    if runs is None or not len(runs) or "unconverged" not in runs:
+        return "No runs."
+    parts = []
+    for b, g in runs.groupby("backend", sort=False):
+        if g["evals_per_step"].max() <= 1.0:
+            continue  # an explicit method: one evaluation per step, nothing to cap
+        parts.append(f"{b}: {int(g['unconverged'].sum())} unconverged steps and "
+                     f"{int(g['frozen_contacts'].sum())} frozen contacts in {int(g['steps'].sum())} steps "
+                     f"({g['evals_per_step'].mean():.2f} force evaluations per step)")
+    return ("Iterative solvers: " + "; ".join(parts) + ".") if parts else "No iterative solver in this report."
+
+
 def _stationarity(summary: pd.DataFrame, required: bool) -> tuple[str, pd.DataFrame]:
     """A sentence and the table of the points whose steady window drifts."""
     if summary is None or not len(summary) or "stationary" not in summary:
@@ -307,6 +323,8 @@ campaign time {elapsed_s:.0f} s; dgem-harness {__version__}, Python {platform.py
 {_table(_answer_view(an.answer))}
 <h2>Uncertainty</h2>
 <p>{uncertainty}</p>
+<h2>Solvers</h2>
+<p>{html.escape(_solver_health(an.runs))}</p>
 <h2>Stationarity</h2>
 <p>{html.escape(stationary_text)}</p>
 {_table(drifting)}

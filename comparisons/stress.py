@@ -11,7 +11,9 @@ iteration diverging is its instability).  The largest stable dt is found by
 bisection in ``w dt`` (w = ``stability.omega_max``, the stiffest single
 contact) between 0.25 and 8, and set against the theory of docs/physics.md
 (stability): ``w dt < 2`` for Verlet (and the engines), about ``sqrt(6)`` for
-the eq. 38 iteration, ``2 sqrt(3)`` for the linear acceleration method itself.
+the eq. 38 iteration, ``2 sqrt(3)`` for the linear acceleration method itself
+(DGEM by Newton), none for beta = 1/4 (a run stable at the bracket's top is
+reported as stable up to it).
 Beside it, the packing's own highest mode ``w_max`` (``dgem.stiffness``:
 the contact network of the final state of the stable run at w dt = 0.25,
 rotations included) and the limit in units of ``1 / w_max``, the frequency
@@ -142,7 +144,9 @@ def largest_stable(name: str, backend: Backend, bisections: int, work: Path) -> 
     row["dt_crit_s"] = row["w_dt_crit"] / w if math.isfinite(row["w_dt_crit"]) else row["w_dt_crit"]
     row["stable_at_paper_dt"] = bool(row["w_dt_crit"] >= config.DT * w) if math.isfinite(row["w_dt_crit"]) \
         else bool(row["w_dt_crit"] == math.inf)
-    row["ratio_to_theory"] = row["w_dt_crit"] / backend.stability_factor
+    # (no ratio for a scheme the linear theory calls unconditionally stable)
+    row["ratio_to_theory"] = row["w_dt_crit"] / backend.stability_factor if math.isfinite(backend.stability_factor) \
+        else math.nan
     # the same limit against the frequency that bounds it in the packing
     row["w_net_dt_crit"] = row["dt_crit_s"] * network["omega"]
     return row

@@ -102,6 +102,15 @@ NEIGHBOUR_GROWTH = 2.0
 #: (|M A| + sum of |contact forces| on that particle).
 DGEM_TOL = 1.0e-8
 DGEM_MAX_ITER = 100
+#: The Newton-Krylov solver (dgem-newton, dgem-hht; docs/dgem-step.md):
+#: force evaluations per step; each linear solve's relative residual (inexact
+#: Newton: the contact linearisation is itself accurate to about delta / d, so
+#: a tighter solve buys nothing) and its matrix-vector products; the GMRES
+#: basis size (restart length)
+NEWTON_MAX_ITER = 20
+NEWTON_ETA = 1.0e-4
+NEWTON_MAX_MATVEC = 60
+NEWTON_KRYLOV = 20
 #: Round-off floor of the DGEM residual, in units of the inertial terms that
 #: eq. 31 cancels (a free disc's residual is that noise and nothing else).
 DGEM_ROUNDOFF = 64.0 * 2.220446049250313e-16

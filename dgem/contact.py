@@ -270,3 +270,61 @@ def _released_energy(kernel, prm, h0, h1):
     if kernel == KISHINO:
         return 0.5 * h0 * h0 / kt
     return 0.5 * kt * (h0 * h0 + h1 * h1)
+
+
+#: a sliding contact is recognised by its tangential force (or spring) at the
+#: Coulomb limit to within this relative rounding (the cap is applied exactly
+#: up to one or two roundings)
+SLIP_ROUNDING = 1e-12
+
+
+@njit(cache=True)
+def _tangent(kernel, prm, delta, ri, rj, fn, ft, h0, h1, cv):
+    """Linearisation of one touching contact's force for a Newton step
+    (docs/dgem-step.md, the Newton solver).
+
+    Arguments: the law's code and parameters; overlap delta (m), radii (m);
+    the evaluated normal force ``fn`` (N, along n on i), the tangential force
+    ``ft`` (N, along t on i), the new history (h0, h1) as the law returned it;
+    ``cv`` (1/s) the derivative of the end velocity by the step's increment
+    (``gamma / (beta dt)``; the springs take the increment itself).
+
+    With ``u_n = n . (u_i - u_j)`` and the tangential increment ``s = t .
+    (u_i - u_j) - (si a_i + sj a_j)`` (``a = r theta`` the arc increments),
+    the force changes by ``d fn = -knn u_n`` and ``d ft = -ktt s - ktn u_n``,
+    and the torque levers ``l = ti r_i``, ``tj r_j`` by ``ld`` times the
+    change of the overlap, ``-u_n``.  Returns ``(knn N/m, ktt N/m, ktn N/m,
+    si, sj, ti, tj, ld)``: a sticking contact has its spring and dashpot
+    ``ktt = kt + ct cv``; a sliding one the slope of its Coulomb limit
+    ``ktn`` (unsymmetric) and its remaining tangential dashpot.  The
+    geometric terms (the rotation of n) are the caller's, from fn and ft.
+    Left out, as small as |v| dt / d or c |v| / (k d) against the terms
+    kept: the turn of the dashpots' and the history's directions with n.
+    """
+    kn = prm[P_KN]
+    kt = prm[P_KT]
+    cn = prm[P_CN]
+    ct = prm[P_CT]
+    mu = prm[P_MU]
+    knn = kn + cn * cv
+    if kernel == KISHINO:
+        cap = mu * kn * delta
+        if abs(h0) >= cap * (1.0 - SLIP_ROUNDING):  # (cap 0, frictionless: no spring at all)
+            return knn, ct * cv, -math.copysign(mu * kn, h0), 1.0, 1.0, 1.0, 1.0, 0.0
+        return knn, kt + ct * cv, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0
+    limit = mu * abs(fn)
+    if kernel == LAMMPS:
+        si = 1.0
+        sj = 1.0
+        lev_i = (ri - 0.5 * delta) / ri
+        lev_j = (rj - 0.5 * delta) / rj
+        sliding = abs(ft) >= limit * (1.0 - SLIP_ROUNDING)
+    else:
+        si = (ri - 0.5 * delta) / ri
+        sj = (rj - 0.5 * delta) / rj
+        lev_i = si
+        lev_j = sj
+        sliding = kt * math.sqrt(h0 * h0 + h1 * h1) >= limit * (1.0 - SLIP_ROUNDING)
+    if sliding:
+        return knn, 0.0, math.copysign(mu, ft) * math.copysign(1.0, fn) * knn, si, sj, lev_i, lev_j, -0.5
+    return knn, kt + ct * cv, 0.0, si, sj, lev_i, lev_j, -0.5  # levers r - delta / 2

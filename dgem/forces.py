@@ -10,8 +10,9 @@ import math
 
 from numba import njit
 
-from .contact import _contact, _released_energy
-from .state import TOUCH_OPEN_AT_BUILD
+from .contact import _contact, _released_energy, _tangent
+from .state import (T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ,
+                    TOUCH_OPEN_AT_BUILD)
 
 # indices of the per-evaluation reductions
 S_U = 0  # elastic energy of touching contacts (J)
@@ -32,7 +33,7 @@ N_SUMS = 12
 @njit(cache=True)
 def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
                  pi, pj, poff, npairs, hist_in, touch_in, hist_out, touch_out,
-                 fx, fy, tq, fscale, need_scale, sums):
+                 fx, fy, tq, fscale, need_scale, sums, masked, mask, tan, tk, ntan, cv):
     """Contact forces and torques of all pairs.
 
     Parameters
@@ -48,6 +49,13 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
     fx, fy, tq : (N,) outputs, overwritten.  fscale : (N,) sum of contact
         force magnitudes per disc, filled when need_scale.
     sums : (N_SUMS,) reductions, overwritten.
+    masked, mask : when masked, pairs with mask (C,) non-zero count as apart
+        (the Newton solver's frozen contacts).
+    tan, tk, ntan : when ``tan`` has rows, each touching contact's
+        linearisation (fields ``T_*``; contact._tangent, plus fn / d and
+        ft / d for the rotation of n, ft ld / r for the levers) goes to row c of ``tan``, its pair to
+        ``tk[c]``, and their count to ``ntan[0]``; cv (1/s) is the end
+        velocity's derivative by the increment.
     """
     n = x.shape[0]
     for q in range(n):
@@ -61,6 +69,8 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
         sums[s] = 0.0
     kernel = law[0]
     stale = law[1] != 0
+    need_tangent = tan.shape[0] > 0
+    nt = 0
     for k in range(npairs):
         i = pi[k]
         j = pj[k]
@@ -68,7 +78,7 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
         dy = y[i] - y[j]
         rsq = dx * dx + dy * dy
         radsum = r[i] + r[j]
-        if rsq >= radsum * radsum:
+        if rsq >= radsum * radsum or (masked and mask[k] != 0):
             touched = touch_in[k]  # read before touch_out, which may be the same array
             if touched != 0 and update:
                 # a contact that just opened
@@ -102,6 +112,24 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
         hist_out[k, 0] = nh0
         hist_out[k, 1] = nh1
         touch_out[k] = 1
+        if need_tangent:
+            ft = nx * fty - ny * ftx  # along t = (-n_y, n_x)
+            knn, ktt, ktn, si, sj, ti_, tj_, ld = _tangent(kernel, prm, delta, r[i], r[j], fn, ft, nh0, nh1, cv)
+            tk[nt] = k
+            tan[nt, T_NX] = nx
+            tan[nt, T_NY] = ny
+            tan[nt, T_KNN] = knn
+            tan[nt, T_KTT] = ktt
+            tan[nt, T_KTN] = ktn
+            tan[nt, T_SI] = si
+            tan[nt, T_SJ] = sj
+            tan[nt, T_TI] = ti_
+            tan[nt, T_TJ] = tj_
+            tan[nt, T_FND] = fn * rinv
+            tan[nt, T_FTD] = ft * rinv
+            tan[nt, T_LI] = ft * ld / r[i]  # the levers' change with the overlap
+            tan[nt, T_LJ] = ft * ld / r[j]
+            nt += 1
         fxk = fn * nx + ftx
         fyk = fn * ny + fty
         fx[i] += fxk
@@ -130,6 +158,8 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
             _row_force(sums, kj, fxk, fyk, vx[j], vy[j])
         else:
             _row_force(sums, ki, -fxk, -fyk, vx[i], vy[i])
+    if need_tangent:
+        ntan[0] = nt
 
 
 @njit(cache=True)

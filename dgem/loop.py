@@ -52,10 +52,10 @@ def _advance(kernel, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, iprm
     cap = nb.i.shape[0]
     for s in range(nsteps):
         step = step0 + s + 1
-        code, its, conv, ratio = _step(kernel, st, nb, wk, law, prm, dt, L, skin, step, iprm, sums)
+        code, its, conv, ratio, matvecs, frozen = _step(kernel, st, nb, wk, law, prm, dt, L, skin, step, iprm, sums)
         if code != OK:
             return code, s
-        _accumulate(st, sums, dt, rate, reynolds, its, conv, ratio, acc, led)
+        _accumulate(st, sums, dt, rate, reynolds, its, conv, ratio, matvecs, frozen, acc, led)
         energy = led[L_K] + led[L_U]
         if not math.isfinite(energy):
             return NONFINITE, s

@@ -24,7 +24,9 @@ Sample quantities (all means over the sample's steps unless noted):
   D_f (slip increments), ``energy_residual = W - dK - dU - D_v - D_f``.
 * DGEM: ``iterations_mean/max`` force evaluations per step, ``unconverged``
   steps that reached max_iter, ``residual_max`` the largest final residual
-  ratio ``max |F| / max scale`` of the interval (eq. 36).
+  ratio ``max |F| / max scale`` of the interval (eq. 36); the Newton
+  solver's ``matvecs_mean`` preconditioned products per step and
+  ``frozen_contacts`` (contacts frozen open within a step, summed).
 * ``stale_resumes``: contacts that started from a stale shear history (the
   ``liggghts`` law keeps it after opening until the next neighbour rebuild).
 * ``impulse_x/y`` (N s): impulse of the rows on the interior (trapezoid rule,
@@ -53,7 +55,9 @@ A_UNCONV = 13  # unconverged DGEM steps
 A_OVL = 14  # max overlap / smaller radius
 A_RES = 15  # largest final DGEM residual ratio
 A_STALE = 16  # contacts resumed from stale history
-N_ACC = 17
+A_MV = 17  # the Newton solver's preconditioned matrix-vector products
+A_FROZEN = 18  # ... and its contacts frozen open within a step
+N_ACC = 19
 
 # cumulative ledger
 L_W, L_DV, L_DF, L_JX, L_JY = 0, 1, 2, 3, 4
@@ -93,7 +97,7 @@ def _ledger_start(st: State, sums, led):
 
 
 @njit(cache=True)
-def _accumulate(st: State, sums, dt, rate, reynolds, its, converged, ratio, acc, led):
+def _accumulate(st: State, sums, dt, rate, reynolds, its, converged, ratio, matvecs, frozen, acc, led):
     """Add one committed step to the sample accumulator and the ledger."""
     fbx = sums[S_FXU] + sums[S_FXL]
     fby = sums[S_FYU] + sums[S_FYL]
@@ -122,6 +126,8 @@ def _accumulate(st: State, sums, dt, rate, reynolds, its, converged, ratio, acc,
     if not converged:
         acc[A_UNCONV] += 1.0
     acc[A_RES] = max(acc[A_RES], ratio)
+    acc[A_MV] += matvecs
+    acc[A_FROZEN] += frozen
     acc[A_STALE] += sums[S_STALE]
     if reynolds:
         rs = 0.0
@@ -146,6 +152,7 @@ SERIES_COLUMNS = (
     "work", "elastic", "diss_viscous", "diss_friction", "energy_residual",
     "impulse_x", "impulse_y", "momentum_x", "momentum_y",
     "overlap_max", "iterations_mean", "iterations_max", "unconverged", "residual_max", "stale_resumes",
+    "matvecs_mean", "frozen_contacts",
 )
 
 
@@ -164,6 +171,7 @@ RAW_FIELDS = (
     "impulse_x", "impulse_y",  # cumulative impulse of the rows (N s)
     "overlap_max", "its", "itmax", "unconv", "resmax",
     "stale",  # contacts that resumed a stale shear history (liggghts law)
+    "matvecs", "frozen",  # the Newton solver's linear-solver products and frozen contacts (sums)
 )
 
 
@@ -180,7 +188,7 @@ def native_raw(acc: np.ndarray, led: np.ndarray, st: State) -> dict[str, float]:
         "work": led[L_W], "elastic": led[L_U], "diss_viscous": led[L_DV], "diss_friction": led[L_DF],
         "ke0": led[L_K0], "elastic0": led[L_U0], "impulse_x": led[L_JX], "impulse_y": led[L_JY],
         "overlap_max": acc[A_OVL], "its": acc[A_IT], "itmax": acc[A_ITMAX], "unconv": acc[A_UNCONV],
-        "resmax": acc[A_RES], "stale": acc[A_STALE],
+        "resmax": acc[A_RES], "stale": acc[A_STALE], "matvecs": acc[A_MV], "frozen": acc[A_FROZEN],
     }
 
 
@@ -225,4 +233,6 @@ def series_row(raw: dict[str, float], *, step: int, dt: float, rate: float, heig
         "unconverged": float(raw["unconv"]),
         "residual_max": float(raw["resmax"]),
         "stale_resumes": float(raw["stale"]),
+        "matvecs_mean": raw["matvecs"] / n,
+        "frozen_contacts": float(raw["frozen"]),
     }

@@ -234,6 +234,7 @@ class _Runner:
         self.rc = rc
         integrator = INTEGRATORS[rc.method]
         self.kernel = integrator.kernel
+        self.krylov = integrator.krylov
         self.iprm = integrator.vector(rc.param_dict)
         law = LAWS[scene.law]
         self.law = law.code
@@ -241,7 +242,7 @@ class _Runner:
         n = scene.particles.n
         self.st = make_state(scene)
         self.nb = make_pairs(n)
-        self.wk = make_work(n, self.nb.i.shape[0])
+        self.wk = make_work(n, self.nb.i.shape[0], self.krylov)
         self.sums = np.zeros(N_SUMS)
         self.acc = np.zeros(N_ACC)
         self.led = np.zeros(N_LED)
@@ -253,7 +254,7 @@ class _Runner:
 
     def grow(self, capacity: int) -> None:
         self.nb = grow_pairs(self.nb, capacity)
-        self.wk = make_work(len(self.st.x), capacity)
+        self.wk = make_work(len(self.st.x), capacity, self.krylov)
 
     def init(self) -> None:
         while True:
@@ -262,7 +263,7 @@ class _Runner:
             if code == 0:
                 break
             self.nb = make_pairs(len(self.st.x), int(config.NEIGHBOUR_GROWTH * self.nb.i.shape[0]))
-            self.wk = make_work(len(self.st.x), self.nb.i.shape[0])
+            self.wk = make_work(len(self.st.x), self.nb.i.shape[0], self.krylov)
         if self.nb.n[0] > config.NEIGHBOUR_FILL * self.nb.i.shape[0]:
             self.grow(int(config.NEIGHBOUR_GROWTH * self.nb.i.shape[0]))
         _ledger_start(self.st, self.sums, self.led)
@@ -309,7 +310,7 @@ class _Runner:
             nb.yref[:] = z["nb_yref"]
             nb.nbuild[:] = z["nb_nbuild"]
             self.st, self.nb = st, nb
-            self.wk = make_work(len(st.x), nb.i.shape[0])
+            self.wk = make_work(len(st.x), nb.i.shape[0], self.krylov)
             self.led[:] = z["led"]
             self.sums[:] = z["sums"]
             self.acc[:] = z["acc"]

@@ -71,6 +71,15 @@ def fixed_point_limit(z: float) -> float:
     return math.sqrt(9.0 * z * z + 6.0) - 3.0 * z
 
 
+def newmark_limit(beta: float, gamma: float = 0.5) -> float:
+    """Largest stable w dt of the Newmark scheme (beta, gamma), gamma >= 1/2,
+    for one spring mode: ``1 / sqrt(gamma / 2 - beta)``, infinite for
+    ``beta >= gamma / 2``; with gamma = 1/2 the dashpot does not lower it
+    (docs/physics.md, stability).  Linear acceleration (1/6): sqrt(12)."""
+    room = 0.5 * gamma - beta
+    return math.inf if room <= 0.0 else 1.0 / math.sqrt(room)
+
+
 def stiffest(scene: Scene, damped) -> tuple[float, float, float]:
     """(dt limit s, w, z) of the mode that limits dt most under the bound ``damped(z)`` on w dt."""
     best = (math.inf, 0.0, 0.0)

@@ -49,6 +49,14 @@ class State(NamedTuple):
 #: is still apart at the next force evaluation (the engines' rule, docs/engines.md)
 TOUCH_OPEN_AT_BUILD = 2
 
+#: fields of a contact's linearisation, one row of ``Work.tan`` per touching
+#: contact (written by forces._pair_forces from contact._tangent): the normal,
+#: the stiffnesses knn, ktt, ktn (N/m), the arc factors si, sj of the
+#: tangential increment, the torque levers over the radius ti, tj, fn / d and
+#: ft / d (N/m), and the levers' change with the overlap li, lj (N/m)
+T_NX, T_NY, T_KNN, T_KTT, T_KTN, T_SI, T_SJ, T_TI, T_TJ, T_FND, T_FTD, T_LI, T_LJ = range(13)
+N_TAN = 13
+
 
 class Pairs(NamedTuple):
     """Verlet pair list with per-pair contact history, sorted by (i, j), i < j.
@@ -81,7 +89,20 @@ class Pairs(NamedTuple):
 class Work(NamedTuple):
     """Scratch for the DGEM iteration: start-of-step X0, V0, A0 (N,), the
     increment dX (N,) per component, mean velocities dX/dt (N,), trial
-    history (C, 2) / touch (C,), and each disc's force scale (N,)."""
+    history (C, 2) / touch (C,), and each disc's force scale (N,).
+
+    The Newton solver's own (empty for the other integrators): ``f0x, f0y,
+    f0t`` (N,) the step-start force and torque (HHT); ``kdisc`` (N,) each
+    disc's summed contact stiffness (N/m, its residual's round-off); ``mask`` (C,) frozen
+    contacts, ``flips`` (C,) status changes within the step, ``prev`` (C,)
+    status at the last evaluation; the contact linearisations ``tan`` (C,
+    N_TAN), ``tk`` (C,) their pairs, ``ntan`` (1,); vectors of the
+    3N unknowns ``(x, y, r theta)`` per disc: the mass term ``mdiag`` (N/m;
+    rows 1), residual ``res``, correction
+    ``sol``, scratch ``tmp``, ``tmp2``; ``pinv`` (N, 9) the inverse 3x3
+    diagonal blocks; GMRES's ``basis`` (m + 1, 3N), ``hess`` (m + 1, m) and
+    ``rot`` (m + 1, 3) (Givens cosines, sines, rotated right-hand side).
+    """
 
     x0: np.ndarray
     y0: np.ndarray
@@ -100,6 +121,25 @@ class Work(NamedTuple):
     hist: np.ndarray
     touch: np.ndarray
     fscale: np.ndarray
+    f0x: np.ndarray
+    f0y: np.ndarray
+    f0t: np.ndarray
+    kdisc: np.ndarray
+    mask: np.ndarray
+    flips: np.ndarray
+    prev: np.ndarray
+    tan: np.ndarray
+    tk: np.ndarray
+    ntan: np.ndarray
+    mdiag: np.ndarray
+    res: np.ndarray
+    sol: np.ndarray
+    tmp: np.ndarray
+    tmp2: np.ndarray
+    pinv: np.ndarray
+    basis: np.ndarray
+    hess: np.ndarray
+    rot: np.ndarray
 
 
 def make_pairs(n: int, capacity: int | None = None) -> Pairs:
@@ -113,11 +153,21 @@ def make_pairs(n: int, capacity: int | None = None) -> Pairs:
     )
 
 
-def make_work(n: int, capacity: int) -> Work:
+def make_work(n: int, capacity: int, krylov: int = 0) -> Work:
+    """Scratch for ``n`` discs and ``capacity`` pairs; ``krylov`` > 0 (the
+    Newton solver's Krylov dimension) allocates the solver's arrays."""
     z = lambda: np.zeros(n)  # noqa: E731
+    nk = n if krylov > 0 else 0
+    ck = capacity if krylov > 0 else 0
+    v = lambda: np.zeros(3 * nk)  # noqa: E731
     return Work(x0=z(), y0=z(), vx0=z(), vy0=z(), w0=z(), ax0=z(), ay0=z(), aw0=z(),
                 dx=z(), dy=z(), dth=z(), bx=z(), by=z(), bw=z(),
-                hist=np.zeros((capacity, 2)), touch=np.zeros(capacity, np.uint8), fscale=z())
+                hist=np.zeros((capacity, 2)), touch=np.zeros(capacity, np.uint8), fscale=z(),
+                f0x=z(), f0y=z(), f0t=z(), kdisc=np.zeros(nk), mask=np.zeros(ck, np.uint8), flips=np.zeros(ck, np.uint8),
+                prev=np.zeros(ck, np.uint8), tan=np.zeros((ck, N_TAN)), tk=np.zeros(ck, np.int64),
+                ntan=np.zeros(1, np.int64), mdiag=v(), res=v(), sol=v(), tmp=v(), tmp2=v(), pinv=np.zeros((nk, 9)),
+                basis=np.zeros((krylov + 1 if krylov else 0, 3 * nk)),
+                hess=np.zeros((krylov + 1 if krylov else 0, krylov)), rot=np.zeros((krylov + 1 if krylov else 0, 3)))
 
 
 def grow_pairs(nb: Pairs, capacity: int) -> Pairs:

@@ -155,12 +155,12 @@ def _solver_params(fn):
     seen = {}
     for integrator in INTEGRATORS.values():
         for p in integrator.params:
-            seen.setdefault(p.name, (p, []))[1].append(integrator.name)
-    for name, (p, owners) in reversed(list(seen.items())):
+            seen.setdefault(p.name, (p, {}))[1].setdefault(p.default, []).append(integrator.name)
+    for name, (p, defaults) in reversed(list(seen.items())):
         kind = int if p.integer else float
-        default = int(p.default) if p.integer else p.default
+        told = "; ".join(f"{int(d) if p.integer else d:g} ({', '.join(owners)})" for d, owners in defaults.items())
         fn = click.option(p.option or "--" + name.replace("_", "-"), name, type=kind, default=None,
-                          help=f"{p.help}, {p.allowed()}; default {default:g} ({', '.join(owners)} only)")(fn)
+                          help=f"{p.help}, {p.allowed()}; default {told}; other methods do not take it")(fn)
     return fn
 
 

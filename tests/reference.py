@@ -200,3 +200,45 @@ def network_stiffness_ref(x, y, r, kind, L, kn, kt):
                 K += kn * np.outer(b["n"], b["n"]) - kn * delta / dist * np.outer(b["t"], b["t"])
                 K += kt * np.outer(b["s"], b["s"])
     return K
+
+
+def step_matrix_ref(tan, tk, pi, pj, kind, r, m, inertia, ca, kscale):
+    """Dense Newton step matrix (3N, 3N) over every disc's (x, y, r theta),
+    interleaved per disc: ``diag(m, m, I / r^2) ca + kscale K``, rows of the
+    boundary discs the identity, with K assembled contact by contact from B
+    vectors (b_n = (n, -n), b_t = (t, -t), b_s = b_t less the arc levers
+    si, sj, c = the torque levers ti, tj on the arcs, g = the levers' change
+    li, lj on the arcs):
+    ``K = knn b_n b_n^T + (ft/d) b_n b_t^T - (fn/d) b_t b_t^T
+    + (b_t - c)(ktt b_s + ktn b_n)^T - g b_n^T``."""
+    from dgem import state as fo
+
+    n = len(r)
+    free = np.asarray(kind) == 0
+    S = np.zeros((3 * n, 3 * n))
+    for q in range(n):
+        if free[q]:
+            S[3 * q, 3 * q] = S[3 * q + 1, 3 * q + 1] = m[q] * ca
+            S[3 * q + 2, 3 * q + 2] = inertia[q] / r[q] ** 2 * ca
+        else:
+            S[3 * q:3 * q + 3, 3 * q:3 * q + 3] = np.eye(3)
+    K = np.zeros_like(S)
+    for c in range(len(tk)):
+        t = tan[c]
+        i, j = pi[tk[c]], pj[tk[c]]
+        nv = np.array([t[fo.T_NX], t[fo.T_NY]])
+        tv = np.array([-nv[1], nv[0]])
+        bn, bt, bs, lev, g = (np.zeros(3 * n) for _ in range(5))
+        for q, sign, s_arc, t_arc, l_arc in ((i, 1.0, t[fo.T_SI], t[fo.T_TI], t[fo.T_LI]),
+                                             (j, -1.0, t[fo.T_SJ], t[fo.T_TJ], t[fo.T_LJ])):
+            if not free[q]:
+                continue
+            bn[3 * q:3 * q + 2] = sign * nv
+            bt[3 * q:3 * q + 2] = sign * tv
+            bs[3 * q:3 * q + 2] = sign * tv
+            bs[3 * q + 2] = -s_arc
+            lev[3 * q + 2] = t_arc
+            g[3 * q + 2] = l_arc
+        K += t[fo.T_KNN] * np.outer(bn, bn) + t[fo.T_FTD] * np.outer(bn, bt) - t[fo.T_FND] * np.outer(bt, bt)
+        K += np.outer(bt - lev, t[fo.T_KTT] * bs + t[fo.T_KTN] * bn) - np.outer(g, bn)
+    return S + kscale * K

@@ -143,7 +143,7 @@ def test_registry_lookups_fail_with_the_allowed_names():
         LAWS["hertz"]
     with pytest.raises(ValueError, match="registered twice"):
         Registry("x", [LAWS["kishino"], LAWS["kishino"]])
-    assert list(INTEGRATORS) == ["verlet", "dgem"]
+    assert list(INTEGRATORS) == ["verlet", "dgem", "dgem-newton", "dgem-hht"]
     assert sum(b.reference for b in BACKENDS.values()) == 1
 
 

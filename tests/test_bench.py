@@ -103,8 +103,15 @@ def test_throughput_table(results):
     assert set(tp.cell) == {"paper-B", "scaled 1000"}
     assert (tp.particle_steps_per_s > 0).all() and (tp.steps >= 50).all()
     # one force evaluation per step for the explicit methods, more for DGEM
-    assert (tp[tp.method != "dgem-1e-6"].evals_per_step == 1).all()
-    assert (tp[tp.method == "dgem-1e-6"].evals_per_step > 1).all()
+    explicit = tp.method.map(lambda m: BACKENDS[m].solver == "verlet" or not BACKENDS[m].native)
+    assert explicit.any() and (~explicit).any()
+    assert (tp[explicit].evals_per_step == 1).all() and (tp[explicit].matvecs_per_step == 0).all()
+    assert (tp[~explicit].evals_per_step > 1).all()
+    # every Newton DGEM step converged (the fixed point's may not), and each
+    # method's cost is quoted against Verlet's on the same cell
+    newton = tp.method.map(lambda m: getattr(BACKENDS[m].descriptor, "krylov", 0) > 0)
+    assert newton.any() and (tp[newton].unconverged_steps == 0).all()
+    assert (tp[tp.method == "verlet"].cost_vs_verlet == 1).all()
     assert tp[tp.cell == "scaled 1000"].particles.iloc[0] > 1000
 
 

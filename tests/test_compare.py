@@ -55,6 +55,10 @@ def test_quick_report_is_complete(quick):
     for name in FIGURES:
         for ext in ("png", "csv", "txt"):
             assert (rep / f"{name}.{ext}").exists(), f"{name}.{ext}"
+    # the reference DGEM (Newton) commits no unconverged step anywhere in the campaign
+    runs = pd.read_csv(rep / "runs.csv")
+    dgem = runs[runs.backend == "dgem"]
+    assert len(dgem) > 40 and dgem.unconverged.sum() == 0
     v = pd.read_csv(rep / "verdicts.csv")
     assert list(v.conclusion) == [*CONCLUSIONS, AGREEMENT, INVARIANCE]
     # eq. 47 and the rate invariance are judged on the campaign's own numbers (not "not tested")
@@ -118,13 +122,29 @@ def _tiny():
             for p in (0.4, 0.55) for r in (5.0, 10.0, 20.0) for b in ("dgem", "lammps")]
 
 
+def _differs(evidence: str, quantity: str) -> bool:
+    """The agreement verdict's evidence resolves a difference in ``quantity``."""
+    return any(f" {quantity}: " in part and "difference from dgem" in part and "(not reproduced)" in part
+               for part in evidence.split("; "))
+
+
 def test_verdicts_follow_the_numbers(tmp_path):
     """Change the numbers and the verdicts follow: LAMMPS's stresses tripled in
-    its run folders turn 'agrees with DGEM' into 'not reproduced'."""
+    its run folders turn its Bagnold coefficient a from 'no difference from
+    DGEM resolved' into a resolved difference, and the verdict into 'not
+    reproduced'.  (One seed at strain 4 compares 12 quantities at 95%: a
+    difference in tau_R / tau may be resolved by chance before the change,
+    so the test follows a, the quantity the tripled stress moves.)"""
     outcomes = execute(_tiny(), tmp_path / "cache", workers=2, progress=False)
-    before = analyse(outcomes, BACKENDS).verdicts.set_index("conclusion")
-    # one seed, strain 4: agreement within the 25% margin cannot be shown, but no difference is resolved
-    assert before.loc[AGREEMENT, "lammps"] in ("reproduced", "inconclusive")
+    an = analyse(outcomes, BACKENDS)
+    before = an.verdicts.set_index("conclusion")
+    assert not _differs(before.loc[AGREEMENT, "lammps_evidence"], "a")
+    # the reference DGEM (Newton) caps no step, and the report says so
+    dgem_runs = an.runs[an.runs.backend == "dgem"]
+    assert len(dgem_runs) == 6 and dgem_runs.unconverged.sum() == 0
+    from comparisons.report import _solver_health
+    health = _solver_health(an.runs)
+    assert "dgem: 0 unconverged steps" in health and "lammps" not in health
     for o in outcomes:
         if o.spec.backend.name == "lammps":
             run = RunFolder(o.path)
@@ -133,7 +153,7 @@ def test_verdicts_follow_the_numbers(tmp_path):
             run.write_series(series)
     after = analyse(outcomes, BACKENDS).verdicts.set_index("conclusion")
     assert after.loc[AGREEMENT, "lammps"] == "not reproduced"
-    assert "difference from dgem" in after.loc[AGREEMENT, "lammps_evidence"]
+    assert _differs(after.loc[AGREEMENT, "lammps_evidence"], "a")
     assert after.loc[AGREEMENT, "dgem"] == "reference"
 
 

@@ -31,7 +31,7 @@ def _runs(values_by_seed: dict[int, dict[float, float]], block_ci: float = 1e-3,
     for seed, by_rate in values_by_seed.items():
         for rate, tau in by_rate.items():
             row = {"model": "paper-A", "packing": packing, "rate": rate, "backend": "x", "strain": 10.0,
-                   "seed": seed, "dt": 1e-5, "law": "kishino", "unconverged": 0.0, "wall_s": 1.0, "steps": 100}
+                   "seed": seed, "dt": 1e-5, "law": "kishino", "unconverged": 0.0, "frozen_contacts": 0.0, "wall_s": 1.0, "steps": 100}
             rows.append(_fill(row, tau, block_ci))
     return pd.DataFrame(rows)
 
@@ -139,7 +139,7 @@ def _table(rows):
     out = []
     for r in rows:
         row = {"model": "paper-A", "packing": 0.7, "rate": 10.0, "backend": r["backend"], "strain": 10.0,
-               "seed": r["seed"], "dt": r["dt"], "role": r["role"], "law": "kishino", "unconverged": 0.0,
+               "seed": r["seed"], "dt": r["dt"], "role": r["role"], "law": "kishino", "unconverged": 0.0, "frozen_contacts": 0.0,
                "wall_s": 1.0, "steps": 100}
         out.append(_fill(row, r["tau"], 1e-3))
     return pd.DataFrame(out)

@@ -17,12 +17,15 @@ from dgem.integrators import dgem as dgem_int
 from dgem.integrators import verlet
 from dgem.scene import Material
 from dgem.run import make_state
-from dgem.state import make_pairs, make_work
+from dgem.state import N_TAN, make_pairs, make_work
 
 from . import reference as ref
 
 LAWS = ("kishino", "lammps", "liggghts")
 PRM = contact.law_params(Material())
+#: the pair loop's Newton-only arguments, off: no frozen contacts, no linearisation
+NO_NEWTON = (False, np.zeros(0, np.uint8), np.zeros((0, N_TAN)), np.zeros(0, np.int64),
+             np.zeros(1, np.int64), 0.0)
 
 
 def _cloud(rng, n, L, nwall=0):
@@ -131,7 +134,7 @@ def test_pair_forces_match_reference(law):
     touch_out = np.zeros_like(nb.touch)
     forces._pair_forces(contact.LAWS[law].code, PRM, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w,
                         b[:, 0].copy(), b[:, 1].copy(), bw, 1e-5, True, nb.i, nb.j, nb.off, k, nb.hist, nb.touch,
-                        hist_out, touch_out, st.fx, st.fy, st.tq, wk.fscale, True, sums)
+                        hist_out, touch_out, st.fx, st.fy, st.tq, wk.fscale, True, sums, *NO_NEWTON)
     assert tot["nc"] > 20
     fs = np.abs(F).max()
     np.testing.assert_allclose(np.stack([st.fx, st.fy], 1), F, atol=1e-12 * fs)
@@ -280,7 +283,7 @@ def test_accumulate_matches_numpy():
     acc = np.zeros(observables.N_ACC)
     led = np.zeros(observables.N_LED)
     rate, dt = 10.0, 1e-5
-    observables._accumulate(st, sums, dt, rate, True, 3, False, 0.25, acc, led)
+    observables._accumulate(st, sums, dt, rate, True, 3, False, 0.25, 7, 1, acc, led)
     inner = st.kind == 0
     m = st.m[inner]
     np.testing.assert_allclose(acc[observables.A_RS], np.sum(m * (st.vx[inner] - rate * st.y[inner]) * st.vy[inner]))
@@ -349,7 +352,7 @@ def test_stale_shear_history_resumes_only_in_the_liggghts_law():
         if law == "kishino":
             hist[0] = [hist[0, 1], 0.0]
         forces._pair_forces(contact.LAWS[law].code, PRM, x, y, r, kind, z, z, z, z, z, z, 1e-5, True, pi, pj, off, 1,
-                            hist, touch, hist, touch, fx, fy, tq, fs, False, sums)
+                            hist, touch, hist, touch, fx, fy, tq, fs, False, sums, *NO_NEWTON)
         tang[law] = fy[0]
     assert tang["kishino"] == 0.0 and tang["lammps"] == 0.0
     assert tang["liggghts"] != 0.0

@@ -155,7 +155,7 @@ def test_unattainable_packing_is_refused():
 
 
 def test_bad_run_arguments(paper_a, tmp_path):
-    with pytest.raises(run.RunError, match=r"method = .rk4.: not a native integrator \(allowed: verlet, dgem; engines"):
+    with pytest.raises(run.RunError, match=r"method = .rk4.: not a native integrator \(allowed: verlet, dgem, dgem-newton, dgem-hht; engines"):
         run.run(paper_a, "rk4", tmp_path)
     with pytest.raises(run.RunError, match=r"dt = 0.0001 s: above the verlet stability estimate .* allowed range is"):
         run.run(paper_a, "verlet", tmp_path, dt=1e-4)

@@ -27,14 +27,20 @@ def test_tables_exist(results):
 
 def test_two_disc_limits_match_theory(results):
     """A single linear contact is the case the theory is exact for: the
-    measured limit must bracket it within the bisection's resolution."""
+    measured limit must bracket it within the bisection's resolution.  An
+    unconditionally stable scheme (beta 1/4) has no such limit for the
+    spring, but the contact itself lasts only pi / w: beyond about a step per
+    contact no fixed step resolves it, and the energy guard ends the run."""
     st = pd.read_csv(results / "stability.csv")
     two = st[st.scene == "two-disc 1:1"].set_index("method")
     for m in two.index:
         crit = two.loc[m, "w_dt_crit"]
         assert math.isfinite(crit)
         theory = BACKENDS[m].stability_factor
-        assert 0.8 * theory <= crit <= 1.4 * theory, (m, crit)
+        if math.isinf(theory):
+            assert 0.8 * math.pi <= crit <= 2.0 * math.pi, (m, crit)
+        else:
+            assert 0.8 * theory <= crit <= 1.4 * theory, (m, crit)
     assert st.stable_at_paper_dt.all()
 
 

@@ -44,20 +44,21 @@ def _rms_errors(tmp_path, method, material):
     return err, order
 
 
-@pytest.mark.parametrize("method", ["verlet", "dgem"])
+@pytest.mark.parametrize("method", ["verlet", "dgem", "dgem-picard", "dgem-hht"])
 def test_head_on_undamped_is_second_order(tmp_path, method):
-    """Without dashpots the force is continuous: both methods converge at order 2."""
+    """Without dashpots the force is continuous: every method converges at
+    order 2 (backends: DGEM by Newton and by the fixed point, and beta 1/4)."""
     err, (order_e, order_tc) = _rms_errors(tmp_path, method, dataclasses.replace(Material(), cn=0.0, ct=0.0))
     assert order_e > 1.7, (err, order_e)
     assert order_tc > 1.8, (err, order_tc)
     assert err[-1, 0] < 1e-4 and err[-1, 1] < 1e-4
 
 
-@pytest.mark.parametrize("method", ["verlet", "dgem"])
+@pytest.mark.parametrize("method", ["verlet", "dgem", "dgem-picard", "dgem-hht"])
 def test_head_on_damped_converges(tmp_path, method):
-    """The paper's damping: restitution first order for both methods (the
+    """The paper's damping: restitution first order for every method (the
     contact-end jump); contact time first order for Verlet, whose dashpot
-    sees half-step velocities, second order for DGEM."""
+    sees half-step velocities, second order for DGEM (either solver, either beta)."""
     err, (order_e, order_tc) = _rms_errors(tmp_path, method, Material())
     assert order_e > 0.75, (err, order_e)
     assert err[-1, 0] < 5e-3
@@ -68,7 +69,7 @@ def test_head_on_damped_converges(tmp_path, method):
     assert err[-1, 1] < 2e-3
 
 
-@pytest.mark.parametrize("method", ["verlet", "dgem"])
+@pytest.mark.parametrize("method", ["verlet", "dgem", "dgem-newton"])
 @pytest.mark.parametrize("law", ["kishino", "lammps", "liggghts"])
 def test_oblique_gross_sliding(tmp_path, method, law):
     d0, d1 = 0.006, 0.010
@@ -117,7 +118,9 @@ def test_oblique_gross_sliding(tmp_path, method, law):
     if law == "kishino":
         assert 0 < dL <= delta_max * abs(jt[0])
     else:
-        assert dL <= 1e-12 * lscale
+        # the Newton solver balances linear momentum exactly but leaves an
+        # angular-momentum residual of its tolerance's order (measured 2e-11)
+        assert dL <= (1e-9 if method == "dgem-newton" else 1e-12) * lscale
 
 
 def _ledger_residuals(tmp_path, law, angle, friction_deg):

@@ -25,12 +25,13 @@ from numba import njit
 
 from .. import config
 from ..registry import Registry
-from ..stability import explicit_limit, fixed_point_limit
+from ..stability import explicit_limit, fixed_point_limit, newmark_limit
 from ..state import Pairs, State, Work
 from . import dgem as _dgem
+from . import newton as _newton
 from . import verlet as _verlet
 
-VERLET, DGEM = 0, 1
+VERLET, DGEM, NEWTON, HHT = 0, 1, 2, 3
 
 
 class ParamError(ValueError):
@@ -94,6 +95,8 @@ class Integrator:
     summary: str = ""
     #: packages whose code determines this integrator's results (in the run key)
     sources: tuple[str, ...] = ("dgem",)
+    #: Krylov basis size of its linear solver (0: it has none)
+    krylov: int = 0
 
     def resolve_params(self, given: Mapping[str, Any] | None = None) -> dict[str, float | int]:
         """Every parameter, from ``given`` (None entries: the default),
@@ -111,6 +114,19 @@ class Integrator:
         return np.array([float(values[p.name]) for p in self.params], dtype=np.float64)
 
 
+#: the Newton-Krylov solver's parameters (docs/dgem-step.md), shared by its schemes
+_NEWTON_PARAMS = (
+    Param("tol", config.DGEM_TOL, 0.0, 1.0, option="--tol", help="relative residual tolerance"),
+    Param("max_iter", config.NEWTON_MAX_ITER, 1, math.inf, low_open=False, integer=True, option="--max-iter",
+          help="force evaluations per step"),
+    Param("eta", config.NEWTON_ETA, 0.0, 1.0, option="--eta",
+          help="relative residual of each linear solve (inexact Newton)"),
+    Param("max_matvec", config.NEWTON_MAX_MATVEC, 1, math.inf, low_open=False, integer=True,
+          option="--max-matvec", help="matrix-vector products per linear solve"),
+    Param("global_test", 0, 0, 1, low_open=False, high_open=False, integer=True, option="--global-test",
+          help="1: stop on the fixed-point solver's global test instead of the per-disc one"),
+)
+
 INTEGRATORS = Registry("method", [
     Integrator("verlet", VERLET, config.EXPLICIT_STABILITY, explicit_limit,
                summary="velocity Verlet in LAMMPS fix nve/sphere order (explicit DEM)"),
@@ -119,6 +135,16 @@ INTEGRATORS = Registry("method", [
         Param("max_iter", config.DGEM_MAX_ITER, 1, math.inf, low_open=False, integer=True, option="--max-iter",
               help="force evaluations per step"),
     ), summary="the paper's implicit step, eqs. 26-38, fixed-point iteration of eq. 38"),
+    Integrator("dgem-newton", NEWTON, newmark_limit(1.0 / 6.0, 0.5), lambda z: newmark_limit(1.0 / 6.0, 0.5),
+               params=_NEWTON_PARAMS, krylov=config.NEWTON_KRYLOV,
+               summary="the paper's implicit step, eqs. 26-37, solved by Newton-Krylov"),
+    Integrator("dgem-hht", HHT, math.inf, lambda z: math.inf, params=(
+        *_NEWTON_PARAMS,
+        Param("alpha", 0.0, -1.0 / 3.0, 0.0, low_open=False, high_open=False, option="--alpha",
+              help="HHT weight (0: Newmark beta 1/4, average acceleration)"),
+    ), krylov=config.NEWTON_KRYLOV,
+       summary="DGEM's step with beta = (1 - alpha)^2 / 4, gamma = 1/2 - alpha (HHT-alpha; 0: average "
+               "acceleration), by Newton-Krylov: unconditionally stable for linear contacts"),
 ])
 
 
@@ -134,7 +160,17 @@ def _init(kernel, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, sums):
 def _step(kernel, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, iprm, sums):
     """One step of integrator ``kernel`` to ``step`` (time step*dt, s).
 
-    Returns (status, force evaluations, converged, residual ratio)."""
+    Returns (status, force evaluations, converged, residual ratio, linear
+    solver products, frozen contacts)."""
     if kernel == VERLET:
-        return _verlet._step(st, nb, wk, law, prm, dt, L, skin, step, sums), 1, True, 0.0
-    return _dgem._step(st, nb, wk, law, prm, dt, L, skin, step, iprm[0], int(iprm[1]), sums)
+        return _verlet._step(st, nb, wk, law, prm, dt, L, skin, step, sums), 1, True, 0.0, 0, 0
+    if kernel == DGEM:
+        code, its, conv, ratio = _dgem._step(st, nb, wk, law, prm, dt, L, skin, step, iprm[0], int(iprm[1]), sums)
+        return code, its, conv, ratio, 0, 0
+    if kernel == NEWTON:
+        beta, gamma, alpha = 1.0 / 6.0, 0.5, 0.0
+    else:
+        alpha = iprm[5]
+        beta, gamma = 0.25 * (1.0 - alpha) ** 2, 0.5 - alpha
+    return _newton._step(st, nb, wk, law, prm, dt, L, skin, step, iprm[0], int(iprm[1]), beta, gamma, alpha,
+                         iprm[2], int(iprm[3]), iprm[4] != 0.0, sums)

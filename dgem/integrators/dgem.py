@@ -44,7 +44,7 @@ def _init(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, sums):
         return OVERFLOW
     _pair_forces(law, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, st.vx, st.vy, st.w, dt, False,
                  nb.i, nb.j, nb.off, nb.n[0], nb.hist, nb.touch, nb.hist, nb.touch,
-                 st.fx, st.fy, st.tq, wk.fscale, False, sums)
+                 st.fx, st.fy, st.tq, wk.fscale, False, sums, False, wk.mask, wk.tan, wk.tk, wk.ntan, 0.0)
     for q in range(st.x.shape[0]):
         if st.kind[q] == 0:
             st.ax[q] = st.fx[q] / st.m[q]
@@ -58,11 +58,11 @@ def _init(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, sums):
 
 
 @njit(cache=True)
-def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_iter, sums):
-    """Advance from step-1 to ``step``.
-
-    Returns (status, force evaluations, converged, final residual ratio
-    ``max |F| / max scale``)."""
+def _begin(st: State, nb: Pairs, wk: Work, dt, L, skin, step):
+    """Start of a step to ``step`` (shared by both DGEM solvers): rebuild the
+    pair list when the predicted end positions leave the skin, store the
+    start state ``X0, V0, A0`` in ``wk`` and the predictor ``dX = V0 dt + A0
+    dt^2 / 2`` (rows: their prescribed increment).  False on list overflow."""
     n = st.x.shape[0]
     t1 = step * dt
     # rebuild when the predicted end positions leave the skin
@@ -82,7 +82,7 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
             break
     if need:
         if _rebuild(st, nb, L, skin) > nb.i.shape[0]:
-            return OVERFLOW, 0, False, 0.0
+            return False
     # step start (after any wrap) and predictor
     for q in range(n):
         wk.x0[q] = st.x[q]
@@ -104,6 +104,18 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
             wk.bx[q] = st.vwall[q]
             wk.by[q] = 0.0
             wk.bw[q] = 0.0
+    return True
+
+
+@njit(cache=True)
+def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_iter, sums):
+    """Advance from step-1 to ``step``.
+
+    Returns (status, force evaluations, converged, final residual ratio
+    ``max |F| / max scale``)."""
+    n = st.x.shape[0]
+    if not _begin(st, nb, wk, dt, L, skin, step):
+        return OVERFLOW, 0, False, 0.0
     c_v = 3.0 / dt
     c_a = 6.0 / (dt * dt)
     c_a0 = 6.0 / dt
@@ -129,7 +141,7 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
                 wk.bw[q] = wk.dth[q] / dt
         _pair_forces(law, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, wk.bx, wk.by, wk.bw, dt, True,
                      nb.i, nb.j, nb.off, npairs, nb.hist, nb.touch, wk.hist, wk.touch,
-                     st.fx, st.fy, st.tq, wk.fscale, True, sums)
+                     st.fx, st.fy, st.tq, wk.fscale, True, sums, False, wk.mask, wk.tan, wk.tk, wk.ntan, 0.0)
         rmax = 0.0
         smax = 0.0
         kmax = 0.0

@@ -28,7 +28,7 @@ INERTIA_FACTOR = 0.4
 def _forces(st: State, nb: Pairs, wk: Work, law, prm, dt, update, sums):
     _pair_forces(law, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, st.vx, st.vy, st.w, dt, update,
                  nb.i, nb.j, nb.off, nb.n[0], nb.hist, nb.touch, nb.hist, nb.touch,
-                 st.fx, st.fy, st.tq, wk.fscale, False, sums)
+                 st.fx, st.fy, st.tq, wk.fscale, False, sums, False, wk.mask, wk.tan, wk.tk, wk.ntan, 0.0)
 
 
 @njit(cache=True)

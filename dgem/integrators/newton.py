@@ -1,0 +1,531 @@
+"""The DGEM step solved by Newton-Krylov (docs/dgem-step.md, the Newton solver).
+
+The discrete equations are the paper's (eqs. 26-37): the same predictor,
+the same contact law with the springs advanced by the step's increment and
+the dashpots on the end velocity, the same residual; only the way the
+increment is found differs from eq. 38.  The scheme is the Newmark family
+with HHT-alpha weighting: with the step's increment ``dX``,
+
+    A = (dX - dt V0) / (beta dt^2) - (1 / (2 beta) - 1) A0
+    V = V0 + dt ((1 - gamma) A0 + gamma A)
+    R = (1 + alpha) F(X0 + dX, V) - alpha F0 - M A = 0
+
+(``beta = 1/6, gamma = 1/2, alpha = 0``: the paper's linear-acceleration
+step, eqs. 30-31 and 36; ``beta = 1/4``: average acceleration; HHT:
+``beta = (1 - alpha)^2 / 4, gamma = 1/2 - alpha``, ``alpha`` in [-1/3, 0]).
+
+Each Newton iteration linearises every touching contact (contact._tangent:
+normal spring and dashpot, stick spring and dashpot or the sliding contact's
+Coulomb slope, and the rotation of the normal), and solves
+
+    (M / (beta dt^2) + (1 + alpha) K) d = R
+
+for the correction ``d`` by GMRES, right-preconditioned with the inverse of
+each disc's 3x3 diagonal block, to a relative residual ``eta``, and shifts
+the translational correction uniformly so that it balances the summed
+residual exactly (momentum is then conserved to round-off, as by the
+fixed point).  Unknowns are ``(x, y, r theta)`` per disc, so every residual
+row is a force (N).
+
+Contact status: a pair whose touching status changes back within the step
+(closed, open, closed again, or the reverse) has no consistent status
+there: the linear dashpot's force jumps at first touch, and the step's
+equation may then have no root.  It is frozen open for the rest of the step
+(it starts to act at the next step) and counted.  A pair whose status
+changed once and that the next correction would change back is frozen at
+once (the linearised step says there is no root for it).
+
+Stopping: each disc's largest residual component within ``tol`` times that
+disc's sum of contact force magnitudes, plus the round-off floor of the
+inertial terms as in the fixed-point solver; or, with ``global_test``, the
+fixed-point solver's global test.  A step that reaches ``max_iter`` force
+evaluations is committed and counted as unconverged.
+"""
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from ..config import DGEM_ROUNDOFF
+from ..forces import _pair_forces
+from ..state import (T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ, Pairs,
+                     State, Work)
+from .dgem import _begin
+from .status import OK, OVERFLOW
+
+
+@njit(cache=True)
+def _response(tan, c, ux, uy, ai, aj):
+    """Change of contact ``c``'s force on disc i for a relative translation
+    (ux, uy) (m) of i against j and arc increments ai, aj (m) of both discs:
+    returns (dfx, dfy, dti, dtj) N, the force on i (j gets -dfx, -dfy) and
+    the changes of both torques divided by the radius."""
+    nx = tan[c, T_NX]
+    ny = tan[c, T_NY]
+    tx = -ny
+    ty = nx
+    un = nx * ux + ny * uy
+    ut = tx * ux + ty * uy
+    s = ut - (tan[c, T_SI] * ai + tan[c, T_SJ] * aj)
+    dfn = -tan[c, T_KNN] * un
+    dft = -tan[c, T_KTT] * s - tan[c, T_KTN] * un
+    an = dfn - tan[c, T_FTD] * ut  # the tangential force turns with n
+    at = dft + tan[c, T_FND] * ut  # ... and so does the normal force
+    return (nx * an + tx * at, ny * an + ty * at, -tan[c, T_TI] * dft + tan[c, T_LI] * un,
+            -tan[c, T_TJ] * dft + tan[c, T_LJ] * un)
+
+
+@njit(cache=True)
+def _disc_stiffness(st: State, nb: Pairs, wk: Work):
+    """``wk.kdisc`` = each disc's summed contact stiffness ``knn + ktt + |ktn|``
+    (N/m) of the last evaluation."""
+    for q in range(st.x.shape[0]):
+        wk.kdisc[q] = 0.0
+    for c in range(wk.ntan[0]):
+        k = wk.tk[c]
+        kc = wk.tan[c, T_KNN] + wk.tan[c, T_KTT] + abs(wk.tan[c, T_KTN])
+        wk.kdisc[nb.i[k]] += kc
+        wk.kdisc[nb.j[k]] += kc
+
+
+@njit(cache=True)
+def _mass_term(st: State, wk: Work, ca):
+    """``wk.mdiag`` = the step matrix's mass term ``diag(m, m, I / r^2) ca``
+    (N/m) over the 3N unknowns, 1 for the rows; ``ca = 1 / (beta dt^2)``."""
+    for q in range(st.x.shape[0]):
+        if st.kind[q] == 0:
+            mt = st.m[q] * ca
+            wk.mdiag[3 * q] = mt
+            wk.mdiag[3 * q + 1] = mt
+            wk.mdiag[3 * q + 2] = st.inertia[q] / (st.r[q] * st.r[q]) * ca
+        else:
+            wk.mdiag[3 * q] = 1.0
+            wk.mdiag[3 * q + 1] = 1.0
+            wk.mdiag[3 * q + 2] = 1.0
+
+
+@njit(cache=True)
+def _matvec(st: State, nb: Pairs, wk: Work, kscale, v, out):
+    """``out = (wk.mdiag + kscale K) v`` over the 3N unknowns (x, y, r theta
+    per disc; rows: identity), K the contact stiffness of the last
+    evaluation's linearisation (N/m)."""
+    md = wk.mdiag
+    for a in range(v.shape[0]):
+        out[a] = md[a] * v[a]
+    tan = wk.tan
+    for c in range(wk.ntan[0]):
+        k = wk.tk[c]
+        i = nb.i[k]
+        j = nb.j[k]
+        fi = st.kind[i] == 0
+        fj = st.kind[j] == 0
+        ux = 0.0
+        uy = 0.0
+        ai = 0.0
+        aj = 0.0
+        if fi:
+            ux += v[3 * i]
+            uy += v[3 * i + 1]
+            ai = v[3 * i + 2]
+        if fj:
+            ux -= v[3 * j]
+            uy -= v[3 * j + 1]
+            aj = v[3 * j + 2]
+        gx, gy, gi, gj = _response(tan, c, ux, uy, ai, aj)
+        if fi:
+            out[3 * i] -= kscale * gx
+            out[3 * i + 1] -= kscale * gy
+            out[3 * i + 2] -= kscale * gi
+        if fj:
+            out[3 * j] += kscale * gx
+            out[3 * j + 1] += kscale * gy
+            out[3 * j + 2] -= kscale * gj
+
+
+@njit(cache=True)
+def _block_jacobi(st: State, nb: Pairs, wk: Work, kscale):
+    """``wk.pinv[q]`` = the inverse of disc q's 3x3 diagonal block of the
+    step matrix ``wk.mdiag + kscale K`` (row-major; rows: identity)."""
+    n = st.x.shape[0]
+    blk = wk.pinv
+    for q in range(n):
+        for e in range(9):
+            blk[q, e] = 0.0
+        blk[q, 0] = wk.mdiag[3 * q]
+        blk[q, 4] = wk.mdiag[3 * q + 1]
+        blk[q, 8] = wk.mdiag[3 * q + 2]
+    tan = wk.tan
+    for c in range(wk.ntan[0]):
+        k = wk.tk[c]
+        nx = tan[c, T_NX]
+        ny = tan[c, T_NY]
+        tx = -ny
+        ty = nx
+        knn = tan[c, T_KNN]
+        ktt = tan[c, T_KTT]
+        ktn = tan[c, T_KTN]
+        ftd = tan[c, T_FTD]
+        # the translational block, the same for both discs (docs/dgem-step.md):
+        # knn n n' + ftd n t' + (ktt - fnd) t t' + ktn t n'
+        kg = ktt - tan[c, T_FND]
+        bxx = kscale * (knn * nx * nx + ftd * nx * tx + kg * tx * tx + ktn * tx * nx)
+        bxy = kscale * (knn * nx * ny + ftd * nx * ty + kg * tx * ty + ktn * tx * ny)
+        byx = kscale * (knn * ny * nx + ftd * ny * tx + kg * ty * tx + ktn * ty * nx)
+        byy = kscale * (knn * ny * ny + ftd * ny * ty + kg * ty * ty + ktn * ty * ny)
+        for side in range(2):
+            q = nb.i[k] if side == 0 else nb.j[k]
+            if st.kind[q] != 0:
+                continue
+            sgn = 1.0 if side == 0 else -1.0  # the arc couples with the opposite sign on j
+            sa = tan[c, T_SI] if side == 0 else tan[c, T_SJ]
+            ta = tan[c, T_TI] if side == 0 else tan[c, T_TJ]
+            la = tan[c, T_LI] if side == 0 else tan[c, T_LJ]
+            blk[q, 0] += bxx
+            blk[q, 1] += bxy
+            blk[q, 3] += byx
+            blk[q, 4] += byy
+            blk[q, 2] -= sgn * kscale * ktt * sa * tx
+            blk[q, 5] -= sgn * kscale * ktt * sa * ty
+            blk[q, 6] -= sgn * kscale * (ta * ktt * tx + (ta * ktn + la) * nx)
+            blk[q, 7] -= sgn * kscale * (ta * ktt * ty + (ta * ktn + la) * ny)
+            blk[q, 8] += kscale * ta * ktt * sa
+    for q in range(n):
+        a = blk[q, 0]
+        b = blk[q, 1]
+        c3 = blk[q, 2]
+        d = blk[q, 3]
+        e = blk[q, 4]
+        f = blk[q, 5]
+        g = blk[q, 6]
+        h = blk[q, 7]
+        z = blk[q, 8]
+        co0 = e * z - f * h
+        co1 = f * g - d * z
+        co2 = d * h - e * g
+        det = a * co0 + b * co1 + c3 * co2
+        if det == 0.0 or not math.isfinite(det):
+            # cannot happen with a positive mass term; the diagonal then
+            blk[q, 0] = 1.0 / a
+            blk[q, 4] = 1.0 / e
+            blk[q, 8] = 1.0 / z
+            blk[q, 1] = blk[q, 2] = blk[q, 3] = blk[q, 5] = blk[q, 6] = blk[q, 7] = 0.0
+            continue
+        s = 1.0 / det
+        blk[q, 0] = co0 * s
+        blk[q, 1] = (c3 * h - b * z) * s
+        blk[q, 2] = (b * f - c3 * e) * s
+        blk[q, 3] = co1 * s
+        blk[q, 4] = (a * z - c3 * g) * s
+        blk[q, 5] = (c3 * d - a * f) * s
+        blk[q, 6] = co2 * s
+        blk[q, 7] = (b * g - a * h) * s
+        blk[q, 8] = (a * e - b * d) * s
+
+
+@njit(cache=True)
+def _precondition(pinv, v, out):
+    """``out = P^-1 v`` with the block-Jacobi inverse ``pinv`` (N, 9)."""
+    for q in range(pinv.shape[0]):
+        a = v[3 * q]
+        b = v[3 * q + 1]
+        c = v[3 * q + 2]
+        out[3 * q] = pinv[q, 0] * a + pinv[q, 1] * b + pinv[q, 2] * c
+        out[3 * q + 1] = pinv[q, 3] * a + pinv[q, 4] * b + pinv[q, 5] * c
+        out[3 * q + 2] = pinv[q, 6] * a + pinv[q, 7] * b + pinv[q, 8] * c
+
+
+@njit(cache=True)
+def _dot(u, v):
+    """``u . v`` with four partial sums (a fixed order, so the same bits on
+    any machine, and four independent chains for speed)."""
+    n = u.shape[0]
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    a = 0
+    while a + 4 <= n:
+        s0 += u[a] * v[a]
+        s1 += u[a + 1] * v[a + 1]
+        s2 += u[a + 2] * v[a + 2]
+        s3 += u[a + 3] * v[a + 3]
+        a += 4
+    while a < n:
+        s0 += u[a] * v[a]
+        a += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit(cache=True)
+def _norm(v):
+    return math.sqrt(_dot(v, v))
+
+
+@njit(cache=True)
+def _gmres(st: State, nb: Pairs, wk: Work, kscale, eta, max_matvec):
+    """Solve ``S wk.sol = wk.res`` (S as in :func:`_matvec`, ``wk.mdiag``
+    set) from zero by restarted GMRES(m), m = the basis size of ``wk``,
+    right-preconditioned by block Jacobi (``wk.pinv``), until the residual's
+    2-norm is ``eta`` times the right-hand side's, or ``max_matvec``
+    products.  Returns the products done."""
+    n3 = wk.res.shape[0]
+    m = wk.hess.shape[1]
+    V = wk.basis
+    H = wk.hess
+    rot = wk.rot
+    b = wk.res
+    x = wk.sol
+    r = wk.tmp
+    z = wk.tmp2
+    for a in range(n3):
+        x[a] = 0.0
+        r[a] = b[a]
+    bnorm = _norm(b)
+    if bnorm == 0.0:
+        return 0
+    target = eta * bnorm
+    beta = bnorm
+    mv = 0
+    while True:
+        for a in range(n3):
+            V[0, a] = r[a] / beta
+        for q in range(m + 1):
+            rot[q, 2] = 0.0
+        rot[0, 2] = beta
+        used = 0
+        done = False
+        for k in range(m):
+            _precondition(wk.pinv, V[k], z)
+            _matvec(st, nb, wk, kscale, z, V[k + 1])
+            mv += 1
+            for q in range(k + 1):  # modified Gram-Schmidt
+                h = _dot(V[q], V[k + 1])
+                H[q, k] = h
+                for a in range(n3):
+                    V[k + 1, a] -= h * V[q, a]
+            hn = _norm(V[k + 1])
+            H[k + 1, k] = hn
+            if hn > 0.0:
+                for a in range(n3):
+                    V[k + 1, a] /= hn
+            for q in range(k):  # earlier rotations on the new column
+                t = rot[q, 0] * H[q, k] + rot[q, 1] * H[q + 1, k]
+                H[q + 1, k] = -rot[q, 1] * H[q, k] + rot[q, 0] * H[q + 1, k]
+                H[q, k] = t
+            den = math.sqrt(H[k, k] * H[k, k] + hn * hn)
+            cs = H[k, k] / den
+            sn = hn / den
+            rot[k, 0] = cs
+            rot[k, 1] = sn
+            H[k, k] = den
+            H[k + 1, k] = 0.0
+            rot[k + 1, 2] = -sn * rot[k, 2]
+            rot[k, 2] = cs * rot[k, 2]
+            used = k + 1
+            if abs(rot[k + 1, 2]) <= target or mv >= max_matvec or hn == 0.0:
+                done = True
+                break
+        for q in range(used - 1, -1, -1):  # back substitution, y over rot[:, 2]
+            acc = rot[q, 2]
+            for p in range(q + 1, used):
+                acc -= H[q, p] * rot[p, 2]
+            rot[q, 2] = acc / H[q, q]
+        for a in range(n3):
+            r[a] = 0.0
+        for q in range(used):
+            y = rot[q, 2]
+            for a in range(n3):
+                r[a] += V[q, a] * y
+        _precondition(wk.pinv, r, z)
+        for a in range(n3):
+            x[a] += z[a]
+        if done:
+            return mv
+        _matvec(st, nb, wk, kscale, x, r)  # restart from the true residual
+        mv += 1
+        for a in range(n3):
+            r[a] = b[a] - r[a]
+        beta = _norm(r)
+        if beta <= target or mv >= max_matvec:
+            return mv
+
+
+@njit(cache=True)
+def _freeze_rootless(st: State, nb: Pairs, wk: Work, npairs):
+    """Freeze open every pair whose status changed once within the step and
+    that the correction ``wk.sol`` would change back (touching now and
+    apart after it, or the reverse): with the contact closed the step's
+    equations open it and with it open they close it, so the step has no
+    root there (the dashpot's jump at first touch).  Catching it here saves
+    the evaluation that would show the status going back.  Returns whether
+    any was frozen."""
+    any_new = False
+    for k in range(npairs):
+        if wk.flips[k] != 1 or wk.mask[k] != 0:
+            continue
+        i = nb.i[k]
+        j = nb.j[k]
+        xi = st.x[i]
+        yi = st.y[i]
+        xj = st.x[j] + nb.off[k]
+        yj = st.y[j]
+        if st.kind[i] == 0:
+            xi += wk.sol[3 * i]
+            yi += wk.sol[3 * i + 1]
+        if st.kind[j] == 0:
+            xj += wk.sol[3 * j]
+            yj += wk.sol[3 * j + 1]
+        rs = st.r[i] + st.r[j]
+        touches_after = (xi - xj) * (xi - xj) + (yi - yj) * (yi - yj) < rs * rs
+        if touches_after != (wk.touch[k] != 0):
+            wk.mask[k] = 1
+            any_new = True
+    return any_new
+
+
+@njit(cache=True)
+def _balance_momentum(st: State, wk: Work, ca):
+    """Shift the interior's translational correction uniformly so that its
+    mass-weighted sum is exactly ``sum R / ca``: the contact forces cancel in
+    pairs, so the corrected increment leaves no momentum residual at all (the
+    fixed point's property, ``dX += dt^2/6 M^-1 R``), whatever the linear
+    solve left.  ``ca = 1 / (beta dt^2)``."""
+    mass = 0.0
+    ex = 0.0
+    ey = 0.0
+    for q in range(st.x.shape[0]):
+        if st.kind[q] == 0:
+            m = st.m[q]
+            mass += m
+            ex += wk.res[3 * q] - ca * m * wk.sol[3 * q]
+            ey += wk.res[3 * q + 1] - ca * m * wk.sol[3 * q + 1]
+    if mass == 0.0:
+        return
+    cx = ex / (ca * mass)
+    cy = ey / (ca * mass)
+    for q in range(st.x.shape[0]):
+        if st.kind[q] == 0:
+            wk.sol[3 * q] += cx
+            wk.sol[3 * q + 1] += cy
+
+
+@njit(cache=True)
+def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_iter, beta, gamma, alpha,
+          eta, max_matvec, global_test, sums):
+    """Advance from step-1 to ``step`` with Newmark ``beta``, ``gamma`` and
+    HHT weight ``alpha``; ``tol``, ``max_iter`` (force evaluations), the
+    linear solver's ``eta`` and ``max_matvec`` per Newton iteration,
+    ``global_test`` (bool) as in the module's description.
+
+    Returns (status, force evaluations, converged, final residual ratio
+    ``max |R| / max scale``, preconditioned products, frozen contacts)."""
+    n = st.x.shape[0]
+    if not _begin(st, nb, wk, dt, L, skin, step):
+        return OVERFLOW, 0, False, 0.0, 0, 0
+    npairs = nb.n[0]
+    for q in range(n):
+        wk.f0x[q] = st.fx[q]
+        wk.f0y[q] = st.fy[q]
+        wk.f0t[q] = st.tq[q]
+    for k in range(npairs):
+        wk.mask[k] = 0
+        wk.flips[k] = 0
+    ca = 1.0 / (beta * dt * dt)
+    _mass_term(st, wk, ca)
+    cv0 = 1.0 / (beta * dt)
+    ca0 = 0.5 / beta - 1.0
+    cv = gamma / (beta * dt)
+    kscale = 1.0 + alpha
+    it = 0
+    matvecs = 0
+    frozen = 0
+    masked = False
+    converged = False
+    ratio = 0.0
+    while True:
+        it += 1
+        for q in range(n):
+            st.x[q] = wk.x0[q] + wk.dx[q]
+            st.y[q] = wk.y0[q] + wk.dy[q]
+            if st.kind[q] == 0:
+                st.ax[q] = ca * wk.dx[q] - cv0 * wk.vx0[q] - ca0 * wk.ax0[q]
+                st.ay[q] = ca * wk.dy[q] - cv0 * wk.vy0[q] - ca0 * wk.ay0[q]
+                st.aw[q] = ca * wk.dth[q] - cv0 * wk.w0[q] - ca0 * wk.aw0[q]
+                st.vx[q] = wk.vx0[q] + dt * ((1.0 - gamma) * wk.ax0[q] + gamma * st.ax[q])
+                st.vy[q] = wk.vy0[q] + dt * ((1.0 - gamma) * wk.ay0[q] + gamma * st.ay[q])
+                st.w[q] = wk.w0[q] + dt * ((1.0 - gamma) * wk.aw0[q] + gamma * st.aw[q])
+                wk.bx[q] = wk.dx[q] / dt
+                wk.by[q] = wk.dy[q] / dt
+                wk.bw[q] = wk.dth[q] / dt
+        _pair_forces(law, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, wk.bx, wk.by, wk.bw, dt, True,
+                     nb.i, nb.j, nb.off, npairs, nb.hist, nb.touch, wk.hist, wk.touch,
+                     st.fx, st.fy, st.tq, wk.fscale, True, sums, masked, wk.mask, wk.tan, wk.tk, wk.ntan, cv)
+        # residual (N per row) and the stopping tests
+        _disc_stiffness(st, nb, wk)
+        rmax = 0.0
+        smax = 0.0
+        kmax = 0.0
+        each = True
+        for q in range(n):
+            if st.kind[q] != 0:
+                wk.res[3 * q] = 0.0
+                wk.res[3 * q + 1] = 0.0
+                wk.res[3 * q + 2] = 0.0
+                continue
+            m = st.m[q]
+            rq = st.r[q]
+            rx = kscale * st.fx[q] - alpha * wk.f0x[q] - m * st.ax[q]
+            ry = kscale * st.fy[q] - alpha * wk.f0y[q] - m * st.ay[q]
+            rt = (kscale * st.tq[q] - alpha * wk.f0t[q] - st.inertia[q] * st.aw[q]) / rq
+            wk.res[3 * q] = rx
+            wk.res[3 * q + 1] = ry
+            wk.res[3 * q + 2] = rt
+            rq_max = max(abs(rx), abs(ry), abs(rt))
+            ki = m * (ca * max(abs(wk.dx[q]), abs(wk.dy[q])) + cv0 * max(abs(wk.vx0[q]), abs(wk.vy0[q]))
+                      + ca0 * max(abs(wk.ax0[q]), abs(wk.ay0[q])))
+            kr = st.inertia[q] / rq * (ca * abs(wk.dth[q]) + cv0 * abs(wk.w0[q]) + ca0 * abs(wk.aw0[q]))
+            # the disc's load: its contact forces and the inertial terms of
+            # eq. 31 (their tol is a correction of tol times the increment);
+            # round-off: those terms, and the contact forces' rounding with the
+            # positions (stiffness times the positions' spacing)
+            kq = max(ki, kr)
+            if rq_max > tol * (wk.fscale[q] + kq) + DGEM_ROUNDOFF * (kq + wk.kdisc[q] * (abs(st.x[q]) + abs(st.y[q]))):
+                each = False
+            rmax = max(rmax, rq_max)
+            smax = max(smax, wk.fscale[q])
+            kmax = max(kmax, kq)
+        ratio = rmax / smax if smax > 0.0 else 0.0
+        if global_test:
+            each = rmax <= tol * smax + DGEM_ROUNDOFF * kmax
+        if each:
+            converged = True
+            break
+        if it >= max_iter:
+            break
+        # a pair whose status goes back within the step is frozen open
+        for k in range(npairs):
+            t = 1 if wk.touch[k] != 0 else 0
+            if it > 1 and t != wk.prev[k]:
+                wk.flips[k] += 1
+                if wk.flips[k] >= 2 and wk.mask[k] == 0:
+                    wk.mask[k] = 1
+                    masked = True
+            wk.prev[k] = t
+        if it == 1:  # the preconditioner of the predictor's linearisation serves the whole step
+            _block_jacobi(st, nb, wk, kscale)
+        matvecs += _gmres(st, nb, wk, kscale, eta, max_matvec)
+        _balance_momentum(st, wk, ca)
+        if _freeze_rootless(st, nb, wk, npairs):
+            masked = True
+        for q in range(n):
+            if st.kind[q] == 0:
+                wk.dx[q] += wk.sol[3 * q]
+                wk.dy[q] += wk.sol[3 * q + 1]
+                wk.dth[q] += wk.sol[3 * q + 2] / st.r[q]
+    for k in range(npairs):
+        nb.hist[k, 0] = wk.hist[k, 0]
+        nb.hist[k, 1] = wk.hist[k, 1]
+        nb.touch[k] = wk.touch[k]
+        frozen += wk.mask[k]
+    return OK, it, converged, ratio, matvecs, frozen
