@@ -111,6 +111,9 @@ NEWTON_MAX_ITER = 20
 NEWTON_ETA = 1.0e-4
 NEWTON_MAX_MATVEC = 60
 NEWTON_KRYLOV = 20
+#: halvings of a Newton correction that raised the residual's norm (each one
+#: evaluation; a contact's status change can raise it legitimately, so few)
+NEWTON_BACKTRACKS = 2
 #: Round-off floor of the DGEM residual, in units of the inertial terms that
 #: eq. 31 cancels (a free disc's residual is that noise and nothing else).
 DGEM_ROUNDOFF = 64.0 * 2.220446049250313e-16

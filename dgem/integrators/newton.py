@@ -21,7 +21,9 @@ Coulomb slope, and the rotation of the normal), and solves
     (M / (beta dt^2) + (1 + alpha) K) d = R
 
 for the correction ``d`` by GMRES, right-preconditioned with the inverse of
-each disc's 3x3 diagonal block, to a relative residual ``eta``, and shifts
+each disc's 3x3 diagonal block, to a relative residual ``eta``, halves a
+correction that raised the residual's norm (at most NEWTON_BACKTRACKS
+times), and shifts
 the translational correction uniformly so that it balances the summed
 residual exactly (momentum is then conserved to round-off, as by the
 fixed point).  Unknowns are ``(x, y, r theta)`` per disc, so every residual
@@ -47,7 +49,7 @@ import math
 
 from numba import njit
 
-from ..config import DGEM_ROUNDOFF
+from ..config import DGEM_ROUNDOFF, NEWTON_BACKTRACKS
 from ..forces import _pair_forces
 from ..state import (T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ, Pairs,
                      State, Work)
@@ -443,6 +445,9 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
     masked = False
     converged = False
     ratio = 0.0
+    rnorm_last = 0.0
+    length = 1.0
+    halvings = 0
     while True:
         it += 1
         for q in range(n):
@@ -503,6 +508,21 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
             break
         if it >= max_iter:
             break
+        # backtracking: a correction that raised the residual's norm is halved
+        # (at most NEWTON_BACKTRACKS times), and the halved point evaluated
+        rnorm = _norm(wk.res)
+        if it > 1 and rnorm > rnorm_last and halvings < NEWTON_BACKTRACKS:
+            length *= 0.5
+            halvings += 1
+            for q in range(n):
+                if st.kind[q] == 0:
+                    wk.dx[q] -= length * wk.sol[3 * q]
+                    wk.dy[q] -= length * wk.sol[3 * q + 1]
+                    wk.dth[q] -= length * wk.sol[3 * q + 2] / st.r[q]
+            continue
+        rnorm_last = rnorm
+        halvings = 0
+        length = 1.0
         # a pair whose status goes back within the step is frozen open
         for k in range(npairs):
             t = 1 if wk.touch[k] != 0 else 0
