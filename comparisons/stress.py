@@ -9,7 +9,7 @@ energy plus the work put in is checked from every backend's samples)
 and, for DGEM, with at most 1% of its steps unconverged (its fixed-point
 iteration diverging is its instability).  The largest stable dt is found by
 bisection in ``w dt`` (w = ``stability.omega_max``, the stiffest single
-contact) between 0.25 and 8, and set against the theory of docs/physics.md
+contact) between 0.25 and 8 (32 in the full profile), and set against the theory of docs/physics.md
 (stability): ``w dt < 2`` for Verlet (and the engines), about ``sqrt(6)`` for
 the eq. 38 iteration, ``2 sqrt(3)`` for the linear acceleration method itself
 (DGEM by Newton), none for beta = 1/4 (a run stable at the bracket's top is
@@ -54,7 +54,6 @@ HORIZON_STEPS = 500
 #: value by at most this factor (a per-collision bias keeps it constant; a
 #: secular drift makes it grow)
 DRIFT_MAX = 1.5
-BRACKET = (0.25, 8.0)
 
 
 @dataclass(frozen=True)
@@ -64,13 +63,17 @@ class StressPlan:
     bisections: int
     grazing: tuple[tuple[float, float], ...]  # (angle deg, spin rad/s)
     drift_strain: float
+    #: w dt bisection bracket (single-contact units)
+    bracket: tuple[float, float] = (0.25, 8.0)
 
 
 PLANS = {
     "full": StressPlan(scenes=("two-disc 1:1", "two-disc 1:5", "A 0.70", "A 0.75", "B 0.70", "A 100/s", "A 200/s",
                                "A sizes 1:5"),
                        methods="stress", bisections=7,
-                       grazing=((85.0, 0.0), (89.0, 0.0), (85.0, 300.0)), drift_strain=100.0),
+                       grazing=((85.0, 0.0), (89.0, 0.0), (85.0, 300.0)), drift_strain=100.0,
+                       # to 32, so that beta = 1/4 (no linear limit) shows how far past Verlet it gets
+                       bracket=(0.25, 32.0)),
     "quick": StressPlan(scenes=("two-disc 1:1", "A 0.70"), methods="stress-quick", bisections=4,
                         grazing=((85.0, 0.0),), drift_strain=5.0),
 }
@@ -115,10 +118,11 @@ def is_stable(sc, backend: Backend, dt: float, work: Path, network: dict | None 
         shutil.rmtree(folder, ignore_errors=True)
 
 
-def largest_stable(name: str, backend: Backend, bisections: int, work: Path) -> dict:
+def largest_stable(name: str, backend: Backend, bisections: int, work: Path,
+                   bracket: tuple[float, float] = (0.25, 8.0)) -> dict:
     sc = backend.with_law(_with_horizon(scene(name)))
     w = omega_max(sc)
-    lo, hi = BRACKET
+    lo, hi = bracket
     network = {"omega": math.nan}
     ok_lo, why_lo = is_stable(sc, backend, lo / w, work, network)
     ok_hi, why_hi = is_stable(sc, backend, hi / w, work)
@@ -188,7 +192,8 @@ def run_stress(out: str | Path, profile: str, registry) -> Path:
     (``harness.registry.BACKENDS``)."""
     with workspace(out, profile, PLANS, "stress") as (plan, out, work):
         methods = [b for b in (registry[n] for n in tagged(registry, plan.methods)) if b.available()]
-        stab = pd.DataFrame([largest_stable(s, m, plan.bisections, work) for s in plan.scenes for m in methods])
+        stab = pd.DataFrame([largest_stable(s, m, plan.bisections, work, plan.bracket)
+                             for s in plan.scenes for m in methods])
         graze = pd.DataFrame([grazing(a, w, m, dt, work) for a, w in plan.grazing for m in methods
                               for dt in (config.DT, 4 * config.DT)])
         dr = pd.DataFrame([drift(m, plan.drift_strain, work) for m in methods if m.native])

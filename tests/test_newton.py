@@ -12,6 +12,7 @@ from dgem import builders, contact, forces, neighbours, state
 from dgem.integrators import INTEGRATORS
 from dgem.integrators import newton
 from dgem.run import run
+from dgem.runfolder import RunFolder
 from dgem.scene import Material
 from dgem.state import make_pairs, make_work
 
@@ -199,3 +200,21 @@ def test_newton_solvers_take_few_evaluations_and_cap_no_step(tmp_path, method):
     assert s.unconverged.sum() == 0
     assert s.iterations_mean.mean() <= 5.0 and s.matvecs_mean.mean() <= 40.0
     assert INTEGRATORS[method].krylov > 0
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_newton_and_picard_agree_on_an_oblique_impact(tmp_path, law):
+    """Two discs, oblique with spin and friction, both solvers at tol 1e-11:
+    the same trajectory to 1e-9 of the velocity scale at every sample (a
+    single contact: no status cycling, the fixed point converges)."""
+    sc = builders.two_discs(0.006, 0.010, 1.0, 40.0, spin1=50.0, law=law, dt=1e-6)
+    out = {}
+    for method in ("dgem", "dgem-newton"):
+        res = run(sc, method, tmp_path / method, progress=False, tol=1e-11, max_iter=500)
+        assert res.status == "separated" and res.series.unconverged.sum() == 0
+        out[method] = RunFolder(res.out).trajectory()
+    a, b = out["dgem"], out["dgem-newton"]
+    assert a.vx.shape == b.vx.shape and a.vx.shape[0] > 50
+    for c in ("vx", "vy"):
+        assert np.abs(getattr(a, c) - getattr(b, c)).max() < 1e-9 * 1.0
+    assert np.abs(a.omega - b.omega).max() < 1e-9 * 1.0 / 0.003
