@@ -12,7 +12,7 @@ from numba import njit
 
 from .forces import S_NC, S_OVL
 from .integrators import _step
-from .integrators.status import OK, OVERFLOW
+from .integrators.status import NO_SOLVER_ARRAYS, OK, OVERFLOW
 from .observables import L_DF, L_DV, L_K, L_K0, L_TOUCHED, L_U, L_U0, L_W, _accumulate
 from .state import Pairs, State, Work
 
@@ -28,6 +28,7 @@ STATUS_TEXT = {
     NONFINITE: "non-finite position, velocity or energy",
     OVERLAP: "contact overlap above the allowed fraction of a radius",
     ENERGY: "kinetic + elastic + dissipated energy grew beyond the energy put in",
+    NO_SOLVER_ARRAYS: "internal: the Newton solver's scratch arrays were not allocated (make_work krylov = 0)",
 }
 
 

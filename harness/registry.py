@@ -50,8 +50,8 @@ BACKENDS = Registry("backend", [
             marker="o", tags=("bench", "scaled")),
     Backend("dgem-1e-6", "dgem-newton", "kishino", params=(("tol", 1e-6),), label="DGEM, tol 1e-6", color="C8",
             marker="o", tags=("bench", "bench-quick", "scaled")),
-    Backend("dgem-1e-8", "dgem-newton", "kishino", params=(("tol", 1e-8),), label="DGEM, tol 1e-8", color="C0",
+    Backend("dgem-1e-8", "dgem-newton", "kishino", params=(("tol", 1e-8),), label="DGEM, tol 1e-8", color="navy",
             marker="o", tags=("bench",)),
     Backend("dgem-picard-1e-4", "dgem", "kishino", params=(("tol", 1e-4),), label="DGEM fixed point, tol 1e-4",
-            color="C9", marker="+", tags=("bench", "scaled")),
+            color="gray", marker="+", tags=("bench", "scaled")),
 ])

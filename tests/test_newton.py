@@ -117,9 +117,11 @@ def test_linearisation_matches_finite_differences_of_the_contact_forces(law, fri
     """The step matrix's contact part is minus the derivative of the contact
     forces by the increment.  Frictionless and undamped it is exact (the
     normal spring and the turn of the normal); with friction and damping it
-    leaves out the turn of the dashpot's and the history's directions and the
-    lever's change with the overlap, terms of relative size |v| dt / d and
-    c |v| / (k d) (about 3e-4 here), so the bound is 1e-3 of the largest entry."""
+    leaves out the turn of the dashpot's and the history's directions with
+    the normal, terms of relative size |v| dt / d and c |v| / (k d) (about
+    3e-4 here), so the bound is 1e-3 of the largest entry.  (Measured: the
+    levers' change with the overlap, which it includes, was 1.6e-3 off
+    before it was.)"""
     mat = Material(friction_deg=friction) if friction else Material(friction_deg=0.0, cn=0.0, ct=0.0)
     prm = contact.law_params(mat)
     st, nb, wk, L = _linearised(law, prm=prm)

@@ -22,8 +22,8 @@ Coulomb slope, and the rotation of the normal), and solves
 
 for the correction ``d`` by GMRES, right-preconditioned with the inverse of
 each disc's 3x3 diagonal block, to a relative residual ``eta``, halves a
-correction that raised the residual's norm (at most NEWTON_BACKTRACKS
-times), and shifts
+correction that raised the residual's norm without changing any contact's
+open/closed status (at most NEWTON_BACKTRACKS times), and shifts
 the translational correction uniformly so that it balances the summed
 residual exactly (momentum is then conserved to round-off, as by the
 fixed point).  Unknowns are ``(x, y, r theta)`` per disc, so every residual
@@ -33,14 +33,19 @@ Contact status: a pair whose touching status changes back within the step
 (closed, open, closed again, or the reverse) has no consistent status
 there: the linear dashpot's force jumps at first touch, and the step's
 equation may then have no root.  It is frozen open for the rest of the step
-(it starts to act at the next step) and counted.  A pair whose status
-changed once and that the next correction would change back is frozen at
-once (the linearised step says there is no root for it).
+(it starts to act at the next step) and counted; like any contact that
+opens, it loses its tangential history (except under the stale-history
+law) and its spring energy is booked as released.  A pair whose status
+changed once between iterates and that the next correction would change
+back is frozen at once (a heuristic: the linearised step predicts the status
+going back).  Statuses are compared between iterates, from the predictor's
+evaluation on.
 
 Stopping: each disc's largest residual component within ``tol`` times that
-disc's sum of contact force magnitudes, plus the round-off floor of the
-inertial terms as in the fixed-point solver; or, with ``global_test``, the
-fixed-point solver's global test.  A step that reaches ``max_iter`` force
+disc's load (its sum of contact force magnitudes plus the inertial terms of
+its acceleration), plus a round-off floor (those inertial terms and the
+contact stiffness times the positions' spacing); or, with ``global_test``,
+the fixed-point solver's global test.  A step that reaches ``max_iter`` force
 evaluations is committed and counted as unconverged.
 """
 from __future__ import annotations
@@ -54,7 +59,7 @@ from ..forces import _pair_forces
 from ..state import (T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ, Pairs,
                      State, Work)
 from .dgem import _begin
-from .status import OK, OVERFLOW
+from .status import NO_SOLVER_ARRAYS, OK, OVERFLOW
 
 
 @njit(cache=True)
@@ -387,12 +392,30 @@ def _freeze_rootless(st: State, nb: Pairs, wk: Work, npairs):
 
 
 @njit(cache=True)
-def _balance_momentum(st: State, wk: Work, ca):
+def _status_changed(wk: Work, npairs):
+    """Whether any pair's touching status at the last evaluation differs
+    from its status at the last accepted iterate (``wk.prev``)."""
+    for k in range(npairs):
+        if (1 if wk.touch[k] != 0 else 0) != wk.prev[k]:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _balance_momentum(st: State, nb: Pairs, wk: Work, ca):
     """Shift the interior's translational correction uniformly so that its
-    mass-weighted sum is exactly ``sum R / ca``: the contact forces cancel in
-    pairs, so the corrected increment leaves no momentum residual at all (the
-    fixed point's property, ``dX += dt^2/6 M^-1 R``), whatever the linear
-    solve left.  ``ca = 1 / (beta dt^2)``."""
+    mass-weighted sum is exactly ``sum R / ca``.  Without a contact to a
+    boundary row the contact forces cancel in pairs (the step matrix's
+    translational columns of K sum to zero), so the corrected increment
+    leaves no momentum residual at all (the fixed point's property, ``dX +=
+    dt^2/6 M^-1 R``), whatever the linear solve left.  With one, K's sum
+    is not zero and the shift would undo part of the Newton correction (the
+    mean mode would converge as the fixed point does), so nothing is done.
+    ``ca = 1 / (beta dt^2)``."""
+    for c in range(wk.ntan[0]):
+        k = wk.tk[c]
+        if st.kind[nb.i[k]] != 0 or st.kind[nb.j[k]] != 0:
+            return
     mass = 0.0
     ex = 0.0
     ey = 0.0
@@ -421,8 +444,11 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
     ``global_test`` (bool) as in the module's description.
 
     Returns (status, force evaluations, converged, final residual ratio
-    ``max |R| / max scale``, preconditioned products, frozen contacts)."""
+    ``max |R| / max scale``, matrix-vector products (each preconditioned, plus
+    one unpreconditioned per GMRES restart), frozen contacts)."""
     n = st.x.shape[0]
+    if wk.res.shape[0] != 3 * n or wk.tan.shape[0] != nb.i.shape[0] or wk.hess.shape[1] == 0:
+        return NO_SOLVER_ARRAYS, 0, False, 0.0, 0, 0  # numba checks no bounds: refuse, never write past
     if not _begin(st, nb, wk, dt, L, skin, step):
         return OVERFLOW, 0, False, 0.0, 0, 0
     npairs = nb.n[0]
@@ -508,10 +534,13 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
             break
         if it >= max_iter:
             break
-        # backtracking: a correction that raised the residual's norm is halved
-        # (at most NEWTON_BACKTRACKS times), and the halved point evaluated
+        # backtracking: a correction that raised the residual's norm without
+        # opening or closing any contact is halved (at most NEWTON_BACKTRACKS
+        # times) and the halved point evaluated; a status change raises it
+        # legitimately (a new contact's force), and the status rules handle it
         rnorm = _norm(wk.res)
-        if it > 1 and rnorm > rnorm_last and halvings < NEWTON_BACKTRACKS:
+        if it > 1 and rnorm > rnorm_last and halvings < NEWTON_BACKTRACKS and \
+                not _status_changed(wk, npairs):
             length *= 0.5
             halvings += 1
             for q in range(n):
@@ -531,13 +560,15 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
                 if wk.flips[k] >= 2 and wk.mask[k] == 0:
                     wk.mask[k] = 1
                     masked = True
+                    rnorm_last = math.inf  # the next point solves another system: no backtracking against it
             wk.prev[k] = t
         if it == 1:  # the preconditioner of the predictor's linearisation serves the whole step
             _block_jacobi(st, nb, wk, kscale)
         matvecs += _gmres(st, nb, wk, kscale, eta, max_matvec)
-        _balance_momentum(st, wk, ca)
+        _balance_momentum(st, nb, wk, ca)
         if _freeze_rootless(st, nb, wk, npairs):
             masked = True
+            rnorm_last = math.inf
         for q in range(n):
             if st.kind[q] == 0:
                 wk.dx[q] += wk.sol[3 * q]
