@@ -3,9 +3,11 @@
 An integrator is a module with two kernels over the state tuples,
 ``_init(st, nb, wk, law, prm, dt, L, skin, sums)`` (set-up force evaluation)
 and ``_step(st, nb, wk, law, prm, dt, L, skin, step, iprm, sums)`` (one step
-of size dt, returning ``(status, force evaluations, converged, residual
-ratio)``), and a :class:`Integrator` descriptor in :data:`INTEGRATORS` that
-names its kernel id, its stability factor and its own parameters.  Neither
+of size dt; the dispatch :func:`_step` returns ``(status, force evaluations,
+converged, residual ratio, linear-solver products, frozen contacts)`` for
+every integrator), and a :class:`Integrator` descriptor in
+:data:`INTEGRATORS` that names its kernel id, its stability factor and its
+own parameters.  Neither
 kernel knows which contact law it calls: ``law`` and ``prm`` pass through to
 ``forces._pair_forces``.  ``iprm`` is the integrator's parameter vector, in
 the order its descriptor declares them.
