@@ -155,6 +155,18 @@ class Thermo:
     version: str
 
 
+def read_loop_time(log: str | Path) -> tuple[float, int]:
+    """The engine's own "Loop time" (s) and step count of the last ``run`` in a log."""
+    found = None
+    for line in Path(log).read_text(errors="replace").splitlines():
+        m = _LOOP.match(line.strip())
+        if m:
+            found = (float(m.group(1)), int(m.group(2)))
+    if found is None:
+        raise ValueError(f"{log}: no loop time found")
+    return found
+
+
 def read_thermo(log: str | Path) -> Thermo:
     """Parse the thermo table of the sample block from an engine log."""
     lines = Path(log).read_text(errors="replace").splitlines()
@@ -311,16 +323,22 @@ def replay_dump(windows: list[tuple[int, int]], format_kw: str) -> str:
 
 def run_block(scene: Scene, *, steps: int, every: int, dump_every: int, format_kw: str, ramp: bool,
               guard: tuple[str, str],
-              replay: list[tuple[int, int]] | None = None) -> str:
+              replay: list[tuple[int, int]] | None = None, reductions: bool = True) -> str:
     """The deck's tail: sample block, optional trajectory dump, the initial and
     final states around the one ``run`` (``format_kw`` as in :func:`dump_commands`,
     ``ramp`` and ``guard`` as in :func:`sample_block`; ``replay``: the
-    windows of :func:`replay_dump`)."""
+    windows of :func:`replay_dump`).  ``reductions`` False: the bare deck of
+    ``make bench``'s throughput, with no per-step reduction, guard or sample
+    table (a thermo line at the start and the end only): the engine's own
+    speed, read from its loop time (:func:`read_loop_time`)."""
     dump = dump_commands("traj", dump_every, "traj.lammpstrj", format_kw) if dump_every else ""
     if replay:
         dump += replay_dump(replay, format_kw)
     state = f'id type x y z vx vy vz omegaz radius mass modify sort id {format_kw} "{DUMP_FORMAT}"'
-    return (f"{sample_block(scene, every, ramp, guard)}{dump}"
+    sample = (sample_block(scene, every, ramp, guard) if reductions else
+              f"# bare deck: no per-step reductions (make bench's engine throughput)\n"
+              f"thermo          {steps}\nthermo_style    custom step\n")
+    return (f"{sample}{dump}"
             f"write_dump      all custom initial.lammpstrj {state}\n"
             f"run             {steps}\n"
             f"write_dump      all custom final.lammpstrj {state}\n")

@@ -32,7 +32,7 @@ from dgem.neighbours import pairs_within
 from dgem.run import RunFailed, RunResult, base_meta, claim, make_state, resolve, run_key, series_frame, state_frame
 from dgem.scene import Scene, particle_params
 
-from .common import EngineError, EngineUnavailable, raw_samples, read_dump, read_thermo
+from .common import EngineError, EngineUnavailable, raw_samples, read_dump, read_loop_time, read_thermo
 
 
 @dataclass(frozen=True)
@@ -221,6 +221,44 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
     }
     folder.write_meta(meta)
     return RunResult(out, status, series, meta, discarded=discarded)
+
+
+def loop_time(scene: Scene, engine: str, work: str | Path, *, dt: float | None = None,
+              timeout: float | None = None) -> dict:
+    """Run ``scene`` with ``engine``'s bare deck (no per-step reduction, guard
+    or sample table: ``reductions=False``) in the folder ``work``, for
+    ``make bench``'s engine throughput.  Nothing is sampled or guarded, so
+    this is a timing, not a result: it writes no run folder.
+
+    Returns ``wall_s`` (the engine's loop time, s), ``steps`` and ``final``
+    (the final state, as in a run folder's final_state.csv).  Raises as
+    :func:`run` does.
+    """
+    desc = ENGINES[engine]
+    deck, runner = desc.deck, desc.runner
+    rc = resolve(scene, desc, dt=dt, params={}, allow_unstable_dt=False)
+    deck.check(scene)
+    exe = runner.executable()
+    if exe is None:
+        raise EngineUnavailable(f"{engine}: not installed on this machine; {runner.HINT}")
+    work = Path(work)
+    work.mkdir(parents=True, exist_ok=True)
+    total = int(round(scene.duration / rc.dt))
+    skin = config.SKIN_FRACTION * float(min(scene.particles.d))
+    script = deck.input_script(scene, dt=rc.dt, steps=total, every=total, skin=skin, reductions=False)
+    atomic_write_text(work / runner.DATA, deck.data_file(scene))
+    atomic_write_text(work / runner.INPUT, script)
+    proc = subprocess.run(runner.command(exe), cwd=work, capture_output=True, text=True, timeout=timeout,
+                          preexec_fn=_die_with_parent)
+    log = work / runner.LOG
+    if proc.returncode != 0:
+        raise EngineError(f"{engine}: exited with status {proc.returncode}: {_last_error(log, proc.stderr)} "
+                          f"(log kept in {work})")
+    wall, steps = read_loop_time(log)
+    if steps != total:
+        raise EngineError(f"{engine}: the bare deck ran {steps} of {total} steps (log kept in {work})")
+    final = _state_from_frame(scene, _read(work / "final.lammpstrj", engine, scene))
+    return {"wall_s": wall, "steps": steps, "final": final}
 
 
 class LostDiscs(EngineError):

@@ -40,9 +40,10 @@ summary gives, for each target error, the cheapest configuration of each
 method and its cost relative to LAMMPS.
 
 (d) ``throughput``: particle-steps per second of every method on Model B,
-    and of the native methods and LAMMPS on cells of 1e3, 1e4 and 1e5 discs
-    (Model B scaled at the same packing), plotted as cost per particle-step
-    against size.
+    and of the native methods and the engines on cells of 1e3, 1e4 and 1e5
+    discs (Model B scaled at the same packing), plotted as cost per
+    particle-step against size; each engine also with its bare deck (no
+    per-step reductions).
 
 Output: ``bench/results/{two_disc,short_horizon,long_run,long_reference,
 summary,throughput}.csv``, ``divergence.json``, log-log plots of error
@@ -58,6 +59,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from baselines import engine
 from baselines.backend import Backend, tagged
 from dgem import config
 from dgem.builders import paper_cell, scaled_cell, two_discs
@@ -73,6 +75,7 @@ from .two_body import phase_errors
 TARGETS = (1e-2, 1e-3)
 REF_DIVISOR = 16
 LONG_REF_DIVISOR = 2
+BARE = "bare deck"  # suffix of an engine's throughput row without the harness's reductions
 DIVERGENCE_EPS = 1e-9  # initial perturbation, in smallest diameters
 DIVERGENCE_AT = 1e-3  # ... grown to this
 
@@ -338,7 +341,10 @@ def throughput(plan: Plan, work: Path, registry) -> pd.DataFrame:
     10/s), native methods and LAMMPS on scaled cells of ``plan.sizes``
     interior discs, each over the same particle-step budget at the paper's
     dt, serially.  Engines run their production deck (in-engine reductions
-    every step included)."""
+    every step included) and then their bare deck (none: method
+    "NAME bare deck"), so that both the reductions' cost and the engine's
+    own speed show; ``speedup_vs_lammps_bare_deck`` is each method's speed
+    over the bare LAMMPS deck's on the same cell."""
     cells = [("paper-B", paper_cell("paper-B", 0.6, 10.0, strain=1.0, seed=1), plan.methods)]
     cells += [(f"scaled {n}", scaled_cell(n, 0.6, 10.0, strain=1.0, seed=1), plan.scaled_methods)
               for n in plan.sizes]
@@ -362,10 +368,20 @@ def throughput(plan: Plan, work: Path, registry) -> pd.DataFrame:
                          "unconverged_steps": int(s["unconverged"].sum()),
                          "frozen_contacts": int(s["frozen_contacts"].sum())})
             shutil.rmtree(folder, ignore_errors=True)
+            if not backend.native:
+                # the same engine without the harness's per-step reductions: its own speed
+                bare = engine.loop_time(sc, backend.solver, folder)
+                rows.append({"cell": name, "particles": n, "method": f"{label} {BARE}", "steps": bare["steps"],
+                             "wall_s": bare["wall_s"], "particle_steps_per_s": n * bare["steps"] / bare["wall_s"],
+                             "ns_per_particle_step": 1e9 * bare["wall_s"] / (n * bare["steps"])})
+                shutil.rmtree(folder, ignore_errors=True)
     df = pd.DataFrame(rows)
     # each method's cost per step against native Verlet's on the same cell, same process
     verlet = df[df.method == plan.reference].set_index("cell").ns_per_particle_step
     df["cost_vs_" + plan.reference] = df.ns_per_particle_step / df.cell.map(verlet)
+    # and how many times faster than the bare reference engine (issue 13's ratio)
+    bare_ref = df[df.method == f"{plan.cost_reference} {BARE}"].set_index("cell").ns_per_particle_step
+    df[f"speedup_vs_{plan.cost_reference}_{BARE.replace(' ', '_')}"] = df.cell.map(bare_ref) / df.ns_per_particle_step
     return df
 
 

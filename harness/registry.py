@@ -33,7 +33,8 @@ BACKENDS = Registry("backend", [
             tags=(*CAMPAIGNS, "bench", "bench-quick", "scaled", *STRESS)),
     Backend("lammps", "lammps", label="LAMMPS", color="C2", marker="^",
             tags=(*CAMPAIGNS, "bench", "bench-quick", "scaled", "stress")),
-    Backend("liggghts", "liggghts", label="LIGGGHTS", color="C3", marker="v", tags=(*CAMPAIGNS, "bench", "stress")),
+    Backend("liggghts", "liggghts", label="LIGGGHTS", color="C3", marker="v",
+            tags=(*CAMPAIGNS, "bench", "scaled", "stress")),
     # native Verlet with each engine's law: tells the law from the integrator
     Backend("verlet-lammps", "verlet", "lammps", label="native DEM, lammps law", color="C4", marker="D",
             tags=CAMPAIGNS),

@@ -158,6 +158,25 @@ def test_step_by_step_in_a_sheared_cell(tmp_path, name):
     assert np.abs(a["omega"] - b["omega"]).max() <= 1e-8
 
 
+@pytest.mark.parametrize("name", ENGINES)
+def test_the_bare_deck_runs_the_same_physics_without_the_reductions(tmp_path, name):
+    """make bench times the engines' bare decks: they must integrate the
+    very same run (final state bit for bit) and differ from the production
+    deck only by the sample block and guard."""
+    if not engine.available(name):
+        pytest.skip(f"{name} is not installed on this machine")
+    sc = _sheared_36(name, steps=300).replace(observables=("stress",))
+    full = engine.run(sc, name, tmp_path / "full")
+    bare = engine.loop_time(sc, name, tmp_path / "bare")
+    assert bare["steps"] == 300 and bare["wall_s"] > 0
+    kept = RunFolder(tmp_path / "full").state("final")
+    assert list(bare["final"].columns) == list(kept.columns)
+    assert np.array_equal(bare["final"].to_numpy(), kept.to_numpy()), "the bare deck changed the trajectory"
+    script = (tmp_path / "bare" / ("in.lmp" if name == "lammps" else "in.lig")).read_text()
+    assert "compute         fL" not in script and "gpair" not in script and "ave/time" not in script
+    assert full.meta["deck"]["input"].count("compute") > script.count("compute")
+
+
 @needs("liggghts")
 def test_stale_shear_history_is_what_makes_liggghts_agree(tmp_path):
     """Reproducing LIGGGHTS needs its stale history: the same law with the

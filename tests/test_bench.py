@@ -10,7 +10,7 @@ import pytest
 
 from baselines.backend import tagged
 from harness.registry import BACKENDS
-from comparisons.bench import LONG_REF_DIVISOR, PLANS, TARGETS, _whole_steps, cheapest, run_bench
+from comparisons.bench import BARE, LONG_REF_DIVISOR, PLANS, TARGETS, _whole_steps, cheapest, run_bench
 
 
 @pytest.fixture(scope="module")
@@ -102,6 +102,17 @@ def test_throughput_table(results):
     tp = pd.read_csv(results / "throughput.csv")
     assert set(tp.cell) == {"paper-B", "scaled 1000"}
     assert (tp.particle_steps_per_s > 0).all() and (tp.steps >= 50).all()
+    # every engine also timed with its bare deck, same cell and steps; speeds quoted against bare LAMMPS's
+    is_bare = tp.method.str.endswith(" " + BARE)
+    bare, tp = tp[is_bare], tp[~is_bare]
+    engines = tp[tp.method.map(lambda m: not BACKENDS[m].native)]
+    assert len(engines) and sorted(bare.method) == sorted(m + " " + BARE for m in engines.method)
+    pair = engines.merge(bare.assign(method=bare.method.str.removesuffix(" " + BARE)), on=["cell", "method"])
+    assert len(pair) == len(engines) and (pair.steps_x == pair.steps_y).all()
+    assert bare.evals_per_step.isna().all()
+    ref = tp.columns[tp.columns.str.startswith("speedup_vs_lammps_bare")]
+    assert list(ref) == ["speedup_vs_lammps_bare_deck"]
+    assert np.allclose(bare[bare.method == "lammps " + BARE].speedup_vs_lammps_bare_deck, 1.0)
     # one force evaluation per step for the explicit methods, more for DGEM
     explicit = tp.method.map(lambda m: BACKENDS[m].solver == "verlet" or not BACKENDS[m].native)
     assert explicit.any() and (~explicit).any()

@@ -45,11 +45,12 @@ def guard(every: int) -> tuple[str, str]:
 
 
 def input_script(scene: Scene, *, dt: float, steps: int, every: int, skin: float, dump_every: int = 0,
-                 replay: list[tuple[int, int]] | None = None) -> str:
+                 replay: list[tuple[int, int]] | None = None, reductions: bool = True) -> str:
     """The input script.  ``every`` steps per sample; ``dump_every`` > 0 adds a
     per-particle dump (traj.lammpstrj); ``replay`` windows add a dump at
     every step inside them (replay.lammpstrj).  Initial and final states
-    are always written (initial.lammpstrj, final.lammpstrj)."""
+    are always written (initial.lammpstrj, final.lammpstrj).  ``reductions``
+    False: the bare deck (``common.run_block``)."""
     check(scene)
     m = scene.material
     xgt = m.ct / m.cn if m.cn > 0 else 0.0
@@ -81,4 +82,4 @@ fix             integrate interior nve/sphere
 fix             plane interior enforce2d
 
 {run_block(scene, steps=steps, every=every, dump_every=dump_every, format_kw="format line", ramp=True,
-           guard=guard(every), replay=replay)}"""
+           guard=guard(every), replay=replay, reductions=reductions)}"""

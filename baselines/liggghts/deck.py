@@ -47,7 +47,7 @@ def guard(every: int) -> tuple[str, str]:
 
 
 def input_script(scene: Scene, *, dt: float, steps: int, every: int, skin: float, dump_every: int = 0,
-                 replay: list[tuple[int, int]] | None = None) -> str:
+                 replay: list[tuple[int, int]] | None = None, reductions: bool = True) -> str:
     """The input script (see the LAMMPS deck for the arguments)."""
     check(scene)
     m = scene.material
@@ -84,4 +84,4 @@ fix             integrate interior nve/sphere
 fix             plane interior setforce NULL NULL 0.0
 
 {run_block(scene, steps=steps, every=every, dump_every=dump_every, format_kw="format", ramp=False,
-           guard=guard(every), replay=replay)}"""
+           guard=guard(every), replay=replay, reductions=reductions)}"""
