@@ -20,42 +20,56 @@ from .state import TOUCH_OPEN_AT_BUILD, Pairs, State
 
 
 @njit(cache=True)
-def _sort_segment(pj, poff, a, b):
-    """Insertion sort of pj[a:b] (carrying poff): lists per disc are short."""
+def _sort_segment(pi, pj, poff, a, b):
+    """Insertion sort of the pairs a..b-1 of one disc by their partner's slot,
+    ``max(pi, pj)`` (the disc being the smaller slot of each), carrying the
+    orientation and poff: lists per disc are short."""
     for k in range(a + 1, b):
+        ii = pi[k]
         jj = pj[k]
         oo = poff[k]
+        key = max(ii, jj)
         m = k - 1
-        while m >= a and pj[m] > jj:
+        while m >= a and max(pi[m], pj[m]) > key:
+            pi[m + 1] = pi[m]
             pj[m + 1] = pj[m]
             poff[m + 1] = poff[m]
             m -= 1
+        pi[m + 1] = ii
         pj[m + 1] = jj
         poff[m + 1] = oo
 
 
 @njit(cache=True, inline="always")
-def _try_pair(x, y, r, i, j, off, skin, pi, pj, poff, npairs):
-    """Append (i, j, off) when closer than r_i + r_j + skin; returns the count
-    (which keeps counting past the capacity)."""
+def _try_pair(x, y, r, sid, i, j, off, skin, pi, pj, poff, npairs):
+    """Append the pair of slots i < j at image shift ``off`` when closer than
+    r_i + r_j + skin, oriented by scene index (swapped, with the shift
+    negated, when sid[i] > sid[j]); returns the count (which keeps counting
+    past the capacity)."""
     dx = x[i] - (x[j] + off)
     dy = y[i] - y[j]
     cut = r[i] + r[j] + skin
     if dx * dx + dy * dy < cut * cut:
         if npairs < pi.shape[0]:
-            pi[npairs] = i
-            pj[npairs] = j
-            poff[npairs] = off
+            if sid[i] < sid[j]:
+                pi[npairs] = i
+                pj[npairs] = j
+                poff[npairs] = off
+            else:
+                pi[npairs] = j
+                pj[npairs] = i
+                poff[npairs] = -off
         npairs += 1
     return npairs
 
 
 @njit(cache=True)
-def _build(x, y, r, kind, L, skin, pi, pj, poff):
-    """Fill (pi, pj, poff) with all pairs i < j closer than r_i + r_j + skin.
+def _build(x, y, r, kind, sid, L, skin, pi, pj, poff):
+    """Fill (pi, pj, poff) with all pairs closer than r_i + r_j + skin, in
+    the order of state.Pairs (by slots, each oriented by scene index).
 
-    Parameters: x, y, r, kind (N,); L period (m, 0 = free); skin (m);
-    pi, pj, poff (C,) outputs.  Returns the number of pairs found, which may
+    Parameters: x, y, r, kind (N,); sid (N,) scene index of each slot;
+    L period (m, 0 = free); skin (m); pi, pj, poff (C,) outputs.  Returns the number of pairs found, which may
     exceed C: then only the first C were written and the caller must grow.
     """
     n = x.shape[0]
@@ -94,9 +108,9 @@ def _build(x, y, r, kind, L, skin, pi, pj, poff):
                 if kind[i] != 0 and kind[j] != 0:
                     continue
                 off = np.floor((x[i] - x[j]) / L + 0.5) * L
-                npairs = _try_pair(x, y, r, i, j, off, skin, pi, pj, poff, npairs)
+                npairs = _try_pair(x, y, r, sid, i, j, off, skin, pi, pj, poff, npairs)
             if npairs <= cap:
-                _sort_segment(pj, poff, start, npairs)
+                _sort_segment(pi, pj, poff, start, npairs)
         return npairs
     csx = (L / ncx) if periodic else cs
     csy = cs
@@ -125,6 +139,7 @@ def _build(x, y, r, kind, L, skin, pi, pj, poff):
         xi = x[i]
         yi = y[i]
         ri = r[i]
+        sid_i = sid[i]
         for ddy in range(-1, 2):
             b = b0 + ddy
             if b < 0 or b >= ncy:
@@ -152,12 +167,17 @@ def _build(x, y, r, kind, L, skin, pi, pj, poff):
                     cut = ri + r[j] + skin
                     if dx * dx + dy * dy < cut * cut:
                         if npairs < cap:
-                            pi[npairs] = i
-                            pj[npairs] = j
-                            poff[npairs] = off
+                            if sid_i < sid[j]:
+                                pi[npairs] = i
+                                pj[npairs] = j
+                                poff[npairs] = off
+                            else:
+                                pi[npairs] = j
+                                pj[npairs] = i
+                                poff[npairs] = -off
                         npairs += 1
         if npairs <= cap:
-            _sort_segment(pj, poff, begin, npairs)
+            _sort_segment(pi, pj, poff, begin, npairs)
     return npairs
 
 
@@ -179,7 +199,11 @@ def _transfer(nb: Pairs, nold: int, nnew: int, x: np.ndarray, y: np.ndarray, r: 
     for q in range(nnew):
         iq = nb.i[q]
         jq = nb.j[q]
-        while k < nold and (nb.i_old[k] < iq or (nb.i_old[k] == iq and nb.j_old[k] < jq)):
+        lo = min(iq, jq)
+        hi = max(iq, jq)
+        # both lists sorted by (lo, hi); a pair of slots is always oriented alike
+        while k < nold and (min(nb.i_old[k], nb.j_old[k]) < lo or
+                            (min(nb.i_old[k], nb.j_old[k]) == lo and max(nb.i_old[k], nb.j_old[k]) < hi)):
             k += 1
         found = k < nold and nb.i_old[k] == iq and nb.j_old[k] == jq
         touching = False
@@ -217,7 +241,7 @@ def _rebuild(st: State, nb: Pairs, L: float, skin: float) -> int:
         nb.hist_old[k, 1] = nb.hist[k, 1]
         nb.touch_old[k] = nb.touch[k]
     _wrap(st, L)
-    npairs = _build(st.x, st.y, st.r, st.kind, L, skin, nb.i, nb.j, nb.off)
+    npairs = _build(st.x, st.y, st.r, st.kind, st.sid, L, skin, nb.i, nb.j, nb.off)
     if npairs > nb.i.shape[0]:
         # overflow: the list is now unusable; the caller stops the run (a
         # jump past the capacity between two rebuilds only happens in a
@@ -244,6 +268,28 @@ def _needs_rebuild(x, y, xref, yref, skin: float) -> bool:
     return False
 
 
+def memory_order(x, y, r, L: float) -> np.ndarray:
+    """The order the discs are stored in while a run steps (docs/architecture.md,
+    "Memory order").
+
+    Horizontal strips one largest diameter high, bottom to top; within a
+    strip by x (wrapped into [0, L) when periodic), then by y.  Contact
+    partners then lie within three strips of each other in memory, and shear
+    keeps it so: it reorders discs along x, across strips only by diffusion.
+    The order is a function of the positions alone.
+
+    Parameters: x, y, r (N,) positions and radii (m); L period (m, 0 free).
+    Returns ``order`` (N,) int64: memory slot q holds the scene's disc order[q].
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if len(x) == 0:
+        return np.zeros(0, np.int64)
+    xw = np.mod(x, L) if L > 0 else x
+    strip = np.floor((y - y.min()) / (2.0 * float(np.max(r)))).astype(np.int64)
+    return np.lexsort((y, xw, strip)).astype(np.int64)
+
+
 def pairs_within(x, y, r, wall, L: float, skin: float = 0.0):
     """All pairs closer than r_i + r_j + skin (boundary-boundary excluded).
 
@@ -262,7 +308,7 @@ def pairs_within(x, y, r, wall, L: float, skin: float = 0.0):
         pi = np.zeros(cap, np.int64)
         pj = np.zeros(cap, np.int64)
         off = np.zeros(cap)
-        n = _build(x, y, r, kind, float(L), float(skin), pi, pj, off)
+        n = _build(x, y, r, kind, np.arange(len(x), dtype=np.int64), float(L), float(skin), pi, pj, off)
         if n <= cap:
             return pi[:n], pj[:n], off[:n]
         cap = 2 * n

@@ -38,6 +38,7 @@ from .observables import N_ACC, N_LED, SERIES_COLUMNS, _ledger_start, native_raw
 from .runfolder import RunFolder
 from .scene import Scene, particle_params
 from .stability import omega_max, stiffest
+from .neighbours import memory_order
 from .state import State, grow_pairs, make_pairs, make_work
 
 
@@ -204,6 +205,7 @@ def make_state(scene: Scene) -> State:
         w=np.where(kind != 0, 0.0, p["omega"]), ax=z(), ay=z(), aw=z(), fx=z(), fy=z(), tq=z(),
         r=pp["r"], m=pp["m"], inertia=pp["inertia"], kind=kind,
         xw0=p["x"].copy(), vwall=vwall.astype(np.float64), img=np.zeros(n, dtype=np.int64),
+        sid=np.arange(n, dtype=np.int64),
     )
 
 
@@ -222,14 +224,29 @@ def state_frame(scene: Scene, st: State) -> pd.DataFrame:
                          "d": 2.0 * st.r, "m": st.m, "boundary": (st.kind != 0).astype(int), "wall": st.kind})
 
 
-def _copy_state(st: State) -> State:
-    return State(*(a.copy() for a in st))
+def _permuted(st: State, order: np.ndarray) -> State:
+    """A copy of ``st`` with disc q taken from ``order[q]``."""
+    return State(*(np.ascontiguousarray(a[order]) for a in st))
+
+
+def _in_scene_order(st: State) -> State:
+    """A copy of the memory-ordered ``st`` in the scene's disc order (``st.sid``)."""
+    out = State(*(np.empty_like(a) for a in st))
+    for a, b in zip(st, out):
+        b[st.sid] = a
+    return out
 
 
 class _Runner:
-    """Owns the arrays of one run; the stepping itself is compiled."""
+    """Owns the arrays of one run; the stepping itself is compiled.
 
-    def __init__(self, scene: Scene, rc: RunConfig):
+    The arrays hold the discs in memory order (neighbours.memory_order):
+    slot q is the scene's disc ``order[q]``; :meth:`scene_state` gives them
+    back in the scene's order, in which every output is written.  ``order``
+    may be given (a permutation of the scene's discs) to measure what the
+    memory order buys."""
+
+    def __init__(self, scene: Scene, rc: RunConfig, order: np.ndarray | None = None):
         self.scene = scene
         self.rc = rc
         integrator = INTEGRATORS[rc.method]
@@ -240,7 +257,12 @@ class _Runner:
         self.law = law.code
         self.prm = law.params(scene.material)
         n = scene.particles.n
-        self.st = make_state(scene)
+        start = make_state(scene)
+        self.L = float(scene.domain.length)
+        if order is None:
+            order = memory_order(start.x, start.y, start.r, self.L)
+        self.order = np.asarray(order, dtype=np.int64)
+        self.st = _permuted(start, self.order)
         self.nb = make_pairs(n)
         self.wk = make_work(n, self.nb.i.shape[0], self.krylov)
         self.sums = np.zeros(N_SUMS)
@@ -248,9 +270,12 @@ class _Runner:
         self.led = np.zeros(N_LED)
         pp = particle_params(scene)
         self.skin = config.SKIN_FRACTION * float(2.0 * pp["r"].min())
-        self.L = float(scene.domain.length)
         self.reynolds = "reynolds" in scene.observables
         self.step = 0
+
+    def scene_state(self) -> State:
+        """A copy of the state with the discs in the scene's order."""
+        return _in_scene_order(self.st)
 
     def grow(self, capacity: int) -> None:
         self.nb = grow_pairs(self.nb, capacity)
@@ -286,7 +311,7 @@ class _Runner:
         arrays.update(nb_xref=self.nb.xref, nb_yref=self.nb.yref, nb_nbuild=self.nb.nbuild,
                       nb_cap=np.array([self.nb.i.shape[0]]), led=self.led, sums=self.sums,
                       step=np.array([self.step]), rows=np.array(rows, dtype=np.float64).reshape(-1, len(SERIES_COLUMNS)),
-                      wall_s=np.array([wall_s]), key=np.array([key]), acc=self.acc,
+                      wall_s=np.array([wall_s]), key=np.array([key]), acc=self.acc, order=self.order,
                       in_sample=np.array([in_sample]))
         if traj:
             arrays["traj"] = np.stack(traj)
@@ -298,7 +323,7 @@ class _Runner:
         if z is None:
             return None  # absent or damaged: ignored, never used
         try:
-            if str(z["key"][0]) != key:
+            if str(z["key"][0]) != key or not np.array_equal(z["order"], self.order):
                 return None
             st = State(*(z[f"st_{f}"].copy() for f in State._fields))
             nb = make_pairs(len(st.x), int(z["nb_cap"][0]))
@@ -356,7 +381,7 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     t_setup = time.perf_counter()
     R = _Runner(scene, rc)
     R.init()
-    folder.write_state("initial", state_frame(scene, R.st))
+    folder.write_state("initial", state_frame(scene, R.scene_state()))
     total = int(round(scene.duration / rc.dt))
     per_sample = max(1, int(round(scene.sample_interval / rc.dt)))
     rows: list[list[float]] = []
@@ -372,11 +397,11 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
             rows, traj, traj_t, wall_s, partial = got
             resumed = True
     if want_traj and not traj:
-        traj.append(_snapshot(scene, R.st))
+        traj.append(_snapshot(scene, R.scene_state()))
         traj_t.append(0.0)
     R.advance(0)  # compile before timing the loop
     setup_s = time.perf_counter() - t_setup
-    good, good_step = _copy_state(R.st), R.step
+    good, good_step = R.scene_state(), R.step
     status = "completed"
     failure = None
     last_ckpt = time.perf_counter()
@@ -422,9 +447,9 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
                                  height=scene.boundary.height, area=scene.region_area, n_interior=scene.n_interior)
                 rows.append([row[c] for c in cols])
                 if want_traj and (len(rows) % scene.run.trajectory_every == 0 or status == "separated"):
-                    traj.append(_snapshot(scene, R.st))
+                    traj.append(_snapshot(scene, R.scene_state()))
                     traj_t.append(R.step * rc.dt)
-                good, good_step = _copy_state(R.st), R.step
+                good, good_step = R.scene_state(), R.step
                 at_boundary = True
                 if bar is not None:
                     bar.update(done)
@@ -466,7 +491,7 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
             f"run unstable at step {failure['step']} (t = {failure['t']:.6g} s): {failure['reason']}; "
             f"wrote {len(series)} samples and last_good_state.csv (t = {meta['last_good_t']:.6g} s) to {out}",
             step=failure["step"], reason=failure["reason"], out=out)
-    folder.write_state("final", state_frame(scene, R.st))
+    folder.write_state("final", state_frame(scene, R.scene_state()))
     folder.remove_checkpoint()
     folder.write_meta(meta)
     return RunResult(out, meta["status"], series, meta, discarded=discarded)

@@ -21,7 +21,9 @@ class State(NamedTuple):
     torque (N m) of the last force evaluation; ``r, m, inertia`` radius,
     sphere mass (eq. 24) and inertia (eq. 25); ``kind`` -1/0/+1 lower row,
     interior, upper row; boundary discs move as ``x = xw0 + vwall t - img L``
-    with ``img`` the number of periods wrapped so far.
+    with ``img`` the number of periods wrapped so far; ``sid`` the disc's
+    index in the scene (int64: the arrays may hold the discs in another
+    order, run.py's memory order; pairs are oriented by it).
     """
 
     x: np.ndarray
@@ -42,6 +44,7 @@ class State(NamedTuple):
     xw0: np.ndarray
     vwall: np.ndarray
     img: np.ndarray
+    sid: np.ndarray
 
 
 #: ``Pairs.touch`` of a pair that touched at the last force evaluation but is
@@ -59,8 +62,11 @@ N_TAN = 13
 
 
 class Pairs(NamedTuple):
-    """Verlet pair list with per-pair contact history, sorted by (i, j), i < j.
+    """Verlet pair list with per-pair contact history.
 
+    Sorted by (min(i, j), max(i, j)) of the memory slots; each pair oriented
+    by scene index, ``sid[i] < sid[j]`` (as the engines orient theirs by
+    atom id, so that the pair vector rounds as theirs does).
     ``i, j`` (C,) int64; ``off`` (C,) x-shift of j's periodic image (m), the
     pair vector being ``(x_i - x_j - off, y_i - y_j)``; ``hist`` (C, 2) the
     contact law's history (tangential spring); ``touch`` (C,) non-zero where

@@ -7,7 +7,10 @@ engine at every step while no disc has more than two contacts (a sum of two
 forces does not depend on their order).  A disc with three or more contacts
 sums them in neighbour-list order, which native cannot reproduce in general;
 from then on the trajectories differ by round-off that the sheared flow
-amplifies.  Measured over 400 steps of a 36-disc cell: positions within
+amplifies.  LIGGGHTS runs ``newton off``: a pair across the periodic
+boundary is computed twice, once by each disc against the other's image
+(``x_j + L`` rounds differently from ``x_i - L``), where native computes it
+once, so there a disc touching across the boundary can differ first too.  Measured over 400 steps of a 36-disc cell: positions within
 4e-13 of a diameter, velocities within 6e-12 m/s, spins within 6e-10 rad/s;
 the bounds below keep a factor 10-20 over those.
 """
@@ -34,6 +37,8 @@ from dgem.scene import Material, Particles, Scene, validate
 GOLDEN = Path(__file__).parent / "golden"
 ENGINES = ("lammps", "liggghts")
 DECKS = {"lammps": lammps_deck, "liggghts": liggghts_deck}
+#: the engine computes a pair across the periodic boundary from both sides (newton off)
+TWO_SIDED_IMAGES = {"lammps": False, "liggghts": True}
 
 
 def needs(name):
@@ -146,10 +151,12 @@ def test_step_by_step_in_a_sheared_cell(tmp_path, name):
     # the first difference sits on a disc with three or more contacts
     first = next(k for k in range(len(a["t"])) if any(np.any(a[c][k] != b[c][k]) for c in cols))
     assert first > 5
-    pi, pj, _ = pairs_within(a["x"][first], a["y"][first], 0.5 * p["d"], p["wall"], sc.domain.length, 0.0)
+    pi, pj, off = pairs_within(a["x"][first], a["y"][first], 0.5 * p["d"], p["wall"], sc.domain.length, 0.0)
     contacts = np.bincount(np.concatenate([pi, pj]), minlength=len(p["d"]))
+    across = np.bincount(np.concatenate([pi, pj]), weights=np.tile(off != 0, 2), minlength=len(p["d"])) > 0
     differing = np.flatnonzero(np.any([a[c][first] != b[c][first] for c in ("vx", "vy", "omega")], axis=0))
-    assert np.all(contacts[differing] >= 3), (first, differing, contacts[differing])
+    explained = (contacts[differing] >= 3) | (across[differing] & TWO_SIDED_IMAGES[name])
+    assert np.all(explained), (first, differing, contacts[differing], across[differing])
     L = sc.domain.length
     dx = np.abs((a["x"] - b["x"] + L / 2) % L - L / 2)
     assert dx.max() <= 1e-11 * 0.006

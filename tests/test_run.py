@@ -220,3 +220,69 @@ def test_the_cli_reports_an_interrupt_and_resumes(tmp_path, cell):
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
     assert RunFolder(tmp_path / "o").meta()["resumed"]
+
+
+@pytest.mark.parametrize("method, per_disc", [("verlet", True), ("dgem-newton", False)])
+def test_memory_order_changes_only_the_summation_order(method, per_disc):
+    """A run steps with its discs in memory order (neighbours.memory_order),
+    each pair oriented by scene index: every pair's arithmetic is the one of
+    the scene's own listing order, and only the order in which a disc sums
+    three or more contacts (and the global sums) can differ.  So explicit
+    runs hold the same bits, step for step, until a disc with three or more
+    contacts sums differently.  Newton's Krylov dot products are global
+    sums over the slots: its iterates differ by round-off from the first
+    step on (measured: 6e-15 d in position after 300 steps).  Both stay
+    within 1e-9 d over the 300 steps."""
+    from dgem.integrators import INTEGRATORS
+    from dgem.neighbours import pairs_within
+
+    sc = builders.paper_cell("paper-A", 0.7, 10.0, strain=0.03, seed=3, sample_strain=0.01)
+    rc = run_mod.resolve(sc, INTEGRATORS[method])
+    n = sc.particles.n
+    listed = run_mod._Runner(sc, rc, order=np.arange(n))
+    ordered = run_mod._Runner(sc, rc)
+    assert not np.array_equal(ordered.order, np.arange(n)), "memory order is the listing's: nothing tested"
+    for R in (listed, ordered):
+        R.init()
+    first = None
+    for step in range(1, 301):
+        for R in (listed, ordered):
+            assert R.advance(1)[0] == 0
+            R.step += 1
+        a, b = listed.scene_state(), ordered.scene_state()
+        differ = np.flatnonzero((a.x != b.x) | (a.y != b.y) | (a.vx != b.vx) | (a.vy != b.vy) | (a.w != b.w))
+        if per_disc and first is None and len(differ):
+            first = step
+            # the forces of this step came from the positions both runs shared
+            pi, pj, _ = pairs_within(a.x, a.y, a.r, a.kind, sc.domain.length, 0.0)
+            contacts = np.bincount(np.concatenate([pi, pj]), minlength=n)
+            assert np.all(contacts[differ] >= 3), (step, differ, contacts[differ])
+    if per_disc:
+        assert first is not None and first > 1, "the two orders never differed: the sums are not exercised"
+    d = 2 * a.r.min()
+    L = sc.domain.length
+    assert np.abs((a.x - b.x + L / 2) % L - L / 2).max() < 1e-9 * d and np.abs(a.y - b.y).max() < 1e-9 * d
+
+
+def test_memory_order_keeps_contact_partners_close():
+    """Memory order: strips bottom to top, x within a strip; the partners
+    of every neighbour-list pair lie within three strips' worth of slots,
+    where the builder's own listing puts them a third of N apart."""
+    from dgem.neighbours import memory_order, pairs_within
+
+    sc = builders.scaled_cell(2000, 0.6, 10.0, strain=1.0, seed=1)
+    p = sc.particles.arrays()
+    r, L = 0.5 * p["d"], sc.domain.length
+    order = memory_order(p["x"], p["y"], r, L)
+    assert sorted(order) == list(range(sc.particles.n))
+    strip = np.floor((p["y"][order] - p["y"].min()) / (2 * r.max())).astype(int)
+    assert np.all(np.diff(strip) >= 0)
+    same = np.diff(strip) == 0
+    assert np.all(np.diff(np.mod(p["x"][order], L))[same] >= 0)
+    slot = np.argsort(order)
+    i, j, _ = pairs_within(p["x"], p["y"], r, p["wall"], L, config.SKIN_FRACTION * p["d"].min())
+    per_strip = np.bincount(strip).max()
+    gap = np.abs(slot[i] - slot[j])
+    assert gap.max() <= 3 * per_strip
+    assert np.median(gap) < 0.05 * sc.particles.n
+    assert np.median(np.abs(i - j)) > 0.2 * sc.particles.n
