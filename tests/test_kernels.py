@@ -49,6 +49,33 @@ def test_neighbour_build_matches_bruteforce(L):
     assert all((pi[k], pj[k]) < (pi[k + 1], pj[k + 1]) for k in range(len(pi) - 1)), "pairs not sorted"
 
 
+@pytest.mark.parametrize("L", [0.0, 0.09, 0.035])
+def test_neighbour_build_orients_pairs_by_scene_index(L):
+    """Slots in another order than the scene (memory order): the same pairs
+    as brute force, each oriented by scene index (the image shift negated
+    with the swap), the list sorted by (smaller slot, larger slot)."""
+    rng = np.random.default_rng(8)
+    x, y, r, kind = _cloud(rng, 120, L if L > 0 else 0.2, nwall=20)
+    if L > 0:
+        x = np.mod(x, L)
+    skin = 0.002
+    sid = rng.permutation(len(x)).astype(np.int64)
+    cap = 4000
+    pi, pj, off = np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros(cap)
+    n = neighbours._build(x, y, r, kind, sid, L, skin, pi, pj, off)
+    pi, pj, off = pi[:n], pj[:n], off[:n]
+    assert np.all(sid[pi] < sid[pj])
+    lo, hi = np.minimum(pi, pj), np.maximum(pi, pj)
+    assert np.all(np.diff(lo * len(x) + hi) > 0), "pairs not sorted by slots"
+    want = {(i, j): o for i, j, o in ref.pairs_bruteforce(x, y, r, kind, L, skin)}
+    got = {}
+    for a, b, o in zip(pi, pj, off):
+        got[(int(a), int(b)) if a < b else (int(b), int(a))] = float(o) if a < b else -float(o)
+    assert got == want
+    swapped = np.count_nonzero(pi > pj)
+    assert 0 < swapped < n, "no pair was swapped: the orientation is not exercised"
+
+
 def _random_contacts(rng, m):
     for _ in range(m):
         ang = rng.uniform(0, 2 * np.pi)
