@@ -64,7 +64,7 @@ from baselines.backend import Backend, tagged
 from dgem import config
 from dgem.builders import paper_cell, scaled_cell, two_discs
 from dgem.io import atomic_write_json, atomic_write_text
-from dgem.run import run
+from dgem.run import max_threads, run, set_threads
 from dgem.runfolder import RunFolder
 from dgem.scene import Particles
 
@@ -340,7 +340,8 @@ def throughput(plan: Plan, work: Path, registry) -> pd.DataFrame:
     """Particle-steps per second: every method on paper-B (packing 0.6,
     10/s), native methods and LAMMPS on scaled cells of ``plan.sizes``
     interior discs, each over the same particle-step budget at the paper's
-    dt, serially.  Engines run their production deck (in-engine reductions
+    dt, serially, on one core (one kernel thread; native Verlet on the
+    scaled cells also on every core).  Engines run their production deck (in-engine reductions
     every step included) and then their bare deck (none: method
     "NAME bare deck"), so that both the reductions' cost and the engine's
     own speed show; ``speedup_vs_lammps_bare_deck`` is each method's speed
@@ -349,15 +350,24 @@ def throughput(plan: Plan, work: Path, registry) -> pd.DataFrame:
     cells += [(f"scaled {n}", scaled_cell(n, 0.6, 10.0, strain=1.0, seed=1), plan.scaled_methods)
               for n in plan.sizes]
     rows = []
+    cores = max_threads()
     for name, sc, methods in cells:
         n = sc.particles.n
         steps = max(50, int(plan.particle_steps / n))
         sc = sc.replace(run={"strain": 0.0, "duration": steps * config.DT, "sample_strain": 0.0,
                              "sample_interval": steps * config.DT}, observables=("stress",))
-        for backend in _chosen(methods, registry):
-            label = backend.name
-            folder = work / f"tp-{name.replace(' ', '')}-{label}"
-            res = backend.run(sc, folder, force=True)
+        timed = [(b, 1) for b in _chosen(methods, registry)]
+        if name.startswith("scaled") and cores > 1:
+            # the reference again on every core (the same bits, docs/architecture.md "Threads")
+            timed.append((registry[plan.reference], cores))
+        for backend, threads in timed:
+            label = backend.name if threads == 1 else f"{backend.name} {threads} threads"
+            folder = work / f"tp-{name.replace(' ', '')}-{label.replace(' ', '')}"
+            set_threads(threads)
+            try:
+                res = backend.run(sc, folder, force=True)
+            finally:
+                set_threads(1)
             wall = float(res.meta["wall_s"])
             s = res.series
             rows.append({"cell": name, "particles": n, "method": label, "steps": int(res.meta["steps"]),

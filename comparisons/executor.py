@@ -29,7 +29,7 @@ from pathlib import Path
 from baselines.common import EngineError, EngineUnavailable
 from dgem.builders import paper_cell, two_discs
 from dgem.integrators import INTEGRATORS
-from dgem.run import RunFailed
+from dgem.run import RunFailed, set_threads
 from dgem.run import run as run_native
 from dgem.runfolder import RunFolder
 
@@ -65,8 +65,12 @@ def entry_ok(path: Path, key: str) -> bool:
         return False
 
 
-def run_one(spec: RunSpec, cache: str) -> Outcome:
-    """Run one spec into the cache (a Dask task; never raises)."""
+def run_one(spec: RunSpec, cache: str, threads: int | None = None) -> Outcome:
+    """Run one spec into the cache (a Dask task; never raises).  ``threads``:
+    the native kernels' thread count for this task (campaign workers: 1, one
+    worker per core; None leaves it as it is).  Results do not depend on it."""
+    if threads is not None:
+        set_threads(threads)
     try:
         scene = spec.scene()
         key = spec.key(scene)
@@ -155,7 +159,8 @@ def execute(specs: list[RunSpec], cache: str | Path, *, scheduler: str | None = 
                                    silence_logs=logging.CRITICAL)  # no shutdown-race tracebacks
             client = Client(cluster)
         try:
-            futures = {client.submit(run_one, s, str(cache), pure=False): i for i, s in todo}
+            # one kernel thread per task: the workers already fill the cores
+            futures = {client.submit(run_one, s, str(cache), 1, pure=False): i for i, s in todo}
             # disable=None: a bar on a terminal, quiet in a CI log
             bar = tqdm(total=len(futures), unit="run", disable=None if progress else True, desc="campaign")
             for fut in as_completed(futures):

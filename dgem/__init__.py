@@ -55,6 +55,11 @@ def _configure_numba() -> None:
 
     if not os.environ.get("NUMBA_CACHE_DIR"):
         numba.config.CACHE_DIR = _numba_cache_dir()
-
+    if not os.environ.get("NUMBA_THREADING_LAYER"):
+        # (docs/architecture.md, "Threads") GNU OpenMP where it exists, else
+        # numba's own pool; not TBB, picked first where a system TBB exists
+        # (LIGGGHTS' package brings one): it hung in a parallel region of the
+        # test suite
+        numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 
 _configure_numba()

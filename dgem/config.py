@@ -93,6 +93,12 @@ SKIN_FRACTION = 0.2
 NEIGHBOUR_CAPACITY_PER_PARTICLE = 8
 NEIGHBOUR_FILL = 0.75
 NEIGHBOUR_GROWTH = 2.0
+#: the neighbour build walks fixed chunks of consecutive discs, in parallel
+#: where threads are given (numba), and joins them in order: the list does
+#: not depend on the thread count.  At most BUILD_CHUNKS chunks, each of at
+#: least BUILD_CHUNK_DISCS discs (below that one chunk: no scratch, no join)
+BUILD_CHUNKS = 8
+BUILD_CHUNK_DISCS = 2048
 
 # --------------------------------------------------------------------------
 # Integrators

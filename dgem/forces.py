@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+import numpy as np
+from numba import njit, prange
 
+from .config import BUILD_CHUNK_DISCS, BUILD_CHUNKS
 from .contact import _contact, _released_energy, _tangent
 from .state import (T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ,
                     TOUCH_OPEN_AT_BUILD)
@@ -56,6 +58,15 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
         ft / d for the rotation of n, ft ld / r for the levers) goes to row c of ``tan``, its pair to
         ``tk[c]``, and their count to ``ntan[0]``; cv (1/s) is the end
         velocity's derivative by the increment.
+
+    Order of the sums (docs/architecture.md, "Threads"): the discs fall into
+    the neighbour build's fixed chunks (config.BUILD_CHUNKS); chunk c takes
+    the pairs whose smaller slot is in it, in list order, and adds their
+    forces to its own discs at once; a force on a disc of a later chunk
+    waits in a spill list, added after every chunk is done, in chunk order,
+    and each chunk's reductions are added in chunk order.  So the result
+    does not depend on how many threads run the chunks (in parallel, except
+    when linearisations are written: their rows follow the chunk order).
     """
     n = x.shape[0]
     for q in range(n):
@@ -67,11 +78,92 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
             fscale[q] = 0.0
     for s in range(sums.shape[0]):
         sums[s] = 0.0
+    need_tangent = tan.shape[0] > 0
+    nchunk = min(BUILD_CHUNKS, max(1, n // BUILD_CHUNK_DISCS))
+    if nchunk == 1:
+        nt, _ = _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, 0, npairs,
+                            0, n, hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, sums,
+                            masked, mask, need_tangent, tan, tk, 0, cv, np.zeros((0, 4)), np.zeros(0, np.int64), 0)
+        if need_tangent:
+            ntan[0] = nt
+        return
+    bounds = np.empty(nchunk + 1, np.int64)
+    for c in range(nchunk + 1):
+        bounds[c] = c * n // nchunk
+    # each chunk's pairs: the list ascends in its smaller slot
+    first = np.empty(nchunk + 1, np.int64)
+    for c in range(nchunk + 1):
+        lo = 0
+        hi = npairs
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if min(pi[mid], pj[mid]) < bounds[c]:
+                lo = mid + 1
+            else:
+                hi = mid
+        first[c] = lo
+    chunk_sums = np.zeros((nchunk, sums.shape[0]))
+    spill = np.empty((npairs, 4))  # a chunk's entries from its first pair's index on
+    spill_to = np.empty(npairs, np.int64)
+    spilled = np.zeros(nchunk, np.int64)
+    if need_tangent:
+        nt = 0
+        for c in range(nchunk):
+            got = _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff,
+                                         first[c], first[c + 1], bounds[c], bounds[c + 1], hist_in, touch_in,
+                                         hist_out, touch_out, fx, fy, tq, fscale, need_scale, chunk_sums[c],
+                                         masked, mask, True, tan, tk, nt, cv, spill, spill_to, first[c])
+            nt = got[0]
+            spilled[c] = got[1]
+        ntan[0] = nt
+    else:
+        _pair_chunks(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, first, bounds,
+                     hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, chunk_sums,
+                     masked, mask, tan, tk, cv, spill, spill_to, spilled)
+    for c in range(nchunk):
+        for m in range(first[c], first[c] + spilled[c]):
+            q = spill_to[m]
+            fx[q] += spill[m, 0]
+            fy[q] += spill[m, 1]
+            tq[q] += spill[m, 2]
+            if need_scale:
+                fscale[q] += spill[m, 3]
+        for s in range(sums.shape[0]):
+            if s == S_OVL:
+                sums[s] = max(sums[s], chunk_sums[c, s])
+            else:
+                sums[s] += chunk_sums[c, s]
+
+
+@njit(cache=True, parallel=True)
+def _pair_chunks(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, first, bounds,
+                    hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, chunk_sums,
+                    masked, mask, tan, tk, cv, spill, spill_to, spilled):
+    """:func:`_pair_range` of each chunk c (pairs first[c]..first[c+1]-1, discs
+    bounds[c]..bounds[c+1]-1) without linearisations, its reductions into
+    chunk_sums[c] and its spill count into spilled[c], the chunks over
+    threads (prange)."""
+    for c in prange(spilled.shape[0]):
+        got = _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff,
+                          first[c], first[c + 1], bounds[c], bounds[c + 1], hist_in, touch_in, hist_out, touch_out,
+                          fx, fy, tq, fscale, need_scale, chunk_sums[c], masked, mask, False, tan, tk, 0, cv,
+                          spill, spill_to, first[c])
+        spilled[c] = got[1]
+
+
+@njit(cache=True)
+def _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, k0, k1, own0, own1,
+                hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, sums, masked, mask,
+                need_tangent, tan, tk, nt, cv, spill, spill_to, spill0):
+    """The pairs k0..k1-1 of :func:`_pair_forces` (same arguments): forces on
+    discs own0..own1-1 added at once, on any other disc written to
+    ``spill[m] = (fx, fy, tq, |f|)``, ``spill_to[m]`` = the disc, from
+    m = ``spill0`` on; reductions added to ``sums``; linearisations from row
+    ``nt`` on.  Returns (rows of ``tan`` now used, entries spilled)."""
     kernel = law[0]
     stale = law[1] != 0
-    need_tangent = tan.shape[0] > 0
-    nt = 0
-    for k in range(npairs):
+    m = spill0
+    for k in range(k0, k1):
         i = pi[k]
         j = pj[k]
         dx = x[i] - (x[j] + poff[k])
@@ -132,16 +224,33 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
             nt += 1
         fxk = fn * nx + ftx
         fyk = fn * ny + fty
-        fx[i] += fxk
-        fy[i] += fyk
-        tq[i] += ti
-        fx[j] -= fxk
-        fy[j] -= fyk
-        tq[j] += tj
-        if need_scale:
-            fm = math.sqrt(fxk * fxk + fyk * fyk)
-            fscale[i] += fm
-            fscale[j] += fm
+        fm = math.sqrt(fxk * fxk + fyk * fyk) if need_scale else 0.0
+        if own0 <= i < own1:
+            fx[i] += fxk
+            fy[i] += fyk
+            tq[i] += ti
+            if need_scale:
+                fscale[i] += fm
+        else:
+            spill_to[m] = i
+            spill[m, 0] = fxk
+            spill[m, 1] = fyk
+            spill[m, 2] = ti
+            spill[m, 3] = fm
+            m += 1
+        if own0 <= j < own1:
+            fx[j] -= fxk
+            fy[j] -= fyk
+            tq[j] += tj
+            if need_scale:
+                fscale[j] += fm
+        else:
+            spill_to[m] = j
+            spill[m, 0] = -fxk
+            spill[m, 1] = -fyk
+            spill[m, 2] = tj
+            spill[m, 3] = fm
+            m += 1
         sums[S_U] += u
         sums[S_PV] += pv
         sums[S_DF] += ddf
@@ -158,8 +267,7 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
             _row_force(sums, kj, fxk, fyk, vx[j], vy[j])
         else:
             _row_force(sums, ki, -fxk, -fyk, vx[i], vy[i])
-    if need_tangent:
-        ntan[0] = nt
+    return nt, m - spill0
 
 
 @njit(cache=True)

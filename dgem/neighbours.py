@@ -13,9 +13,10 @@ or, in the ``liggghts`` law, still holds a stale history.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .boundary import _wrap
+from .config import BUILD_CHUNK_DISCS, BUILD_CHUNKS
 from .state import TOUCH_OPEN_AT_BUILD, Pairs, State
 
 
@@ -69,8 +70,10 @@ def _build(x, y, r, kind, sid, L, skin, pi, pj, poff):
     the order of state.Pairs (by slots, each oriented by scene index).
 
     Parameters: x, y, r, kind (N,); sid (N,) scene index of each slot;
-    L period (m, 0 = free); skin (m); pi, pj, poff (C,) outputs.  Returns the number of pairs found, which may
-    exceed C: then only the first C were written and the caller must grow.
+    L period (m, 0 = free); skin (m); pi, pj, poff (C,) outputs.  Returns
+    the number of pairs found; a value above C means the list did not fit
+    (it is then unusable) and the caller must grow it: with several chunks
+    (config.BUILD_CHUNKS) the value is at least a capacity at which it fits.
     """
     n = x.shape[0]
     cap = pi.shape[0]
@@ -131,8 +134,69 @@ def _build(x, y, r, kind, sid, L, skin, pi, pj, poff):
     for i in range(n):
         member[fill[cell[i]]] = i
         fill[cell[i]] += 1
-    for i in range(n):
-        begin = npairs
+    nchunk = min(BUILD_CHUNKS, max(1, n // BUILD_CHUNK_DISCS))
+    if nchunk == 1:
+        return _cell_walk(0, n, x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell, first, member,
+                          pi, pj, poff, 0, cap)
+    # fixed chunks of consecutive discs, whatever the thread count: each
+    # walks its discs into its own share of a scratch list, and the shares are
+    # joined in order, so the list is the one-chunk list bit for bit
+    bounds = np.empty(nchunk + 1, np.int64)
+    for c in range(nchunk + 1):
+        bounds[c] = c * n // nchunk
+    per_disc = cap // n + 1
+    base = np.zeros(nchunk + 1, np.int64)
+    for c in range(nchunk):
+        base[c + 1] = base[c] + per_disc * (bounds[c + 1] - bounds[c]) + 16
+    si = np.empty(base[nchunk], np.int64)
+    sj = np.empty(base[nchunk], np.int64)
+    soff = np.empty(base[nchunk])
+    found = np.zeros(nchunk, np.int64)
+    _walk_chunks(bounds, base, found, x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell, first, member,
+                 si, sj, soff)
+    total = 0
+    need = 0
+    for c in range(nchunk):
+        total += found[c]
+        if found[c] > base[c + 1] - base[c]:
+            # this chunk outgrew its share: ask for a capacity whose shares hold it
+            need = max(need, (found[c] // (bounds[c + 1] - bounds[c]) + 1) * n)
+    if need > 0:
+        return max(total, need, cap + 1)
+    if total > cap:
+        return total
+    q = 0
+    for c in range(nchunk):
+        for k in range(base[c], base[c] + found[c]):
+            pi[q] = si[k]
+            pj[q] = sj[k]
+            poff[q] = soff[k]
+            q += 1
+    return total
+
+
+@njit(cache=True, parallel=True)
+def _walk_chunks(bounds, base, found, x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell, first, member,
+                    si, sj, soff):
+    """:func:`_cell_walk` of each chunk c (discs bounds[c]..bounds[c+1]-1) into
+    si, sj, soff from base[c] on, at most base[c+1] - base[c] pairs; found[c]
+    the count, the chunks over threads (prange)."""
+    for c in prange(found.shape[0]):
+        found[c] = _cell_walk(bounds[c], bounds[c + 1], x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell,
+                              first, member, si, sj, soff, base[c], base[c + 1] - base[c])
+
+
+@njit(cache=True)
+def _cell_walk(begin, end, x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell, first, member,
+               pi, pj, poff, base, cap):
+    """The pairs of discs begin..end-1 with later discs, from the cell list of
+    :func:`_build` (``cell`` (N,) each disc's cell, ``member[first[c]:first[c + 1]]``
+    the ascending members of cell c, ``ncx`` x ``ncy`` cells), written to
+    pi, pj, poff from ``base`` on, at most ``cap`` of them.  Returns how many
+    it found (which keeps counting past ``cap``)."""
+    npairs = 0
+    for i in range(begin, end):
+        start = npairs
         b0 = cell[i] // ncx
         a0 = cell[i] - b0 * ncx
         row_i = kind[i] != 0
@@ -171,18 +235,20 @@ def _build(x, y, r, kind, sid, L, skin, pi, pj, poff):
                     cut = ri + r[j] + skin
                     if dx * dx + dy * dy < cut * cut:
                         if npairs < cap:
+                            q = base + npairs
                             if sid_i < sid[j]:
-                                pi[npairs] = i
-                                pj[npairs] = j
-                                poff[npairs] = off
+                                pi[q] = i
+                                pj[q] = j
+                                poff[q] = off
                             else:
-                                pi[npairs] = j
-                                pj[npairs] = i
-                                poff[npairs] = -off
+                                pi[q] = j
+                                pj[q] = i
+                                poff[q] = -off
                         npairs += 1
         if npairs <= cap:
-            _sort_segment(pi, pj, poff, begin, npairs)
+            _sort_segment(pi, pj, poff, base + start, base + npairs)
     return npairs
+
 
 
 @njit(cache=True)

@@ -209,6 +209,33 @@ def make_state(scene: Scene) -> State:
     )
 
 
+def max_threads() -> int:
+    """The most kernel threads this machine gives (numba's ``NUMBA_NUM_THREADS``,
+    default: every core)."""
+    import numba
+
+    return int(numba.config.NUMBA_NUM_THREADS)
+
+
+def set_threads(threads: int) -> None:
+    """Threads of the native kernels that run in parallel (the neighbour
+    build and the pair loop above 2 config.BUILD_CHUNK_DISCS discs,
+    docs/architecture.md "Threads"): 1 up to :func:`max_threads`.  No
+    result depends on it."""
+    import numba
+
+    top = max_threads()
+    if isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= top:
+        raise ValueError(f"threads = {threads!r}: must be an integer from 1 to {top} (the cores numba uses)")
+    numba.set_num_threads(threads)
+
+
+def _threads() -> int:
+    import numba
+
+    return int(numba.get_num_threads())
+
+
 def versions() -> dict[str, str]:
     import numba
 
@@ -477,7 +504,7 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
         folder.write_trajectory(np.stack(traj), np.array(traj_t))
     meta = base_meta(scene, rc, key, scene.law) | {
         "steps": int(R.step), "steps_requested": total, "steps_per_sample": per_sample, "samples": len(series),
-        "wall_s": wall_s, "setup_s": setup_s, "resumed": resumed,
+        "wall_s": wall_s, "setup_s": setup_s, "resumed": resumed, "threads": _threads(),
         "neighbour_rebuilds": int(R.nb.nbuild[0]), "pair_capacity": int(R.nb.i.shape[0]),
         "unconverged_steps": int(series["unconverged"].sum()) if len(series) else 0,
         "iterations_mean": float((series["iterations_mean"] * 1.0).mean()) if len(series) else None,

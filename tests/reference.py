@@ -34,6 +34,22 @@ def pairs_bruteforce(x, y, r, kind, L, skin):
     return out
 
 
+def pairs_bruteforce_np(x, y, r, kind, L, skin):
+    """:func:`pairs_bruteforce` vectorised over j (for thousands of discs)."""
+    out = []
+    n = len(x)
+    for i in range(n - 1):
+        j = np.arange(i + 1, n)
+        j = j[~((kind[i] != 0) & (kind[j] != 0))]
+        best = np.full(len(j), np.nan)
+        for s in ((-1, 0, 1) if L > 0 else (0,)):
+            d = np.hypot(x[i] - x[j] - s * L, y[i] - y[j])
+            best = np.where(d < r[i] + r[j] + skin, s * L, best)
+        hit = ~np.isnan(best)
+        out += [(i, int(a), float(o)) for a, o in zip(j[hit], best[hit])]
+    return out
+
+
 def law_ref(name, prm, n2, delta, ri, rj, vr2, wi, wj, br2, bwi, bwj, dt, h, update=True, d2=None):
     """One contact, returns dict with force on i (3-vector), torques, history, energies."""
     kn, kt, cn, ct, mu = prm

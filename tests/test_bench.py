@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from baselines.backend import tagged
+from dgem.run import max_threads
 from harness.registry import BACKENDS
 from comparisons.bench import BARE, LONG_REF_DIVISOR, PLANS, TARGETS, _whole_steps, cheapest, run_bench
 
@@ -105,6 +106,14 @@ def test_throughput_table(results):
     # every engine also timed with its bare deck, same cell and steps; speeds quoted against bare LAMMPS's
     is_bare = tp.method.str.endswith(" " + BARE)
     bare, tp = tp[is_bare], tp[~is_bare]
+    # native Verlet on every core too, on the scaled cells only
+    threaded = tp.method.str.endswith(" threads")
+    if max_threads() > 1:
+        assert sorted(tp[threaded].cell) == ["scaled 1000"]
+        assert list(tp[threaded].method) == [f"verlet {max_threads()} threads"]
+    else:
+        assert not threaded.any()
+    tp = tp[~threaded]
     engines = tp[tp.method.map(lambda m: not BACKENDS[m].native)]
     assert len(engines) and sorted(bare.method) == sorted(m + " " + BARE for m in engines.method)
     pair = engines.merge(bare.assign(method=bare.method.str.removesuffix(" " + BARE)), on=["cell", "method"])

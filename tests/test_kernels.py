@@ -76,6 +76,45 @@ def test_neighbour_build_orients_pairs_by_scene_index(L):
     assert 0 < swapped < n, "no pair was swapped: the orientation is not exercised"
 
 
+def test_chunked_neighbour_build_is_the_same_list_on_any_thread_count():
+    """Above 2 x BUILD_CHUNK_DISCS discs the build walks chunks in parallel
+    and joins them: the same list as brute force, in order, with 1 or 2
+    threads; a chunk that outgrows its share of the capacity asks for a
+    capacity at which it fits (here the first chunk's discs are packed 8x
+    denser than the rest)."""
+    import numba
+
+    from dgem.config import BUILD_CHUNK_DISCS
+
+    rng = np.random.default_rng(9)
+    n, L = 3 * BUILD_CHUNK_DISCS, 0.6
+    x, y, r, kind = _cloud(rng, n, L, nwall=200)
+    r *= 0.5
+    dense = n // 10
+    x[:dense] *= 1 / 8  # the first chunk's discs crowd into an eighth of the cell
+    skin = 0.001
+    sid = np.arange(n, dtype=np.int64)
+    want = ref.pairs_bruteforce_np(x, y, r, kind, L, skin)
+    lists = []
+    for threads in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
+        numba.set_num_threads(threads)
+        try:
+            cap = len(want)
+            pi, pj, off = np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros(cap)
+            got = neighbours._build(x, y, r, kind, sid, L, skin, pi, pj, off)
+            assert got > cap, "no chunk outgrew its share: the regrowth is not exercised"
+            cap = got
+            pi, pj, off = np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros(cap)
+            got = neighbours._build(x, y, r, kind, sid, L, skin, pi, pj, off)
+        finally:
+            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        assert got == len(want)
+        lists.append((pi[:got].copy(), pj[:got].copy(), off[:got].copy()))
+    assert [(int(a), int(b), float(o)) for a, b, o in zip(*lists[0])] == want
+    for other in lists[1:]:
+        assert all(np.array_equal(a, b) for a, b in zip(lists[0], other))
+
+
 def _random_contacts(rng, m):
     for _ in range(m):
         ang = rng.uniform(0, 2 * np.pi)
@@ -173,6 +212,71 @@ def test_pair_forces_match_reference(law):
     np.testing.assert_allclose([sums[forces.S_FXU], sums[forces.S_FYU], sums[forces.S_FXL], sums[forces.S_FYL]],
                                [*tot["fu"], *tot["fl"]], atol=1e-12 * fs)
     np.testing.assert_allclose(sums[forces.S_PB], tot["pb"], rtol=1e-10, atol=1e-14)
+
+
+@pytest.mark.parametrize("tangents", [False, True])
+def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
+    """Above 2 x BUILD_CHUNK_DISCS discs the pair loop runs the build's chunks
+    (in parallel without linearisations) and adds the forces on a later
+    chunk's discs afterwards: the same history, linearisations and touch
+    flags as one pass over all pairs (forces._pair_range), bit for bit;
+    forces and sums to round-off (another order at the chunk edges); and
+    the same bits on 1 and 2 threads."""
+    import numba
+
+    from dgem import run as run_mod
+    from dgem.integrators import INTEGRATORS
+
+    sc = builders.scaled_cell(5000, 0.6, 10.0, strain=1.0, seed=3, law="lammps")
+    R = run_mod._Runner(sc, run_mod.resolve(sc, INTEGRATORS["verlet"]))
+    R.init()
+    assert R.advance(30)[0] == 0
+    st, nb = R.st, R.nb
+    k = int(nb.n[0])
+    lid = contact.LAWS["lammps"].code
+    prm = contact.LAWS["lammps"].params(sc.material)
+    n = len(st.x)
+    assert n >= 2 * config.BUILD_CHUNK_DISCS, "one chunk: the chunked loop is not exercised"
+
+    def evaluate(one_pass):
+        out = dict(hist=np.zeros_like(nb.hist), touch=np.zeros_like(nb.touch), fx=np.zeros(n), fy=np.zeros(n),
+                   tq=np.zeros(n), fs=np.zeros(n), sums=np.zeros(forces.N_SUMS), tan=np.zeros((k if tangents else 0, N_TAN)),
+                   tk=np.zeros(k, np.int64), ntan=np.zeros(1, np.int64))
+        args = (lid, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, st.vx, st.vy, st.w, 1e-5, True,
+                nb.i, nb.j, nb.off)
+        if one_pass:
+            nt, spilled = forces._pair_range(*args, 0, k, 0, n, nb.hist, nb.touch, out["hist"], out["touch"],
+                                             out["fx"], out["fy"], out["tq"], out["fs"], True, out["sums"], False,
+                                             np.zeros(0, np.uint8), tangents, out["tan"], out["tk"], 0, 0.0,
+                                             np.zeros((0, 4)), np.zeros(0, np.int64), 0)
+            assert spilled == 0
+            out["ntan"][0] = nt
+        else:
+            forces._pair_forces(*args, k, nb.hist, nb.touch, out["hist"], out["touch"], out["fx"], out["fy"],
+                                out["tq"], out["fs"], True, out["sums"], False, np.zeros(0, np.uint8), out["tan"],
+                                out["tk"], out["ntan"], 0.0)
+        return out
+
+    one = evaluate(True)
+    assert one["sums"][forces.S_NC] > 1000
+    chunked = []
+    for threads in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
+        numba.set_num_threads(threads)
+        try:
+            chunked.append(evaluate(False))
+        finally:
+            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    got = chunked[0]
+    for f in ("hist", "touch", "tan", "tk", "ntan"):
+        np.testing.assert_array_equal(got[f], one[f])
+    scale = np.abs(one["fx"]).max()
+    for f in ("fx", "fy", "fs"):
+        np.testing.assert_allclose(got[f], one[f], rtol=0, atol=1e-13 * scale)
+    np.testing.assert_allclose(got["tq"], one["tq"], rtol=0, atol=1e-13 * scale * st.r.max())
+    np.testing.assert_allclose(got["sums"], one["sums"], rtol=1e-12, atol=1e-13 * scale)
+    for other in chunked[1:]:
+        for f in other:
+            np.testing.assert_array_equal(other[f], got[f])
 
 
 def _one_step_setup(law, method):

@@ -286,3 +286,36 @@ def test_memory_order_keeps_contact_partners_close():
     assert gap.max() <= 3 * per_strip
     assert np.median(gap) < 0.05 * sc.particles.n
     assert np.median(np.abs(i - j)) > 0.2 * sc.particles.n
+
+
+def test_a_run_holds_the_same_bits_on_one_and_two_threads(tmp_path):
+    """The parallel kernels (the chunked neighbour build) give the same run
+    on any thread count: series, final state and meta's rebuild count."""
+    import numba
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one core: nothing to compare")
+    sc = builders.scaled_cell(5000, 0.6, 10.0, strain=1.0, seed=2)
+    sc = sc.replace(run={"strain": 0.0, "duration": 60 * config.DT, "sample_strain": 0.0,
+                         "sample_interval": 20 * config.DT})
+    folders = []
+    try:
+        for threads in (1, 2):
+            run_mod.set_threads(threads)
+            res = run.run(sc, "verlet", tmp_path / f"t{threads}", progress=False)
+            assert res.meta["threads"] == threads
+            folders.append(RunFolder(res.out))
+    finally:
+        run_mod.set_threads(numba.config.NUMBA_NUM_THREADS)
+    a, b = (f.series() for f in folders)
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
+    assert folders[0].state("final").equals(folders[1].state("final"))
+    assert folders[0].meta()["neighbour_rebuilds"] == folders[1].meta()["neighbour_rebuilds"] > 1
+
+
+def test_the_thread_count_is_checked():
+    import numba
+
+    for bad in (0, numba.config.NUMBA_NUM_THREADS + 1, 1.5, True):
+        with pytest.raises(ValueError, match="threads = .*: must be an integer from 1 to"):
+            run_mod.set_threads(bad)
