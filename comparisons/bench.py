@@ -64,7 +64,7 @@ from baselines.backend import Backend, tagged
 from dgem import config
 from dgem.builders import paper_cell, scaled_cell, two_discs
 from dgem.io import atomic_write_json, atomic_write_text
-from dgem.run import max_threads, run, set_threads
+from dgem.run import kernel_threads, max_threads, run, set_threads
 from dgem.runfolder import RunFolder
 from dgem.scene import Particles
 
@@ -338,7 +338,7 @@ def long_run(plan: Plan, runs: Path, registry) -> tuple[pd.DataFrame, pd.DataFra
 
 def throughput(plan: Plan, work: Path, registry) -> pd.DataFrame:
     """Particle-steps per second: every method on paper-B (packing 0.6,
-    10/s), native methods and LAMMPS on scaled cells of ``plan.sizes``
+    10/s), native methods and the engines on scaled cells of ``plan.sizes``
     interior discs, each over the same particle-step budget at the paper's
     dt, serially, on one core (one kernel thread; native Verlet on the
     scaled cells also on every core).  Engines run their production deck (in-engine reductions
@@ -351,6 +351,7 @@ def throughput(plan: Plan, work: Path, registry) -> pd.DataFrame:
               for n in plan.sizes]
     rows = []
     cores = max_threads()
+    before = kernel_threads()
     for name, sc, methods in cells:
         n = sc.particles.n
         steps = max(50, int(plan.particle_steps / n))
@@ -367,7 +368,7 @@ def throughput(plan: Plan, work: Path, registry) -> pd.DataFrame:
             try:
                 res = backend.run(sc, folder, force=True)
             finally:
-                set_threads(1)
+                set_threads(before)
             wall = float(res.meta["wall_s"])
             s = res.series
             rows.append({"cell": name, "particles": n, "method": label, "steps": int(res.meta["steps"]),
@@ -407,7 +408,7 @@ def _plot_throughput(df: pd.DataFrame, path: Path) -> None:
         ax.loglog(g.particles, g.ns_per_particle_step, "o-", label=m)
     ax.set_xlabel("discs")
     ax.set_ylabel("wall time per particle-step (ns)")
-    ax.set_title("Cost per particle-step against system size (one core)", fontsize=9)
+    ax.set_title("Cost per particle-step against system size (one thread unless named)", fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

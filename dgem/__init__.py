@@ -55,11 +55,13 @@ def _configure_numba() -> None:
 
     if not os.environ.get("NUMBA_CACHE_DIR"):
         numba.config.CACHE_DIR = _numba_cache_dir()
-    if not os.environ.get("NUMBA_THREADING_LAYER"):
+    if not (os.environ.get("NUMBA_THREADING_LAYER") or os.environ.get("NUMBA_THREADING_LAYER_PRIORITY")):
         # (docs/architecture.md, "Threads") GNU OpenMP where it exists, else
         # numba's own pool; not TBB, picked first where a system TBB exists
         # (LIGGGHTS' package brings one): it hung in a parallel region of the
         # test suite
+        # (the variable too: numba rereads its configuration when the environment changes)
+        os.environ["NUMBA_THREADING_LAYER_PRIORITY"] = "omp workqueue tbb"
         numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 
 _configure_numba()

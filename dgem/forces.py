@@ -45,7 +45,8 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
     x, y, r : (N,) positions and radii (m); kind : (N,) -1/0/+1.
     vx, vy, w : (N,) dashpot velocities; bx, by, bw : (N,) increment
         velocities (see contact.py); dt : step (s); update : advance history.
-    pi, pj, poff, npairs : pair list (state.Pairs).
+    pi, pj, poff, npairs : pair list, in the order of state.Pairs (sorted by
+        the smaller slot: the chunks below rely on it).
     hist_in, touch_in : (C, 2), (C,) history at the start of the step;
     hist_out, touch_out : where the new history goes (may be the same arrays).
     fx, fy, tq : (N,) outputs, overwritten.  fscale : (N,) sum of contact

@@ -73,7 +73,8 @@ def _build(x, y, r, kind, sid, L, skin, pi, pj, poff):
     L period (m, 0 = free); skin (m); pi, pj, poff (C,) outputs.  Returns
     the number of pairs found; a value above C means the list did not fit
     (it is then unusable) and the caller must grow it: with several chunks
-    (config.BUILD_CHUNKS) the value is at least a capacity at which it fits.
+    (config.BUILD_CHUNKS) the value is a capacity at which every chunk's
+    share fits too.
     """
     n = x.shape[0]
     cap = pi.shape[0]
@@ -161,10 +162,13 @@ def _build(x, y, r, kind, sid, L, skin, pi, pj, poff):
         if found[c] > base[c + 1] - base[c]:
             # this chunk outgrew its share: ask for a capacity whose shares hold it
             need = max(need, (found[c] // (bounds[c + 1] - bounds[c]) + 1) * n)
-    if need > 0:
-        return max(total, need, cap + 1)
     if total > cap:
-        return total
+        return max(total, need)
+    if need > 0:
+        # the list fits but a chunk outgrew its share: walk it in one piece
+        # (the same list) rather than fail a run that has room
+        return _cell_walk(0, n, x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell, first, member,
+                          pi, pj, poff, 0, cap)
     q = 0
     for c in range(nchunk):
         for k in range(base[c], base[c] + found[c]):

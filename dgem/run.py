@@ -230,7 +230,8 @@ def set_threads(threads: int) -> None:
     numba.set_num_threads(threads)
 
 
-def _threads() -> int:
+def kernel_threads() -> int:
+    """The kernel threads now in use (:func:`set_threads`)."""
     import numba
 
     return int(numba.get_num_threads())
@@ -504,7 +505,7 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
         folder.write_trajectory(np.stack(traj), np.array(traj_t))
     meta = base_meta(scene, rc, key, scene.law) | {
         "steps": int(R.step), "steps_requested": total, "steps_per_sample": per_sample, "samples": len(series),
-        "wall_s": wall_s, "setup_s": setup_s, "resumed": resumed, "threads": _threads(),
+        "wall_s": wall_s, "setup_s": setup_s, "resumed": resumed, "threads": kernel_threads(),
         "neighbour_rebuilds": int(R.nb.nbuild[0]), "pair_capacity": int(R.nb.i.shape[0]),
         "unconverged_steps": int(series["unconverged"].sum()) if len(series) else 0,
         "iterations_mean": float((series["iterations_mean"] * 1.0).mean()) if len(series) else None,

@@ -121,7 +121,9 @@ def test_throughput_table(results):
     assert bare.evals_per_step.isna().all()
     ref = tp.columns[tp.columns.str.startswith("speedup_vs_lammps_bare")]
     assert list(ref) == ["speedup_vs_lammps_bare_deck"]
-    assert np.allclose(bare[bare.method == "lammps " + BARE].speedup_vs_lammps_bare_deck, 1.0)
+    lammps_bare = bare[bare.method == "lammps " + BARE]
+    assert len(lammps_bare) == (2 if BACKENDS["lammps"].available() else 0)
+    assert np.allclose(lammps_bare.speedup_vs_lammps_bare_deck, 1.0)
     # one force evaluation per step for the explicit methods, more for DGEM
     explicit = tp.method.map(lambda m: BACKENDS[m].solver == "verlet" or not BACKENDS[m].native)
     assert explicit.any() and (~explicit).any()

@@ -79,9 +79,11 @@ def test_neighbour_build_orients_pairs_by_scene_index(L):
 def test_chunked_neighbour_build_is_the_same_list_on_any_thread_count():
     """Above 2 x BUILD_CHUNK_DISCS discs the build walks chunks in parallel
     and joins them: the same list as brute force, in order, with 1 or 2
-    threads; a chunk that outgrows its share of the capacity asks for a
-    capacity at which it fits (here the first chunk's discs are packed 8x
-    denser than the rest)."""
+    threads.  Here the first chunk's discs are packed 8x denser than the
+    rest, so that at a capacity of exactly the pair count that chunk
+    outgrows its share: the build then walks the list in one piece (the
+    same list); one pair less and it asks for a capacity at which every
+    share fits."""
     import numba
 
     from dgem.config import BUILD_CHUNK_DISCS
@@ -95,21 +97,29 @@ def test_chunked_neighbour_build_is_the_same_list_on_any_thread_count():
     skin = 0.001
     sid = np.arange(n, dtype=np.int64)
     want = ref.pairs_bruteforce_np(x, y, r, kind, L, skin)
+    # the build's chunks (discs bounds[c]..bounds[c+1]-1) and their shares at a capacity of len(want)
+    nchunk = min(config.BUILD_CHUNKS, n // config.BUILD_CHUNK_DISCS)
+    bounds = np.arange(nchunk + 1) * n // nchunk
+    share = (len(want) // n + 1) * np.diff(bounds) + 16
+    per_chunk = np.bincount(np.searchsorted(bounds[1:], [i for i, _, _ in want], side="right"), minlength=nchunk)
+    assert np.any(per_chunk > share), "no chunk outgrows its share: the one-piece walk is not exercised"
     lists = []
     for threads in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
         numba.set_num_threads(threads)
         try:
-            cap = len(want)
-            pi, pj, off = np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros(cap)
-            got = neighbours._build(x, y, r, kind, sid, L, skin, pi, pj, off)
-            assert got > cap, "no chunk outgrew its share: the regrowth is not exercised"
-            cap = got
-            pi, pj, off = np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros(cap)
-            got = neighbours._build(x, y, r, kind, sid, L, skin, pi, pj, off)
+            short = len(want) - 1
+            got = neighbours._build(x, y, r, kind, sid, L, skin, np.zeros(short, np.int64), np.zeros(short, np.int64),
+                                    np.zeros(short))
+            assert got > len(want), "an overflowing list must ask for a capacity where every share fits"
+            roomy = []
+            for cap in (len(want), got):
+                pi, pj, off = np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros(cap)
+                assert neighbours._build(x, y, r, kind, sid, L, skin, pi, pj, off) == len(want)
+                roomy.append((pi[:len(want)].copy(), pj[:len(want)].copy(), off[:len(want)].copy()))
         finally:
             numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-        assert got == len(want)
-        lists.append((pi[:got].copy(), pj[:got].copy(), off[:got].copy()))
+        assert all(np.array_equal(a, b) for a, b in zip(*roomy)), "the one-piece walk is another list"
+        lists.append(roomy[0])
     assert [(int(a), int(b), float(o)) for a, b, o in zip(*lists[0])] == want
     for other in lists[1:]:
         assert all(np.array_equal(a, b) for a, b in zip(lists[0], other))
