@@ -52,16 +52,22 @@ def _try_pair(x, y, r, sid, i, j, off, skin, pi, pj, poff, npairs):
     cut = r[i] + r[j] + skin
     if dx * dx + dy * dy < cut * cut:
         if npairs < pi.shape[0]:
-            if sid[i] < sid[j]:
-                pi[npairs] = i
-                pj[npairs] = j
-                poff[npairs] = off
-            else:
-                pi[npairs] = j
-                pj[npairs] = i
-                poff[npairs] = -off
+            _store_pair(pi, pj, poff, npairs, i, j, off, sid[i] < sid[j])
         npairs += 1
     return npairs
+
+
+@njit(cache=True, inline="always")
+def _store_pair(pi, pj, poff, q, i, j, off, i_first):
+    """Write the pair (i, j, off) to entry q, as (j, i, -off) unless ``i_first``."""
+    if i_first:
+        pi[q] = i
+        pj[q] = j
+        poff[q] = off
+    else:
+        pi[q] = j
+        pj[q] = i
+        poff[q] = -off
 
 
 @njit(cache=True)
@@ -239,15 +245,7 @@ def _cell_walk(begin, end, x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell
                     cut = ri + r[j] + skin
                     if dx * dx + dy * dy < cut * cut:
                         if npairs < cap:
-                            q = base + npairs
-                            if sid_i < sid[j]:
-                                pi[q] = i
-                                pj[q] = j
-                                poff[q] = off
-                            else:
-                                pi[q] = j
-                                pj[q] = i
-                                poff[q] = -off
+                            _store_pair(pi, pj, poff, base + npairs, i, j, off, sid_i < sid[j])
                         npairs += 1
         if npairs <= cap:
             _sort_segment(pi, pj, poff, base + start, base + npairs)
