@@ -84,7 +84,7 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
     if nchunk == 1:
         nt, _ = _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, 0, npairs,
                             0, n, hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, sums,
-                            masked, mask, need_tangent, tan, tk, 0, cv, np.zeros((0, 4)), np.zeros(0, np.int64), 0)
+                            masked, mask, need_tangent, tan, tk, 0, cv, hist_in[:0], pi[:0], 0)  # no spill
         if need_tangent:
             ntan[0] = nt
         return
