@@ -165,13 +165,13 @@ def test_step_by_step_in_a_sheared_cell(tmp_path, name):
     assert np.abs(a["omega"] - b["omega"]).max() <= 1e-8
 
 
+@needs("lammps")
+@needs("liggghts")
 @pytest.mark.parametrize("name", ENGINES)
 def test_the_bare_deck_runs_the_same_physics_without_the_reductions(tmp_path, name):
     """make bench times the engines' bare decks: they must integrate the
     very same run (final state bit for bit) and differ from the production
     deck only by the sample block and guard."""
-    if not engine.available(name):
-        pytest.skip(f"{name} is not installed on this machine")
     sc = _sheared_36(name, steps=300).replace(observables=("stress",))
     full = engine.run(sc, name, tmp_path / "full")
     bare = engine.loop_time(sc, name, tmp_path / "bare")

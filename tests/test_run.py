@@ -288,13 +288,13 @@ def test_memory_order_keeps_contact_partners_close():
     assert np.median(np.abs(i - j)) > 0.2 * sc.particles.n
 
 
+@pytest.mark.skipif(run_mod.max_threads() < 2, reason="one core: nothing to compare")
 def test_a_run_holds_the_same_bits_on_one_and_two_threads(tmp_path):
-    """The parallel kernels (the chunked neighbour build) give the same run
-    on any thread count: series, final state and meta's rebuild count."""
+    """The parallel kernels (the chunked neighbour build and pair loop) give
+    the same run on any thread count: series, final state and meta's
+    rebuild count."""
     import numba
 
-    if numba.config.NUMBA_NUM_THREADS < 2:
-        pytest.skip("one core: nothing to compare")
     sc = builders.scaled_cell(5000, 0.6, 10.0, strain=1.0, seed=2)
     sc = sc.replace(run={"strain": 0.0, "duration": 60 * config.DT, "sample_strain": 0.0,
                          "sample_interval": 20 * config.DT})
