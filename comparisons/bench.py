@@ -44,9 +44,13 @@ method and its cost relative to LAMMPS.
     discs (Model B scaled at the same packing), plotted as cost per
     particle-step against size; each engine also with its bare deck (no
     per-step reductions).
+(e) ``specialised``: each specialised force kernel (contact.SPECIALISATIONS)
+    against the general kernel of the same law on the bench's shear cells
+    given the specialisation's material, with every native integrator: the
+    compiled loop's time, interleaved repeats, the best of each.
 
 Output: ``bench/results/{two_disc,short_horizon,long_run,long_reference,
-summary,throughput}.csv``, ``divergence.json``, log-log plots of error
+summary,throughput,specialised}.csv``, ``divergence.json``, log-log plots of error
 against wall time per simulated second, and ``throughput.png``.
 """
 from __future__ import annotations
@@ -64,7 +68,8 @@ from baselines.backend import Backend, tagged
 from dgem import config
 from dgem.builders import paper_cell, scaled_cell, two_discs
 from dgem.io import atomic_write_json, atomic_write_text
-from dgem.run import kernel_threads, max_threads, run, set_threads
+from dgem.contact import SPECIALISATIONS
+from dgem.run import kernel_threads, loop_seconds, max_threads, run, set_threads
 from dgem.runfolder import RunFolder
 from dgem.scene import Particles
 
@@ -118,6 +123,8 @@ class Plan:
     #: tag of the backends timed on the scaled cells too
     scaled_methods: str = "scaled"
     particle_steps: float = 2e7  # work per throughput point (steps = this / N, at least 50)
+    special_repeats: int = 5  # section (e): interleaved repeats of each kernel
+    special_seconds: float = 0.5  # ... each about this long
     #: the native integrator of the converged references (it holds the engines' bits with their laws)
     reference: str = "verlet"
     #: costs are given relative to this backend's cheapest point
@@ -138,7 +145,8 @@ PLANS = {
     "quick": Plan(dts=(2e-6, 4e-6, 8e-6), phases=2, cells=(Cell("paper-A", 0.55, 10.0),), horizon=1e-3,
                   cell_dts=(5e-6, 1e-5), long_cells=(Cell("paper-A", 0.55, 10.0, strain=4.0, seeds=2),),
                   long_dts=(5e-6, 1e-5), long_sample_strain=0.05,
-                  methods="bench-quick", scaled_methods="bench-quick", sizes=(1000,), particle_steps=2e5),
+                  methods="bench-quick", scaled_methods="bench-quick", sizes=(1000,), particle_steps=2e5,
+                  special_repeats=2, special_seconds=0.05),
 }
 
 
@@ -396,6 +404,43 @@ def throughput(plan: Plan, work: Path, registry) -> pd.DataFrame:
     return df
 
 
+def specialised(plan: Plan, registry) -> pd.DataFrame:
+    """Section (e): every specialisation on every short-horizon cell with
+    the specialisation's material (``Specialisation.example``), for each
+    native integrator the bench compares, on one kernel thread: the loop
+    time of ``plan.special_repeats`` interleaved repeats of the general and
+    the specialised kernel, each repeat about ``plan.special_seconds`` long,
+    the best of each, and their ratio ``speedup`` (> 1: the specialisation
+    is faster).  The two runs hold the same bits (tests/test_run.py), so
+    only their speed is compared."""
+    methods = list(dict.fromkeys(b.solver for b in _chosen(plan.methods, registry) if b.native))
+    rows = []
+    before = kernel_threads()
+    set_threads(1)
+    try:
+        for spec in SPECIALISATIONS.values():
+            for cell in plan.cells:
+                sc = paper_cell(cell.model, cell.packing, cell.rate, strain=1.0, seed=1)
+                sc = sc.replace(material=spec.example(sc.material))
+                for method in methods:
+                    probe, _ = loop_seconds(sc, method, 50)
+                    steps = max(50, int(50 * plan.special_seconds / max(probe, 1e-9)))
+                    best = {False: math.inf, True: math.inf}
+                    kernels = {}
+                    for _ in range(plan.special_repeats):
+                        for special in (False, True):
+                            wall, kernels[special] = loop_seconds(sc, method, steps, specialise=special)
+                            best[special] = min(best[special], wall)
+                    rows.append({"specialisation": spec.name, "cell": cell.name, "law": sc.law, "method": method,
+                                 "particles": sc.particles.n, "steps": steps, "kernel": kernels[True],
+                                 "general_us_per_step": 1e6 * best[False] / steps,
+                                 "specialised_us_per_step": 1e6 * best[True] / steps,
+                                 "speedup": best[False] / best[True]})
+    finally:
+        set_threads(before)
+    return pd.DataFrame(rows)
+
+
 def _plot_throughput(df: pd.DataFrame, path: Path) -> None:
     import matplotlib
 
@@ -481,6 +526,7 @@ def run_bench(out: str | Path, profile: str, registry) -> Path:
         div = [divergence_time(c, plan.horizon, work / c.slug, plan.reference) for c in plan.cells]
         lr, lref = long_run(plan, out / "runs", registry)
         tp = throughput(plan, work, registry)
+        sp = specialised(plan, registry)
     ref = plan.cost_reference
     parts = [cheapest(td, "e_restitution", ref), cheapest(td, "e_contact_time", ref)]
     for _, g in sh.groupby("cell", sort=False):
@@ -491,7 +537,7 @@ def run_bench(out: str | Path, profile: str, registry) -> Path:
     summary = pd.concat(parts, ignore_index=True)
     _plot_throughput(tp, out / "throughput.png")
     for name, df in (("two_disc", td), ("short_horizon", sh), ("long_run", lr), ("long_reference", lref),
-                     ("summary", summary), ("throughput", tp)):
+                     ("summary", summary), ("throughput", tp), ("specialised", sp)):
         atomic_write_text(out / f"{name}.csv", df.to_csv(index=False, float_format="%.6g"))
     atomic_write_json(out / "divergence.json", div)
     _plot(td, "e_restitution", out / "two_disc_restitution.png", "Two-disc head-on: restitution error")

@@ -12,7 +12,7 @@ from numba import njit
 from .state import State
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _wrap(st: State, L: float) -> None:
     """Wrap x into [0, L), counting each disc's whole periods in ``img``."""
     if L <= 0.0:
@@ -26,7 +26,7 @@ def _wrap(st: State, L: float) -> None:
             st.img[i] -= 1
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _move_rows(st: State, t: float, L: float) -> None:
     """Place every boundary disc at its prescribed position at time ``t`` (s)."""
     for i in range(st.x.shape[0]):

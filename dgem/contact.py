@@ -47,16 +47,19 @@ while their sum stays dissipative.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from numba import njit
 
 from .registry import Registry
 
-#: force kernels of :func:`_contact` (a law picks one; two laws may share it)
-KISHINO, LAMMPS, LIGGGHTS = 0, 1, 2
+#: force kernels of :func:`_contact` (a law picks one; two laws may share it;
+#: NORMAL is the frictionless specialisation of every law, see SPECIALISATIONS)
+KISHINO, LAMMPS, LIGGGHTS, NORMAL = 0, 1, 2, 3
 
 # parameter vector layout
 P_KN, P_KT, P_CN, P_CT, P_MU = 0, 1, 2, 3, 4
@@ -87,12 +90,59 @@ class Law:
     summary: str
 
     @property
-    def code(self) -> tuple[int, int]:
-        """What the compiled pair loop receives: (kernel, stale_history)."""
-        return (self.kernel, int(self.stale_history))
+    def code(self) -> tuple[int, int, int]:
+        """What the compiled pair loop receives: (kernel, stale_history,
+        torques); ``torques`` 0 says the kernel never makes a torque, so an
+        integrator may leave the spins alone.  This is the general kernel;
+        :meth:`compiled` picks a specialisation for a scene."""
+        return (self.kernel, int(self.stale_history), 1)
+
+    def compiled(self, material, specialise: bool = True) -> tuple[tuple[int, int, int], str]:
+        """The code for a scene's ``material`` and the name of the kernel it
+        runs: the first of :data:`SPECIALISATIONS` whose condition the
+        material meets ("general" when none does, or when ``specialise`` is
+        off).  A specialisation gives the general kernel's results on the
+        scenes it applies to (tests/test_kernels.py checks bit for bit)."""
+        if specialise:
+            for spec in SPECIALISATIONS.values():
+                if spec.applies(material):
+                    return (spec.kernel, int(self.stale_history), int(spec.torques)), spec.name
+        return self.code, "general"
 
     def params(self, material) -> np.ndarray:
         return law_params(material)
+
+
+@dataclass(frozen=True)
+class Specialisation:
+    """A cheaper force kernel for the scenes on which part of every law is
+    identically zero (docs/architecture.md, "Specialised kernels").
+
+    ``applies(material)`` says when; ``example(material)``: the nearest
+    material it applies to (what the bench times it on); ``kernel`` is the
+    :func:`_contact` routine it runs in place of the law's; ``torques``:
+    whether it can make a torque at all."""
+
+    name: str
+    kernel: int
+    torques: bool
+    applies: Callable[..., bool]
+    example: Callable[..., object]
+    summary: str
+
+
+def _frictionless(material) -> bool:
+    # no Coulomb limit and no tangential dashpot: every law's tangential
+    # force, torque and history stay exactly zero
+    return material.mu == 0.0 and material.ct == 0.0
+
+
+SPECIALISATIONS = Registry("kernel specialisation", [
+    Specialisation("frictionless", NORMAL, False, _frictionless,
+                   lambda material: dataclasses.replace(material, friction_deg=0.0, ct=0.0),
+                   "friction_deg = 0 and ct = 0: normal spring and dashpot only; no tangential history, "
+                   "torque or spin"),
+])
 
 
 LAWS = Registry("scene.law", [
@@ -248,6 +298,18 @@ def _liggghts(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, b
 
 
 @njit(cache=True)
+def _normal(prm, nx, ny, delta, vrx, vry):
+    """The frictionless kernel: the normal spring and dashpot that every law
+    shares (``kn delta - cn v_n``), nothing tangential.  Returns the same
+    tuple as the laws, with zero tangential force, torques and history."""
+    kn = prm[P_KN]
+    cn = prm[P_CN]
+    vn = vrx * nx + vry * ny
+    fn = kn * delta - cn * vn
+    return fn, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5 * kn * delta * delta, cn * vn * vn, 0.0
+
+
+@njit(cache=True)
 def _contact(kernel, prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
     """Dispatch to one force kernel; returns (fn, ftx, fty, ti, tj, h0, h1, U, Pv, dDf).
 
@@ -255,6 +317,8 @@ def _contact(kernel, prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj,
     separation (m), 1/|separation|, overlap (m), radii (m); dashpot relative
     velocity (m/s) and spins (rad/s); increment velocities (m/s, rad/s);
     dt (s); history (h0, h1); update: advance the history."""
+    if kernel == NORMAL:
+        return _normal(prm, nx, ny, delta, vrx, vry)
     if kernel == KISHINO:
         return _kishino(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
     elif kernel == LAMMPS:
@@ -307,6 +371,8 @@ def _tangent(kernel, prm, delta, ri, rj, fn, ft, h0, h1, cv):
     ct = prm[P_CT]
     mu = prm[P_MU]
     knn = kn + cn * cv
+    if kernel == NORMAL:
+        return knn, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0
     if kernel == KISHINO:
         cap = mu * kn * delta
         if abs(h0) >= cap * (1.0 - SLIP_ROUNDING):  # (cap 0, frictionless: no spring at all)

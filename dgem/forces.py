@@ -8,34 +8,20 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit, prange
 
 from .config import BUILD_CHUNK_DISCS, BUILD_CHUNKS
 from .contact import _contact, _released_energy, _tangent
-from .state import (T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ,
+from .state import (S_DF, S_FXL, S_FXU, S_FYL, S_FYU, S_NC, S_NCI, S_OVL, S_PB, S_PV, S_STALE, S_U,
+                    T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ,
                     TOUCH_OPEN_AT_BUILD)
 
-# indices of the per-evaluation reductions
-S_U = 0  # elastic energy of touching contacts (J)
-S_PV = 1  # viscous power of the applied damping (W)
-S_DF = 2  # frictional dissipation of this step's slip (J)
-S_NC = 3  # touching contacts
-S_OVL = 4  # largest overlap / smaller radius
-S_FXU = 5  # x force on interior discs exerted by the upper row (N)
-S_FYU = 6
-S_FXL = 7  # ... by the lower row
-S_FYL = 8
-S_PB = 9  # power the rows put in: sum F(row -> interior) . v_row (W)
-S_NCI = 10  # touching contacts between two interior discs
-S_STALE = 11  # contacts that started from stale history (liggghts law)
-N_SUMS = 12
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
                  pi, pj, poff, npairs, hist_in, touch_in, hist_out, touch_out,
-                 fx, fy, tq, fscale, need_scale, sums, masked, mask, tan, tk, ntan, cv):
+                 fx, fy, tq, fscale, need_scale, sums, masked, mask, tan, tk, ntan, cv, chunks):
     """Contact forces and torques of all pairs.
 
     Parameters
@@ -59,6 +45,8 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
         ft / d for the rotation of n, ft ld / r for the levers) goes to row c of ``tan``, its pair to
         ``tk[c]``, and their count to ``ntan[0]``; cv (1/s) is the end
         velocity's derivative by the increment.
+    chunks : the chunks' scratch (state.Chunks, state.make_chunks for N
+        discs and the list's capacity).
 
     Order of the sums (docs/architecture.md, "Threads"): the discs fall into
     the neighbour build's fixed chunks (config.BUILD_CHUNKS); chunk c takes
@@ -80,19 +68,19 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
     for s in range(sums.shape[0]):
         sums[s] = 0.0
     need_tangent = tan.shape[0] > 0
-    nchunk = min(BUILD_CHUNKS, max(1, n // BUILD_CHUNK_DISCS))
+    nchunk = min(BUILD_CHUNKS, max(1, n // BUILD_CHUNK_DISCS))  # state.chunk_count
     if nchunk == 1:
         nt, _ = _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, 0, npairs,
                             0, n, hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, sums,
-                            masked, mask, need_tangent, tan, tk, 0, cv, hist_in[:0], pi[:0], 0)  # no spill
+                            masked, mask, need_tangent, tan, tk, 0, cv, chunks.spill, chunks.to, 0)  # no spill
         if need_tangent:
             ntan[0] = nt
         return
-    bounds = np.empty(nchunk + 1, np.int64)
+    bounds = chunks.bounds
     for c in range(nchunk + 1):
         bounds[c] = c * n // nchunk
     # each chunk's pairs: the list ascends in its smaller slot
-    first = np.empty(nchunk + 1, np.int64)
+    first = chunks.first
     for c in range(nchunk + 1):
         lo = 0
         hi = npairs
@@ -103,10 +91,13 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
             else:
                 hi = mid
         first[c] = lo
-    chunk_sums = np.zeros((nchunk, sums.shape[0]))
-    spill = np.empty((npairs, 4))  # a chunk's entries from its first pair's index on
-    spill_to = np.empty(npairs, np.int64)
-    spilled = np.zeros(nchunk, np.int64)
+    chunk_sums = chunks.sums[:nchunk]
+    for c in range(nchunk):
+        for s in range(sums.shape[0]):
+            chunk_sums[c, s] = 0.0
+    spill = chunks.spill  # a chunk's entries from its first pair's index on
+    spill_to = chunks.to
+    spilled = chunks.spilled[:nchunk]
     if need_tangent:
         nt = 0
         for c in range(nchunk):
@@ -152,7 +143,7 @@ def _pair_chunks(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi,
         spilled[c] = got[1]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, k0, k1, own0, own1,
                 hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, sums, masked, mask,
                 need_tangent, tan, tk, nt, cv, spill, spill_to, spill0):
@@ -271,7 +262,7 @@ def _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, 
     return nt, m - spill0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _row_force(sums, row, fxi, fyi, vxb, vyb):
     if row > 0:
         sums[S_FXU] += fxi

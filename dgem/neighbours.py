@@ -346,7 +346,7 @@ def _rebuild(st: State, nb: Pairs, L: float, skin: float) -> int:
     return npairs
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _needs_rebuild(x, y, xref, yref, skin: float) -> bool:
     """True when some disc moved more than skin/2 since the last build."""
     lim = 0.25 * skin * skin

@@ -68,7 +68,7 @@ L_K, L_U = 12, 13  # kinetic and elastic energy after the last step
 N_LED = 14
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _kinetic(st: State):
     """Translational and rotational kinetic energy of the interior (J)."""
     kt = 0.0
@@ -80,7 +80,7 @@ def _kinetic(st: State):
     return kt, kr
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _ledger_start(st: State, sums, led):
     """Initialise the ledger from the set-up force evaluation."""
     for s in range(led.shape[0]):
@@ -96,7 +96,7 @@ def _ledger_start(st: State, sums, led):
     led[L_FBY] = sums[S_FYU] + sums[S_FYL]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _accumulate(st: State, sums, dt, rate, reynolds, its, converged, ratio, matvecs, frozen, acc, led):
     """Add one committed step to the sample accumulator and the ledger."""
     fbx = sums[S_FXU] + sums[S_FXL]

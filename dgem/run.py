@@ -31,7 +31,6 @@ import pandas as pd
 
 from . import __version__, config, source_hash
 from .contact import LAWS
-from .forces import N_SUMS
 from .integrators import INTEGRATORS, ParamError, _init
 from .loop import GROW, SEPARATED, STATUS_TEXT, _advance
 from .observables import N_ACC, N_LED, SERIES_COLUMNS, _ledger_start, native_raw, series_row
@@ -39,7 +38,7 @@ from .runfolder import RunFolder
 from .scene import Scene, particle_params
 from .stability import omega_max, stiffest
 from .neighbours import memory_order
-from .state import State, grow_pairs, make_pairs, make_work
+from .state import N_SUMS, State, grow_pairs, make_pairs, make_work
 
 
 class RunError(ValueError):
@@ -272,9 +271,11 @@ class _Runner:
     slot q is the scene's disc ``order[q]``; :meth:`scene_state` gives them
     back in the scene's order, in which every output is written.  ``order``
     may be given (a permutation of the scene's discs) to measure what the
-    memory order buys."""
+    memory order buys; ``specialise`` off runs the law's general force
+    kernel where a specialisation applies (contact.SPECIALISATIONS), to
+    measure and test what the specialisation buys."""
 
-    def __init__(self, scene: Scene, rc: RunConfig, order: np.ndarray | None = None):
+    def __init__(self, scene: Scene, rc: RunConfig, order: np.ndarray | None = None, specialise: bool = True):
         self.scene = scene
         self.rc = rc
         integrator = INTEGRATORS[rc.method]
@@ -282,7 +283,7 @@ class _Runner:
         self.krylov = integrator.krylov
         self.iprm = integrator.vector(rc.param_dict)
         law = LAWS[scene.law]
-        self.law = law.code
+        self.law, self.force_kernel = law.compiled(scene.material, specialise)
         self.prm = law.params(scene.material)
         n = scene.particles.n
         start = make_state(scene)
@@ -374,6 +375,26 @@ class _Runner:
             return rows, traj, traj_t, float(z["wall_s"][0]), int(z["in_sample"][0])
         except (KeyError, ValueError, IndexError):
             return None  # a damaged checkpoint is ignored, never used
+
+
+def loop_seconds(scene: Scene, method: str, steps: int, *, specialise: bool = True) -> tuple[float, str]:
+    """Wall seconds of ``steps`` steps of the compiled loop of integrator
+    ``method`` on ``scene`` (after its set-up evaluation and one warm-up
+    call; no output), and the force kernel it ran (contact.Law.compiled):
+    what the bench times to compare a specialised kernel with the general one."""
+    rc = resolve(scene, INTEGRATORS[method])
+    runner = _Runner(scene, rc, specialise=specialise)
+    runner.init()
+    code, _ = runner.advance(1)
+    runner.step += 1
+    start = time.perf_counter()
+    if code == 0:
+        code, _ = runner.advance(steps)
+    wall = time.perf_counter() - start
+    if code != 0:
+        raise RuntimeError(f"timing run of {method} stopped at step {runner.step}: "
+                           f"{STATUS_TEXT.get(code, f'status {code}')}")
+    return wall, runner.force_kernel
 
 
 def _snapshot(scene: Scene, st: State) -> np.ndarray:
@@ -506,6 +527,7 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     meta = base_meta(scene, rc, key, scene.law) | {
         "steps": int(R.step), "steps_requested": total, "steps_per_sample": per_sample, "samples": len(series),
         "wall_s": wall_s, "setup_s": setup_s, "resumed": resumed, "threads": kernel_threads(),
+        "force_kernel": R.force_kernel,
         "neighbour_rebuilds": int(R.nb.nbuild[0]), "pair_capacity": int(R.nb.i.shape[0]),
         "unconverged_steps": int(series["unconverged"].sum()) if len(series) else 0,
         "iterations_mean": float((series["iterations_mean"] * 1.0).mean()) if len(series) else None,

@@ -61,6 +61,22 @@ T_NX, T_NY, T_KNN, T_KTT, T_KTN, T_SI, T_SJ, T_TI, T_TJ, T_FND, T_FTD, T_LI, T_L
 N_TAN = 13
 
 
+#: indices of the pair loop's per-evaluation reductions (forces._pair_forces)
+S_U = 0  # elastic energy of touching contacts (J)
+S_PV = 1  # viscous power of the applied damping (W)
+S_DF = 2  # frictional dissipation of this step's slip (J)
+S_NC = 3  # touching contacts
+S_OVL = 4  # largest overlap / smaller radius
+S_FXU = 5  # x force on interior discs exerted by the upper row (N)
+S_FYU = 6
+S_FXL = 7  # ... by the lower row
+S_FYL = 8
+S_PB = 9  # power the rows put in: sum F(row -> interior) . v_row (W)
+S_NCI = 10  # touching contacts between two interior discs
+S_STALE = 11  # contacts that started from stale history (liggghts law)
+N_SUMS = 12
+
+
 class Pairs(NamedTuple):
     """Verlet pair list with per-pair contact history.
 
@@ -92,6 +108,39 @@ class Pairs(NamedTuple):
     touch_old: np.ndarray
 
 
+class Chunks(NamedTuple):
+    """Scratch of the pair loop's chunks (forces._pair_forces), allocated
+    once with the pair list so that a force evaluation allocates nothing.
+
+    ``bounds`` (K+1,) first disc slot of each of the K = config.BUILD_CHUNKS
+    chunks; ``first`` (K+1,) each chunk's first pair; ``sums`` (K, N_SUMS)
+    each chunk's reductions; ``spill`` (C, 4) forces on discs of later
+    chunks, ``to`` (C,) their discs, ``spilled`` (K,) entries per chunk.
+    Empty (C = 0) for a cell of one chunk, which never spills.
+    """
+
+    bounds: np.ndarray
+    first: np.ndarray
+    sums: np.ndarray
+    spill: np.ndarray
+    to: np.ndarray
+    spilled: np.ndarray
+
+
+def chunk_count(n: int) -> int:
+    """Chunks of the neighbour build and pair loop for ``n`` discs
+    (docs/architecture.md, "Threads")."""
+    return min(config.BUILD_CHUNKS, max(1, n // config.BUILD_CHUNK_DISCS))
+
+
+def make_chunks(n: int, capacity: int) -> Chunks:
+    """:class:`Chunks` for ``n`` discs and ``capacity`` pairs."""
+    k = config.BUILD_CHUNKS
+    c = capacity if chunk_count(n) > 1 else 0
+    return Chunks(bounds=np.zeros(k + 1, np.int64), first=np.zeros(k + 1, np.int64), sums=np.zeros((k, N_SUMS)),
+                  spill=np.zeros((c, 4)), to=np.zeros(c, np.int64), spilled=np.zeros(k, np.int64))
+
+
 class Work(NamedTuple):
     """Scratch for the DGEM iteration: start-of-step X0, V0, A0 (N,), the
     increment dX (N,) per component, mean velocities dX/dt (N,), trial
@@ -108,6 +157,7 @@ class Work(NamedTuple):
     ``sol``, scratch ``tmp``, ``tmp2``; ``pinv`` (N, 9) the inverse 3x3
     diagonal blocks; GMRES's ``basis`` (m + 1, 3N), ``hess`` (m + 1, m) and
     ``rot`` (m + 1, 3) (Givens cosines, sines, rotated right-hand side).
+    ``chunks``: the pair loop's :class:`Chunks`.
     """
 
     x0: np.ndarray
@@ -146,6 +196,7 @@ class Work(NamedTuple):
     basis: np.ndarray
     hess: np.ndarray
     rot: np.ndarray
+    chunks: Chunks
 
 
 def make_pairs(n: int, capacity: int | None = None) -> Pairs:
@@ -162,6 +213,7 @@ def make_pairs(n: int, capacity: int | None = None) -> Pairs:
 def make_work(n: int, capacity: int, krylov: int = 0) -> Work:
     """Scratch for ``n`` discs and ``capacity`` pairs; ``krylov`` > 0 (the
     Newton solver's Krylov dimension) allocates the solver's arrays."""
+
     z = lambda: np.zeros(n)  # noqa: E731
     nk = n if krylov > 0 else 0
     ck = capacity if krylov > 0 else 0
@@ -173,7 +225,8 @@ def make_work(n: int, capacity: int, krylov: int = 0) -> Work:
                 prev=np.zeros(ck, np.uint8), tan=np.zeros((ck, N_TAN)), tk=np.zeros(ck, np.int64),
                 ntan=np.zeros(1, np.int64), mdiag=v(), res=v(), sol=v(), tmp=v(), tmp2=v(), pinv=np.zeros((nk, 9)),
                 basis=np.zeros((krylov + 1 if krylov else 0, 3 * nk)),
-                hess=np.zeros((krylov + 1 if krylov else 0, krylov)), rot=np.zeros((krylov + 1 if krylov else 0, 3)))
+                hess=np.zeros((krylov + 1 if krylov else 0, krylov)), rot=np.zeros((krylov + 1 if krylov else 0, 3)),
+                chunks=make_chunks(n, capacity))
 
 
 def grow_pairs(nb: Pairs, capacity: int) -> Pairs:

@@ -27,7 +27,7 @@ def test_outputs(results):
                  "divergence.json", "two_disc_restitution.png", "two_disc_contact_time.png",
                  f"short_horizon_{cell}.png", f"short_horizon_median_{cell}.png", f"long_tau_bias_{cell}.png",
                  f"long_ledger_{cell}.png",
-                 "throughput.csv", "throughput.png"):
+                 "throughput.csv", "throughput.png", "specialised.csv"):
         assert (results / name).exists(), name
     summary = pd.read_csv(results / "summary.csv")
     methods = set(tagged(BACKENDS, PLANS["quick"].methods))
@@ -135,6 +135,23 @@ def test_throughput_table(results):
     assert newton.any() and (tp[newton].unconverged_steps == 0).all()
     assert (tp[tp.method == "verlet"].cost_vs_verlet == 1).all()
     assert tp[tp.cell == "scaled 1000"].particles.iloc[0] > 1000
+
+
+def test_specialised_kernels_table(results):
+    """Section (e): every specialisation on every cell with every native
+    integrator the plan compares, the specialised kernel actually run, and
+    positive times (their ratio is measured, not asserted)."""
+    from dgem.contact import SPECIALISATIONS
+
+    sp = pd.read_csv(results / "specialised.csv")
+    plan = PLANS["quick"]
+    solvers = {BACKENDS[m].solver for m in tagged(BACKENDS, plan.methods) if BACKENDS[m].native}
+    assert len(solvers) >= 2
+    assert len(sp) == len(SPECIALISATIONS) * len(plan.cells) * len(solvers)
+    assert set(sp.method) == solvers and set(sp.specialisation) == set(SPECIALISATIONS)
+    assert (sp.kernel == sp.specialisation).all()
+    assert (sp.general_us_per_step > 0).all() and (sp.specialised_us_per_step > 0).all() and (sp.steps >= 50).all()
+    assert np.allclose(sp.speedup, sp.general_us_per_step / sp.specialised_us_per_step, rtol=1e-5)  # csv: 6 digits
 
 
 @pytest.mark.parametrize("profile", sorted(PLANS))

@@ -17,7 +17,7 @@ from dgem.integrators import dgem as dgem_int
 from dgem.integrators import verlet
 from dgem.scene import Material
 from dgem.run import make_state
-from dgem.state import N_TAN, make_pairs, make_work
+from dgem.state import N_SUMS, N_TAN, make_chunks, make_pairs, make_work
 
 from . import reference as ref
 
@@ -25,7 +25,7 @@ LAWS = ("kishino", "lammps", "liggghts")
 PRM = contact.law_params(Material())
 #: the pair loop's Newton-only arguments, off: no frozen contacts, no linearisation
 NO_NEWTON = (False, np.zeros(0, np.uint8), np.zeros((0, N_TAN)), np.zeros(0, np.int64),
-             np.zeros(1, np.int64), 0.0)
+             np.zeros(1, np.int64), 0.0, make_chunks(1, 0))  # and the scratch of one chunk
 
 
 def _cloud(rng, n, L, nwall=0):
@@ -171,6 +171,54 @@ def test_contact_law_matches_reference(law, update):
         assert slid > 20 and stuck > 20
 
 
+FRICTIONLESS = contact.law_params(Material(friction_deg=0.0, ct=0.0))
+
+
+@pytest.mark.parametrize("law", LAWS)
+@pytest.mark.parametrize("update", [True, False])
+def test_frictionless_kernel_is_every_law_without_friction(law, update):
+    """The frictionless specialisation (contact.NORMAL) against each law's
+    general kernel and the NumPy reference, on random contacts of a
+    material with friction_deg = 0 and ct = 0 starting from zero history
+    (the only history such a contact ever has): the same force, torques,
+    history and energy terms, bit for bit against the law (zeros compare
+    equal whatever their sign); against the reference to its usual round-off."""
+    rng = np.random.default_rng(5)
+    lid = contact.LAWS[law].kernel
+    moving = 0
+    for c in _random_contacts(rng, 300):
+        dist = c["ri"] + c["rj"] - c["delta"]
+        sep = c["n2"] * dist
+        args = (FRICTIONLESS, c["n2"][0], c["n2"][1], sep[0], sep[1], 1.0 / dist, c["delta"], c["ri"], c["rj"],
+                c["vr2"][0], c["vr2"][1], c["wi"], c["wj"], c["br2"][0], c["br2"][1], c["bwi"], c["bwj"], 1e-5,
+                0.0, 0.0, update)
+        general = contact._contact(lid, *args)
+        special = contact._contact(contact.NORMAL, *args)
+        assert special == general, (law, special, general)
+        want = ref.law_ref(law, FRICTIONLESS, c["n2"], c["delta"], c["ri"], c["rj"], c["vr2"], c["wi"], c["wj"],
+                           c["br2"], c["bwi"], c["bwj"], 1e-5, np.zeros(2), update, d2=sep)
+        fn, ftx, fty, ti, tj, h0, h1, u, pv, ddf = special
+        np.testing.assert_allclose(fn * c["n2"], want["F"][:2], rtol=0, atol=1e-12 * np.abs(want["F"]).max())
+        assert (ftx, fty, ti, tj, h0, h1, ddf) == (0.0,) * 7 and want["dDf"] == 0.0
+        assert np.all(np.asarray(want["h"]) == 0.0) and want["ti"] == 0.0 and want["tj"] == 0.0
+        np.testing.assert_allclose([u, pv], [want["U"], want["Pv"]], rtol=1e-11)
+        moving += pv > 0
+    assert moving > 100  # the dashpot is exercised, not only static overlaps
+
+
+def test_a_specialisation_applies_only_where_its_terms_vanish():
+    """The frictionless kernel is chosen for friction_deg = 0 and ct = 0 and
+    for nothing else (either alone keeps a tangential force: the dashpot,
+    or the spring under a Coulomb limit); ``specialise`` off, and every
+    other material, give the law's general code."""
+    for name, law in contact.LAWS.items():
+        assert law.compiled(Material(friction_deg=0.0, ct=0.0)) == ((contact.NORMAL, int(law.stale_history), 0),
+                                                                    "frictionless")
+        for mat in (Material(), Material(friction_deg=0.0), Material(ct=0.0), Material(friction_deg=1e-9, ct=0.0)):
+            assert law.compiled(mat) == (law.code, "general"), (name, mat)
+        assert law.compiled(Material(friction_deg=0.0, ct=0.0), specialise=False) == (law.code, "general")
+
+
 def _cell(law="kishino", seed=3, packing=0.6):
     sc = builders.paper_cell("paper-A", packing, 10.0, strain=1.0, seed=seed, law=law)
     st = make_state(sc)
@@ -205,7 +253,7 @@ def test_pair_forces_match_reference(law):
     F, T, newh, newt, tot = ref.pair_forces_ref(law, PRM, st.x, st.y, st.r, st.kind, v, st.w, b, bw, 1e-5, pairs,
                                                 hist0, touch0)
     wk = make_work(len(st.x), nb.i.shape[0])
-    sums = np.zeros(forces.N_SUMS)
+    sums = np.zeros(N_SUMS)
     hist_out = np.zeros_like(nb.hist)
     touch_out = np.zeros_like(nb.touch)
     forces._pair_forces(contact.LAWS[law].code, PRM, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w,
@@ -250,7 +298,7 @@ def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
 
     def evaluate(one_pass):
         out = dict(hist=np.zeros_like(nb.hist), touch=np.zeros_like(nb.touch), fx=np.zeros(n), fy=np.zeros(n),
-                   tq=np.zeros(n), fs=np.zeros(n), sums=np.zeros(forces.N_SUMS), tan=np.zeros((k if tangents else 0, N_TAN)),
+                   tq=np.zeros(n), fs=np.zeros(n), sums=np.zeros(N_SUMS), tan=np.zeros((k if tangents else 0, N_TAN)),
                    tk=np.zeros(k, np.int64), ntan=np.zeros(1, np.int64))
         args = (lid, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, st.vx, st.vy, st.w, 1e-5, True,
                 nb.i, nb.j, nb.off)
@@ -264,7 +312,7 @@ def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
         else:
             forces._pair_forces(*args, k, nb.hist, nb.touch, out["hist"], out["touch"], out["fx"], out["fy"],
                                 out["tq"], out["fs"], True, out["sums"], False, np.zeros(0, np.uint8), out["tan"],
-                                out["tk"], out["ntan"], 0.0)
+                                out["tk"], out["ntan"], 0.0, make_chunks(n, nb.i.shape[0]))
         return out
 
     one = evaluate(True)
@@ -295,7 +343,7 @@ def _one_step_setup(law, method):
     L = sc.domain.length
     nb = make_pairs(len(st.x))
     wk = make_work(len(st.x), nb.i.shape[0])
-    sums = np.zeros(forces.N_SUMS)
+    sums = np.zeros(N_SUMS)
     lid = contact.LAWS[law].code
     skin = 0.002
     init = verlet._init if method == "verlet" else dgem_int._init
@@ -420,7 +468,7 @@ def test_relax_matches_reference_sweeps():
 
 def test_accumulate_matches_numpy():
     sc, st = _cell()
-    sums = np.arange(forces.N_SUMS, dtype=float) + 1.0
+    sums = np.arange(N_SUMS, dtype=float) + 1.0
     acc = np.zeros(observables.N_ACC)
     led = np.zeros(observables.N_LED)
     rate, dt = 10.0, 1e-5
@@ -489,7 +537,7 @@ def test_stale_shear_history_resumes_only_in_the_liggghts_law():
         hist = np.array([[0.0, 3e-6 * (5e4 if law == "kishino" else 1.0)]])
         touch = np.zeros(1, np.uint8)  # the pair is not touching at the step start
         fx, fy, tq, fs = np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)
-        sums = np.zeros(forces.N_SUMS)
+        sums = np.zeros(N_SUMS)
         if law == "kishino":
             hist[0] = [hist[0, 1], 0.0]
         forces._pair_forces(contact.LAWS[law].code, PRM, x, y, r, kind, z, z, z, z, z, z, 1e-5, True, pi, pj, off, 1,

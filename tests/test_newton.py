@@ -14,7 +14,7 @@ from dgem.integrators import newton
 from dgem.run import run
 from dgem.runfolder import RunFolder
 from dgem.scene import Material
-from dgem.state import make_pairs, make_work
+from dgem.state import N_SUMS, make_pairs, make_work
 
 from . import reference as ref
 from .test_kernels import _cell
@@ -56,12 +56,12 @@ def _evaluate(st, nb, wk, law, prm, x, y, ux, uy, uth):
     linearisation in ``wk``."""
     k = int(nb.n[0])
     vx, vy, w = st.vx + CV * ux, st.vy + CV * uy, st.w + CV * uth
-    sums = np.zeros(forces.N_SUMS)
+    sums = np.zeros(N_SUMS)
     fx, fy, tq, fs = (np.zeros(len(x)) for _ in range(4))
     forces._pair_forces(contact.LAWS[law].code, prm, x + ux, y + uy, st.r, st.kind, vx, vy, w,
                         (st.vx * DT + ux) / DT, (st.vy * DT + uy) / DT, (st.w * DT + uth) / DT, DT, True,
                         nb.i, nb.j, nb.off, k, nb.hist, nb.touch, wk.hist, wk.touch, fx, fy, tq, fs, True, sums,
-                        False, wk.mask, wk.tan, wk.tk, wk.ntan, CV)
+                        False, wk.mask, wk.tan, wk.tk, wk.ntan, CV, wk.chunks)
     return fx, fy, tq
 
 

@@ -1,14 +1,15 @@
 """Run outputs, instability handling, checkpoint/resume and the run cache."""
 from __future__ import annotations
 
+import dataclasses
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from dgem import builders, config, run
+from dgem import builders, config, observables, run
 from dgem import run as run_mod
-from dgem.observables import SERIES_COLUMNS
+from dgem.observables import L_DV, SERIES_COLUMNS
 from dgem.runfolder import RunFolder
 
 REQUIRED = ("t", "strain", "tau", "sigma_yy", "tau_R", "tau_R_total", "ke_trans", "ke_rot", "work", "elastic",
@@ -262,6 +263,34 @@ def test_memory_order_changes_only_the_summation_order(method, per_disc):
     d = 2 * a.r.min()
     L = sc.domain.length
     assert np.abs((a.x - b.x + L / 2) % L - L / 2).max() < 1e-9 * d and np.abs(a.y - b.y).max() < 1e-9 * d
+
+
+@pytest.mark.parametrize("law", ["lammps", "liggghts", "kishino"])
+@pytest.mark.parametrize("method", ["verlet", "dgem", "dgem-newton", "dgem-hht"])
+def test_the_frictionless_kernel_holds_the_general_kernels_bits(law, method):
+    """A frictionless cell (friction_deg = 0, ct = 0) runs the specialised
+    kernel (contact.SPECIALISATIONS): positions, velocities, spins, the
+    sample accumulators and the energy ledger hold the general kernel's
+    bits step for step, with every integrator and law."""
+    from dgem import contact
+    from dgem.integrators import INTEGRATORS
+
+    sc = builders.paper_cell("paper-A", 0.7, 10.0, strain=0.03, seed=3, sample_strain=0.01, law=law)
+    sc = sc.replace(material=dataclasses.replace(sc.material, friction_deg=0.0, ct=0.0))
+    rc = run_mod.resolve(sc, INTEGRATORS[method])
+    general = run_mod._Runner(sc, rc, specialise=False)
+    special = run_mod._Runner(sc, rc)
+    assert (general.force_kernel, special.force_kernel) == ("general", "frictionless")
+    assert special.law[0] == contact.NORMAL
+    steps = 200 if method == "verlet" else 60
+    for R in (general, special):
+        R.init()
+        assert R.advance(steps)[0] == 0
+    a, b = general.scene_state(), special.scene_state()
+    for f in ("x", "y", "vx", "vy", "w", "fx", "fy"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
+    assert np.array_equal(general.acc, special.acc) and np.array_equal(general.led, special.led)
+    assert general.acc[observables.A_NC] > 0 and general.led[L_DV] > 0  # contacts made, the dashpot worked
 
 
 def test_memory_order_keeps_contact_partners_close():

@@ -158,7 +158,7 @@ def _init(kernel, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, sums):
     return _dgem._init(st, nb, wk, law, prm, dt, L, skin, sums)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _step(kernel, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, iprm, sums):
     """One step of integrator ``kernel`` to ``step`` (time step*dt, s).
 

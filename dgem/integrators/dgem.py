@@ -44,7 +44,7 @@ def _init(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, sums):
         return OVERFLOW
     _pair_forces(law, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, st.vx, st.vy, st.w, dt, False,
                  nb.i, nb.j, nb.off, nb.n[0], nb.hist, nb.touch, nb.hist, nb.touch,
-                 st.fx, st.fy, st.tq, wk.fscale, False, sums, False, wk.mask, wk.tan, wk.tk, wk.ntan, 0.0)
+                 st.fx, st.fy, st.tq, wk.fscale, False, sums, False, wk.mask, wk.tan, wk.tk, wk.ntan, 0.0, wk.chunks)
     for q in range(st.x.shape[0]):
         if st.kind[q] == 0:
             st.ax[q] = st.fx[q] / st.m[q]
@@ -141,7 +141,7 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
                 wk.bw[q] = wk.dth[q] / dt
         _pair_forces(law, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, wk.bx, wk.by, wk.bw, dt, True,
                      nb.i, nb.j, nb.off, npairs, nb.hist, nb.touch, wk.hist, wk.touch,
-                     st.fx, st.fy, st.tq, wk.fscale, True, sums, False, wk.mask, wk.tan, wk.tk, wk.ntan, 0.0)
+                     st.fx, st.fy, st.tq, wk.fscale, True, sums, False, wk.mask, wk.tan, wk.tk, wk.ntan, 0.0, wk.chunks)
         rmax = 0.0
         smax = 0.0
         kmax = 0.0

@@ -62,7 +62,7 @@ from .dgem import _begin
 from .status import NO_SOLVER_ARRAYS, OK, OVERFLOW
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _response(tan, c, ux, uy, ai, aj):
     """Change of contact ``c``'s force on disc i for a relative translation
     (ux, uy) (m) of i against j and arc increments ai, aj (m) of both discs:
@@ -83,7 +83,7 @@ def _response(tan, c, ux, uy, ai, aj):
             -tan[c, T_TJ] * dft + tan[c, T_LJ] * un)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _disc_stiffness(st: State, nb: Pairs, wk: Work):
     """``wk.kdisc`` = each disc's summed contact stiffness ``knn + ktt + |ktn|``
     (N/m) of the last evaluation."""
@@ -96,7 +96,7 @@ def _disc_stiffness(st: State, nb: Pairs, wk: Work):
         wk.kdisc[nb.j[k]] += kc
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _mass_term(st: State, wk: Work, ca):
     """``wk.mdiag`` = the step matrix's mass term ``diag(m, m, I / r^2) ca``
     (N/m) over the 3N unknowns, 1 for the rows; ``ca = 1 / (beta dt^2)``."""
@@ -112,7 +112,7 @@ def _mass_term(st: State, wk: Work, ca):
             wk.mdiag[3 * q + 2] = 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _matvec(st: State, nb: Pairs, wk: Work, kscale, v, out):
     """``out = (wk.mdiag + kscale K) v`` over the 3N unknowns (x, y, r theta
     per disc; rows: identity), K the contact stiffness of the last
@@ -150,7 +150,7 @@ def _matvec(st: State, nb: Pairs, wk: Work, kscale, v, out):
             out[3 * j + 2] -= kscale * gj
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _block_jacobi(st: State, nb: Pairs, wk: Work, kscale):
     """``wk.pinv[q]`` = the inverse of disc q's 3x3 diagonal block of the
     step matrix ``wk.mdiag + kscale K`` (row-major; rows: identity)."""
@@ -230,7 +230,7 @@ def _block_jacobi(st: State, nb: Pairs, wk: Work, kscale):
         blk[q, 8] = (a * e - b * d) * s
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _precondition(pinv, v, out):
     """``out = P^-1 v`` with the block-Jacobi inverse ``pinv`` (N, 9)."""
     for q in range(pinv.shape[0]):
@@ -242,7 +242,7 @@ def _precondition(pinv, v, out):
         out[3 * q + 2] = pinv[q, 6] * a + pinv[q, 7] * b + pinv[q, 8] * c
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _dot(u, v):
     """``u . v`` with four partial sums (a fixed order, so the same bits on
     any machine, and four independent chains for speed)."""
@@ -264,12 +264,12 @@ def _dot(u, v):
     return (s0 + s1) + (s2 + s3)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _norm(v):
     return math.sqrt(_dot(v, v))
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _gmres(st: State, nb: Pairs, wk: Work, kscale, eta, max_matvec):
     """Solve ``S wk.sol = wk.res`` (S as in :func:`_matvec`, ``wk.mdiag``
     set) from zero by restarted GMRES(m), m = the basis size of ``wk``,
@@ -358,7 +358,7 @@ def _gmres(st: State, nb: Pairs, wk: Work, kscale, eta, max_matvec):
             return mv
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _freeze_rootless(st: State, nb: Pairs, wk: Work, npairs):
     """Freeze open every pair whose status changed once within the step and
     that the correction ``wk.sol`` would change back (touching now and
@@ -391,7 +391,7 @@ def _freeze_rootless(st: State, nb: Pairs, wk: Work, npairs):
     return any_new
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _status_changed(wk: Work, npairs):
     """Whether any pair's touching status at the last evaluation differs
     from its status at the last accepted iterate (``wk.prev``)."""
@@ -401,7 +401,7 @@ def _status_changed(wk: Work, npairs):
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _balance_momentum(st: State, nb: Pairs, wk: Work, ca):
     """Shift the interior's translational correction uniformly so that its
     mass-weighted sum is exactly ``sum R / ca``.  Without a contact to a
@@ -491,7 +491,7 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
                 wk.bw[q] = wk.dth[q] / dt
         _pair_forces(law, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, wk.bx, wk.by, wk.bw, dt, True,
                      nb.i, nb.j, nb.off, npairs, nb.hist, nb.touch, wk.hist, wk.touch,
-                     st.fx, st.fy, st.tq, wk.fscale, True, sums, masked, wk.mask, wk.tan, wk.tk, wk.ntan, cv)
+                     st.fx, st.fy, st.tq, wk.fscale, True, sums, masked, wk.mask, wk.tan, wk.tk, wk.ntan, cv, wk.chunks)
         # residual (N per row) and the stopping tests
         _disc_stiffness(st, nb, wk)
         rmax = 0.0

@@ -24,11 +24,11 @@ from .status import OK, OVERFLOW
 INERTIA_FACTOR = 0.4
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _forces(st: State, nb: Pairs, wk: Work, law, prm, dt, update, sums):
     _pair_forces(law, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, st.vx, st.vy, st.w, dt, update,
                  nb.i, nb.j, nb.off, nb.n[0], nb.hist, nb.touch, nb.hist, nb.touch,
-                 st.fx, st.fy, st.tq, wk.fscale, False, sums, False, wk.mask, wk.tan, wk.tk, wk.ntan, 0.0)
+                 st.fx, st.fy, st.tq, wk.fscale, False, sums, False, wk.mask, wk.tan, wk.tk, wk.ntan, 0.0, wk.chunks)
 
 
 @njit(cache=True)
@@ -42,12 +42,13 @@ def _init(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, sums):
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, sums):
     """Advance from step-1 to ``step`` (time step*dt).  Returns a status."""
     n = st.x.shape[0]
     dtf = 0.5 * dt
     dtfrot = dtf / INERTIA_FACTOR
+    spin = law[2] != 0  # a kernel without torques leaves the spins as they are
     for i in range(n):
         if st.kind[i] == 0:
             dtfm = dtf / st.m[i]
@@ -55,7 +56,8 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, sums):
             st.vy[i] += dtfm * st.fy[i]
             st.x[i] += dt * st.vx[i]
             st.y[i] += dt * st.vy[i]
-            st.w[i] += dtfrot / (st.r[i] * st.r[i] * st.m[i]) * st.tq[i]
+            if spin:
+                st.w[i] += dtfrot / (st.r[i] * st.r[i] * st.m[i]) * st.tq[i]
     _move_rows(st, step * dt, L)
     if _needs_rebuild(st.x, st.y, nb.xref, nb.yref, skin):
         if _rebuild(st, nb, L, skin) > nb.i.shape[0]:
@@ -66,5 +68,6 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, sums):
             dtfm = dtf / st.m[i]
             st.vx[i] += dtfm * st.fx[i]
             st.vy[i] += dtfm * st.fy[i]
-            st.w[i] += dtfrot / (st.r[i] * st.r[i] * st.m[i]) * st.tq[i]
+            if spin:
+                st.w[i] += dtfrot / (st.r[i] * st.r[i] * st.m[i]) * st.tq[i]
     return OK
