@@ -53,6 +53,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from dgem import source_hash
 from dgem.builders import paper_cell
 from dgem.config import (BAGNOLD_MAX_RATE, BLOCKS, INVARIANCE_WINDOWS, LIMIT_ALPHA, PRESETS, PROFILE_BINS,
                          REFERENCE_SEEDS, STATIONARITY_ALPHA, TARGET_RESOLUTION)
@@ -189,6 +190,32 @@ def _rows(n: int, lo: float, hi: float) -> slice:
     return slice(int(math.floor(lo * n)), int(math.floor(hi * n)) if hi < 1.0 else n)
 
 
+#: name of the cached run summary in a run folder's derived results
+SUMMARY = "summary"
+
+
+@functools.lru_cache(maxsize=None)
+def summary_code() -> str:
+    """Hash of the code a run summary depends on (this package and dgem's
+    builders, scene and run-folder reader): a cached summary made by other
+    code is computed again."""
+    return source_hash(("dgem", "comparisons"))
+
+
+def cached_summary(folder: Path) -> dict:
+    """:func:`run_summary` of a finished, checked run folder, stored in it
+    (``RunFolder.write_derived``) and read back while neither the run nor
+    this code changed: a rerun of ``make compare`` does not recompute 540
+    summaries.  The stored values round-trip exactly."""
+    run = RunFolder(folder)
+    code = summary_code()
+    pairs = run.derived(SUMMARY, code)
+    if pairs is None:
+        pairs = list(run_summary(folder).items())  # pairs: the columns keep their order
+        run.write_derived(SUMMARY, code, pairs)
+    return dict(pairs)
+
+
 def run_summary(folder: Path) -> dict:
     """Steady-window statistics of one run folder (one row of the summary).
 
@@ -266,7 +293,7 @@ def summarize(outcomes) -> pd.DataFrame:
         row = {"model": o.spec.model, "packing": o.spec.packing, "rate": o.spec.rate, "backend": o.spec.backend.name,
                "strain": o.spec.strain, "seed": o.spec.seed, "dt": o.spec.dt, "role": o.spec.role,
                "law": o.spec.backend.contact_law, "key": o.key, "path": str(o.path)}
-        row.update(run_summary(o.path))
+        row.update(cached_summary(o.path))
         t = row["tau"]
         for name, col in (("ratio", "tau_R"), ("ratio_total", "tau_R_total")):  # eq. 49 / eq. 48, eq. 51 / eq. 48
             r = row[col]

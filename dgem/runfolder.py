@@ -23,6 +23,11 @@ Schema (one folder per run)::
                          of every other file of the run (engine/ included,
                          the checkpoint not)
     engine/              engine runs: data file, input script, log, dumps
+    derived/NAME.json    results other code computed from the finished run
+                         (the analysis's summary), each with the hash of
+                         that code and the sha256 of the meta.json it read;
+                         not in the manifest, never served for another
+                         meta.json or other code (:meth:`RunFolder.derived`)
 
 A run is finished when meta.json has a finished status and the run key the
 caller expects, every file of its manifest is there with the size and
@@ -38,6 +43,7 @@ import hashlib
 import json
 import shutil
 import zipfile
+from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -77,6 +83,7 @@ class RunFolder:
     TRAJECTORY = "trajectory.npz"
     CHECKPOINT = "checkpoint.npz"
     ENGINE = "engine"
+    DERIVED = "derived"
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
@@ -99,8 +106,8 @@ class RunFolder:
         return json.loads((self.path / self.META).read_text())
 
     def series(self) -> pd.DataFrame:
-        df = pd.read_csv(self.path / self.SERIES)
-        return df.astype({c: (np.int64 if c == "step" else np.float64) for c in df.columns})
+        # dtypes given to the parser: the same frame as parsing then converting, in half the time
+        return pd.read_csv(self.path / self.SERIES, dtype=defaultdict(lambda: np.float64, step=np.int64))
 
     def state(self, which: str = "final") -> pd.DataFrame:
         return pd.read_csv(self.path / STATES[which])
@@ -163,6 +170,27 @@ class RunFolder:
             return f"{name} differs from the checksum in the manifest"
         return ""
 
+    def derived(self, name: str, code: str) -> Any:
+        """The result ``name`` that code of hash ``code`` derived from this run
+        (:meth:`write_derived`), or None: when there is none, when other code
+        made it, or when it was made from another meta.json (a rerun; meta.json
+        holds the checksums of every file of the run, so this ties the result
+        to them).  Read it only after :meth:`check` has passed."""
+        try:
+            doc = json.loads((self.path / self.DERIVED / f"{name}.json").read_text())
+            if doc["code"] == code and doc["meta_sha256"] == _sha256(self.path / self.META):
+                return doc["value"]
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # absent or damaged: computed again
+        return None
+
+    def write_derived(self, name: str, code: str, value: Any) -> None:
+        """Store ``value`` (JSON: floats round-trip exactly, NaN included) as
+        the result ``name`` of code ``code`` from this finished run."""
+        (self.path / self.DERIVED).mkdir(exist_ok=True)
+        atomic_write_json(self.path / self.DERIVED / f"{name}.json",
+                          {"code": code, "meta_sha256": _sha256(self.path / self.META), "value": value})
+
     def manifest(self) -> dict[str, list]:
         """{relative path: [bytes, sha256]} of the run's files: those the schema
         names (but meta.json and the checkpoint) and the engine folder's."""
@@ -199,8 +227,9 @@ class RunFolder:
             (self.path / name).unlink(missing_ok=True)
         for tmp in self.path.glob(".*.tmp"):
             tmp.unlink(missing_ok=True)
-        if self.engine_dir.exists():
-            shutil.rmtree(self.engine_dir)
+        for sub in (self.engine_dir, self.path / self.DERIVED):
+            if sub.exists():
+                shutil.rmtree(sub)
         return self
 
     def write_series(self, frame: pd.DataFrame) -> None:

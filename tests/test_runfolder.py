@@ -145,3 +145,46 @@ def test_files_the_schema_does_not_name_are_left_alone(tmp_path, cell):
     run.run(cell, "verlet", tmp_path, progress=False)
     run.run(cell, "verlet", tmp_path, force=True, progress=False)
     assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def _same_summary(a: dict, b: dict) -> bool:
+    """Equal keys in equal order and equal values, NaN equal to NaN."""
+    return list(a) == list(b) and all(x == y or (isinstance(x, float) and np.isnan(x) and np.isnan(y))
+                                      for x, y in zip(a.values(), b.values()))
+
+
+def test_a_cached_summary_is_the_computed_one_and_only_for_its_run_and_code(tmp_path, cell, monkeypatch):
+    """The analysis's run summary, cached in the run folder (derived/), is
+    read back with the same values and column order; it is computed again
+    when the run is redone (another meta.json), when the analysis code
+    changes, and when the cached file is damaged; a rerun removes it."""
+    from comparisons import analysis
+
+    run.run(cell, "verlet", tmp_path, progress=False)
+    want = analysis.run_summary(tmp_path)
+    assert any(isinstance(v, float) and np.isnan(v) for v in want.values())  # NaN round-trips too
+    first = analysis.cached_summary(tmp_path)
+    assert _same_summary(first, want)
+    cached = tmp_path / "derived" / f"{analysis.SUMMARY}.json"
+    assert cached.exists()
+    calls = []
+    real = analysis.run_summary
+    monkeypatch.setattr(analysis, "run_summary", lambda folder: calls.append(folder) or real(folder))
+    assert _same_summary(analysis.cached_summary(tmp_path), want) and not calls  # served from the cache
+    # a damaged cache file is computed again, never served
+    cached.write_text(cached.read_text()[:-30])
+    assert _same_summary(analysis.cached_summary(tmp_path), want) and len(calls) == 1
+    # other analysis code: computed again
+    monkeypatch.setattr(analysis, "summary_code", lambda: "other code")
+    analysis.cached_summary(tmp_path)
+    assert len(calls) == 2
+    monkeypatch.undo()
+    # a summary written under another meta.json (a run redone in place) is not served
+    doc = json.loads(cached.read_text())
+    doc["value"] = [[k, 0.0] for k, _ in doc["value"]]
+    doc["meta_sha256"] = "0" * 64
+    cached.write_text(json.dumps(doc))
+    assert _same_summary(analysis.cached_summary(tmp_path), want)
+    # a rerun removes the derived results with the rest of the old run
+    run.run(cell, "verlet", tmp_path, force=True, progress=False)
+    assert not (tmp_path / "derived").exists()
