@@ -9,8 +9,10 @@ it is kept, whatever happens, so that an engine error can be read there.
 from __future__ import annotations
 
 import ctypes
+import functools
 import importlib
 import math
+import os
 import signal
 import subprocess
 import time
@@ -40,7 +42,8 @@ class Engine:
     """An external DEM engine.
 
     ``package``: its folder in ``baselines`` (a ``deck`` module of pure deck
-    writers and a ``runner`` module: executable, command line, file names);
+    writers and a ``runner`` module: executable, environment, command line,
+    file names);
     ``law``: the contact law of ``dgem.contact.LAWS`` that the engine's
     pair style is (the native copy of it); ``integrator``: the native
     integrator whose scheme the engine's time stepping is (its stability
@@ -140,8 +143,7 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
     atomic_write_text(work / runner.DATA, data)
     atomic_write_text(work / runner.INPUT, script)
     t0 = time.perf_counter()
-    proc = subprocess.run(runner.command(exe), cwd=work, capture_output=True, text=True, timeout=timeout,
-                          preexec_fn=_die_with_parent)
+    proc = _start(runner, runner.command(exe), work, timeout)
     elapsed = time.perf_counter() - t0
     atomic_write_text(work / "stdout.txt", proc.stdout + proc.stderr)
     log = work / runner.LOG
@@ -248,8 +250,7 @@ def loop_time(scene: Scene, engine: str, work: str | Path, *, dt: float | None =
     script = deck.input_script(scene, dt=rc.dt, steps=total, every=total, skin=skin, reductions=False)
     atomic_write_text(work / runner.DATA, deck.data_file(scene))
     atomic_write_text(work / runner.INPUT, script)
-    proc = subprocess.run(runner.command(exe), cwd=work, capture_output=True, text=True, timeout=timeout,
-                          preexec_fn=_die_with_parent)
+    proc = _start(runner, runner.command(exe), work, timeout)
     log = work / runner.LOG
     if proc.returncode != 0:
         raise EngineError(f"{engine}: exited with status {proc.returncode}: {_last_error(log, proc.stderr)} "
@@ -387,8 +388,7 @@ def _replay(scene: Scene, desc: Engine, exe: str, work: Path, dt: float, every: 
     for batch in _replay_batches(windows, scene.particles.n):
         script = desc.deck.input_script(scene, dt=dt, steps=batch[-1][1], every=every, skin=skin, replay=batch)
         atomic_write_text(work / "in.replay", script)
-        proc = subprocess.run(desc.runner.command(exe, "in.replay", "log.replay"), cwd=work, capture_output=True,
-                              text=True, preexec_fn=_die_with_parent)
+        proc = _start(desc.runner, desc.runner.command(exe, "in.replay", "log.replay"), work, None)
         if proc.returncode != 0:
             raise EngineError(f"{desc.name}: the guard's replay failed: {_last_error(work / 'log.replay', proc.stderr)}"
                               f" (log kept in {work})")
@@ -419,14 +419,28 @@ def _unstable(folder, scene: Scene, base: dict, series: pd.DataFrame, dumped: li
                     step=failure["step"], reason=failure["reason"], out=folder.path)
 
 
-def _die_with_parent() -> None:
+def _die_with_parent(parent: int) -> None:
     """In the engine's child process, before it starts: have Linux kill it
-    when the process that started it dies, even by SIGKILL, so that no
-    orphaned engine keeps writing into a run folder a rerun is using."""
+    when the process that started it (pid ``parent``) dies, even by
+    SIGKILL, so that no orphaned engine keeps writing into a run folder a
+    rerun is using.  A parent that died before the request took hold is
+    seen as a changed parent pid: the child then exits at once."""
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
-        pass  # not Linux: an interrupt (SIGINT) still stops the engine through subprocess.run
+        return  # not Linux: an interrupt (SIGINT) still stops the engine through subprocess.run
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+def _start(runner: ModuleType, command: list[str], work: Path, timeout: float | None
+           ) -> subprocess.CompletedProcess:
+    """Run an engine's ``command`` in ``work`` to its end (or ``timeout``
+    seconds) with the runner's environment, as a direct child of this
+    process that dies with it (:func:`_die_with_parent`)."""
+    return subprocess.run(command, cwd=work, capture_output=True, text=True, timeout=timeout,
+                          env=os.environ | runner.environment(),
+                          preexec_fn=functools.partial(_die_with_parent, os.getpid()))
 
 
 def _read(path: Path, engine: str, scene: Scene):

@@ -349,10 +349,11 @@ def test_killing_dgem_kills_its_engine(tmp_path):
                 continue
         return found
 
+    # killed once the engine itself writes its log, not while a launcher may still be starting it
     deadline = time.time() + 60
-    while not engines() and time.time() < deadline:
+    while not (engines() and (work / "log.lammps").exists()) and time.time() < deadline:
         time.sleep(0.05)
-    assert engines(), "the engine never started"
+    assert engines() and (work / "log.lammps").exists(), "the engine never started"
     p.send_signal(sig.SIGKILL)
     p.wait(timeout=30)
     deadline = time.time() + 10

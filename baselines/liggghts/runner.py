@@ -10,6 +10,11 @@ def executable() -> str | None:
     return shutil.which("liggghts")
 
 
+def environment() -> dict[str, str]:
+    """Variables to add to the engine's environment: none."""
+    return {}
+
+
 def command(exe: str, script: str = INPUT, log: str = LOG) -> list[str]:
     return [exe, "-in", script, "-log", log, "-screen", "none"]
 
