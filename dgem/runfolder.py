@@ -173,23 +173,37 @@ class RunFolder:
     def derived(self, name: str, code: str) -> Any:
         """The result ``name`` that code of hash ``code`` derived from this run
         (:meth:`write_derived`), or None: when there is none, when other code
-        made it, or when it was made from another meta.json (a rerun; meta.json
-        holds the checksums of every file of the run, so this ties the result
-        to them).  Read it only after :meth:`check` has passed."""
+        made it, when it was made from another meta.json (a rerun), or when a
+        file of the run was written since (so the result is served only with
+        the files it was computed from)."""
         try:
             doc = json.loads((self.path / self.DERIVED / f"{name}.json").read_text())
-            if doc["code"] == code and doc["meta_sha256"] == _sha256(self.path / self.META):
-                return doc["value"]
-        except (OSError, ValueError, KeyError, TypeError):
-            pass  # absent or damaged: computed again
-        return None
+            if doc["code"] != code or doc["meta_sha256"] != _sha256(self.path / self.META):
+                return None
+            if doc["files"] != self._stamps():
+                return None
+            return doc["value"]
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            return None  # absent or damaged: computed again
 
     def write_derived(self, name: str, code: str, value: Any) -> None:
         """Store ``value`` (JSON: floats round-trip exactly, NaN included) as
         the result ``name`` of code ``code`` from this finished run."""
         (self.path / self.DERIVED).mkdir(exist_ok=True)
         atomic_write_json(self.path / self.DERIVED / f"{name}.json",
-                          {"code": code, "meta_sha256": _sha256(self.path / self.META), "value": value})
+                          {"code": code, "meta_sha256": _sha256(self.path / self.META), "files": self._stamps(),
+                           "value": value})
+
+    def _stamps(self) -> dict[str, list[int]]:
+        """{file of the manifest: [bytes, inode, mtime ns, ctime ns]}: any
+        write to a file changes them (an atomic write, a new inode; an edit
+        in place, the change time), without reading the files again (the
+        checksums were compared by :meth:`check`)."""
+        stamps = {}
+        for name in self.meta()["files"]:
+            st = (self.path / name).stat()
+            stamps[name] = [st.st_size, st.st_ino, st.st_mtime_ns, st.st_ctime_ns]
+        return stamps
 
     def manifest(self) -> dict[str, list]:
         """{relative path: [bytes, sha256]} of the run's files: those the schema

@@ -25,6 +25,8 @@ def cell():
 def test_outputs(tmp_path, cell, method):
     res = run.run(cell, method, tmp_path, progress=False)
     s = RunFolder(tmp_path).series()
+    assert res.status == "completed" and not res.reused
+    pd.testing.assert_frame_equal(res.series, s)  # what the run returns is what its folder holds
     assert set(REQUIRED) <= set(s.columns) and list(s.columns) == list(SERIES_COLUMNS)
     assert len(s) == round(cell.duration / cell.sample_interval) == 10
     np.testing.assert_allclose(s["strain"], 10.0 * s["t"])

@@ -174,10 +174,18 @@ def test_a_cached_summary_is_the_computed_one_and_only_for_its_run_and_code(tmp_
     # a damaged cache file is computed again, never served
     cached.write_text(cached.read_text()[:-30])
     assert _same_summary(analysis.cached_summary(tmp_path), want) and len(calls) == 1
+    # a series changed behind the manifest's back: computed again, from the files as they are
+    original = (tmp_path / "series.csv").read_bytes()
+    series = RunFolder(tmp_path).series()
+    series["tau"] *= 3.0
+    RunFolder(tmp_path).write_series(series)
+    tripled = analysis.cached_summary(tmp_path)
+    assert len(calls) == 2 and tripled["tau"] == pytest.approx(3 * want["tau"], rel=1e-12)
+    (tmp_path / "series.csv").write_bytes(original)
     # other analysis code: computed again
     monkeypatch.setattr(analysis, "summary_code", lambda: "other code")
     analysis.cached_summary(tmp_path)
-    assert len(calls) == 2
+    assert len(calls) == 3
     monkeypatch.undo()
     # a summary written under another meta.json (a run redone in place) is not served
     doc = json.loads(cached.read_text())
