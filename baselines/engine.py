@@ -34,7 +34,7 @@ from dgem.neighbours import pairs_within
 from dgem.run import RunFailed, RunResult, base_meta, claim, make_state, resolve, run_key, series_frame, state_frame
 from dgem.scene import Scene, particle_params
 
-from .common import EngineError, EngineUnavailable, raw_samples, read_dump, read_loop_time, read_thermo
+from .common import CannotExpress, EngineError, EngineUnavailable, raw_samples, read_dump, read_loop_time, read_thermo
 
 
 @dataclass(frozen=True)
@@ -122,7 +122,7 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
     desc = ENGINES[engine]
     deck, runner = desc.deck, desc.runner
     rc = resolve(scene, desc, dt=dt, params=params, allow_unstable_dt=allow_unstable_dt)
-    deck.check(scene)
+    _check(scene, desc)
     exe = runner.executable()
     if exe is None:
         raise EngineUnavailable(f"{engine}: not installed on this machine; {runner.HINT}")
@@ -239,7 +239,7 @@ def loop_time(scene: Scene, engine: str, work: str | Path, *, dt: float | None =
     desc = ENGINES[engine]
     deck, runner = desc.deck, desc.runner
     rc = resolve(scene, desc, dt=dt, params={}, allow_unstable_dt=False)
-    deck.check(scene)
+    _check(scene, desc)
     exe = runner.executable()
     if exe is None:
         raise EngineUnavailable(f"{engine}: not installed on this machine; {runner.HINT}")
@@ -417,6 +417,16 @@ def _unstable(folder, scene: Scene, base: dict, series: pd.DataFrame, dumped: li
     raise RunFailed(f"run unstable at step {failure['step']} (t = {failure['t']:.6g} s): {failure['reason']}; wrote "
                     f"{len(kept)} samples and last_good_state.csv (t = {good_t:.6g} s) to {folder.path}",
                     step=failure["step"], reason=failure["reason"], out=folder.path)
+
+
+def _check(scene: Scene, desc: Engine) -> None:
+    """Refuse, before any file is written, what the engine cannot run: a
+    scene its deck cannot express, and an adaptive length (a deck runs its
+    whole length; it cannot stop on a statistic of the harness)."""
+    if scene.run.until_ci > 0:
+        raise CannotExpress(f"{desc.name}: run.until_ci = {scene.run.until_ci!r}: an engine runs the whole length "
+                            "(set it to 0, or run a native method)")
+    desc.deck.check(scene)
 
 
 def _die_with_parent(parent: int) -> None:

@@ -59,8 +59,7 @@ from dgem.config import (BAGNOLD_MAX_RATE, BLOCKS, INVARIANCE_WINDOWS, LIMIT_ALP
                          REFERENCE_SEEDS, STATIONARITY_ALPHA, TARGET_RESOLUTION)
 from dgem.runfolder import RunFolder
 from dgem.scene import particle_params
-
-from .stats import CONFIDENCE, STEADY_FROM, block_mean, steady
+from dgem.stats import CONFIDENCE, STEADY_FROM, block_mean, steady, window_row
 
 Z95 = 1.959963984540054  # two-sided 95% normal quantile
 
@@ -119,6 +118,7 @@ class RunCell:
         self.radius = 0.5 * d[self.inner]
         self.half = 0.5 * (self.height - float(d[~self.inner].max()))
         self.duration = float(meta["steps"]) * float(meta["dt"])
+        self.steady_from = steady_from(meta)
         self.traj = run.trajectory()
         self.build = dict(sc["scene"].get("build", {}))
 
@@ -130,12 +130,13 @@ class RunCell:
     def frames(self, lo: float, hi: float) -> np.ndarray:
         """Mask of the frames with lo <= t / duration < hi (hi = 1 includes the last)."""
         f = np.round(np.asarray(self.traj.t, float) / self.duration, 9)
-        return (f >= lo) & ((f < hi) | (hi >= 1.0))
+        return (f >= round(lo, 9)) & ((f < round(hi, 9)) | (hi >= 1.0))
 
-    def profiles(self, lo: float = STEADY_FROM, hi: float = 1.0, bins: int = PROFILE_BINS) -> dict:
+    def profiles(self, lo: float | None = None, hi: float = 1.0, bins: int = PROFILE_BINS) -> dict:
         """Packing and velocity profiles across the gap and the clustering
-        index over the frames of [lo, hi) of the run (module docstring)."""
-        keep = self.frames(lo, hi)
+        index over the frames of [lo, hi) of the run (module docstring;
+        lo None: the run's steady window, :func:`steady_from`)."""
+        keep = self.frames(self.steady_from if lo is None else lo, hi)
         y = self.traj.y[keep][:, self.inner]
         vx = self.traj.vx[keep][:, self.inner]
         if not len(y):
@@ -187,7 +188,14 @@ DRIFT_QUANTITIES = ("tau", "tau_R", "tau_R_total", "ke_density_trans", "clusteri
 
 def _rows(n: int, lo: float, hi: float) -> slice:
     """Series rows of the window [lo, hi) of a run of n samples (as ``stats.steady``)."""
-    return slice(int(math.floor(lo * n)), int(math.floor(hi * n)) if hi < 1.0 else n)
+    return slice(window_row(lo, n), window_row(hi, n) if hi < 1.0 else n)
+
+
+def steady_from(meta: dict) -> float:
+    """Where a run's steady window starts, as a fraction of its samples:
+    ``STEADY_FROM``, or for an adaptive run (``run.until_ci``) the fraction
+    it recorded, the start of its capped length's window."""
+    return float(meta.get("steady_from", STEADY_FROM))
 
 
 #: name of the cached run summary in a run folder's derived results
@@ -224,24 +232,28 @@ def run_summary(folder: Path) -> dict:
     half, with a block CI for the series quantities), the energy ledger over
     the steady window (``dissipation_over_work``), and per strain window
     ``k`` of ``INVARIANCE_WINDOWS`` the mean of tau / gammadot^2
-    (``a_w{k}``) and the clustering index (``K_w{k}``)."""
+    (``a_w{k}``) and the clustering index (``K_w{k}``).  The windows are
+    those of the run's planned length: an adaptive run that stopped early
+    (``run.until_ci``) has its own steady window (:func:`steady_from`) and
+    NaN for the strain windows it did not finish."""
     run = RunFolder(folder)
     s = run.series()
     meta = run.meta()
     cell = RunCell(folder)
     n = len(s)
+    start = cell.steady_from
     out: dict = {}
     for col in ("tau", "sigma_yy", "tau_R", "tau_R_total", "ke_density_trans", "ke_density_rot", "coordination"):
-        m = block_mean(steady(s[col]))
+        m = block_mean(steady(s[col], start))
         out[col], out[col + "_ci"] = m.mean, m.ci
-    mid = 0.5 * (STEADY_FROM + 1.0)
+    mid = 0.5 * (start + 1.0)
     for col in DRIFT_QUANTITIES[:-1]:
-        q1 = block_mean(s[col].to_numpy(float)[_rows(n, STEADY_FROM, mid)], BLOCKS // 2)
+        q1 = block_mean(s[col].to_numpy(float)[_rows(n, start, mid)], BLOCKS // 2)
         q2 = block_mean(s[col].to_numpy(float)[_rows(n, mid, 1.0)], BLOCKS // 2)
         out[col + "_drift"], out[col + "_drift_ci"] = q2.mean - q1.mean, math.hypot(q1.ci, q2.ci)
-    out["clustering_drift"] = cell.profiles(mid, 1.0)["clustering"] - cell.profiles(STEADY_FROM, mid)["clustering"]
+    out["clustering_drift"] = cell.profiles(mid, 1.0)["clustering"] - cell.profiles(start, mid)["clustering"]
     out["clustering_drift_ci"] = math.nan  # no within-run CI: replicas give it
-    out.update(_ledger_window(s, STEADY_FROM))
+    out.update(_ledger_window(s, start))
     w = float(s["work"].iloc[-1])
     out["energy_residual_rel"] = abs(float(s["energy_residual"].iloc[-1])) / w if w > 0 else math.nan
     out["evals_per_step"] = float(s["iterations_mean"].mean())
@@ -249,15 +261,20 @@ def run_summary(folder: Path) -> dict:
     out["frozen_contacts"] = float(s["frozen_contacts"].sum())
     out["wall_s"] = float(meta["wall_s"])
     out["steps"] = int(meta["steps"])
+    out["steps_cap"] = int((meta.get("until_ci") or {}).get("steps_cap", meta["steps"]))
     prof = cell.profiles()
     for k in ("clustering", "contrast", "contrast_ref", "dense_from", "dense_central", "plug"):
         out[k] = prof[k]
     out["phi_profile"] = " ".join(f"{x:.3f}" for x in prof["phi"])
     rate2 = cell.rate ** 2
+    scale = out["steps_cap"] / out["steps"] if out["steps"] else 1.0  # windows of the planned length
     for k in range(INVARIANCE_WINDOWS):
-        lo, hi = k / INVARIANCE_WINDOWS, (k + 1) / INVARIANCE_WINDOWS
-        out[f"a_w{k}"] = float(s["tau"].to_numpy(float)[_rows(n, lo, hi)].mean() / rate2)
-        out[f"K_w{k}"] = cell.profiles(lo, hi)["clustering"]
+        lo, hi = scale * k / INVARIANCE_WINDOWS, scale * (k + 1) / INVARIANCE_WINDOWS
+        if hi > 1.0 + 1e-9:  # an adaptive run stopped before this window ended
+            out[f"a_w{k}"] = out[f"K_w{k}"] = math.nan
+            continue
+        out[f"a_w{k}"] = float(s["tau"].to_numpy(float)[_rows(n, lo, min(hi, 1.0))].mean() / rate2)
+        out[f"K_w{k}"] = cell.profiles(lo, min(hi, 1.0))["clustering"]
     return out
 
 
@@ -292,7 +309,7 @@ def summarize(outcomes) -> pd.DataFrame:
             continue
         row = {"model": o.spec.model, "packing": o.spec.packing, "rate": o.spec.rate, "backend": o.spec.backend.name,
                "strain": o.spec.strain, "seed": o.spec.seed, "dt": o.spec.dt, "role": o.spec.role,
-               "law": o.spec.backend.contact_law, "key": o.key, "path": str(o.path)}
+               "law": o.spec.backend.contact_law, "until_ci": o.spec.until_ci, "key": o.key, "path": str(o.path)}
         row.update(cached_summary(o.path))
         t = row["tau"]
         for name, col in (("ratio", "tau_R"), ("ratio_total", "tau_R_total")):  # eq. 49 / eq. 48, eq. 51 / eq. 48

@@ -72,8 +72,8 @@ from dgem.contact import SPECIALISATIONS
 from dgem.run import kernel_threads, loop_seconds, max_threads, run, set_threads
 from dgem.runfolder import RunFolder
 from dgem.scene import Particles
+from dgem.stats import block_mean, steady
 
-from .stats import block_mean, steady
 from .trials import judge, run_method, workspace
 from .two_body import phase_errors
 

@@ -79,12 +79,15 @@ class RunSpec:
     dt: float = config.DT
     friction_deg: float | None = None
     role: str = "campaign"  # or "reference": a run of the dt-converged reference ladder
+    #: adaptive length (``run.until_ci``; 0: the whole strain): ``strain`` is then a cap
+    until_ci: float = 0.0
 
     def scene(self) -> Scene:
         mat = None if self.friction_deg is None else dataclasses.replace(Material(), friction_deg=self.friction_deg)
         sc = paper_cell(self.model, self.packing, self.rate, strain=self.strain, seed=self.seed,
                         law=self.backend.contact_law, dt=self.dt, material=mat)
-        return sc.replace(observables=OBSERVABLES, run={"trajectory_every": TRAJECTORY_EVERY})
+        return sc.replace(observables=OBSERVABLES, run={"trajectory_every": TRAJECTORY_EVERY,
+                                                        "until_ci": self.until_ci})
 
     def key(self, scene: Scene | None = None) -> str:
         return self.backend.key(scene or self.scene())
@@ -129,15 +132,20 @@ class Profile:
         return tuple(tagged(registry, self.tag))
 
     def specs(self, registry: Registry, backends: tuple[str, ...] | None = None, *, replicas: int | None = None,
-              **overrides) -> list[RunSpec]:
+              until_ci: float = 0.0, **overrides) -> list[RunSpec]:
         """Every (point, backend, seed) run; backends: the names given, else
         the registry's backends tagged with the profile's tag; seeds
-        1..replicas (default: the profile's)."""
+        1..replicas (default: the profile's); ``until_ci`` > 0: the native
+        backends' runs stop once tau's steady mean reaches that relative CI,
+        the profile's strain being their cap (an engine runs it whole)."""
         chosen = [registry[b] for b in (self.backends(registry) if backends is None else backends)]
         reps = self.replicas if replicas is None else replicas
         if isinstance(reps, bool) or not isinstance(reps, int) or reps < 1:
             raise ValueError(f"replicas = {reps!r}: must be an integer >= 1")
-        return [RunSpec(m, p, r, b, self.run_strain(m, r), seed=seed, **overrides)
+        if isinstance(until_ci, bool) or not isinstance(until_ci, (int, float)) or not 0.0 <= until_ci < 1.0:
+            raise ValueError(f"until_ci = {until_ci!r}: must be in [0, 1) (0: every run its whole strain)")
+        return [RunSpec(m, p, r, b, self.run_strain(m, r), seed=seed, until_ci=float(until_ci) if b.native else 0.0,
+                        **overrides)
                 for (m, p, r) in self.points for b in chosen for seed in range(1, reps + 1)]
 
     def reference_backend(self, law: str) -> Backend:

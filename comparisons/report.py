@@ -46,16 +46,20 @@ def resolve_backends(names: list[str] | None, default: tuple[str, ...], registry
     return tuple(names)
 
 
-def specs_for(profile: str, registry, backends: list[str] | None = None, replicas: int | None = None) -> list[RunSpec]:
+def specs_for(profile: str, registry, backends: list[str] | None = None, replicas: int | None = None,
+              until_ci: float = 0.0) -> list[RunSpec]:
     """The profile's runs with the named backends (default: the profile's),
     looked up in ``registry``, and ``replicas`` seeds per point (default: the
-    profile's), followed by its reference ladder for the answer table."""
+    profile's), followed by its reference ladder for the answer table (run
+    whole); ``until_ci``: the adaptive length of the native runs
+    (:meth:`Profile.specs`)."""
     if profile not in PROFILES:
         raise CompareError(f"profile = {profile!r}: unknown profile (allowed: {', '.join(PROFILES)})")
     p = PROFILES[profile]
     try:
         names = resolve_backends(backends, p.backends(registry), registry)
-        return [*p.specs(registry, names, replicas=replicas), *p.reference_specs(registry, names, replicas=replicas)]
+        return [*p.specs(registry, names, replicas=replicas, until_ci=until_ci),
+                *p.reference_specs(registry, names, replicas=replicas)]
     except ValueError as e:
         raise CompareError(str(e)) from None
 
@@ -153,12 +157,13 @@ def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s:
 
 def compare(profile: str = "quick", *, registry, backends: list[str] | None = None, replicas: int | None = None,
             runs: Path = Path("runs"), reports: Path = Path("reports"), scheduler: str | None = None,
-            workers: int | None = None, progress: bool = True) -> tuple[Path, list[Outcome]]:
+            workers: int | None = None, progress: bool = True, until_ci: float = 0.0) -> tuple[Path, list[Outcome]]:
     """Run (or reuse) a profile's campaign and write the report.  ``registry``:
     the backends (``harness.registry.BACKENDS``); ``backends``: names to run
     (default: the profile's); ``replicas``: seeds per point (default: the
-    profile's; more replicas reuse the cached ones)."""
-    specs = specs_for(profile, registry, backends, replicas)
+    profile's; more replicas reuse the cached ones); ``until_ci``: stop each
+    native run at that relative CI of tau (0: the profile's whole strain)."""
+    specs = specs_for(profile, registry, backends, replicas, until_ci)
     reference_of(registry)
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
         raise CompareError(f"workers = {workers!r}: must be an integer >= 0 (0: in this process, no Dask)")
@@ -240,6 +245,22 @@ def _solver_health(runs: pd.DataFrame) -> str:
                      f"{int(g['frozen_contacts'].sum())} frozen contacts in {int(g['steps'].sum())} steps "
                      f"({g['evals_per_step'].mean():.2f} force evaluations per step)")
     return ("Iterative solvers: " + "; ".join(parts) + ".") if parts else "No iterative solver in this report."
+
+
+def run_length(runs: pd.DataFrame) -> str:
+    """One sentence on the adaptive run length (``--until-ci``): per target,
+    the campaign runs that used it, how many stopped early, and the strain
+    they simulated against their caps ("" when no run used it)."""
+    if runs is None or not len(runs) or "until_ci" not in runs:
+        return ""
+    adaptive = runs[(runs.until_ci > 0) & (runs.role == "campaign")]
+    parts = []
+    for target, g in adaptive.groupby("until_ci"):
+        cap = float(g.strain.sum())
+        done = float((g.strain * g.steps / g.steps_cap).sum())
+        parts.append(f"until-ci {target:g}: {int((g.steps < g.steps_cap).sum())} of {len(g)} native runs stopped "
+                     f"early; they simulated a strain of {done:.4g} of {cap:.4g} ({1 - done / cap:.1%} saved)")
+    return ("Adaptive length: " + "; ".join(parts) + ".") if parts else ""
 
 
 def _stationarity(summary: pd.DataFrame, required: bool) -> tuple[str, pd.DataFrame]:
@@ -324,7 +345,7 @@ campaign time {elapsed_s:.0f} s; dgem-harness {__version__}, Python {platform.py
 <h2>Uncertainty</h2>
 <p>{uncertainty}</p>
 <h2>Solvers</h2>
-<p>{html.escape(_solver_health(an.runs))}</p>
+<p>{html.escape(_solver_health(an.runs))} {html.escape(run_length(an.runs))}</p>
 <h2>Stationarity</h2>
 <p>{html.escape(stationary_text)}</p>
 {_table(drifting)}

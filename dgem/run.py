@@ -37,6 +37,7 @@ from .observables import N_ACC, N_LED, SERIES_COLUMNS, _ledger_start, native_raw
 from .runfolder import RunFolder
 from .scene import Scene, particle_params
 from .stability import omega_max, stiffest
+from .stats import precise_enough, window_row
 from .neighbours import memory_order
 from .state import N_SUMS, State, grow_pairs, make_pairs, make_work
 
@@ -437,6 +438,11 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     traj: list[np.ndarray] = []
     traj_t: list[float] = []
     want_traj = "trajectory" in scene.observables
+    until = scene.run.until_ci
+    samples_cap = -(-total // per_sample)
+    steady_row = window_row(config.STEADY_FROM, samples_cap)  # the capped run's steady window
+    tau_col = SERIES_COLUMNS.index("tau")
+    reached = math.nan  # relative CI of tau at the last check of the stop rule
     wall_s = 0.0
     resumed = False
     partial = 0  # steps of the current sample already in R.acc (a resume mid-sample)
@@ -495,14 +501,18 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
                 row = series_row(native_raw(R.acc, R.led, R.st), step=R.step, dt=rc.dt, rate=scene.boundary.rate,
                                  height=scene.boundary.height, area=scene.region_area, n_interior=scene.n_interior)
                 rows.append([row[c] for c in cols])
-                if want_traj and (len(rows) % scene.run.trajectory_every == 0 or status == "separated"):
+                if until > 0 and len(rows) - steady_row >= config.UNTIL_CI_MIN_SAMPLES and R.step < total:
+                    precise, reached = precise_enough(np.array([r[tau_col] for r in rows]), steady_row, until)
+                    if precise:
+                        status = "precise"
+                if want_traj and (len(rows) % scene.run.trajectory_every == 0 or status != "completed"):
                     traj.append(_snapshot(scene, R.scene_state()))
                     traj_t.append(R.step * rc.dt)
                 good, good_step = R.scene_state(), R.step
                 at_boundary = True
                 if bar is not None:
                     bar.update(done)
-                if status == "separated":
+                if status != "completed":
                     break
                 if stop.signum and R.step < total:
                     raise interrupted(0)
@@ -531,8 +541,13 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
         "neighbour_rebuilds": int(R.nb.nbuild[0]), "pair_capacity": int(R.nb.i.shape[0]),
         "unconverged_steps": int(series["unconverged"].sum()) if len(series) else 0,
         "iterations_mean": float((series["iterations_mean"] * 1.0).mean()) if len(series) else None,
-        "status": "unstable" if failure else status, "failure": failure,
+        "status": "unstable" if failure else "completed" if status == "precise" else status, "failure": failure,
     }
+    if until > 0:
+        meta["until_ci"] = {"target": until, "reached": reached if math.isfinite(reached) else None,
+                            "stopped": status == "precise",
+                            "steps_cap": total, "strain_cap": total * rc.dt * scene.boundary.rate}
+        meta["steady_from"] = steady_row / len(series) if len(series) else config.STEADY_FROM
     if failure:
         folder.write_state("last_good", state_frame(scene, good))
         meta["last_good_t"] = good_step * rc.dt

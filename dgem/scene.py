@@ -19,7 +19,8 @@ TOML layout (same field names as the dataclasses)::
     [material]   density, kn, kt, cn, ct, friction_deg
     [domain]     length
     [boundary]   rate, height
-    [run]        duration, dt, sample_interval, stop_at_separation
+    [run]        duration | strain, dt, sample_interval | sample_strain,
+                 stop_at_separation, trajectory_every, until_ci
     [particles]  x, y, d, vx, vy, omega, wall   (arrays, one entry per disc)
 """
 from __future__ import annotations
@@ -95,6 +96,11 @@ class Run:
     again (two-disc tests).  ``dt`` is the default step (s).
     ``trajectory_every``: samples between the frames of the "trajectory"
     observable (the initial state is always a frame).
+    ``until_ci`` > 0 makes the length a cap (native methods only): the run
+    stops at the first sample at which the steady mean of tau has reached
+    this relative 95% half-width with no resolved drift
+    (``dgem.stats.precise_enough``; the steady window starts where the
+    capped run's would, docs/architecture.md "Adaptive run length").
     """
 
     duration: float = 0.0
@@ -104,6 +110,7 @@ class Run:
     sample_strain: float = 0.0
     stop_at_separation: bool = False
     trajectory_every: int = 1
+    until_ci: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -446,6 +453,10 @@ def validate(scene: Scene) -> None:
         e.append(f"run.duration = {r.duration!r}, run.strain = {r.strain!r}: give exactly one of them (> 0)")
     if r.sample_interval > 0 and r.sample_strain > 0:
         e.append("run.sample_interval, run.sample_strain: give at most one of them")
+    if not (math.isfinite(r.until_ci) and 0.0 <= r.until_ci < 1.0):
+        e.append(f"run.until_ci = {r.until_ci!r}: must be in [0, 1) (0: run the whole length)")
+    elif r.until_ci > 0 and "stress" not in scene.observables:
+        e.append(f"run.until_ci = {r.until_ci!r}: stops on tau, which needs the 'stress' observable")
     if not (isinstance(r.trajectory_every, int) and r.trajectory_every >= 1):
         e.append(f"run.trajectory_every = {r.trajectory_every!r}: must be an integer >= 1")
     if (r.strain > 0 or r.sample_strain > 0) and not (math.isfinite(b.rate) and b.rate > 0):

@@ -174,13 +174,18 @@ def _solver_params(fn):
 @click.option("--allow-unstable-dt", is_flag=True, help="run even above the stability estimate")
 @click.option("--force", is_flag=True, help="recompute even if OUT holds this finished run")
 @click.option("--no-resume", is_flag=True, help="ignore a checkpoint in OUT")
+@click.option("--until-ci", type=float, default=None,
+              help="stop once tau's steady mean reaches this relative 95%% CI, in [0, 1); the scene's length is "
+                   "then a cap (native methods); default the scene's run.until_ci")
 @click.option("-q", "--quiet", is_flag=True, help="no progress bar or summary")
-def run_cmd(scene_file, method, dt, out, allow_unstable_dt, force, no_resume, quiet, **params):
+def run_cmd(scene_file, method, dt, out, allow_unstable_dt, force, no_resume, until_ci, quiet, **params):
     """Run SCENE_FILE; write series.csv, states and meta.json to OUT.
 
     The engines use their own contact law (meta.json records it beside the
     scene's) and write their deck, log and dumps to OUT/engine."""
     sc = load(scene_file)
+    if until_ci is not None:
+        sc = sc.replace(run={"until_ci": until_ci})
     res = run_solver(sc, method, out, dt=dt, allow_unstable_dt=allow_unstable_dt, progress=not quiet,
                      resume=not no_resume, force=force, **params)
     if res.discarded:
@@ -193,6 +198,13 @@ def run_cmd(scene_file, method, dt, out, allow_unstable_dt, force, no_resume, qu
         else:
             click.echo(f"{m['method']} {m['status']}: {m['steps']} steps, {m['particles']} discs, "
                        f"wall {m['wall_s']:.3f} s, setup {m['setup_s']:.2f} s -> {out}")
+        adaptive = m.get("until_ci")
+        if adaptive:
+            reached = "not checked" if adaptive["reached"] is None else f"{adaptive['reached']:.3g}"
+            click.echo(f"until-ci {adaptive['target']:g}: " + (
+                f"stopped at step {m['steps']} of {adaptive['steps_cap']} "
+                f"({1 - m['steps'] / adaptive['steps_cap']:.0%} of the strain saved), tau's relative CI {reached}"
+                if adaptive["stopped"] else f"ran the whole length (tau's relative CI {reached} at the last check)"))
         if m.get("unconverged_steps"):
             click.echo(f"warning: {m['unconverged_steps']} DGEM steps reached max_iter without converging", err=True)
 
@@ -211,14 +223,17 @@ def run_cmd(scene_file, method, dt, out, allow_unstable_dt, force, no_resume, qu
               help="local worker processes, >= 0 (default: one per core; 0: in this process, no Dask)")
 @click.option("--replicas", type=int, default=None,
               help="independent seeds per campaign point, >= 1 (default: the profile's; cached seeds are reused)")
-def compare_cmd(profile, backends, runs, reports, scheduler, workers, replicas):
+@click.option("--until-ci", type=float, default=0.0, show_default=True,
+              help="native runs stop once tau's steady mean reaches this relative 95%% CI, in [0, 1) "
+                   "(0: every run its profile's whole strain)")
+def compare_cmd(profile, backends, runs, reports, scheduler, workers, replicas, until_ci):
     """Run the paper's campaigns with every backend and write reports/index.html."""
     from comparisons.report import CompareError, compare
 
     try:
         names = backends.split(",") if backends is not None else None  # "" is a bad name, not "all"
         index, outcomes = compare(profile, registry=BACKENDS, backends=names, replicas=replicas, runs=runs,
-                                  reports=reports, scheduler=scheduler, workers=workers)
+                                  reports=reports, scheduler=scheduler, workers=workers, until_ci=until_ci)
     except CompareError as e:
         _fail(str(e))
     bad = [o for o in outcomes if not o.ok]

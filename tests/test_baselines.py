@@ -28,7 +28,7 @@ from baselines.common import CannotExpress, EngineError, EngineUnavailable
 from baselines.lammps import deck as lammps_deck
 from baselines.liggghts import deck as liggghts_deck
 from comparisons import two_body
-from comparisons.stats import block_mean, steady
+from dgem.stats import block_mean, steady
 from dgem import builders, run
 from dgem.neighbours import pairs_within
 from dgem.runfolder import RunFolder
@@ -234,6 +234,18 @@ def test_scene_an_engine_cannot_express(tmp_path):
     sc = _tiny_cell().replace(material=dataclasses.replace(Material(), cn=0.0))
     with pytest.raises(CannotExpress, match=r"lammps: material.ct = 0.35 with material.cn = 0"):
         engine.run(sc, "lammps", tmp_path)
+
+
+@pytest.mark.parametrize("name", ENGINES)
+def test_an_engine_refuses_an_adaptive_length_before_writing(tmp_path, name):
+    """A deck runs its whole length: run.until_ci is refused, naming the
+    field, before anything is written (installed or not)."""
+    sc = _tiny_cell().replace(run={"until_ci": 0.02})
+    with pytest.raises(CannotExpress, match=rf"{name}: run.until_ci = 0.02: an engine runs the whole length"):
+        engine.run(sc, name, tmp_path / "out")
+    with pytest.raises(CannotExpress, match="run.until_ci"):
+        engine.loop_time(sc, name, tmp_path / "work")
+    assert not (tmp_path / "out").exists() and not (tmp_path / "work").exists()
 
 
 @needs("lammps")

@@ -90,6 +90,12 @@ def test_bad_run_input(tmp_path):
         (("run", f, "--method", "verlet", "--out", "/proc/dgem-nope/o"), "error: /proc/dgem-nope"),
         (("run", f, "--method", "verlet", "--dt", 1e-4, "--out", tmp_path / "o"), "above the verlet stability estimate"),
         (("run", tmp_path / "none.toml", "--method", "verlet", "--out", tmp_path / "o"), "cannot read"),
+        (("run", f, "--method", "verlet", "--until-ci", 1.5, "--out", tmp_path / "o"),
+         "run.until_ci = 1.5: must be in [0, 1)"),
+        (("run", f, "--method", "lammps", "--until-ci", 0.02, "--out", tmp_path / "o"),
+         "lammps: run.until_ci = 0.02: an engine runs the whole length"),
+        (("compare", "--until-ci", -1, "--runs", tmp_path / "r", "--reports", tmp_path / "rep"),
+         "until_ci = -1.0: must be in [0, 1)"),
     ]
     bad = tmp_path / "bad.toml"
     bad.write_text(good.replace("kn = 50000.0", "kn = -5.0"))

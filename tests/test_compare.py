@@ -247,6 +247,36 @@ def test_fixed_time_profile_runs_the_same_time_at_every_rate():
     assert PROFILES["quick"].require_stationary
 
 
+def test_an_adaptive_campaign_stops_only_native_runs():
+    """--until-ci: the native backends' campaign runs carry the target (their
+    scene's run.until_ci, so their keys differ from the whole runs'); the
+    engines' runs and the reference ladder run their whole strain, with the
+    keys of a campaign without it (their cached runs are reused)."""
+    plain = specs_for("quick", BACKENDS, replicas=1)
+    adaptive = specs_for("quick", BACKENDS, replicas=1, until_ci=0.05)
+    assert len(plain) == len(adaptive)
+    stops = [b.backend.native and b.role == "campaign" for b in adaptive]
+    assert [b.until_ci for b in adaptive] == [0.05 if x else 0.0 for x in stops] and 0 < sum(stops) < len(stops)
+    keyed = set()
+    for a, b, x in zip(plain, adaptive, stops):
+        if (b.backend.name, b.role) in keyed:
+            continue  # one spec per backend and role: building every scene twice would take minutes
+        keyed.add((b.backend.name, b.role))
+        assert b.scene().run.until_ci == b.until_ci and (a.key() != b.key()) == x
+    assert len(keyed) > 2
+
+
+def test_the_report_states_the_strain_an_adaptive_campaign_saved():
+    from comparisons.report import run_length
+
+    runs = pd.DataFrame({"until_ci": [0.05, 0.05, 0.05, 0.0], "role": ["campaign"] * 3 + ["campaign"],
+                         "strain": [10.0, 10.0, 20.0, 10.0], "steps": [70, 100, 150, 100],
+                         "steps_cap": [100, 100, 200, 100]})
+    assert run_length(runs) == ("Adaptive length: until-ci 0.05: 2 of 3 native runs stopped early; they simulated "
+                                "a strain of 32 of 40 (20.0% saved).")
+    assert run_length(runs.assign(until_ci=0.0)) == ""
+
+
 def test_bad_profile_and_backend():
     with pytest.raises(CompareError, match=r"profile = 'huge': unknown profile \(allowed: quick, full, fixed-time, answer\)"):
         specs_for("huge", BACKENDS)

@@ -197,3 +197,54 @@ def test_stationarity_flags_a_drift_and_keeps_its_false_alarm_rate():
     assert hits >= 48
     row = analysis.stationarity(_replicas(0.3, 0.01, rng=rng))
     assert "+30%" in row["drift_in"] and row["tau_drift_p"] < 1e-3
+
+
+def test_the_stop_rule_stops_only_on_a_narrow_ci_without_drift():
+    """dgem.stats.precise_enough (run.until_ci): white noise of relative sd
+    0.2 over 200 samples has a block CI of about 3%: it stops at a 5% target,
+    not at 1%; a step of 2% between the window's halves with noise 1e-4 has a
+    CI under the target (the spread of the block means is the step) and
+    must not stop, as a series of mean zero must not."""
+    from dgem.stats import block_mean, precise_enough
+
+    rng = np.random.default_rng(7)
+    noise = 1.0 + 0.2 * rng.standard_normal(400)
+    stop, rel = precise_enough(noise, 200, 0.05)
+    assert stop and rel == pytest.approx(block_mean(noise[200:]).ci / block_mean(noise[200:]).mean)
+    assert 0.01 < rel < 0.05 and not precise_enough(noise, 200, 0.01)[0]
+    step = np.r_[np.ones(300), np.full(100, 1.02)] + 1e-4 * rng.standard_normal(400)
+    stop, rel = precise_enough(step, 200, 0.02)
+    assert rel < 0.02 and not stop
+    centred = noise - noise[200:].mean()
+    assert not precise_enough(centred, 200, 0.5)[0]
+
+
+@pytest.mark.parametrize("phi, target, coverage", [(0.0, 0.05, 0.85), (0.8, 0.08, 0.75)])
+def test_a_run_stopped_by_the_rule_keeps_most_of_its_coverage(phi, target, coverage):
+    """Stopping at the first sample whose CI meets the target picks windows
+    whose spread happens to look small, so the stopped run's own block CI
+    covers the true mean less often than its nominal 95%: measured on 200
+    series (AR(1), lag-one correlation phi, relative sd 0.2, the capped run
+    400 samples) it was 0.89 (white noise, 5% target) and 0.79 (phi 0.8, 8%)
+    and must stay above ``coverage``: lower, the rule would be misleading.  (That is why the campaign's published CIs come
+    from the replicas, not from a run's blocks; the bound is the rule's
+    honest cost, documented in docs/architecture.md.)"""
+    from dgem import config
+    from dgem.stats import block_mean, precise_enough
+
+    rng = np.random.default_rng(11)
+    covered = stopped = 0
+    for _ in range(200):
+        e = rng.standard_normal(400) * 0.2 * math.sqrt(1 - phi ** 2)
+        x = np.empty(400)
+        x[0] = 0.2 * rng.standard_normal()
+        for i in range(1, 400):
+            x[i] = phi * x[i - 1] + e[i]
+        x += 1.0
+        k = next((k for k in range(200 + config.UNTIL_CI_MIN_SAMPLES, 400) if precise_enough(x[:k], 200, target)[0]),
+                 400)
+        stopped += k < 400
+        m = block_mean(x[200:k])
+        covered += abs(m.mean - 1.0) <= m.ci
+    assert stopped >= 100  # the rule does stop most runs here
+    assert covered / 200 >= coverage

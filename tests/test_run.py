@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pandas as pd
@@ -350,3 +351,37 @@ def test_the_thread_count_is_checked():
     for bad in (0, numba.config.NUMBA_NUM_THREADS + 1, 1.5, True):
         with pytest.raises(ValueError, match="threads = .*: must be an integer from 1 to"):
             run_mod.set_threads(bad)
+
+
+def test_an_adaptive_run_stops_on_tau_and_is_the_whole_runs_prefix(tmp_path):
+    """run.until_ci: the run stops at the first sample, once the steady
+    window (the capped run's: rows from half the cap) holds the minimum
+    samples, at which tau's relative CI meets the target; what it wrote is
+    the whole run's first rows, bit for bit, and the analysis takes the
+    capped run's steady window and leaves the unfinished strain windows
+    out.  A target it never meets runs the whole length."""
+    from comparisons import analysis
+    from dgem.stats import precise_enough
+
+    whole_scene = builders.paper_cell("paper-A", 0.7, 10.0, strain=6.0, seed=2).replace(
+        observables=(*config.DEFAULT_OBSERVABLES, "trajectory"), run={"trajectory_every": 5})
+    whole = run.run(whole_scene, "verlet", tmp_path / "whole", progress=False)
+    tau = whole.series["tau"].to_numpy()  # 120 samples: the steady window from row 60
+    first = 60 + config.UNTIL_CI_MIN_SAMPLES
+    # a target some checked sample before the last meets (the rule replayed on the whole run's rows)
+    steady_checks = [k for k in range(first, len(tau)) if precise_enough(tau[:k], 60, math.inf)[0]]
+    target = 1.0001 * min(precise_enough(tau[:k], 60, math.inf)[1] for k in steady_checks)
+    k_stop = next(k for k in range(first, len(tau)) if precise_enough(tau[:k], 60, target)[0])
+    stopped = run.run(whole_scene.replace(run={"until_ci": target}), "verlet", tmp_path / "stopped", progress=False)
+    assert stopped.status == "completed" and len(stopped.series) == k_stop < len(tau)
+    info = stopped.meta["until_ci"]
+    assert info["stopped"] and info["steps_cap"] == whole.meta["steps"] and info["reached"] <= target
+    pd.testing.assert_frame_equal(stopped.series, whole.series.iloc[:k_stop])
+    assert stopped.meta["steady_from"] * k_stop == pytest.approx(60)
+    summary = analysis.run_summary(tmp_path / "stopped")
+    assert summary["tau"] == np.mean(tau[60:k_stop]) and summary["steps_cap"] == whole.meta["steps"]
+    assert summary["a_w0"] == analysis.run_summary(tmp_path / "whole")["a_w0"]
+    assert math.isnan(summary["a_w3"]) and math.isnan(summary["K_w3"])
+    never = run.run(whole_scene.replace(run={"until_ci": 1e-9}), "verlet", tmp_path / "never", progress=False)
+    assert not never.meta["until_ci"]["stopped"]
+    pd.testing.assert_frame_equal(never.series, whole.series)

@@ -101,12 +101,21 @@ def _bad(sc, **changes):
     ("run.strain", 0.0, "run.duration = 0.0, run.strain = 0.0: give exactly one of them (> 0)"),
     ("run.duration", 0.5, "run.duration = 0.5, run.strain = 2.0: give exactly one of them (> 0)"),
     ("run.sample_interval", 0.01, "run.sample_interval, run.sample_strain: give at most one of them"),
+    ("run.until_ci", 1.0, "run.until_ci = 1.0: must be in [0, 1) (0: run the whole length)"),
+    ("run.until_ci", -0.02, "run.until_ci = -0.02: must be in [0, 1)"),
+    ("run.until_ci", float("nan"), "run.until_ci = nan: must be in [0, 1)"),
     ("material.color", 1.0, "material.color: unknown field"),
 ])
 def test_bad_scene_values_are_named(paper_a, field, value, message):
     with pytest.raises(SceneError) as e:
         scene.from_dict(_bad(paper_a, **{field: value}))
     assert message in str(e.value)
+
+
+def test_an_adaptive_length_needs_the_stress_it_stops_on(paper_a):
+    with pytest.raises(SceneError, match=r"run.until_ci = 0.02: stops on tau, which needs the 'stress' observable"):
+        scene.from_dict(_bad(paper_a, **{"run.until_ci": 0.02, "scene.observables": ["kinetic"]}))
+    assert scene.from_dict(_bad(paper_a, **{"run.until_ci": 0.02})).run.until_ci == 0.02
 
 
 def test_bad_particles_are_named(paper_a):
