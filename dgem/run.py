@@ -501,7 +501,8 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
                 row = series_row(native_raw(R.acc, R.led, R.st), step=R.step, dt=rc.dt, rate=scene.boundary.rate,
                                  height=scene.boundary.height, area=scene.region_area, n_interior=scene.n_interior)
                 rows.append([row[c] for c in cols])
-                if until > 0 and len(rows) - steady_row >= config.UNTIL_CI_MIN_SAMPLES and R.step < total:
+                if (until > 0 and status == "completed" and len(rows) - steady_row >= config.UNTIL_CI_MIN_SAMPLES
+                        and R.step < total):
                     precise, reached = precise_enough(np.array([r[tau_col] for r in rows]), steady_row, until)
                     if precise:
                         status = "precise"

@@ -19,15 +19,20 @@ Schema (one folder per run)::
     meta.json            written last: scene, method, law, dt, params, key,
                          status ("completed", "separated", "unstable"),
                          steps, samples, wall_s, setup_s, versions, ...,
+                         for an adaptive run (run.until_ci) "until_ci"
+                         (target, reached, stopped, steps_cap, strain_cap)
+                         and "steady_from" (its steady window's start, a
+                         fraction of its samples),
                          and "files": the manifest, {path: [bytes, sha256]}
                          of every other file of the run (engine/ included,
                          the checkpoint not)
     engine/              engine runs: data file, input script, log, dumps
     derived/NAME.json    results other code computed from the finished run
                          (the analysis's summary), each with the hash of
-                         that code and the sha256 of the meta.json it read;
-                         not in the manifest, never served for another
-                         meta.json or other code (:meth:`RunFolder.derived`)
+                         that code, the sha256 of the meta.json it read and
+                         the stat stamps of the run's files; not in the
+                         manifest, never served for another meta.json, other
+                         code or rewritten files (:meth:`RunFolder.derived`)
 
 A run is finished when meta.json has a finished status and the run key the
 caller expects, every file of its manifest is there with the size and
