@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from baselines.common import EngineError, EngineUnavailable
+from dgem import source_hash
 from dgem.builders import paper_cell, two_discs
 from dgem.integrators import INTEGRATORS
 from dgem.run import RunFailed, set_threads
@@ -50,19 +51,45 @@ class Outcome:
         return self.status in ("cached", "completed")
 
 
+#: the derived record of a cache entry that passed :func:`entry_ok` in full
+VERIFIED = "cache-entry"
+
+
 def entry_ok(path: Path, key: str) -> bool:
     """True when ``path`` holds a complete, readable run with this key: a
-    finished meta.json, the samples it promises with tau in every one, and
-    at least two trajectory frames (campaign runs record a trajectory)."""
+    finished meta.json whose manifest's checksums all match, the samples it
+    promises with tau in every one, and at least two trajectory frames
+    (campaign runs record a trajectory).
+
+    The full check reads every file of the run; once passed, it is recorded
+    in the run (``RunFolder.write_derived``) and later checks accept the
+    entry while its fingerprint (meta.json's checksum, every file's size,
+    inode, modification and change time) is unchanged: no file was written
+    since it was verified, so a cached campaign is not read in full again."""
     folder = RunFolder(path)
+    code = entry_code()
+    if folder.derived(VERIFIED, code) == key:
+        return True
     try:
         done = folder.finished(key)
         if done is None or done[1]["tau"].isna().any():
             return False
         traj = folder.trajectory()
-        return traj.frames >= 2 and traj.x.shape[0] == traj.frames
+        if not (traj.frames >= 2 and traj.x.shape[0] == traj.frames):
+            return False
     except (OSError, ValueError, KeyError):
         return False
+    try:
+        folder.write_derived(VERIFIED, code, key)
+    except OSError:
+        pass  # a read-only cache: checked in full every time
+    return True
+
+
+def entry_code() -> str:
+    """Hash of the code that decides what a complete entry is (the run
+    folder's checks and this module's)."""
+    return source_hash(("dgem", "comparisons"))
 
 
 def run_one(spec: RunSpec, cache: str, threads: int | None = None) -> Outcome:
@@ -89,6 +116,7 @@ def run_one(spec: RunSpec, cache: str, threads: int | None = None) -> Outcome:
             (why or "incomplete (no finished run)")
     try:
         res = spec.backend.run(scene, path, force=force)
+        entry_ok(path, key)  # checked in full once and recorded: the next campaign does not read it again
         return Outcome(spec, key, path, "completed", f"redone: {redone}" if redone else "",
                        wall_s=float(res.meta["wall_s"]))
     except EngineUnavailable as e:

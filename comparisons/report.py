@@ -4,11 +4,16 @@ Output (``reports/`` by default): ``figNN.png`` / ``figNN.csv`` / ``figNN.txt``
 for Figs. 5-13, ``summary.csv`` (one row per run), ``bagnold.csv`` (fits and
 limits), ``verdicts.csv``, ``differences.csv``, ``missing.csv`` (runs that
 failed or could not run, with the reason), ``headline.json`` (the numbers
-the regression tests compare) and ``index.html``.
+the regression tests compare), ``index.html`` and, written last,
+``report.json``: the hash of everything the report was made from and the
+checksum of each of its files.  A report whose inputs and files are
+unchanged is not written again (:func:`write_report`).
 """
 from __future__ import annotations
 
+import hashlib
 import html
+import json
 import math
 from dataclasses import dataclass
 import platform
@@ -18,8 +23,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from dgem import __version__
-from dgem.io import atomic_write_json, atomic_write_text
+from dgem import __version__, source_hash
+from dgem.io import atomic_write_json, atomic_write_text, sha256_file
+from dgem.run import versions
+from dgem.runfolder import RunFolder
 
 from dgem.config import DT, STATIONARITY_ALPHA, TARGET_RESOLUTION
 
@@ -125,21 +132,35 @@ def headline(bagnold: pd.DataFrame) -> list[dict]:
     return out
 
 
+#: written last into a report folder: its inputs' hash and its files' checksums
+REPORT_STAMP = "report.json"
+
+
 def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s: float, registry,
                  require_stationary: bool = True) -> Path:
     """Analyse the outcomes and write every table, figure and index.html
     into ``out``; ``require_stationary``: leave drifting points out of the
-    fits and verdicts (the profile says)."""
+    fits and verdicts (the profile says).
+
+    A report is a function of :func:`report_inputs` alone; when ``out``
+    already holds the report of the same inputs with every file as it was
+    written (``report.json``), nothing is analysed or drawn again (its page
+    keeps the date and campaign time of the run that wrote it)."""
     out = Path(out)
+    inputs = report_inputs(outcomes, profile=profile, registry=registry, require_stationary=require_stationary)
+    if _report_intact(out, inputs):
+        return out / "index.html"
     out.mkdir(parents=True, exist_ok=True)
+    (out / REPORT_STAMP).unlink(missing_ok=True)  # the folder is not a finished report while it is rewritten
     an = analyse(outcomes, registry, require_stationary=require_stationary)
     summary, bagnold, verdicts, diffs = an.summary, an.bagnold, an.verdicts, an.differences
     missing = pd.DataFrame([{"run": o.spec.label(), "status": o.status, "reason": o.reason.splitlines()[0]
                              if o.reason else ""} for o in outcomes if not o.ok], columns=["run", "status", "reason"])
+    written = []
     for name, df in (("summary", summary), ("runs", an.runs), ("bagnold", bagnold), ("verdicts", verdicts),
                      ("differences", diffs), ("missing", missing), ("references", an.references),
                      ("answer", an.answer)):
-        atomic_write_text(out / f"{name}.csv", df.to_csv(index=False, float_format="%.6g"))
+        written.append(atomic_write_text(out / f"{name}.csv", df.to_csv(index=False, float_format="%.6g")))
     texts = {}
     campaign = [o for o in outcomes if o.spec.role == "campaign"]
     if len(summary):
@@ -148,11 +169,54 @@ def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s:
                 texts[name] = fn(summary, bagnold, campaign, out, registry)
             except Exception as e:  # a figure without data must not lose the report
                 texts[name] = f"(figure not drawn: {type(e).__name__}: {e})"
-            atomic_write_text(out / f"{name}.txt", texts[name] + "\n")
-    atomic_write_json(out / "headline.json", {"profile": profile, "values": headline(bagnold) if len(bagnold) else []})
+            written.append(atomic_write_text(out / f"{name}.txt", texts[name] + "\n"))
+            written += [out / f"{name}.{ext}" for ext in ("png", "csv") if (out / f"{name}.{ext}").exists()]
+    written.append(atomic_write_json(out / "headline.json",
+                                     {"profile": profile, "values": headline(bagnold) if len(bagnold) else []}))
     page = _html(outcomes, an, missing, texts, profile, elapsed_s, registry, require_stationary)
-    atomic_write_text(out / "index.html", page)
+    written.append(atomic_write_text(out / "index.html", page))
+    atomic_write_json(out / REPORT_STAMP, {"inputs": inputs, "files": {p.name: [p.stat().st_size, sha256_file(p)]
+                                                                     for p in written}})
     return out / "index.html"
+
+
+def report_inputs(outcomes: list[Outcome], *, profile: str, registry, require_stationary: bool) -> str:
+    """Hash of everything a report is computed from: the profile and its
+    stationarity rule, the registry's backends, the code (``dgem``,
+    ``baselines``, ``comparisons``, ``harness``) and library versions, and
+    per outcome its spec, key and status (failed and unavailable runs with
+    their reason), a finished run with its folder's fingerprint
+    (``RunFolder.fingerprint``: a rerun or a rewritten file changes it).
+    Whether a finished run was cached or computed this time does not enter."""
+    import matplotlib
+    import scipy
+
+    runs = []
+    for o in outcomes:
+        entry = [o.spec.label(), o.spec.role, o.key, str(o.path), o.ok]
+        entry.append(RunFolder(o.path).fingerprint() if o.ok else [o.status, o.reason])
+        runs.append(entry)
+    doc = {"profile": profile, "require_stationary": require_stationary,
+           "registry": [repr(b) for b in registry.values()],
+           "code": source_hash(("dgem", "baselines", "comparisons", "harness")),
+           "versions": {**versions(), "matplotlib": matplotlib.__version__, "scipy": scipy.__version__},
+           "runs": runs}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _report_intact(out: Path, inputs: str) -> bool:
+    """``out`` holds the report of ``inputs``, every file as written."""
+    try:
+        stamp = json.loads((out / REPORT_STAMP).read_text())
+        if stamp["inputs"] != inputs:
+            return False
+        for name, (size, digest) in stamp["files"].items():
+            path = out / name
+            if path.stat().st_size != size or sha256_file(path) != digest:
+                return False
+        return True
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return False
 
 
 def compare(profile: str = "quick", *, registry, backends: list[str] | None = None, replicas: int | None = None,

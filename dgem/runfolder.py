@@ -28,11 +28,12 @@ Schema (one folder per run)::
                          the checkpoint not)
     engine/              engine runs: data file, input script, log, dumps
     derived/NAME.json    results other code computed from the finished run
-                         (the analysis's summary), each with the hash of
-                         that code, the sha256 of the meta.json it read and
-                         the stat stamps of the run's files; not in the
-                         manifest, never served for another meta.json, other
-                         code or rewritten files (:meth:`RunFolder.derived`)
+                         (the analysis's summary, the campaign cache's
+                         check), each with the hash of that code and the
+                         run's fingerprint (sha256 of meta.json, stat stamps
+                         of its files); not in the manifest, never served
+                         for another meta.json, other code or rewritten
+                         files (:meth:`RunFolder.derived`)
 
 A run is finished when meta.json has a finished status and the run key the
 caller expects, every file of its manifest is there with the size and
@@ -44,7 +45,6 @@ so a folder never mixes two runs' files.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 import zipfile
@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .io import atomic_write_csv, atomic_write_json, atomic_write_npz
+from .io import atomic_write_csv, atomic_write_json, atomic_write_npz, sha256_file
 
 STATE_COLUMNS = ("id", "x", "y", "vx", "vy", "omega", "d", "m", "boundary", "wall")
 FINISHED = ("completed", "separated")
@@ -171,21 +171,19 @@ class RunFolder:
             return f"{name} missing"
         if path.stat().st_size != size:
             return f"{name} is {path.stat().st_size} bytes, the manifest says {size}"
-        if _sha256(path) != digest:
+        if sha256_file(path) != digest:
             return f"{name} differs from the checksum in the manifest"
         return ""
 
     def derived(self, name: str, code: str) -> Any:
         """The result ``name`` that code of hash ``code`` derived from this run
         (:meth:`write_derived`), or None: when there is none, when other code
-        made it, when it was made from another meta.json (a rerun), or when a
-        file of the run was written since (so the result is served only with
-        the files it was computed from)."""
+        made it, or when the run's :meth:`fingerprint` changed since (a rerun,
+        or a file of the run written since), so that a result is served only
+        with the files it was computed from."""
         try:
             doc = json.loads((self.path / self.DERIVED / f"{name}.json").read_text())
-            if doc["code"] != code or doc["meta_sha256"] != _sha256(self.path / self.META):
-                return None
-            if doc["files"] != self._stamps():
+            if doc["code"] != code or doc["fingerprint"] != self.fingerprint():
                 return None
             return doc["value"]
         except (OSError, ValueError, KeyError, TypeError, AttributeError):
@@ -196,26 +194,28 @@ class RunFolder:
         the result ``name`` of code ``code`` from this finished run."""
         (self.path / self.DERIVED).mkdir(exist_ok=True)
         atomic_write_json(self.path / self.DERIVED / f"{name}.json",
-                          {"code": code, "meta_sha256": _sha256(self.path / self.META), "files": self._stamps(),
-                           "value": value})
+                          {"code": code, "fingerprint": self.fingerprint(), "value": value})
 
-    def _stamps(self) -> dict[str, list[int]]:
-        """{file of the manifest: [bytes, inode, mtime ns, ctime ns]}: any
-        write to a file changes them (an atomic write, a new inode; an edit
-        in place, the change time), without reading the files again (the
-        checksums were compared by :meth:`check`)."""
+    def fingerprint(self) -> dict[str, Any]:
+        """What identifies this finished run's files without reading them:
+        the SHA-256 of meta.json (whose manifest fixes every file) and, per
+        file of the manifest, [bytes, inode, mtime ns, ctime ns].  Any write
+        to a file changes its stamps (an atomic write, a new inode; an edit
+        in place, the change time); results derived from the run (here, and
+        the report's) are served only while it is unchanged."""
+        meta = self.path / self.META
         stamps = {}
-        for name in self.meta()["files"]:
+        for name in json.loads(meta.read_text())["files"]:
             st = (self.path / name).stat()
             stamps[name] = [st.st_size, st.st_ino, st.st_mtime_ns, st.st_ctime_ns]
-        return stamps
+        return {"meta_sha256": sha256_file(meta), "files": stamps}
 
     def manifest(self) -> dict[str, list]:
         """{relative path: [bytes, sha256]} of the run's files: those the schema
         names (but meta.json and the checkpoint) and the engine folder's."""
         names = [self.SERIES, self.TRAJECTORY, *STATES.values()]
         paths = [self.path / n for n in names] + (sorted(self.engine_dir.rglob("*")) if self.engine_dir.exists() else [])
-        return {p.relative_to(self.path).as_posix(): [p.stat().st_size, _sha256(p)] for p in paths
+        return {p.relative_to(self.path).as_posix(): [p.stat().st_size, sha256_file(p)] for p in paths
                 if p.is_file() and not p.name.endswith(".tmp")}
 
     def read_checkpoint(self) -> dict[str, np.ndarray] | None:
@@ -275,10 +275,3 @@ class RunFolder:
         after every other file of the run."""
         atomic_write_json(self.path / self.META, {**meta, "files": self.manifest()})
 
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()

@@ -16,6 +16,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -161,6 +162,19 @@ def test_corrupt_entries_are_redone_and_campaigns_resume(tmp_path):
     specs = _tiny()[:2]
     first = execute(specs, tmp_path, workers=1, progress=False)
     assert [o.status for o in first] == ["completed", "completed"]
+    # a verified entry is accepted from its fingerprint, without reading its files again ...
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(RunFolder, "finished", lambda self, key: pytest.fail("read in full"))
+        assert entry_ok(first[0].path, first[0].key)
+    # ... and checked in full again after any write (one byte flipped in place, same size)
+    state = first[0].path / "final_state.csv"
+    data = bytearray(state.read_bytes())
+    for expect in (False, True):  # flipped: refused; flipped back, the manifest's bytes: verified in full
+        data[len(data) // 2] ^= 1
+        time.sleep(0.01)  # past the file system clock's tick
+        with open(state, "r+b") as fh:
+            fh.write(data)
+        assert entry_ok(first[0].path, first[0].key) is expect
     # simulate a crash in the middle of writing one entry
     bad = first[0].path / "series.csv"
     bad.write_text(bad.read_text()[:200])
@@ -169,6 +183,41 @@ def test_corrupt_entries_are_redone_and_campaigns_resume(tmp_path):
     assert [o.status for o in again] == ["completed", "cached"]
     assert entry_ok(again[0].path, again[0].key)
     assert again[0].reason.startswith("redone: series.csv is 200 bytes") and not again[1].reason
+
+
+def test_a_report_is_written_again_only_when_its_inputs_or_files_change(tmp_path, monkeypatch):
+    """write_report skips the analysis and figures when report.json says the
+    folder holds the report of the same inputs with every file intact:
+    the same runs, cached or computed; it writes again after a file of the
+    report or of a run changed, for another profile rule, and after an
+    interrupted write (no report.json)."""
+    import comparisons.report as report
+
+    specs = _tiny()[:2]
+    outcomes = execute(specs, tmp_path / "cache", workers=0, progress=False)
+    rep = tmp_path / "reports"
+    kw = {"profile": "quick", "elapsed_s": 1.0, "registry": BACKENDS}
+    index = write_report(outcomes, rep, **kw)
+    page = index.read_bytes()
+    calls = []
+    real = report.analyse
+    monkeypatch.setattr(report, "analyse", lambda *a, **k: calls.append(1) or real(*a, **k))
+    cached = execute(specs, tmp_path / "cache", workers=0, progress=False)
+    assert {o.status for o in cached} == {"cached"}
+    for again in (outcomes, cached):
+        assert write_report(again, rep, **kw) == index and index.read_bytes() == page and not calls
+    (rep / "summary.csv").write_text("damaged\n")
+    write_report(cached, rep, **kw)
+    assert len(calls) == 1 and (rep / "summary.csv").read_text() != "damaged\n"
+    run = RunFolder(outcomes[0].path)
+    run.write_series(run.series())  # the same numbers, but a file written since the report
+    write_report(cached, rep, **kw)
+    assert len(calls) == 2
+    write_report(cached, rep, **kw, require_stationary=False)
+    assert len(calls) == 3
+    (rep / report.REPORT_STAMP).unlink()
+    write_report(cached, rep, **kw, require_stationary=False)
+    assert len(calls) == 4 and (rep / report.REPORT_STAMP).exists()
 
 
 def test_faults_are_reported_and_the_rest_goes_on(tmp_path, monkeypatch):

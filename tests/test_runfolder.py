@@ -8,6 +8,7 @@ with the same files an undamaged run writes.
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pandas as pd
@@ -190,9 +191,30 @@ def test_a_cached_summary_is_the_computed_one_and_only_for_its_run_and_code(tmp_
     # a summary written under another meta.json (a run redone in place) is not served
     doc = json.loads(cached.read_text())
     doc["value"] = [[k, 0.0] for k, _ in doc["value"]]
-    doc["meta_sha256"] = "0" * 64
+    doc["fingerprint"]["meta_sha256"] = "0" * 64
     cached.write_text(json.dumps(doc))
     assert _same_summary(analysis.cached_summary(tmp_path), want)
     # a rerun removes the derived results with the rest of the old run
     run.run(cell, "verlet", tmp_path, force=True, progress=False)
     assert not (tmp_path / "derived").exists()
+
+
+def test_the_fingerprint_changes_with_any_write_to_a_file_of_the_run(tmp_path, cell):
+    """RunFolder.fingerprint, on which derived results, the campaign cache's
+    check and the report's rest: stable while nothing is written; an atomic
+    rewrite with the same bytes, an in-place edit of the same size and a
+    rewritten meta.json each change it."""
+    run.run(cell, "verlet", tmp_path, progress=False)
+    folder = RunFolder(tmp_path)
+    first = folder.fingerprint()
+    assert folder.fingerprint() == first and set(first["files"]) == set(folder.meta()["files"])
+    folder.write_series(folder.series())  # the same values, a new file
+    second = folder.fingerprint()
+    assert second != first and second["meta_sha256"] == first["meta_sha256"]
+    path = tmp_path / "final_state.csv"
+    text = path.read_bytes()
+    time.sleep(0.01)  # past the file system clock's tick
+    with open(path, "r+b") as fh:  # one byte flipped in place: same size, same inode
+        fh.seek(len(text) // 2)
+        fh.write(bytes([text[len(text) // 2] ^ 1]))
+    assert folder.fingerprint() != second
