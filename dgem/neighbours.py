@@ -175,14 +175,25 @@ def _build(x, y, r, kind, sid, L, skin, pi, pj, poff):
         # (the same list) rather than fail a run that has room
         return _cell_walk(0, n, x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell, first, member,
                           pi, pj, poff, 0, cap)
-    q = 0
+    at = np.zeros(nchunk + 1, np.int64)  # where each chunk's share goes in the list
     for c in range(nchunk):
-        for k in range(base[c], base[c] + found[c]):
+        at[c + 1] = at[c] + found[c]
+    _join_chunks(at, base, si, sj, soff, pi, pj, poff)
+    return total
+
+
+@njit(cache=True, parallel=True)
+def _join_chunks(at, base, si, sj, soff, pi, pj, poff):
+    """Copy chunk c's share (si, sj, soff from base[c]) to the list's slots
+    at[c]..at[c+1]-1, the chunks over threads (a copy: the same list on
+    any thread count)."""
+    for c in prange(at.shape[0] - 1):
+        k = base[c]
+        for q in range(at[c], at[c + 1]):
             pi[q] = si[k]
             pj[q] = sj[k]
             poff[q] = soff[k]
-            q += 1
-    return total
+            k += 1
 
 
 @njit(cache=True, parallel=True)
@@ -275,16 +286,53 @@ def _transfer(nb: Pairs, nold: int, nnew: int, x: np.ndarray, y: np.ndarray, r: 
 def _transfer_arrays(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold, nnew, x, y, r):
     """:func:`_transfer` on the arrays of ``Pairs`` (new list: pi, pj, poff,
     hist and touch written; old list: the ``*_old`` arrays and ``nold``).
-    The arrays are unpacked once here: 1.7x faster than through the tuple."""
-    k = 0
-    klo = min(i_old[0], j_old[0]) if nold > 0 else 0
-    khi = max(i_old[0], j_old[0]) if nold > 0 else 0
-    for q in range(nnew):
+    The arrays are unpacked once here: 1.7x faster than through the tuple.
+    A cell of several chunks (state.chunk_count) transfers ranges of the new
+    list on every thread: each pair's history depends on that pair alone,
+    so the result does not depend on the split."""
+    parts = min(BUILD_CHUNKS, max(1, x.shape[0] // BUILD_CHUNK_DISCS))
+    if parts == 1:
+        _transfer_range(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold, 0, nnew, x, y, r)
+    else:
+        _transfer_parts(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold, nnew, x, y, r, parts)
+
+
+@njit(cache=True, parallel=True)
+def _transfer_parts(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold, nnew, x, y, r, parts):
+    """:func:`_transfer_range` of ``parts`` equal ranges of the new list, over threads (prange)."""
+    for c in prange(parts):
+        _transfer_range(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold,
+                        c * nnew // parts, (c + 1) * nnew // parts, x, y, r)
+
+
+@njit(cache=True, _nrt=False)
+def _transfer_range(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold, q0, q1, x, y, r):
+    """The history of new pairs q0..q1-1 (arguments of :func:`_transfer_arrays`):
+    both lists are sorted by (smaller slot, larger slot), so a merge from the
+    first old pair not below new pair q0 (found by bisection) meets every
+    old pair of these new ones."""
+    if q0 >= q1:
+        return
+    lo0 = min(pi[q0], pj[q0])
+    hi0 = max(pi[q0], pj[q0])
+    a = 0
+    b = nold
+    while a < b:
+        mid = (a + b) // 2
+        mlo = min(i_old[mid], j_old[mid])
+        if mlo < lo0 or (mlo == lo0 and max(i_old[mid], j_old[mid]) < hi0):
+            a = mid + 1
+        else:
+            b = mid
+    k = a
+    klo = min(i_old[k], j_old[k]) if k < nold else 0
+    khi = max(i_old[k], j_old[k]) if k < nold else 0
+    for q in range(q0, q1):
         iq = pi[q]
         jq = pj[q]
         lo = min(iq, jq)
         hi = max(iq, jq)
-        # both lists sorted by (lo, hi); a pair of slots is always oriented alike
+        # a pair of slots is always oriented alike in both lists
         while k < nold and (klo < lo or (klo == lo and khi < hi)):
             k += 1
             if k < nold:
@@ -324,12 +372,11 @@ def _rebuild(st: State, nb: Pairs, L: float, skin: float) -> int:
     overflowed and is unusable.
     """
     nold = nb.n[0]
-    for k in range(nold):
-        nb.i_old[k] = nb.i[k]
-        nb.j_old[k] = nb.j[k]
-        nb.hist_old[k, 0] = nb.hist[k, 0]
-        nb.hist_old[k, 1] = nb.hist[k, 1]
-        nb.touch_old[k] = nb.touch[k]
+    threaded = st.x.shape[0] >= 2 * BUILD_CHUNK_DISCS  # several chunks (state.chunk_count)
+    if threaded:
+        _keep_old_parallel(nb.i, nb.j, nb.hist, nb.touch, nb.i_old, nb.j_old, nb.hist_old, nb.touch_old, nold)
+    else:
+        _keep_old(nb.i, nb.j, nb.hist, nb.touch, nb.i_old, nb.j_old, nb.hist_old, nb.touch_old, nold)
     _wrap(st, L)
     npairs = _build(st.x, st.y, st.r, st.kind, st.sid, L, skin, nb.i, nb.j, nb.off)
     if npairs > nb.i.shape[0]:
@@ -339,23 +386,86 @@ def _rebuild(st: State, nb: Pairs, L: float, skin: float) -> int:
         return npairs
     _transfer(nb, nold, npairs, st.x, st.y, st.r)
     nb.n[0] = npairs
-    for q in range(st.x.shape[0]):
-        nb.xref[q] = st.x[q]
-        nb.yref[q] = st.y[q]
+    if threaded:
+        _mark_parallel(st.x, st.y, nb.xref, nb.yref)
+    else:
+        _mark(st.x, st.y, nb.xref, nb.yref)
     nb.nbuild[0] += 1
     return npairs
 
 
+@njit(cache=True, inline="always")
+def _keep_one(i, j, hist, touch, i_old, j_old, hist_old, touch_old, k):
+    i_old[k] = i[k]
+    j_old[k] = j[k]
+    hist_old[k, 0] = hist[k, 0]
+    hist_old[k, 1] = hist[k, 1]
+    touch_old[k] = touch[k]
+
+
 @njit(cache=True, _nrt=False)
-def _needs_rebuild(x, y, xref, yref, skin: float) -> bool:
-    """True when some disc moved more than skin/2 since the last build."""
-    lim = 0.25 * skin * skin
+def _keep_old(i, j, hist, touch, i_old, j_old, hist_old, touch_old, nold):
+    """Copy the first ``nold`` pairs of the list (slots, history, touch) to the old list."""
+    for k in range(nold):
+        _keep_one(i, j, hist, touch, i_old, j_old, hist_old, touch_old, k)
+
+
+@njit(cache=True, parallel=True)
+def _keep_old_parallel(i, j, hist, touch, i_old, j_old, hist_old, touch_old, nold):
+    """:func:`_keep_old` over threads (a copy: the same on any thread count)."""
+    for k in prange(nold):
+        _keep_one(i, j, hist, touch, i_old, j_old, hist_old, touch_old, k)
+
+
+@njit(cache=True, _nrt=False)
+def _mark(x, y, xref, yref):
+    """The positions of this build, from which the next check measures (m)."""
     for q in range(x.shape[0]):
+        xref[q] = x[q]
+        yref[q] = y[q]
+
+
+@njit(cache=True, parallel=True)
+def _mark_parallel(x, y, xref, yref):
+    """:func:`_mark` over threads."""
+    for q in prange(x.shape[0]):
+        xref[q] = x[q]
+        yref[q] = y[q]
+
+
+@njit(cache=True)
+def _needs_rebuild(x, y, xref, yref, skin: float) -> bool:
+    """True when some disc moved more than skin/2 since the last build
+    (x, y, xref, yref (N,) m; skin m); a cell of several chunks checks
+    them on every thread (a yes or no: the same on any thread count)."""
+    lim = 0.25 * skin * skin
+    n = x.shape[0]
+    if n >= 2 * BUILD_CHUNK_DISCS:
+        return _moved_parallel(x, y, xref, yref, lim) > 0
+    return _moved(x, y, xref, yref, lim, 0, n)
+
+
+@njit(cache=True, _nrt=False)
+def _moved(x, y, xref, yref, lim, q0, q1) -> bool:
+    """Some disc of q0..q1-1 moved by more than sqrt(lim) since the last build."""
+    for q in range(q0, q1):
         dx = x[q] - xref[q]
         dy = y[q] - yref[q]
         if dx * dx + dy * dy > lim:
             return True
     return False
+
+
+@njit(cache=True, parallel=True)
+def _moved_parallel(x, y, xref, yref, lim) -> int:
+    """How many of BUILD_CHUNKS equal ranges hold a disc that moved by more than sqrt(lim)."""
+    n = x.shape[0]
+    parts = BUILD_CHUNKS
+    moved = np.zeros(parts, np.int64)
+    for c in prange(parts):
+        if _moved(x, y, xref, yref, lim, c * n // parts, (c + 1) * n // parts):
+            moved[c] = 1
+    return moved.sum()
 
 
 def memory_order(x, y, r, L: float) -> np.ndarray:

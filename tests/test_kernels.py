@@ -337,6 +337,76 @@ def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
             np.testing.assert_array_equal(other[f], got[f])
 
 
+
+def test_the_threaded_upkeep_of_a_large_cell_is_the_serial_one():
+    """On a cell of several chunks the Verlet kicks, the rebuild check, the
+    old-list copy, the reference positions and the history transfer run over
+    threads: each matches a NumPy transcription (kicks: the same operations
+    in the same order, so bit for bit) or its serial kernel, on 1 and 2 threads."""
+    import numba
+
+    from dgem import run as run_mod
+    from dgem.integrators import INTEGRATORS
+
+    sc = builders.scaled_cell(5000, 0.6, 10.0, strain=1.0, seed=3, law="lammps")
+    R = run_mod._Runner(sc, run_mod.resolve(sc, INTEGRATORS["verlet"]))
+    R.init()
+    assert R.advance(30)[0] == 0
+    st, nb = R.st, R.nb
+    n, k = len(st.x), int(nb.n[0])
+    assert n >= 2 * config.BUILD_CHUNK_DISCS and nb.nbuild[0] > 1 and (nb.touch[:k] == 1).sum() > 1000
+    rng = np.random.default_rng(5)
+    dtf, dt, dtfrot = 1.25e-6, 2.5e-6, 1.25e-6 / verlet.INERTIA_FACTOR
+    inner = st.kind == 0
+    for threads in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
+        numba.set_num_threads(threads)
+        try:
+            for drift in (True, False):
+                arrays = [a.copy() for a in (st.x, st.y, st.vx, st.vy, st.w)]
+                x, y, vx, vy, w = (a.copy() for a in arrays)
+                dtfm = dtf / st.m[inner]
+                vx[inner] += dtfm * st.fx[inner]
+                vy[inner] += dtfm * st.fy[inner]
+                if drift:
+                    x[inner] += dt * vx[inner]
+                    y[inner] += dt * vy[inner]
+                w[inner] += dtfrot / (st.r[inner] * st.r[inner] * st.m[inner]) * st.tq[inner]
+                verlet._kicks_parallel(*arrays, st.fx, st.fy, st.tq, st.m, st.r, st.kind, dtf, dt, dtfrot, True, drift)
+                for got, want in zip(arrays, (x, y, vx, vy, w)):
+                    np.testing.assert_array_equal(got, want)
+            xref, yref = np.zeros(n), np.zeros(n)
+            neighbours._mark_parallel(st.x, st.y, xref, yref)
+            np.testing.assert_array_equal(xref, st.x)
+            np.testing.assert_array_equal(yref, st.y)
+            for moved in (False, True):
+                y2 = st.y.copy()
+                if moved:
+                    y2[rng.integers(n)] += 0.6 * R.skin
+                assert neighbours._needs_rebuild(st.x, y2, st.x, st.y, R.skin) is moved
+            old = [np.zeros_like(a) for a in (nb.i, nb.j, nb.hist, nb.touch)]
+            neighbours._keep_old_parallel(nb.i, nb.j, nb.hist, nb.touch, *old, k)
+            for got, want in zip(old, (nb.i, nb.j, nb.hist, nb.touch)):
+                np.testing.assert_array_equal(got[:k], want[:k])
+            # the transfer of this list onto itself, touches opened and stale histories included
+            touch_old = old[3].copy()
+            touch_old[rng.integers(k, size=k // 10)] = 0
+            outs = []
+            for split in (False, True):
+                hist, touch = np.full_like(nb.hist, np.nan), np.full_like(nb.touch, 7)
+                if split:
+                    neighbours._transfer_parts(nb.i, nb.j, nb.off, hist, touch, old[0], old[1], old[2], touch_old,
+                                               k, k, st.x, st.y, st.r, 5)
+                else:
+                    neighbours._transfer_range(nb.i, nb.j, nb.off, hist, touch, old[0], old[1], old[2], touch_old,
+                                               k, 0, k, st.x, st.y, st.r)
+                outs.append((hist[:k], touch[:k]))
+            np.testing.assert_array_equal(outs[0][0], outs[1][0])
+            np.testing.assert_array_equal(outs[0][1], outs[1][1])
+            assert (outs[0][1] == 1).sum() > 1000
+        finally:
+            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+
+
 def _one_step_setup(law, method):
     sc, st = _cell(law, seed=4, packing=0.55)
     # relax the artificial overlaps a little so that the step is an ordinary one

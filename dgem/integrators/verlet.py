@@ -12,9 +12,10 @@ be compared with LAMMPS step by step.
 """
 from __future__ import annotations
 
-from numba import njit
+from numba import njit, prange
 
 from ..boundary import _move_rows
+from ..config import BUILD_CHUNK_DISCS
 from ..forces import _pair_forces
 from ..neighbours import _needs_rebuild, _rebuild
 from ..state import Pairs, State, Work
@@ -49,25 +50,53 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, sums):
     dtf = 0.5 * dt
     dtfrot = dtf / INERTIA_FACTOR
     spin = law[2] != 0  # a kernel without torques leaves the spins as they are
-    for i in range(n):
-        if st.kind[i] == 0:
-            dtfm = dtf / st.m[i]
-            st.vx[i] += dtfm * st.fx[i]
-            st.vy[i] += dtfm * st.fy[i]
-            st.x[i] += dt * st.vx[i]
-            st.y[i] += dt * st.vy[i]
-            if spin:
-                st.w[i] += dtfrot / (st.r[i] * st.r[i] * st.m[i]) * st.tq[i]
+    threaded = n >= 2 * BUILD_CHUNK_DISCS  # several chunks (state.chunk_count): the kicks over threads
+    if threaded:
+        _kicks_parallel(st.x, st.y, st.vx, st.vy, st.w, st.fx, st.fy, st.tq, st.m, st.r, st.kind, dtf, dt, dtfrot,
+                        spin, True)
+    else:
+        _kicks(st.x, st.y, st.vx, st.vy, st.w, st.fx, st.fy, st.tq, st.m, st.r, st.kind, dtf, dt, dtfrot, spin, True)
     _move_rows(st, step * dt, L)
     if _needs_rebuild(st.x, st.y, nb.xref, nb.yref, skin):
         if _rebuild(st, nb, L, skin) > nb.i.shape[0]:
             return OVERFLOW
     _forces(st, nb, wk, law, prm, dt, True, sums)
-    for i in range(n):
-        if st.kind[i] == 0:
-            dtfm = dtf / st.m[i]
-            st.vx[i] += dtfm * st.fx[i]
-            st.vy[i] += dtfm * st.fy[i]
-            if spin:
-                st.w[i] += dtfrot / (st.r[i] * st.r[i] * st.m[i]) * st.tq[i]
+    if threaded:
+        _kicks_parallel(st.x, st.y, st.vx, st.vy, st.w, st.fx, st.fy, st.tq, st.m, st.r, st.kind, dtf, 0.0, dtfrot,
+                        spin, False)
+    else:
+        _kicks(st.x, st.y, st.vx, st.vy, st.w, st.fx, st.fy, st.tq, st.m, st.r, st.kind, dtf, 0.0, dtfrot, spin,
+               False)
     return OK
+
+
+@njit(cache=True, inline="always")
+def _kick(x, y, vx, vy, w, fx, fy, tq, m, r, kind, i, dtf, dt, dtfrot, spin, drift):
+    """Disc i's half kick of v and w by dtf = dt/2 (s) and, when ``drift``,
+    its drift x += dt v (arrays (N,) of State); a row disc (kind != 0) is
+    left to boundary.py."""
+    if kind[i] == 0:
+        dtfm = dtf / m[i]
+        vx[i] += dtfm * fx[i]
+        vy[i] += dtfm * fy[i]
+        if drift:
+            x[i] += dt * vx[i]
+            y[i] += dt * vy[i]
+        if spin:
+            w[i] += dtfrot / (r[i] * r[i] * m[i]) * tq[i]
+
+
+@njit(cache=True, _nrt=False)
+def _kicks(x, y, vx, vy, w, fx, fy, tq, m, r, kind, dtf, dt, dtfrot, spin, drift):
+    """:func:`_kick` of every disc."""
+    for i in range(x.shape[0]):
+        _kick(x, y, vx, vy, w, fx, fy, tq, m, r, kind, i, dtf, dt, dtfrot, spin, drift)
+
+
+@njit(cache=True, parallel=True)
+def _kicks_parallel(x, y, vx, vy, w, fx, fy, tq, m, r, kind, dtf, dt, dtfrot, spin, drift):
+    """:func:`_kicks` over threads (each disc on its own: the same bits on
+    any thread count).  The arrays are passed one by one: a parallel loop
+    over a State's fields wrote nothing back (numba 0.68)."""
+    for i in prange(x.shape[0]):
+        _kick(x, y, vx, vy, w, fx, fy, tq, m, r, kind, i, dtf, dt, dtfrot, spin, drift)
