@@ -165,6 +165,8 @@ def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s:
     campaign = [o for o in outcomes if o.spec.role == "campaign"]
     if len(summary):
         for name, fn in FIGURES.items():
+            for ext in ("png", "csv"):  # a figure not drawn this time must not show an older report's
+                (out / f"{name}.{ext}").unlink(missing_ok=True)
             try:
                 texts[name] = fn(summary, bagnold, campaign, out, registry)
             except Exception as e:  # a figure without data must not lose the report

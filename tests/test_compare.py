@@ -218,6 +218,16 @@ def test_a_report_is_written_again_only_when_its_inputs_or_files_change(tmp_path
     (rep / report.REPORT_STAMP).unlink()
     write_report(cached, rep, **kw, require_stationary=False)
     assert len(calls) == 4 and (rep / report.REPORT_STAMP).exists()
+    # a figure that fails leaves no older drawing of its name behind
+    name = next(n for n in FIGURES if (rep / f"{n}.png").exists())
+
+    def broken(*args):
+        raise RuntimeError("no data")
+
+    monkeypatch.setitem(report.FIGURES, name, broken)
+    write_report(cached, rep, **kw)
+    assert not (rep / f"{name}.png").exists() and not (rep / f"{name}.csv").exists()
+    assert "figure not drawn: RuntimeError: no data" in (rep / f"{name}.txt").read_text()
 
 
 def test_faults_are_reported_and_the_rest_goes_on(tmp_path, monkeypatch):
