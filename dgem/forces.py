@@ -10,11 +10,10 @@ import math
 
 from numba import njit, prange
 
-from .config import BUILD_CHUNK_DISCS, BUILD_CHUNKS
 from .contact import _contact, _released_energy, _tangent
 from .state import (S_DF, S_FXL, S_FXU, S_FYL, S_FYU, S_NC, S_NCI, S_OVL, S_PB, S_PV, S_STALE, S_U,
                     T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ,
-                    TOUCH_OPEN_AT_BUILD)
+                    TOUCH_OPEN_AT_BUILD, chunk_count)
 
 
 
@@ -68,7 +67,7 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
     for s in range(sums.shape[0]):
         sums[s] = 0.0
     need_tangent = tan.shape[0] > 0
-    nchunk = min(BUILD_CHUNKS, max(1, n // BUILD_CHUNK_DISCS))  # state.chunk_count
+    nchunk = chunk_count(n)
     if nchunk == 1:
         nt, _ = _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, 0, npairs,
                             0, n, hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, sums,

@@ -16,8 +16,8 @@ import numpy as np
 from numba import njit, prange
 
 from .boundary import _wrap
-from .config import BUILD_CHUNK_DISCS, BUILD_CHUNKS
-from .state import TOUCH_OPEN_AT_BUILD, Pairs, State
+from .config import BUILD_CHUNKS
+from .state import TOUCH_OPEN_AT_BUILD, Pairs, State, chunk_count
 
 
 @njit(cache=True)
@@ -141,7 +141,7 @@ def _build(x, y, r, kind, sid, L, skin, pi, pj, poff):
     for i in range(n):
         member[fill[cell[i]]] = i
         fill[cell[i]] += 1
-    nchunk = min(BUILD_CHUNKS, max(1, n // BUILD_CHUNK_DISCS))
+    nchunk = chunk_count(n)
     if nchunk == 1:
         return _cell_walk(0, n, x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell, first, member,
                           pi, pj, poff, 0, cap)
@@ -290,7 +290,7 @@ def _transfer_arrays(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_ol
     A cell of several chunks (state.chunk_count) transfers ranges of the new
     list on every thread: each pair's history depends on that pair alone,
     so the result does not depend on the split."""
-    parts = min(BUILD_CHUNKS, max(1, x.shape[0] // BUILD_CHUNK_DISCS))
+    parts = chunk_count(x.shape[0])
     if parts == 1:
         _transfer_range(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold, 0, nnew, x, y, r)
     else:
@@ -372,7 +372,7 @@ def _rebuild(st: State, nb: Pairs, L: float, skin: float) -> int:
     overflowed and is unusable.
     """
     nold = nb.n[0]
-    threaded = st.x.shape[0] >= 2 * BUILD_CHUNK_DISCS  # several chunks (state.chunk_count)
+    threaded = chunk_count(st.x.shape[0]) > 1
     if threaded:
         _keep_old_parallel(nb.i, nb.j, nb.hist, nb.touch, nb.i_old, nb.j_old, nb.hist_old, nb.touch_old, nold)
     else:
@@ -440,7 +440,7 @@ def _needs_rebuild(x, y, xref, yref, skin: float) -> bool:
     them on every thread (a yes or no: the same on any thread count)."""
     lim = 0.25 * skin * skin
     n = x.shape[0]
-    if n >= 2 * BUILD_CHUNK_DISCS:
+    if chunk_count(n) > 1:
         return _moved_parallel(x, y, xref, yref, lim) > 0
     return _moved(x, y, xref, yref, lim, 0, n)
 

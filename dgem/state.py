@@ -8,6 +8,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from . import config
 
@@ -127,9 +128,12 @@ class Chunks(NamedTuple):
     spilled: np.ndarray
 
 
+@njit(cache=True, inline="always")
 def chunk_count(n: int) -> int:
     """Chunks of the neighbour build and pair loop for ``n`` discs
-    (docs/architecture.md, "Threads")."""
+    (docs/architecture.md, "Threads"); above one, the upkeep around them
+    runs over threads too.  Compiled, so that the kernels and Python share
+    this one rule."""
     return min(config.BUILD_CHUNKS, max(1, n // config.BUILD_CHUNK_DISCS))
 
 

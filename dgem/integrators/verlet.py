@@ -15,10 +15,9 @@ from __future__ import annotations
 from numba import njit, prange
 
 from ..boundary import _move_rows
-from ..config import BUILD_CHUNK_DISCS
 from ..forces import _pair_forces
 from ..neighbours import _needs_rebuild, _rebuild
-from ..state import Pairs, State, Work
+from ..state import Pairs, State, Work, chunk_count
 from .status import OK, OVERFLOW
 
 #: sphere inertia factor I / (m r^2) (eq. 25), as fix nve/sphere's default
@@ -50,7 +49,7 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, sums):
     dtf = 0.5 * dt
     dtfrot = dtf / INERTIA_FACTOR
     spin = law[2] != 0  # a kernel without torques leaves the spins as they are
-    threaded = n >= 2 * BUILD_CHUNK_DISCS  # several chunks (state.chunk_count): the kicks over threads
+    threaded = chunk_count(n) > 1  # several chunks: the kicks over threads
     if threaded:
         _kicks_parallel(st.x, st.y, st.vx, st.vy, st.w, st.fx, st.fy, st.tq, st.m, st.r, st.kind, dtf, dt, dtfrot,
                         spin, True)
