@@ -63,5 +63,10 @@ def _configure_numba() -> None:
         # (the variable too: numba rereads its configuration when the environment changes)
         os.environ["NUMBA_THREADING_LAYER_PRIORITY"] = "omp workqueue tbb"
         numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
+    # Start the thread pool now (docs/architecture.md, "Threads"): a cached
+    # kernel compiled where the parallel kernels it calls came from the
+    # cache does not start it when it is loaded, and its first parallel
+    # region then crashes (numba 0.68, seen with builders._relax)
+    numba.get_num_threads()
 
 _configure_numba()
