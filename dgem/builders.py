@@ -43,8 +43,8 @@ def _relax(x, y, r, kind, L, skin, max_sweeps, tol, over_relax, pi, pj, poff):
     pair buffers are too small.
     """
     n = x.shape[0]
-    sid = np.arange(n)  # set-up order is the scene's
-    npairs = _build(x, y, r, kind, sid, L, skin, pi, pj, poff)
+    sid = np.arange(n)  # set-up order is the scene's, and each slot holds its rank (sid[:0])
+    npairs = _build(x, y, r, kind, sid, sid[:0], L, skin, pi, pj, poff)
     if npairs > pi.shape[0]:
         return -1, 0.0
     xr = x.copy()
@@ -108,7 +108,7 @@ def _relax(x, y, r, kind, L, skin, max_sweeps, tol, over_relax, pi, pj, poff):
             moved = max(moved, mx * mx + (y[q] - yr[q]) ** 2)
         if moved > 0.25 * skin * skin:
             _wrap_x(x, L)  # only at a rebuild: the pairs' image offsets assume it
-            npairs = _build(x, y, r, kind, sid, L, skin, pi, pj, poff)
+            npairs = _build(x, y, r, kind, sid, sid[:0], L, skin, pi, pj, poff)
             if npairs > pi.shape[0]:
                 return -1, worst
             xr[:] = x

@@ -13,13 +13,13 @@ from numba import njit, prange
 from .contact import _contact, _released_energy, _tangent
 from .state import (S_DF, S_FXL, S_FXU, S_FYL, S_FYU, S_NC, S_NCI, S_OVL, S_PB, S_PV, S_STALE, S_U,
                     T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ,
-                    TOUCH_OPEN_AT_BUILD, chunk_count)
+                    TOUCH_OPEN_AT_BUILD, chunk_count, rank_of)
 
 
 
 @njit(cache=True, _nrt=False)
 def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
-                 pi, pj, poff, npairs, hist_in, touch_in, hist_out, touch_out,
+                 pi, pj, poff, npairs, rank, hist_in, touch_in, hist_out, touch_out,
                  fx, fy, tq, fscale, need_scale, sums, masked, mask, tan, tk, ntan, cv, chunks):
     """Contact forces and torques of all pairs.
 
@@ -31,7 +31,9 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
     vx, vy, w : (N,) dashpot velocities; bx, by, bw : (N,) increment
         velocities (see contact.py); dt : step (s); update : advance history.
     pi, pj, poff, npairs : pair list, in the order of state.Pairs (sorted by
-        the smaller slot: the chunks below rely on it).
+        the smaller rank: the chunks below rely on it); rank : (N,) each
+        slot's canonical rank (State.rank), or empty when every slot holds
+        its own (state.rank_of, state.ranks).
     hist_in, touch_in : (C, 2), (C,) history at the start of the step;
     hist_out, touch_out : where the new history goes (may be the same arrays).
     fx, fy, tq : (N,) outputs, overwritten.  fscale : (N,) sum of contact
@@ -48,13 +50,15 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
         discs and the list's capacity).
 
     Order of the sums (docs/architecture.md, "Threads"): the discs fall into
-    the neighbour build's fixed chunks (config.BUILD_CHUNKS); chunk c takes
-    the pairs whose smaller slot is in it, in list order, and adds their
-    forces to its own discs at once; a force on a disc of a later chunk
-    waits in a spill list, added after every chunk is done, in chunk order,
-    and each chunk's reductions are added in chunk order.  So the result
-    does not depend on how many threads run the chunks (in parallel, except
-    when linearisations are written: their rows follow the chunk order).
+    the neighbour build's fixed chunks of ranks (config.BUILD_CHUNKS);
+    chunk c takes the pairs whose smaller rank is in it, in list order, and
+    adds their forces to its own discs at once; a force on a disc of a later
+    chunk waits in a spill list, added after every chunk is done, in chunk
+    order, and each chunk's reductions are added in chunk order.  So the
+    result depends neither on how many threads run the chunks (in parallel,
+    except when linearisations are written: their rows follow the chunk
+    order) nor on which slots hold the discs: every sum runs in an order
+    of ranks.
     """
     n = x.shape[0]
     for q in range(n):
@@ -69,8 +73,8 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
     need_tangent = tan.shape[0] > 0
     nchunk = chunk_count(n)
     if nchunk == 1:
-        nt, _ = _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, 0, npairs,
-                            0, n, hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, sums,
+        nt, _ = _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, rank, 0,
+                            npairs, 0, n, hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, sums,
                             masked, mask, need_tangent, tan, tk, 0, cv, chunks.spill, chunks.to, 0)  # no spill
         if need_tangent:
             ntan[0] = nt
@@ -78,14 +82,14 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
     bounds = chunks.bounds
     for c in range(nchunk + 1):
         bounds[c] = c * n // nchunk
-    # each chunk's pairs: the list ascends in its smaller slot
+    # each chunk's pairs: the list ascends in its smaller rank
     first = chunks.first
     for c in range(nchunk + 1):
         lo = 0
         hi = npairs
         while lo < hi:
             mid = (lo + hi) // 2
-            if min(pi[mid], pj[mid]) < bounds[c]:
+            if min(rank_of(rank, pi[mid]), rank_of(rank, pj[mid])) < bounds[c]:
                 lo = mid + 1
             else:
                 hi = mid
@@ -100,7 +104,7 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
     if need_tangent:
         nt = 0
         for c in range(nchunk):
-            got = _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff,
+            got = _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, rank,
                                          first[c], first[c + 1], bounds[c], bounds[c + 1], hist_in, touch_in,
                                          hist_out, touch_out, fx, fy, tq, fscale, need_scale, chunk_sums[c],
                                          masked, mask, True, tan, tk, nt, cv, spill, spill_to, first[c])
@@ -108,7 +112,7 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
             spilled[c] = got[1]
         ntan[0] = nt
     else:
-        _pair_chunks(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, first, bounds,
+        _pair_chunks(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, rank, first, bounds,
                      hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, chunk_sums,
                      masked, mask, tan, tk, cv, spill, spill_to, spilled)
     for c in range(nchunk):
@@ -127,15 +131,15 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
 
 
 @njit(cache=True, parallel=True)
-def _pair_chunks(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, first, bounds,
+def _pair_chunks(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, rank, first, bounds,
                     hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, chunk_sums,
                     masked, mask, tan, tk, cv, spill, spill_to, spilled):
     """:func:`_pair_range` of each chunk c (pairs first[c]..first[c+1]-1, discs
-    bounds[c]..bounds[c+1]-1) without linearisations, its reductions into
+    of ranks bounds[c]..bounds[c+1]-1) without linearisations, its reductions into
     chunk_sums[c] and its spill count into spilled[c], the chunks over
     threads (prange)."""
     for c in prange(spilled.shape[0]):
-        got = _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff,
+        got = _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, rank,
                           first[c], first[c + 1], bounds[c], bounds[c + 1], hist_in, touch_in, hist_out, touch_out,
                           fx, fy, tq, fscale, need_scale, chunk_sums[c], masked, mask, False, tan, tk, 0, cv,
                           spill, spill_to, first[c])
@@ -143,11 +147,11 @@ def _pair_chunks(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi,
 
 
 @njit(cache=True, _nrt=False)
-def _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, k0, k1, own0, own1,
+def _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, rank, k0, k1, own0, own1,
                 hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, sums, masked, mask,
                 need_tangent, tan, tk, nt, cv, spill, spill_to, spill0):
     """The pairs k0..k1-1 of :func:`_pair_forces` (same arguments): forces on
-    discs own0..own1-1 added at once, on any other disc written to
+    the discs of ranks own0..own1-1 added at once, on any other disc written to
     ``spill[m] = (fx, fy, tq, |f|)``, ``spill_to[m]`` = the disc, from
     m = ``spill0`` on; reductions added to ``sums``; linearisations from row
     ``nt`` on.  Returns (rows of ``tan`` now used, entries spilled)."""
@@ -216,7 +220,7 @@ def _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, 
         fxk = fn * nx + ftx
         fyk = fn * ny + fty
         fm = math.sqrt(fxk * fxk + fyk * fyk) if need_scale else 0.0
-        if own0 <= i < own1:
+        if own0 <= rank_of(rank, i) < own1:
             fx[i] += fxk
             fy[i] += fyk
             tq[i] += ti
@@ -229,7 +233,7 @@ def _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, 
             spill[m, 2] = ti
             spill[m, 3] = fm
             m += 1
-        if own0 <= j < own1:
+        if own0 <= rank_of(rank, j) < own1:
             fx[j] -= fxk
             fy[j] -= fyk
             tq[j] += tj

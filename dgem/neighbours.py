@@ -17,21 +17,22 @@ from numba import njit, prange
 
 from .boundary import _wrap
 from .config import BUILD_CHUNKS
-from .state import TOUCH_OPEN_AT_BUILD, Pairs, State, chunk_count
+from .state import TOUCH_OPEN_AT_BUILD, Pairs, State, chunk_count, rank_of, ranks
 
 
 @njit(cache=True)
-def _sort_segment(pi, pj, poff, a, b):
-    """Insertion sort of the pairs a..b-1 of one disc by their partner's slot,
-    ``max(pi, pj)`` (the disc being the smaller slot of each), carrying the
+def _sort_segment(pi, pj, poff, rank, a, b):
+    """Insertion sort of the pairs a..b-1 of one disc by their partner's
+    rank, ``max(rank[pi], rank[pj])`` (the disc having the smaller rank of
+    each; ``rank`` (N,) State.rank, or empty: state.rank_of), carrying the
     orientation and poff: lists per disc are short."""
     for k in range(a + 1, b):
         ii = pi[k]
         jj = pj[k]
         oo = poff[k]
-        key = max(ii, jj)
+        key = max(rank_of(rank, ii), rank_of(rank, jj))
         m = k - 1
-        while m >= a and max(pi[m], pj[m]) > key:
+        while m >= a and max(rank_of(rank, pi[m]), rank_of(rank, pj[m])) > key:
             pi[m + 1] = pi[m]
             pj[m + 1] = pj[m]
             poff[m + 1] = poff[m]
@@ -43,10 +44,10 @@ def _sort_segment(pi, pj, poff, a, b):
 
 @njit(cache=True, inline="always")
 def _try_pair(x, y, r, sid, i, j, off, skin, pi, pj, poff, npairs):
-    """Append the pair of slots i < j at image shift ``off`` when closer than
-    r_i + r_j + skin, oriented by scene index (swapped, with the shift
-    negated, when sid[i] > sid[j]); returns the count (which keeps counting
-    past the capacity)."""
+    """Append the pair of slots i, j (i of the smaller rank) at image shift
+    ``off`` when closer than r_i + r_j + skin, oriented by scene index
+    (swapped, with the shift negated, when sid[i] > sid[j]); returns the
+    count (which keeps counting past the capacity)."""
     dx = x[i] - (x[j] + off)
     dy = y[i] - y[j]
     cut = r[i] + r[j] + skin
@@ -71,12 +72,16 @@ def _store_pair(pi, pj, poff, q, i, j, off, i_first):
 
 
 @njit(cache=True)
-def _build(x, y, r, kind, sid, L, skin, pi, pj, poff):
+def _build(x, y, r, kind, sid, rank, L, skin, pi, pj, poff):
     """Fill (pi, pj, poff) with all pairs closer than r_i + r_j + skin, in
-    the order of state.Pairs (by slots, each oriented by scene index).
+    the order of state.Pairs (by ranks, each oriented by scene index).
 
     Parameters: x, y, r, kind (N,); sid (N,) scene index of each slot;
-    L period (m, 0 = free); skin (m); pi, pj, poff (C,) outputs.  Returns
+    rank (N,) its canonical rank (State.rank, a permutation of 0..N-1: the
+    list, its chunks and each cell's members follow it, so the list is the
+    same, in rank terms, whichever slots hold the discs), or empty when
+    every slot holds its own rank (state.rank_of); L period (m, 0 = free);
+    skin (m); pi, pj, poff (C,) outputs.  Returns
     the number of pairs found; a value above C means the list did not fit
     (it is then unusable) and the caller must grow it: with several chunks
     (config.BUILD_CHUNKS) the value is a capacity at which every chunk's
@@ -84,6 +89,9 @@ def _build(x, y, r, kind, sid, L, skin, pi, pj, poff):
     """
     n = x.shape[0]
     cap = pi.shape[0]
+    slot = np.empty(rank.shape[0], np.int64)  # the slot of each rank (empty: itself)
+    for q in range(rank.shape[0]):
+        slot[rank[q]] = q
     rmax = 0.0
     for i in range(n):
         rmax = max(rmax, r[i])
@@ -112,21 +120,24 @@ def _build(x, y, r, kind, sid, L, skin, pi, pj, poff):
     npairs = 0
     if periodic and ncx < 3:
         # too few cells for a distinct 3-cell stencil: all pairs, minimum image
-        for i in range(n):
+        for t in range(n):
+            i = rank_of(slot, t)
             start = npairs
-            for j in range(i + 1, n):
+            for u in range(t + 1, n):
+                j = rank_of(slot, u)
                 if kind[i] != 0 and kind[j] != 0:
                     continue
                 off = np.floor((x[i] - x[j]) / L + 0.5) * L
                 npairs = _try_pair(x, y, r, sid, i, j, off, skin, pi, pj, poff, npairs)
             if npairs <= cap:
-                _sort_segment(pi, pj, poff, start, npairs)
+                _sort_segment(pi, pj, poff, rank, start, npairs)
         return npairs
     csx = (L / ncx) if periodic else cs
     csy = cs
     ncell = ncx * ncy
     # counting sort into cells: the members of cell c are
-    # member[first[c]:first[c + 1]], contiguous and in increasing index
+    # member[first[c]:first[c + 1]], contiguous and in increasing rank
+    # (``mrank`` their ranks)
     first = np.zeros(ncell + 1, np.int64)
     cell = np.empty(n, np.int64)
     for i in range(n):
@@ -138,14 +149,18 @@ def _build(x, y, r, kind, sid, L, skin, pi, pj, poff):
         first[c + 1] += first[c]
     fill = first[:-1].copy()
     member = np.empty(n, np.int64)
-    for i in range(n):
+    mrank = np.empty(rank.shape[0], np.int64)  # empty: the members are their ranks
+    for t in range(n):
+        i = rank_of(slot, t)
         member[fill[cell[i]]] = i
+        if mrank.shape[0] > 0:
+            mrank[fill[cell[i]]] = t
         fill[cell[i]] += 1
     nchunk = chunk_count(n)
     if nchunk == 1:
-        return _cell_walk(0, n, x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell, first, member,
-                          pi, pj, poff, 0, cap)
-    # fixed chunks of consecutive discs, whatever the thread count: each
+        return _cell_walk(0, n, x, y, r, kind, sid, rank, slot, L, periodic, skin, ncx, ncy, cell, first, member,
+                          mrank, pi, pj, poff, 0, cap)
+    # fixed chunks of consecutive ranks, whatever the thread count: each
     # walks its discs into its own share of a scratch list, and the shares are
     # joined in order, so the list is the one-chunk list bit for bit
     bounds = np.empty(nchunk + 1, np.int64)
@@ -159,8 +174,8 @@ def _build(x, y, r, kind, sid, L, skin, pi, pj, poff):
     sj = np.empty(base[nchunk], np.int64)
     soff = np.empty(base[nchunk])
     found = np.zeros(nchunk, np.int64)
-    _walk_chunks(bounds, base, found, x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell, first, member,
-                 si, sj, soff)
+    _walk_chunks(bounds, base, found, x, y, r, kind, sid, rank, slot, L, periodic, skin, ncx, ncy, cell, first,
+                 member, mrank, si, sj, soff)
     total = 0
     need = 0
     for c in range(nchunk):
@@ -173,8 +188,8 @@ def _build(x, y, r, kind, sid, L, skin, pi, pj, poff):
     if need > 0:
         # the list fits but a chunk outgrew its share: walk it in one piece
         # (the same list) rather than fail a run that has room
-        return _cell_walk(0, n, x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell, first, member,
-                          pi, pj, poff, 0, cap)
+        return _cell_walk(0, n, x, y, r, kind, sid, rank, slot, L, periodic, skin, ncx, ncy, cell, first, member,
+                          mrank, pi, pj, poff, 0, cap)
     at = np.zeros(nchunk + 1, np.int64)  # where each chunk's share goes in the list
     for c in range(nchunk):
         at[c + 1] = at[c] + found[c]
@@ -197,26 +212,30 @@ def _join_chunks(at, base, si, sj, soff, pi, pj, poff):
 
 
 @njit(cache=True, parallel=True)
-def _walk_chunks(bounds, base, found, x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell, first, member,
-                    si, sj, soff):
-    """:func:`_cell_walk` of each chunk c (discs bounds[c]..bounds[c+1]-1) into
+def _walk_chunks(bounds, base, found, x, y, r, kind, sid, rank, slot, L, periodic, skin, ncx, ncy, cell, first,
+                 member, mrank, si, sj, soff):
+    """:func:`_cell_walk` of each chunk c (ranks bounds[c]..bounds[c+1]-1) into
     si, sj, soff from base[c] on, at most base[c+1] - base[c] pairs; found[c]
     the count, the chunks over threads (prange)."""
     for c in prange(found.shape[0]):
-        found[c] = _cell_walk(bounds[c], bounds[c + 1], x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell,
-                              first, member, si, sj, soff, base[c], base[c + 1] - base[c])
+        found[c] = _cell_walk(bounds[c], bounds[c + 1], x, y, r, kind, sid, rank, slot, L, periodic, skin, ncx,
+                              ncy, cell, first, member, mrank, si, sj, soff, base[c], base[c + 1] - base[c])
 
 
 @njit(cache=True)
-def _cell_walk(begin, end, x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell, first, member,
-               pi, pj, poff, base, cap):
-    """The pairs of discs begin..end-1 with later discs, from the cell list of
-    :func:`_build` (``cell`` (N,) each disc's cell, ``member[first[c]:first[c + 1]]``
-    the ascending members of cell c, ``ncx`` x ``ncy`` cells), written to
+def _cell_walk(begin, end, x, y, r, kind, sid, rank, slot, L, periodic, skin, ncx, ncy, cell, first, member,
+               mrank, pi, pj, poff, base, cap):
+    """The pairs of the discs of ranks begin..end-1 with discs of later rank,
+    from the cell list of :func:`_build` (``cell`` (N,) each slot's cell,
+    ``member[first[c]:first[c + 1]]`` the members of cell c in ascending
+    rank, ``mrank`` their ranks, ``ncx`` x ``ncy`` cells; ``slot`` (N,) the
+    slot of each rank, ``rank`` the rank of each slot; ``mrank``, ``slot``
+    and ``rank`` are empty when every slot holds its own rank), written to
     pi, pj, poff from ``base`` on, at most ``cap`` of them.  Returns how many
     it found (which keeps counting past ``cap``)."""
     npairs = 0
-    for i in range(begin, end):
+    for t in range(begin, end):
+        i = rank_of(slot, t)
         start = npairs
         b0 = cell[i] // ncx
         a0 = cell[i] - b0 * ncx
@@ -243,11 +262,11 @@ def _cell_walk(begin, end, x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell
                     continue
                 c = b * ncx + a
                 # _try_pair written out: with the disc's values held, 2.3x faster.
-                # A cell's members ascend: walk down from its last and stop at
-                # the first j <= i (the segment is sorted below)
+                # A cell's members ascend in rank: walk down from its last and
+                # stop at the first rank <= t (the segment is sorted below)
                 for m in range(first[c + 1] - 1, first[c] - 1, -1):
                     j = member[m]
-                    if j <= i:
+                    if (j if mrank.shape[0] == 0 else mrank[m]) <= t:
                         break
                     if row_i and kind[j] != 0:
                         continue
@@ -259,18 +278,20 @@ def _cell_walk(begin, end, x, y, r, kind, sid, L, periodic, skin, ncx, ncy, cell
                             _store_pair(pi, pj, poff, base + npairs, i, j, off, sid_i < sid[j])
                         npairs += 1
         if npairs <= cap:
-            _sort_segment(pi, pj, poff, base + start, base + npairs)
+            _sort_segment(pi, pj, poff, rank, base + start, base + npairs)
     return npairs
 
 
 
 @njit(cache=True)
-def _transfer(nb: Pairs, nold: int, nnew: int, x: np.ndarray, y: np.ndarray, r: np.ndarray) -> None:
+def _transfer(nb: Pairs, nold: int, nnew: int, x: np.ndarray, y: np.ndarray, r: np.ndarray,
+              rank: np.ndarray) -> None:
     """Carry contact history from the old list to the new (both sorted), by
     the engines' rule (docs/engines.md).
 
     ``x``, ``y`` (N,) the positions (m) the list is built at, ``r`` (N,) radii
-    (m).  A pair that touched at the last force evaluation keeps its
+    (m), ``rank`` (N,) the ranks both lists are sorted by (or empty:
+    state.rank_of).  A pair that touched at the last force evaluation keeps its
     history; if it is apart at these positions its touch flag becomes
     TOUCH_OPEN_AT_BUILD and it loses the history if it is still apart at the
     next force evaluation (the engines' builds drop it at once).  A pair
@@ -279,11 +300,11 @@ def _transfer(nb: Pairs, nold: int, nnew: int, x: np.ndarray, y: np.ndarray, r: 
     Every other pair starts from zero.
     """
     _transfer_arrays(nb.i, nb.j, nb.off, nb.hist, nb.touch, nb.i_old, nb.j_old, nb.hist_old, nb.touch_old,
-                     nold, nnew, x, y, r)
+                     nold, nnew, x, y, r, rank)
 
 
 @njit(cache=True)
-def _transfer_arrays(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold, nnew, x, y, r):
+def _transfer_arrays(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold, nnew, x, y, r, rank):
     """:func:`_transfer` on the arrays of ``Pairs`` (new list: pi, pj, poff,
     hist and touch written; old list: the ``*_old`` arrays and ``nold``).
     The arrays are unpacked once here: 1.7x faster than through the tuple.
@@ -292,52 +313,53 @@ def _transfer_arrays(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_ol
     so the result does not depend on the split."""
     parts = chunk_count(x.shape[0])
     if parts == 1:
-        _transfer_range(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold, 0, nnew, x, y, r)
+        _transfer_range(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold, 0, nnew, x, y, r, rank)
     else:
-        _transfer_parts(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold, nnew, x, y, r, parts)
+        _transfer_parts(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold, nnew, x, y, r, rank,
+                        parts)
 
 
 @njit(cache=True, parallel=True)
-def _transfer_parts(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold, nnew, x, y, r, parts):
+def _transfer_parts(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold, nnew, x, y, r, rank, parts):
     """:func:`_transfer_range` of ``parts`` equal ranges of the new list, over threads (prange)."""
     for c in prange(parts):
         _transfer_range(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold,
-                        c * nnew // parts, (c + 1) * nnew // parts, x, y, r)
+                        c * nnew // parts, (c + 1) * nnew // parts, x, y, r, rank)
 
 
 @njit(cache=True, _nrt=False)
-def _transfer_range(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold, q0, q1, x, y, r):
+def _transfer_range(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old, nold, q0, q1, x, y, r, rank):
     """The history of new pairs q0..q1-1 (arguments of :func:`_transfer_arrays`):
-    both lists are sorted by (smaller slot, larger slot), so a merge from the
+    both lists are sorted by (smaller rank, larger rank), so a merge from the
     first old pair not below new pair q0 (found by bisection) meets every
     old pair of these new ones."""
     if q0 >= q1:
         return
-    lo0 = min(pi[q0], pj[q0])
-    hi0 = max(pi[q0], pj[q0])
+    lo0 = min(rank_of(rank, pi[q0]), rank_of(rank, pj[q0]))
+    hi0 = max(rank_of(rank, pi[q0]), rank_of(rank, pj[q0]))
     a = 0
     b = nold
     while a < b:
         mid = (a + b) // 2
-        mlo = min(i_old[mid], j_old[mid])
-        if mlo < lo0 or (mlo == lo0 and max(i_old[mid], j_old[mid]) < hi0):
+        mlo = min(rank_of(rank, i_old[mid]), rank_of(rank, j_old[mid]))
+        if mlo < lo0 or (mlo == lo0 and max(rank_of(rank, i_old[mid]), rank_of(rank, j_old[mid])) < hi0):
             a = mid + 1
         else:
             b = mid
     k = a
-    klo = min(i_old[k], j_old[k]) if k < nold else 0
-    khi = max(i_old[k], j_old[k]) if k < nold else 0
+    klo = min(rank_of(rank, i_old[k]), rank_of(rank, j_old[k])) if k < nold else 0
+    khi = max(rank_of(rank, i_old[k]), rank_of(rank, j_old[k])) if k < nold else 0
     for q in range(q0, q1):
         iq = pi[q]
         jq = pj[q]
-        lo = min(iq, jq)
-        hi = max(iq, jq)
-        # a pair of slots is always oriented alike in both lists
+        lo = min(rank_of(rank, iq), rank_of(rank, jq))
+        hi = max(rank_of(rank, iq), rank_of(rank, jq))
+        # a pair of discs is always oriented alike in both lists
         while k < nold and (klo < lo or (klo == lo and khi < hi)):
             k += 1
             if k < nold:
-                klo = min(i_old[k], j_old[k])
-                khi = max(i_old[k], j_old[k])
+                klo = min(rank_of(rank, i_old[k]), rank_of(rank, j_old[k]))
+                khi = max(rank_of(rank, i_old[k]), rank_of(rank, j_old[k]))
         h0 = 0.0
         h1 = 0.0
         status = 0
@@ -378,13 +400,15 @@ def _rebuild(st: State, nb: Pairs, L: float, skin: float) -> int:
     else:
         _keep_old(nb.i, nb.j, nb.hist, nb.touch, nb.i_old, nb.j_old, nb.hist_old, nb.touch_old, nold)
     _wrap(st, L)
-    npairs = _build(st.x, st.y, st.r, st.kind, st.sid, L, skin, nb.i, nb.j, nb.off)
+    _set_slots(st.rank, nb.slot, nb.ordered)
+    keys = ranks(st, nb)
+    npairs = _build(st.x, st.y, st.r, st.kind, st.sid, keys, L, skin, nb.i, nb.j, nb.off)
     if npairs > nb.i.shape[0]:
         # overflow: the list is now unusable; the caller stops the run (a
         # jump past the capacity between two rebuilds only happens in a
         # blow-up, since lists are grown early at NEIGHBOUR_FILL)
         return npairs
-    _transfer(nb, nold, npairs, st.x, st.y, st.r)
+    _transfer(nb, nold, npairs, st.x, st.y, st.r, keys)
     nb.n[0] = npairs
     if threaded:
         _mark_parallel(st.x, st.y, nb.xref, nb.yref)
@@ -392,6 +416,18 @@ def _rebuild(st: State, nb: Pairs, L: float, skin: float) -> int:
         _mark(st.x, st.y, nb.xref, nb.yref)
     nb.nbuild[0] += 1
     return npairs
+
+
+@njit(cache=True, _nrt=False)
+def _set_slots(rank, slot, ordered):
+    """``slot`` (N,) = the slot of each rank (the inverse of ``rank`` (N,),
+    State.rank), ``ordered[0]`` = 1 when every slot holds its own rank."""
+    same = 1
+    for q in range(rank.shape[0]):
+        slot[rank[q]] = q
+        if rank[q] != q:
+            same = 0
+    ordered[0] = same
 
 
 @njit(cache=True, inline="always")
@@ -508,7 +544,8 @@ def pairs_within(x, y, r, wall, L: float, skin: float = 0.0):
         pi = np.zeros(cap, np.int64)
         pj = np.zeros(cap, np.int64)
         off = np.zeros(cap)
-        n = _build(x, y, r, kind, np.arange(len(x), dtype=np.int64), float(L), float(skin), pi, pj, off)
+        index = np.arange(len(x), dtype=np.int64)
+        n = _build(x, y, r, kind, index, index[:0], float(L), float(skin), pi, pj, off)
         if n <= cap:
             return pi[:n], pj[:n], off[:n]
         cap = 2 * n

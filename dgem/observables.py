@@ -69,11 +69,14 @@ N_LED = 14
 
 
 @njit(cache=True, _nrt=False)
-def _kinetic(st: State):
-    """Translational and rotational kinetic energy of the interior (J)."""
+def _kinetic(st: State, slot):
+    """Translational and rotational kinetic energy of the interior (J),
+    summed in the order of ranks (``slot`` (N,) the slot of each rank,
+    Pairs.slot)."""
     kt = 0.0
     kr = 0.0
-    for q in range(st.x.shape[0]):
+    for t in range(st.x.shape[0]):
+        q = slot[t]
         if st.kind[q] == 0:
             kt += 0.5 * st.m[q] * (st.vx[q] * st.vx[q] + st.vy[q] * st.vy[q])
             kr += 0.5 * st.inertia[q] * st.w[q] * st.w[q]
@@ -81,11 +84,11 @@ def _kinetic(st: State):
 
 
 @njit(cache=True, _nrt=False)
-def _ledger_start(st: State, sums, led):
-    """Initialise the ledger from the set-up force evaluation."""
+def _ledger_start(st: State, slot, sums, led):
+    """Initialise the ledger from the set-up force evaluation (``slot`` as in :func:`_kinetic`)."""
     for s in range(led.shape[0]):
         led[s] = 0.0
-    kt, kr = _kinetic(st)
+    kt, kr = _kinetic(st, slot)
     led[L_K0] = kt + kr
     led[L_U0] = sums[S_U]
     led[L_K] = kt + kr
@@ -97,8 +100,9 @@ def _ledger_start(st: State, sums, led):
 
 
 @njit(cache=True, _nrt=False)
-def _accumulate(st: State, sums, dt, rate, reynolds, its, converged, ratio, matvecs, frozen, acc, led):
-    """Add one committed step to the sample accumulator and the ledger."""
+def _accumulate(st: State, slot, sums, dt, rate, reynolds, its, converged, ratio, matvecs, frozen, acc, led):
+    """Add one committed step to the sample accumulator and the ledger
+    (sums over discs in the order of ranks, ``slot`` as in :func:`_kinetic`)."""
     fbx = sums[S_FXU] + sums[S_FXL]
     fby = sums[S_FYU] + sums[S_FYL]
     half = 0.5 * dt
@@ -132,14 +136,15 @@ def _accumulate(st: State, sums, dt, rate, reynolds, its, converged, ratio, matv
     if reynolds:
         rs = 0.0
         rst = 0.0
-        for q in range(st.x.shape[0]):
+        for t in range(st.x.shape[0]):
+            q = slot[t]
             if st.kind[q] == 0:
                 mv2 = st.m[q] * st.vy[q]
                 rs += (st.vx[q] - rate * st.y[q]) * mv2
                 rst += st.vx[q] * mv2
         acc[A_RS] += rs
         acc[A_RST] += rst
-    kt, kr = _kinetic(st)
+    kt, kr = _kinetic(st, slot)
     acc[A_KT] += kt
     acc[A_KR] += kr
     led[L_K] = kt + kr
@@ -176,7 +181,9 @@ RAW_FIELDS = (
 
 
 def native_raw(acc: np.ndarray, led: np.ndarray, st: State) -> dict[str, float]:
-    """Raw sample quantities of a native run from its accumulator, ledger and state."""
+    """Raw sample quantities of a native run from its accumulator, ledger and
+    state (its discs in the order of ranks, or any one order the run never
+    changes: the end values are sums over them)."""
     inner = st.kind == 0
     return {
         "steps": acc[A_N], "fxu": acc[A_FXU], "fxl": acc[A_FXL], "fyu": acc[A_FYU], "fyl": acc[A_FYL],

@@ -38,7 +38,7 @@ from .runfolder import RunFolder
 from .scene import Scene, particle_params
 from .stability import omega_max, stiffest
 from .stats import precise_enough, window_row
-from .neighbours import memory_order
+from .neighbours import _set_slots, memory_order
 from .state import N_SUMS, State, grow_pairs, make_pairs, make_work
 
 
@@ -205,7 +205,7 @@ def make_state(scene: Scene) -> State:
         w=np.where(kind != 0, 0.0, p["omega"]), ax=z(), ay=z(), aw=z(), fx=z(), fy=z(), tq=z(),
         r=pp["r"], m=pp["m"], inertia=pp["inertia"], kind=kind,
         xw0=p["x"].copy(), vwall=vwall.astype(np.float64), img=np.zeros(n, dtype=np.int64),
-        sid=np.arange(n, dtype=np.int64),
+        sid=np.arange(n, dtype=np.int64), rank=np.arange(n, dtype=np.int64),
     )
 
 
@@ -270,9 +270,14 @@ class _Runner:
 
     The arrays hold the discs in memory order (neighbours.memory_order):
     slot q is the scene's disc ``order[q]``; :meth:`scene_state` gives them
-    back in the scene's order, in which every output is written.  ``order``
-    may be given (a permutation of the scene's discs) to measure what the
-    memory order buys; ``specialise`` off runs the law's general force
+    back in the scene's order, in which every output is written.  Each
+    disc's rank (State.rank) is its place in the memory order of the
+    scene's initial positions, whichever slot it is in, and every sum
+    whose result depends on its order follows the ranks: ``order`` may be
+    given (a permutation of the scene's discs), and :meth:`renumber` moves
+    the discs to other slots mid-run, without changing a bit of any result
+    (docs/architecture.md, "Memory order"); only the speed changes, which
+    is what ``order`` measures.  ``specialise`` off runs the law's general force
     kernel where a specialisation applies (contact.SPECIALISATIONS), to
     measure and test what the specialisation buys."""
 
@@ -289,9 +294,9 @@ class _Runner:
         n = scene.particles.n
         start = make_state(scene)
         self.L = float(scene.domain.length)
-        if order is None:
-            order = memory_order(start.x, start.y, start.r, self.L)
-        self.order = np.asarray(order, dtype=np.int64)
+        canonical = memory_order(start.x, start.y, start.r, self.L)
+        start.rank[canonical] = np.arange(n)
+        self.order = canonical if order is None else np.asarray(order, dtype=np.int64)
         self.st = _permuted(start, self.order)
         self.nb = make_pairs(n)
         self.wk = make_work(n, self.nb.i.shape[0], self.krylov)
@@ -307,6 +312,33 @@ class _Runner:
         """A copy of the state with the discs in the scene's order."""
         return _in_scene_order(self.st)
 
+    def ranked_state(self) -> State:
+        """A copy of the state with the discs in the order of their ranks
+        (what the sums over discs outside the compiled loop run over)."""
+        return _permuted(self.st, self.nb.slot)
+
+    def renumber(self, order: np.ndarray) -> None:
+        """Move the discs to other slots between two steps: slot q takes the
+        disc now in slot ``order[q]`` (a permutation of the slots).  The
+        pair list keeps its entries in their order (it is sorted by ranks)
+        with their slots renamed; the build's reference positions move with
+        the discs.  The old list (``*_old``) is not moved: the next rebuild
+        overwrites it before reading it."""
+        order = np.asarray(order, dtype=np.int64)
+        n = len(self.st.x)
+        if not np.array_equal(np.sort(order), np.arange(n)):
+            raise ValueError(f"order: must be a permutation of the {n} slots")
+        renamed = np.empty(n, np.int64)
+        renamed[order] = np.arange(n)
+        self.st = _permuted(self.st, order)
+        k = int(self.nb.n[0])
+        self.nb.i[:k] = renamed[self.nb.i[:k]]
+        self.nb.j[:k] = renamed[self.nb.j[:k]]
+        self.nb.xref[:] = self.nb.xref[order]
+        self.nb.yref[:] = self.nb.yref[order]
+        _set_slots(self.st.rank, self.nb.slot, self.nb.ordered)
+        self.order = self.order[order]
+
     def grow(self, capacity: int) -> None:
         self.nb = grow_pairs(self.nb, capacity)
         self.wk = make_work(len(self.st.x), capacity, self.krylov)
@@ -321,7 +353,7 @@ class _Runner:
             self.wk = make_work(len(self.st.x), self.nb.i.shape[0], self.krylov)
         if self.nb.n[0] > config.NEIGHBOUR_FILL * self.nb.i.shape[0]:
             self.grow(int(config.NEIGHBOUR_GROWTH * self.nb.i.shape[0]))
-        _ledger_start(self.st, self.sums, self.led)
+        _ledger_start(self.st, self.nb.slot, self.sums, self.led)
 
     def advance(self, nsteps: int) -> tuple[int, int]:
         rc = self.rc
@@ -364,6 +396,7 @@ class _Runner:
             nb.xref[:] = z["nb_xref"]
             nb.yref[:] = z["nb_yref"]
             nb.nbuild[:] = z["nb_nbuild"]
+            _set_slots(st.rank, nb.slot, nb.ordered)
             self.st, self.nb = st, nb
             self.wk = make_work(len(st.x), nb.i.shape[0], self.krylov)
             self.led[:] = z["led"]
@@ -498,8 +531,9 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
                         raise interrupted(done)
                 if failure:
                     break
-                row = series_row(native_raw(R.acc, R.led, R.st), step=R.step, dt=rc.dt, rate=scene.boundary.rate,
-                                 height=scene.boundary.height, area=scene.region_area, n_interior=scene.n_interior)
+                row = series_row(native_raw(R.acc, R.led, R.ranked_state()), step=R.step, dt=rc.dt,
+                                 rate=scene.boundary.rate, height=scene.boundary.height, area=scene.region_area,
+                                 n_interior=scene.n_interior)
                 rows.append([row[c] for c in cols])
                 if (until > 0 and status == "completed" and len(rows) - steady_row >= config.UNTIL_CI_MIN_SAMPLES
                         and R.step < total):

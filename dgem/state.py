@@ -24,7 +24,10 @@ class State(NamedTuple):
     interior, upper row; boundary discs move as ``x = xw0 + vwall t - img L``
     with ``img`` the number of periods wrapped so far; ``sid`` the disc's
     index in the scene (int64: the arrays may hold the discs in another
-    order, run.py's memory order; pairs are oriented by it).
+    order, run.py's memory order; pairs are oriented by it); ``rank`` the
+    disc's place in the run's canonical order (int64), which every sum
+    whose result depends on its order follows, so that no result depends
+    on which slot holds which disc (docs/architecture.md, "Memory order").
     """
 
     x: np.ndarray
@@ -46,6 +49,7 @@ class State(NamedTuple):
     vwall: np.ndarray
     img: np.ndarray
     sid: np.ndarray
+    rank: np.ndarray
 
 
 #: ``Pairs.touch`` of a pair that touched at the last force evaluation but is
@@ -81,8 +85,9 @@ N_SUMS = 12
 class Pairs(NamedTuple):
     """Verlet pair list with per-pair contact history.
 
-    Sorted by (min(i, j), max(i, j)) of the memory slots; each pair oriented
-    by scene index, ``sid[i] < sid[j]`` (as the engines orient theirs by
+    Sorted by the canonical ranks of its two discs (State.rank: the smaller,
+    then the larger), whichever slots hold them; each pair oriented by
+    scene index, ``sid[i] < sid[j]`` (as the engines orient theirs by
     atom id, so that the pair vector rounds as theirs does).
     ``i, j`` (C,) int64; ``off`` (C,) x-shift of j's periodic image (m), the
     pair vector being ``(x_i - x_j - off, y_i - y_j)``; ``hist`` (C, 2) the
@@ -90,7 +95,10 @@ class Pairs(NamedTuple):
     the pair touched at the last committed force evaluation (1, or
     TOUCH_OPEN_AT_BUILD after a rebuild that found it apart); ``n`` (1,) pairs in
     use; ``xref, yref`` (N,) positions at the last build; ``nbuild`` (1,)
-    rebuild count.  The ``*_old`` arrays are the previous list, kept for the
+    rebuild count; ``slot`` (N,) the slot of each rank (the inverse of
+    State.rank, set at each build), ``ordered`` (1,) 1 when every slot
+    holds its rank (``slot[t] == t``: the sums then take their direct
+    path).  The ``*_old`` arrays are the previous list, kept for the
     history transfer of the next rebuild.
     """
 
@@ -103,6 +111,8 @@ class Pairs(NamedTuple):
     xref: np.ndarray
     yref: np.ndarray
     nbuild: np.ndarray
+    slot: np.ndarray
+    ordered: np.ndarray
     i_old: np.ndarray
     j_old: np.ndarray
     hist_old: np.ndarray
@@ -113,7 +123,7 @@ class Chunks(NamedTuple):
     """Scratch of the pair loop's chunks (forces._pair_forces), allocated
     once with the pair list so that a force evaluation allocates nothing.
 
-    ``bounds`` (K+1,) first disc slot of each of the K = config.BUILD_CHUNKS
+    ``bounds`` (K+1,) first disc rank of each of the K = config.BUILD_CHUNKS
     chunks; ``first`` (K+1,) each chunk's first pair; ``sums`` (K, N_SUMS)
     each chunk's reductions; ``spill`` (C, 4) forces on discs of later
     chunks, ``to`` (C,) their discs, ``spilled`` (K,) entries per chunk.
@@ -135,6 +145,22 @@ def chunk_count(n: int) -> int:
     runs over threads too.  Compiled, so that the kernels and Python share
     this one rule."""
     return min(config.BUILD_CHUNKS, max(1, n // config.BUILD_CHUNK_DISCS))
+
+
+@njit(cache=True, inline="always")
+def rank_of(rank, q):
+    """The rank of slot ``q``: ``rank[q]`` (State.rank), or ``q`` itself when
+    ``rank`` is empty, as the kernels are given it when every slot holds its
+    own rank (Pairs.ordered): memory order then reads no rank at all.  The
+    same rule maps a rank to its slot (Pairs.slot)."""
+    return q if rank.shape[0] == 0 else rank[q]
+
+
+@njit(cache=True, inline="always")
+def ranks(st, nb):
+    """``st.rank``, or an empty view of it when every slot holds its own rank
+    (``nb.ordered``): what the kernels that order by rank take (:func:`rank_of`)."""
+    return st.rank[:0] if nb.ordered[0] != 0 else st.rank
 
 
 def make_chunks(n: int, capacity: int) -> Chunks:
@@ -209,6 +235,7 @@ def make_pairs(n: int, capacity: int | None = None) -> Pairs:
         i=np.zeros(cap, np.int64), j=np.zeros(cap, np.int64), off=np.zeros(cap),
         hist=np.zeros((cap, 2)), touch=np.zeros(cap, np.uint8), n=np.zeros(1, np.int64),
         xref=np.zeros(n), yref=np.zeros(n), nbuild=np.zeros(1, np.int64),
+        slot=np.arange(n, dtype=np.int64), ordered=np.ones(1, np.int64),
         i_old=np.zeros(cap, np.int64), j_old=np.zeros(cap, np.int64),
         hist_old=np.zeros((cap, 2)), touch_old=np.zeros(cap, np.uint8),
     )
@@ -243,4 +270,6 @@ def grow_pairs(nb: Pairs, capacity: int) -> Pairs:
     new.xref[:] = nb.xref
     new.yref[:] = nb.yref
     new.nbuild[0] = nb.nbuild[0]
+    new.slot[:] = nb.slot
+    new.ordered[0] = nb.ordered[0]
     return new

@@ -51,23 +51,26 @@ def test_neighbour_build_matches_bruteforce(L):
 
 
 @pytest.mark.parametrize("L", [0.0, 0.09, 0.035])
-def test_neighbour_build_orients_pairs_by_scene_index(L):
-    """Slots in another order than the scene (memory order): the same pairs
-    as brute force, each oriented by scene index (the image shift negated
-    with the swap), the list sorted by (smaller slot, larger slot)."""
+@pytest.mark.parametrize("ranked", [False, True])
+def test_neighbour_build_orients_pairs_by_scene_index(L, ranked):
+    """Slots in another order than the scene (memory order), and ranks in
+    the slots' order or in a third: the same pairs as brute force, each
+    oriented by scene index (the image shift negated with the swap), the
+    list sorted by (smaller rank, larger rank)."""
     rng = np.random.default_rng(8)
     x, y, r, kind = _cloud(rng, 120, L if L > 0 else 0.2, nwall=20)
     if L > 0:
         x = np.mod(x, L)
     skin = 0.002
     sid = rng.permutation(len(x)).astype(np.int64)
+    rank = rng.permutation(len(x)).astype(np.int64) if ranked else np.arange(len(x))
     cap = 4000
     pi, pj, off = np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros(cap)
-    n = neighbours._build(x, y, r, kind, sid, L, skin, pi, pj, off)
+    n = neighbours._build(x, y, r, kind, sid, rank, L, skin, pi, pj, off)
     pi, pj, off = pi[:n], pj[:n], off[:n]
     assert np.all(sid[pi] < sid[pj])
-    lo, hi = np.minimum(pi, pj), np.maximum(pi, pj)
-    assert np.all(np.diff(lo * len(x) + hi) > 0), "pairs not sorted by slots"
+    lo, hi = np.minimum(rank[pi], rank[pj]), np.maximum(rank[pi], rank[pj])
+    assert np.all(np.diff(lo * len(x) + hi) > 0), "pairs not sorted by ranks"
     want = {(i, j): o for i, j, o in ref.pairs_bruteforce(x, y, r, kind, L, skin)}
     got = {}
     for a, b, o in zip(pi, pj, off):
@@ -109,13 +112,13 @@ def test_chunked_neighbour_build_is_the_same_list_on_any_thread_count():
         numba.set_num_threads(threads)
         try:
             short = len(want) - 1
-            got = neighbours._build(x, y, r, kind, sid, L, skin, np.zeros(short, np.int64), np.zeros(short, np.int64),
+            got = neighbours._build(x, y, r, kind, sid, sid, L, skin, np.zeros(short, np.int64), np.zeros(short, np.int64),
                                     np.zeros(short))
             assert got > len(want), "an overflowing list must ask for a capacity where every share fits"
             roomy = []
             for cap in (len(want), got):
                 pi, pj, off = np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros(cap)
-                assert neighbours._build(x, y, r, kind, sid, L, skin, pi, pj, off) == len(want)
+                assert neighbours._build(x, y, r, kind, sid, sid, L, skin, pi, pj, off) == len(want)
                 roomy.append((pi[:len(want)].copy(), pj[:len(want)].copy(), off[:len(want)].copy()))
         finally:
             numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
@@ -258,7 +261,7 @@ def test_pair_forces_match_reference(law):
     hist_out = np.zeros_like(nb.hist)
     touch_out = np.zeros_like(nb.touch)
     forces._pair_forces(contact.LAWS[law].code, PRM, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w,
-                        b[:, 0].copy(), b[:, 1].copy(), bw, 1e-5, True, nb.i, nb.j, nb.off, k, nb.hist, nb.touch,
+                        b[:, 0].copy(), b[:, 1].copy(), bw, 1e-5, True, nb.i, nb.j, nb.off, k, st.rank, nb.hist, nb.touch,
                         hist_out, touch_out, st.fx, st.fy, st.tq, wk.fscale, True, sums, *NO_NEWTON)
     assert tot["nc"] > 20
     fs = np.abs(F).max()
@@ -304,14 +307,14 @@ def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
         args = (lid, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, st.vx, st.vy, st.w, 1e-5, True,
                 nb.i, nb.j, nb.off)
         if one_pass:
-            nt, spilled = forces._pair_range(*args, 0, k, 0, n, nb.hist, nb.touch, out["hist"], out["touch"],
+            nt, spilled = forces._pair_range(*args, st.rank, 0, k, 0, n, nb.hist, nb.touch, out["hist"], out["touch"],
                                              out["fx"], out["fy"], out["tq"], out["fs"], True, out["sums"], False,
                                              np.zeros(0, np.uint8), tangents, out["tan"], out["tk"], 0, 0.0,
                                              np.zeros((0, 4)), np.zeros(0, np.int64), 0)
             assert spilled == 0
             out["ntan"][0] = nt
         else:
-            forces._pair_forces(*args, k, nb.hist, nb.touch, out["hist"], out["touch"], out["fx"], out["fy"],
+            forces._pair_forces(*args, k, st.rank, nb.hist, nb.touch, out["hist"], out["touch"], out["fx"], out["fy"],
                                 out["tq"], out["fs"], True, out["sums"], False, np.zeros(0, np.uint8), out["tan"],
                                 out["tk"], out["ntan"], 0.0, make_chunks(n, nb.i.shape[0]))
         return out
@@ -396,10 +399,10 @@ def test_the_threaded_upkeep_of_a_large_cell_is_the_serial_one():
                 hist, touch = np.full_like(nb.hist, np.nan), np.full_like(nb.touch, 7)
                 if split:
                     neighbours._transfer_parts(nb.i, nb.j, nb.off, hist, touch, old[0], old[1], old[2], touch_old,
-                                               k, k, st.x, st.y, st.r, 5)
+                                               k, k, st.x, st.y, st.r, st.rank, 5)
                 else:
                     neighbours._transfer_range(nb.i, nb.j, nb.off, hist, touch, old[0], old[1], old[2], touch_old,
-                                               k, 0, k, st.x, st.y, st.r)
+                                               k, 0, k, st.x, st.y, st.r, st.rank)
                 outs.append((hist[:k], touch[:k]))
             np.testing.assert_array_equal(outs[0][0], outs[1][0])
             np.testing.assert_array_equal(outs[0][1], outs[1][1])
@@ -543,7 +546,7 @@ def test_accumulate_matches_numpy():
     acc = np.zeros(observables.N_ACC)
     led = np.zeros(observables.N_LED)
     rate, dt = 10.0, 1e-5
-    observables._accumulate(st, sums, dt, rate, True, 3, False, 0.25, 7, 1, acc, led)
+    observables._accumulate(st, np.arange(len(st.x)), sums, dt, rate, True, 3, False, 0.25, 7, 1, acc, led)
     inner = st.kind == 0
     m = st.m[inner]
     np.testing.assert_allclose(acc[observables.A_RS], np.sum(m * (st.vx[inner] - rate * st.y[inner]) * st.vy[inner]))
@@ -612,7 +615,7 @@ def test_stale_shear_history_resumes_only_in_the_liggghts_law():
         if law == "kishino":
             hist[0] = [hist[0, 1], 0.0]
         forces._pair_forces(contact.LAWS[law].code, PRM, x, y, r, kind, z, z, z, z, z, z, 1e-5, True, pi, pj, off, 1,
-                            hist, touch, hist, touch, fx, fy, tq, fs, False, sums, *NO_NEWTON)
+                            np.arange(2), hist, touch, hist, touch, fx, fy, tq, fs, False, sums, *NO_NEWTON)
         tang[law] = fy[0]
     assert tang["kishino"] == 0.0 and tang["lammps"] == 0.0
     assert tang["liggghts"] != 0.0

@@ -60,7 +60,7 @@ def _evaluate(st, nb, wk, law, prm, x, y, ux, uy, uth):
     fx, fy, tq, fs = (np.zeros(len(x)) for _ in range(4))
     forces._pair_forces(contact.LAWS[law].code, prm, x + ux, y + uy, st.r, st.kind, vx, vy, w,
                         (st.vx * DT + ux) / DT, (st.vy * DT + uy) / DT, (st.w * DT + uth) / DT, DT, True,
-                        nb.i, nb.j, nb.off, k, nb.hist, nb.touch, wk.hist, wk.touch, fx, fy, tq, fs, True, sums,
+                        nb.i, nb.j, nb.off, k, st.rank, nb.hist, nb.touch, wk.hist, wk.touch, fx, fy, tq, fs, True, sums,
                         False, wk.mask, wk.tan, wk.tk, wk.ntan, CV, wk.chunks)
     return fx, fy, tq
 

@@ -226,46 +226,102 @@ def test_the_cli_reports_an_interrupt_and_resumes(tmp_path, cell):
     assert RunFolder(tmp_path / "o").meta()["resumed"]
 
 
-@pytest.mark.parametrize("method, per_disc", [("verlet", True), ("dgem-newton", False)])
-def test_memory_order_changes_only_the_summation_order(method, per_disc):
-    """A run steps with its discs in memory order (neighbours.memory_order),
-    each pair oriented by scene index: every pair's arithmetic is the one of
-    the scene's own listing order, and only the order in which a disc sums
-    three or more contacts (and the global sums) can differ.  So explicit
-    runs hold the same bits, step for step, until a disc with three or more
-    contacts sums differently.  Newton's Krylov dot products are global
-    sums over the slots: its iterates differ by round-off from the first
-    step on (measured: 6e-15 d in position after 300 steps).  Both stay
-    within 1e-9 d over the 300 steps."""
+STATE_FIELDS = ("x", "y", "vx", "vy", "w", "ax", "ay", "aw", "fx", "fy", "tq", "img")
+
+
+def _same_bits(runners):
+    """Whether every runner holds the first one's state (in the scene's
+    order), sample accumulators, ledger and last reductions, bit for bit."""
+    a = runners[0].scene_state()
+    for R in runners[1:]:
+        b = R.scene_state()
+        for f in STATE_FIELDS:
+            if not np.array_equal(getattr(a, f), getattr(b, f)):
+                return False
+        for name in ("acc", "led", "sums"):
+            if not np.array_equal(getattr(runners[0], name), getattr(R, name)):
+                return False
+    return True
+
+
+@pytest.mark.parametrize("method", ["verlet", "dgem", "dgem-newton", "dgem-hht"])
+def test_no_result_depends_on_which_slot_holds_which_disc(method):
+    """Every sum whose result depends on its order follows the discs' ranks
+    (State.rank, the memory order of the initial positions), not their
+    slots: a run in memory order, one in the scene's own listing, and one
+    moved twice into random slots mid-run (_Runner.renumber) hold the same
+    bits, step for step: positions, velocities, spins, accelerations,
+    forces, the sample accumulators, the ledger and the pair loop's sums.
+    The cell has discs with three or more contacts (whose force sums a
+    slot order would reorder), rebuilds between the moves, and, under
+    Newton, Krylov dot products over all discs."""
     from dgem.integrators import INTEGRATORS
     from dgem.neighbours import pairs_within
 
     sc = builders.paper_cell("paper-A", 0.7, 10.0, strain=0.03, seed=3, sample_strain=0.01)
     rc = run_mod.resolve(sc, INTEGRATORS[method])
     n = sc.particles.n
+    memory = run_mod._Runner(sc, rc)
     listed = run_mod._Runner(sc, rc, order=np.arange(n))
-    ordered = run_mod._Runner(sc, rc)
-    assert not np.array_equal(ordered.order, np.arange(n)), "memory order is the listing's: nothing tested"
-    for R in (listed, ordered):
+    moved = run_mod._Runner(sc, rc)
+    runners = (memory, listed, moved)
+    assert not np.array_equal(memory.order, listed.order), "memory order is the listing's: nothing tested"
+    for R in runners:
+        R.skin *= 0.05  # frequent rebuilds: the build and the history transfer in every order
         R.init()
-    first = None
-    for step in range(1, 301):
-        for R in (listed, ordered):
+    assert memory.nb.ordered[0] == 1 and listed.nb.ordered[0] == 0
+    assert _same_bits(runners)
+    rng = np.random.default_rng(11)
+    steps = 300 if method == "verlet" else 90
+    most = 0  # the most contacts a disc had
+    builds = []  # rebuilds at each renumbering
+    for step in range(1, steps + 1):
+        if step in (steps // 3, 2 * steps // 3):
+            moved.renumber(rng.permutation(n))
+            assert moved.nb.ordered[0] == 0
+            builds.append(int(moved.nb.nbuild[0]))
+        for R in runners:
             assert R.advance(1)[0] == 0
             R.step += 1
-        a, b = listed.scene_state(), ordered.scene_state()
-        differ = np.flatnonzero((a.x != b.x) | (a.y != b.y) | (a.vx != b.vx) | (a.vy != b.vy) | (a.w != b.w))
-        if per_disc and first is None and len(differ):
-            first = step
-            # the forces of this step came from the positions both runs shared
-            pi, pj, _ = pairs_within(a.x, a.y, a.r, a.kind, sc.domain.length, 0.0)
-            contacts = np.bincount(np.concatenate([pi, pj]), minlength=n)
-            assert np.all(contacts[differ] >= 3), (step, differ, contacts[differ])
-    if per_disc:
-        assert first is not None and first > 1, "the two orders never differed: the sums are not exercised"
-    d = 2 * a.r.min()
-    L = sc.domain.length
-    assert np.abs((a.x - b.x + L / 2) % L - L / 2).max() < 1e-9 * d and np.abs(a.y - b.y).max() < 1e-9 * d
+        assert _same_bits(runners), f"step {step}: the runs differ"
+        a = memory.scene_state()
+        pi, pj, _ = pairs_within(a.x, a.y, a.r, a.kind, sc.domain.length, 0.0)
+        most = max(most, np.bincount(np.concatenate([pi, pj]), minlength=n).max())
+    assert most >= 3, "no disc had three contacts: the force sums' order is not exercised"
+    builds.append(int(moved.nb.nbuild[0]))
+    assert np.all(np.diff(builds) > 0), f"no rebuild after a renumbering: {builds}"
+    assert memory.acc[observables.A_NC] > 0
+    assert not np.array_equal(memory.st.x, listed.st.x), "the slots hold the same discs: nothing tested"
+
+
+@pytest.mark.skipif(run_mod.max_threads() < 2, reason="one core: nothing to compare")
+@pytest.mark.parametrize("method, steps", [("verlet", 40), ("dgem-newton", 4)])
+def test_a_cell_of_several_chunks_holds_its_bits_in_any_slots_and_threads(method, steps):
+    """Above 2 x BUILD_CHUNK_DISCS discs the build and the pair loop split
+    the discs into chunks of ranks: a run in memory order on one thread,
+    the same in random slots on two, and in the scene's listing on one
+    hold the same bits (the pair loop's chunks then gather their discs
+    from all over memory, and still add in the order of ranks)."""
+    import numba
+
+    from dgem.integrators import INTEGRATORS
+
+    sc = builders.scaled_cell(5000, 0.6, 10.0, strain=1.0, seed=2)
+    rc = run_mod.resolve(sc, INTEGRATORS[method])
+    n = sc.particles.n
+    assert n >= 2 * config.BUILD_CHUNK_DISCS, "one chunk: the chunks are not exercised"
+    rng = np.random.default_rng(4)
+    runs = [(run_mod._Runner(sc, rc), 1), (run_mod._Runner(sc, rc, order=rng.permutation(n)), 2),
+            (run_mod._Runner(sc, rc, order=np.arange(n)), 1)]
+    try:
+        for R, threads in runs:
+            run_mod.set_threads(threads)
+            R.init()
+            assert R.advance(steps)[0] == 0
+    finally:
+        run_mod.set_threads(numba.config.NUMBA_NUM_THREADS)
+    assert _same_bits([R for R, _ in runs])
+    assert runs[0][0].acc[observables.A_NC] > 1000
 
 
 @pytest.mark.parametrize("law", ["lammps", "liggghts", "kishino"])

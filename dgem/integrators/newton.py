@@ -57,7 +57,7 @@ from numba import njit
 from ..config import DGEM_ROUNDOFF, NEWTON_BACKTRACKS
 from ..forces import _pair_forces
 from ..state import (T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ, Pairs,
-                     State, Work)
+                     State, Work, ranks)
 from .dgem import _begin
 from .status import NO_SOLVER_ARRAYS, OK, OVERFLOW
 
@@ -243,30 +243,54 @@ def _precondition(pinv, v, out):
 
 
 @njit(cache=True, _nrt=False)
-def _dot(u, v):
-    """``u . v`` with four partial sums (a fixed order, so the same bits on
-    any machine, and four independent chains for speed)."""
+def _dot(u, v, slot, ordered):
+    """``u . v`` of two vectors of the 3N unknowns (3 per disc), summed in
+    the order of ranks: entry p of that order (the disc of rank p // 3,
+    component p % 3) goes to partial sum p % 4, the last 3N mod 4 entries to
+    the first.  ``slot`` (N,) the slot of each rank (Pairs.slot);
+    ``ordered``: every slot holds its rank, and the entries are read in
+    place.  A fixed order, so the same bits on any machine and in any slots,
+    and four independent chains for speed."""
     n = u.shape[0]
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
     s3 = 0.0
-    a = 0
-    while a + 4 <= n:
-        s0 += u[a] * v[a]
-        s1 += u[a + 1] * v[a + 1]
-        s2 += u[a + 2] * v[a + 2]
-        s3 += u[a + 3] * v[a + 3]
-        a += 4
-    while a < n:
-        s0 += u[a] * v[a]
-        a += 1
+    if ordered:
+        a = 0
+        while a + 4 <= n:
+            s0 += u[a] * v[a]
+            s1 += u[a + 1] * v[a + 1]
+            s2 += u[a + 2] * v[a + 2]
+            s3 += u[a + 3] * v[a + 3]
+            a += 4
+        while a < n:
+            s0 += u[a] * v[a]
+            a += 1
+        return (s0 + s1) + (s2 + s3)
+    n4 = n - n % 4
+    p = 0
+    for t in range(slot.shape[0]):
+        b = 3 * slot[t]
+        for c in range(3):
+            e = u[b + c] * v[b + c]
+            lane = p & 3 if p < n4 else 0
+            if lane == 0:
+                s0 += e
+            elif lane == 1:
+                s1 += e
+            elif lane == 2:
+                s2 += e
+            else:
+                s3 += e
+            p += 1
     return (s0 + s1) + (s2 + s3)
 
 
 @njit(cache=True, _nrt=False)
-def _norm(v):
-    return math.sqrt(_dot(v, v))
+def _norm(v, slot, ordered):
+    """The 2-norm of ``v`` (arguments of :func:`_dot`)."""
+    return math.sqrt(_dot(v, v, slot, ordered))
 
 
 @njit(cache=True, _nrt=False)
@@ -288,7 +312,9 @@ def _gmres(st: State, nb: Pairs, wk: Work, kscale, eta, max_matvec):
     for a in range(n3):
         x[a] = 0.0
         r[a] = b[a]
-    bnorm = _norm(b)
+    slot = nb.slot
+    ordered = nb.ordered[0] != 0
+    bnorm = _norm(b, slot, ordered)
     if bnorm == 0.0:
         return 0
     target = eta * bnorm
@@ -307,11 +333,11 @@ def _gmres(st: State, nb: Pairs, wk: Work, kscale, eta, max_matvec):
             _matvec(st, nb, wk, kscale, z, V[k + 1])
             mv += 1
             for q in range(k + 1):  # modified Gram-Schmidt
-                h = _dot(V[q], V[k + 1])
+                h = _dot(V[q], V[k + 1], slot, ordered)
                 H[q, k] = h
                 for a in range(n3):
                     V[k + 1, a] -= h * V[q, a]
-            hn = _norm(V[k + 1])
+            hn = _norm(V[k + 1], slot, ordered)
             H[k + 1, k] = hn
             if hn > 0.0:
                 for a in range(n3):
@@ -353,7 +379,7 @@ def _gmres(st: State, nb: Pairs, wk: Work, kscale, eta, max_matvec):
         mv += 1
         for a in range(n3):
             r[a] = b[a] - r[a]
-        beta = _norm(r)
+        beta = _norm(r, slot, ordered)
         if beta <= target or mv >= max_matvec:
             return mv
 
@@ -419,7 +445,8 @@ def _balance_momentum(st: State, nb: Pairs, wk: Work, ca):
     mass = 0.0
     ex = 0.0
     ey = 0.0
-    for q in range(st.x.shape[0]):
+    for t in range(st.x.shape[0]):
+        q = nb.slot[t]  # in the order of ranks
         if st.kind[q] == 0:
             m = st.m[q]
             mass += m
@@ -490,7 +517,7 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
                 wk.by[q] = wk.dy[q] / dt
                 wk.bw[q] = wk.dth[q] / dt
         _pair_forces(law, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, wk.bx, wk.by, wk.bw, dt, True,
-                     nb.i, nb.j, nb.off, npairs, nb.hist, nb.touch, wk.hist, wk.touch,
+                     nb.i, nb.j, nb.off, npairs, ranks(st, nb), nb.hist, nb.touch, wk.hist, wk.touch,
                      st.fx, st.fy, st.tq, wk.fscale, True, sums, masked, wk.mask, wk.tan, wk.tk, wk.ntan, cv, wk.chunks)
         # residual (N per row) and the stopping tests
         _disc_stiffness(st, nb, wk)
@@ -538,7 +565,7 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
         # opening or closing any contact is halved (at most NEWTON_BACKTRACKS
         # times) and the halved point evaluated; a status change raises it
         # legitimately (a new contact's force), and the status rules handle it
-        rnorm = _norm(wk.res)
+        rnorm = _norm(wk.res, nb.slot, nb.ordered[0] != 0)
         if it > 1 and rnorm > rnorm_last and halvings < NEWTON_BACKTRACKS and \
                 not _status_changed(wk, npairs):
             length *= 0.5

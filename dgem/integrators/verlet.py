@@ -17,7 +17,7 @@ from numba import njit, prange
 from ..boundary import _move_rows
 from ..forces import _pair_forces
 from ..neighbours import _needs_rebuild, _rebuild
-from ..state import Pairs, State, Work, chunk_count
+from ..state import Pairs, State, Work, chunk_count, ranks
 from .status import OK, OVERFLOW
 
 #: sphere inertia factor I / (m r^2) (eq. 25), as fix nve/sphere's default
@@ -27,7 +27,7 @@ INERTIA_FACTOR = 0.4
 @njit(cache=True, inline="always")
 def _forces(st: State, nb: Pairs, wk: Work, law, prm, dt, update, sums):
     _pair_forces(law, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, st.vx, st.vy, st.w, dt, update,
-                 nb.i, nb.j, nb.off, nb.n[0], nb.hist, nb.touch, nb.hist, nb.touch,
+                 nb.i, nb.j, nb.off, nb.n[0], ranks(st, nb), nb.hist, nb.touch, nb.hist, nb.touch,
                  st.fx, st.fy, st.tq, wk.fscale, False, sums, False, wk.mask, wk.tan, wk.tk, wk.ntan, 0.0, wk.chunks)
 
 
