@@ -182,8 +182,8 @@ RAW_FIELDS = (
 
 def native_raw(acc: np.ndarray, led: np.ndarray, st: State) -> dict[str, float]:
     """Raw sample quantities of a native run from its accumulator, ledger and
-    state (its discs in the order of ranks, or any one order the run never
-    changes: the end values are sums over them)."""
+    state, its discs in the order of their ranks (the end values are sums
+    over them: _Runner.ranked_state)."""
     inner = st.kind == 0
     return {
         "steps": acc[A_N], "fxu": acc[A_FXU], "fxl": acc[A_FXL], "fyu": acc[A_FYU], "fyl": acc[A_FYL],
