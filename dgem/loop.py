@@ -56,7 +56,7 @@ def _advance(kernel, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, iprm
         code, its, conv, ratio, matvecs, frozen = _step(kernel, st, nb, wk, law, prm, dt, L, skin, step, iprm, sums)
         if code != OK:
             return code, s
-        _accumulate(st, nb.slot, sums, dt, rate, reynolds, its, conv, ratio, matvecs, frozen, acc, led)
+        _accumulate(st, nb.slot, sums, dt, rate, reynolds, its, conv, ratio, matvecs, frozen, acc, led, wk.chunks.discs)
         energy = led[L_K] + led[L_U]
         if not math.isfinite(energy):
             return NONFINITE, s

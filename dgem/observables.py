@@ -36,10 +36,10 @@ from __future__ import annotations
 
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .forces import S_DF, S_FXL, S_FXU, S_FYL, S_FYU, S_NC, S_NCI, S_OVL, S_PB, S_PV, S_STALE, S_U
-from .state import State
+from .state import D_KR, D_KT, D_RS, D_RST, State, chunk_count
 
 # accumulator over one sample interval
 A_N = 0  # steps
@@ -69,26 +69,74 @@ N_LED = 14
 
 
 @njit(cache=True, _nrt=False)
-def _kinetic(st: State, slot):
-    """Translational and rotational kinetic energy of the interior (J),
-    summed in the order of ranks (``slot`` (N,) the slot of each rank,
-    Pairs.slot)."""
+def _disc_range(m, inertia, vx, vy, w, y, kind, slot, rate, reynolds, t0, t1, out, c):
+    """Sums over the interior discs of ranks t0..t1-1, in rank order, into
+    row c of ``out`` (columns ``D_*``): translational and rotational kinetic
+    energy (J) and, when ``reynolds``, sum m (v1 - rate y) v2 and sum m v1 v2
+    (kg m^2/s^2).  Arrays (N,) of State; ``slot`` (N,) the slot of each rank
+    (Pairs.slot); rate (1/s)."""
     kt = 0.0
     kr = 0.0
-    for t in range(st.x.shape[0]):
+    rs = 0.0
+    rst = 0.0
+    for t in range(t0, t1):
         q = slot[t]
-        if st.kind[q] == 0:
-            kt += 0.5 * st.m[q] * (st.vx[q] * st.vx[q] + st.vy[q] * st.vy[q])
-            kr += 0.5 * st.inertia[q] * st.w[q] * st.w[q]
-    return kt, kr
+        if kind[q] == 0:
+            kt += 0.5 * m[q] * (vx[q] * vx[q] + vy[q] * vy[q])
+            kr += 0.5 * inertia[q] * w[q] * w[q]
+            if reynolds:
+                mv2 = m[q] * vy[q]
+                rs += (vx[q] - rate * y[q]) * mv2
+                rst += vx[q] * mv2
+    out[c, D_KT] = kt
+    out[c, D_KR] = kr
+    out[c, D_RS] = rs
+    out[c, D_RST] = rst
+
+
+@njit(cache=True, parallel=True)
+def _disc_parts(m, inertia, vx, vy, w, y, kind, slot, rate, reynolds, parts, out):
+    """:func:`_disc_range` of ``parts`` equal ranges of ranks, over threads (prange)."""
+    n = m.shape[0]
+    for c in prange(parts):
+        _disc_range(m, inertia, vx, vy, w, y, kind, slot, rate, reynolds, c * n // parts, (c + 1) * n // parts,
+                    out, c)
 
 
 @njit(cache=True, _nrt=False)
-def _ledger_start(st: State, slot, sums, led):
-    """Initialise the ledger from the set-up force evaluation (``slot`` as in :func:`_kinetic`)."""
+def _disc_sums(st: State, slot, rate, reynolds, out):
+    """The sums of :func:`_disc_range` over every interior disc, returned as
+    ``(kt, kr, rs, rst)``; ``out`` (K, N_DISC_SUMS) scratch (Chunks.discs).
+
+    A cell of one chunk sums in rank order.  A cell of several chunks
+    (state.chunk_count) sums each chunk's ranks on its own thread and adds
+    the chunks' sums in chunk order: the same bits on any thread count and
+    in any slots (docs/architecture.md, "Threads")."""
+    n = st.x.shape[0]
+    parts = chunk_count(n)
+    if parts == 1:
+        _disc_range(st.m, st.inertia, st.vx, st.vy, st.w, st.y, st.kind, slot, rate, reynolds, 0, n, out, 0)
+    else:
+        _disc_parts(st.m, st.inertia, st.vx, st.vy, st.w, st.y, st.kind, slot, rate, reynolds, parts, out)
+    kt = out[0, D_KT]
+    kr = out[0, D_KR]
+    rs = out[0, D_RS]
+    rst = out[0, D_RST]
+    for c in range(1, parts):
+        kt += out[c, D_KT]
+        kr += out[c, D_KR]
+        rs += out[c, D_RS]
+        rst += out[c, D_RST]
+    return kt, kr, rs, rst
+
+
+@njit(cache=True, _nrt=False)
+def _ledger_start(st: State, slot, sums, led, discs):
+    """Initialise the ledger from the set-up force evaluation (``slot``,
+    ``discs`` as in :func:`_disc_sums`)."""
     for s in range(led.shape[0]):
         led[s] = 0.0
-    kt, kr = _kinetic(st, slot)
+    kt, kr, _, _ = _disc_sums(st, slot, 0.0, False, discs)
     led[L_K0] = kt + kr
     led[L_U0] = sums[S_U]
     led[L_K] = kt + kr
@@ -100,9 +148,9 @@ def _ledger_start(st: State, slot, sums, led):
 
 
 @njit(cache=True, _nrt=False)
-def _accumulate(st: State, slot, sums, dt, rate, reynolds, its, converged, ratio, matvecs, frozen, acc, led):
+def _accumulate(st: State, slot, sums, dt, rate, reynolds, its, converged, ratio, matvecs, frozen, acc, led, discs):
     """Add one committed step to the sample accumulator and the ledger
-    (sums over discs in the order of ranks, ``slot`` as in :func:`_kinetic`)."""
+    (the sums over discs by :func:`_disc_sums`, ``slot`` and ``discs`` as there)."""
     fbx = sums[S_FXU] + sums[S_FXL]
     fby = sums[S_FYU] + sums[S_FYL]
     half = 0.5 * dt
@@ -133,18 +181,10 @@ def _accumulate(st: State, slot, sums, dt, rate, reynolds, its, converged, ratio
     acc[A_MV] += matvecs
     acc[A_FROZEN] += frozen
     acc[A_STALE] += sums[S_STALE]
+    kt, kr, rs, rst = _disc_sums(st, slot, rate, reynolds, discs)
     if reynolds:
-        rs = 0.0
-        rst = 0.0
-        for t in range(st.x.shape[0]):
-            q = slot[t]
-            if st.kind[q] == 0:
-                mv2 = st.m[q] * st.vy[q]
-                rs += (st.vx[q] - rate * st.y[q]) * mv2
-                rst += st.vx[q] * mv2
         acc[A_RS] += rs
         acc[A_RST] += rst
-    kt, kr = _kinetic(st, slot)
     acc[A_KT] += kt
     acc[A_KR] += kr
     led[L_K] = kt + kr

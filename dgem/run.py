@@ -353,7 +353,7 @@ class _Runner:
             self.wk = make_work(len(self.st.x), self.nb.i.shape[0], self.krylov)
         if self.nb.n[0] > config.NEIGHBOUR_FILL * self.nb.i.shape[0]:
             self.grow(int(config.NEIGHBOUR_GROWTH * self.nb.i.shape[0]))
-        _ledger_start(self.st, self.nb.slot, self.sums, self.led)
+        _ledger_start(self.st, self.nb.slot, self.sums, self.led, self.wk.chunks.discs)
 
     def advance(self, nsteps: int) -> tuple[int, int]:
         rc = self.rc

@@ -81,6 +81,11 @@ S_NCI = 10  # touching contacts between two interior discs
 S_STALE = 11  # contacts that started from stale history (liggghts law)
 N_SUMS = 12
 
+#: columns of Chunks.discs, each chunk's sums over its discs
+#: (observables._disc_sums): kinetic energies (J) and the Reynolds sums
+D_KT, D_KR, D_RS, D_RST = 0, 1, 2, 3
+N_DISC_SUMS = 4
+
 
 class Pairs(NamedTuple):
     """Verlet pair list with per-pair contact history.
@@ -126,8 +131,9 @@ class Chunks(NamedTuple):
     ``bounds`` (K+1,) first disc rank of each of the K = config.BUILD_CHUNKS
     chunks; ``first`` (K+1,) each chunk's first pair; ``sums`` (K, N_SUMS)
     each chunk's reductions; ``spill`` (C, 4) forces on discs of later
-    chunks, ``to`` (C,) their discs, ``spilled`` (K,) entries per chunk.
-    Empty (C = 0) for a cell of one chunk, which never spills.
+    chunks, ``to`` (C,) their discs, ``spilled`` (K,) entries per chunk
+    (C = 0 for a cell of one chunk, which never spills); ``discs`` (K,
+    N_DISC_SUMS) each chunk's sums over its discs (observables._disc_sums).
     """
 
     bounds: np.ndarray
@@ -136,6 +142,7 @@ class Chunks(NamedTuple):
     spill: np.ndarray
     to: np.ndarray
     spilled: np.ndarray
+    discs: np.ndarray
 
 
 @njit(cache=True, inline="always")
@@ -168,7 +175,8 @@ def make_chunks(n: int, capacity: int) -> Chunks:
     k = config.BUILD_CHUNKS
     c = capacity if chunk_count(n) > 1 else 0
     return Chunks(bounds=np.zeros(k + 1, np.int64), first=np.zeros(k + 1, np.int64), sums=np.zeros((k, N_SUMS)),
-                  spill=np.zeros((c, 4)), to=np.zeros(c, np.int64), spilled=np.zeros(k, np.int64))
+                  spill=np.zeros((c, 4)), to=np.zeros(c, np.int64), spilled=np.zeros(k, np.int64),
+                  discs=np.zeros((k, N_DISC_SUMS)))
 
 
 class Work(NamedTuple):

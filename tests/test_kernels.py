@@ -18,7 +18,7 @@ from dgem.integrators import dgem as dgem_int
 from dgem.integrators import verlet
 from dgem.scene import Material
 from dgem.run import make_state
-from dgem.state import N_SUMS, N_TAN, make_chunks, make_pairs, make_work
+from dgem.state import N_DISC_SUMS, N_SUMS, N_TAN, chunk_count, make_chunks, make_pairs, make_work
 
 from . import reference as ref
 
@@ -344,9 +344,10 @@ def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
 
 def test_the_threaded_upkeep_of_a_large_cell_is_the_serial_one():
     """On a cell of several chunks the Verlet kicks, the rebuild check, the
-    old-list copy, the reference positions and the history transfer run over
-    threads: each matches a NumPy transcription (kicks: the same operations
-    in the same order, so bit for bit) or its serial kernel, on 1 and 2 threads."""
+    old-list copy, the reference positions, the history transfer and the
+    sums over discs run over threads: each matches a NumPy
+    or Python transcription (the same operations in the same order, so bit
+    for bit) or its serial kernel, on 1 and 2 threads."""
     import numba
 
     from dgem import run as run_mod
@@ -407,6 +408,26 @@ def test_the_threaded_upkeep_of_a_large_cell_is_the_serial_one():
             np.testing.assert_array_equal(outs[0][0], outs[1][0])
             np.testing.assert_array_equal(outs[0][1], outs[1][1])
             assert (outs[0][1] == 1).sum() > 1000
+            # the sums over discs: each chunk's ranks in rank order, then the chunks in order
+            # (Python floats: the same rounding, one operation at a time)
+            order = rng.permutation(n)  # any slots: the sums follow the ranks
+            moved = R.st._replace(**{f: getattr(st, f)[order] for f in ("m", "inertia", "vx", "vy", "w", "y", "kind")})
+            slot = np.argsort(order)
+            parts = chunk_count(n)
+            want = np.zeros(4)
+            for c in range(parts):
+                part = np.zeros(4)
+                for q in range(c * n // parts, (c + 1) * n // parts):
+                    if st.kind[q] == 0:
+                        m, vx, vy = float(st.m[q]), float(st.vx[q]), float(st.vy[q])
+                        part[0] += 0.5 * m * (vx * vx + vy * vy)
+                        part[1] += 0.5 * float(st.inertia[q]) * float(st.w[q]) * float(st.w[q])
+                        part[2] += (vx - 10.0 * float(st.y[q])) * (m * vy)
+                        part[3] += vx * (m * vy)
+                want = part if c == 0 else want + part
+            got = observables._disc_sums(moved, slot, 10.0, True, np.zeros((config.BUILD_CHUNKS, N_DISC_SUMS)))
+            assert parts > 1 and want[0] > 0 and want[1] > 0
+            np.testing.assert_array_equal(np.array(got), want)
         finally:
             numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
 
@@ -546,7 +567,8 @@ def test_accumulate_matches_numpy():
     acc = np.zeros(observables.N_ACC)
     led = np.zeros(observables.N_LED)
     rate, dt = 10.0, 1e-5
-    observables._accumulate(st, np.arange(len(st.x)), sums, dt, rate, True, 3, False, 0.25, 7, 1, acc, led)
+    observables._accumulate(st, np.arange(len(st.x)), sums, dt, rate, True, 3, False, 0.25, 7, 1, acc, led,
+                            np.zeros((config.BUILD_CHUNKS, N_DISC_SUMS)))
     inner = st.kind == 0
     m = st.m[inner]
     np.testing.assert_allclose(acc[observables.A_RS], np.sum(m * (st.vx[inner] - rate * st.y[inner]) * st.vy[inner]))
