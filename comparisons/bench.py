@@ -48,9 +48,13 @@ method and its cost relative to LAMMPS.
     against the general kernel of the same law on the bench's shear cells
     given the specialisation's material, with every native integrator: the
     compiled loop's time, interleaved repeats, the best of each.
+(f) ``threads``: native Verlet's compiled loop on each scaled cell on one
+    thread and on every core, interleaved repeats, their medians, bests
+    and ratios: the thread scaling to quote, since (d) times each point
+    once.
 
 Output: ``bench/results/{two_disc,short_horizon,long_run,long_reference,
-summary,throughput,specialised}.csv``, ``divergence.json``, log-log plots of error
+summary,throughput,specialised,threads}.csv``, ``divergence.json``, log-log plots of error
 against wall time per simulated second, and ``throughput.png``.
 """
 from __future__ import annotations
@@ -125,6 +129,7 @@ class Plan:
     particle_steps: float = 2e7  # work per throughput point (steps = this / N, at least 50)
     special_repeats: int = 5  # section (e): interleaved repeats of each kernel
     special_seconds: float = 0.5  # ... each about this long
+    thread_repeats: int = 6  # section (f): interleaved repeats on one thread and on every core
     #: the native integrator of the converged references (it holds the engines' bits with their laws)
     reference: str = "verlet"
     #: costs are given relative to this backend's cheapest point
@@ -146,7 +151,7 @@ PLANS = {
                   cell_dts=(5e-6, 1e-5), long_cells=(Cell("paper-A", 0.55, 10.0, strain=4.0, seeds=2),),
                   long_dts=(5e-6, 1e-5), long_sample_strain=0.05,
                   methods="bench-quick", scaled_methods="bench-quick", sizes=(1000,), particle_steps=2e5,
-                  special_repeats=2, special_seconds=0.05),
+                  special_repeats=2, special_seconds=0.05, thread_repeats=2),
 }
 
 
@@ -441,6 +446,43 @@ def specialised(plan: Plan, registry) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def thread_scaling(plan: Plan) -> pd.DataFrame:
+    """Section (f): native Verlet (``plan.reference``) on each scaled cell of
+    ``plan.sizes``, its compiled loop over the throughput budget's steps
+    (run.loop_seconds: a fresh runner from the same built state each time)
+    on one thread and on every core, alternately, ``plan.thread_repeats``
+    times each.  Per cell: the median and the best ms per step of each
+    thread count, and their ratios ``speedup_median`` and ``speedup_best``
+    (> 1: the cores are faster).  Empty on a machine of one core.  The two
+    thread counts hold the same bits (docs/architecture.md "Threads"), so
+    only their speed is compared; the repeats show how much one run of
+    section (d) may be off on a noisy machine."""
+    cores = max_threads()
+    rows = []
+    before = kernel_threads()
+    try:
+        for n in plan.sizes if cores > 1 else ():
+            sc = scaled_cell(n, 0.6, 10.0, strain=1.0, seed=1).replace(observables=("stress",))
+            steps = max(50, int(plan.particle_steps / sc.particles.n))
+            ms = {1: [], cores: []}
+            for _ in range(plan.thread_repeats):
+                for threads in ms:
+                    set_threads(threads)
+                    ms[threads].append(1e3 * loop_seconds(sc, plan.reference, steps)[0] / steps)
+            one, many = np.array(ms[1]), np.array(ms[cores])
+            rows.append({"cell": f"scaled {n}", "particles": sc.particles.n, "method": plan.reference,
+                         "threads": cores, "steps": steps, "repeats": plan.thread_repeats,
+                         "one_thread_median_ms": float(np.median(one)), "one_thread_best_ms": float(one.min()),
+                         "threads_median_ms": float(np.median(many)), "threads_best_ms": float(many.min()),
+                         "speedup_median": float(np.median(one) / np.median(many)),
+                         "speedup_best": float(one.min() / many.min())})
+    finally:
+        set_threads(before)
+    return pd.DataFrame(rows, columns=["cell", "particles", "method", "threads", "steps", "repeats",
+                                       "one_thread_median_ms", "one_thread_best_ms", "threads_median_ms",
+                                       "threads_best_ms", "speedup_median", "speedup_best"])
+
+
 def _plot_throughput(df: pd.DataFrame, path: Path) -> None:
     import matplotlib
 
@@ -527,6 +569,7 @@ def run_bench(out: str | Path, profile: str, registry) -> Path:
         lr, lref = long_run(plan, out / "runs", registry)
         tp = throughput(plan, work, registry)
         sp = specialised(plan, registry)
+        th = thread_scaling(plan)
     ref = plan.cost_reference
     parts = [cheapest(td, "e_restitution", ref), cheapest(td, "e_contact_time", ref)]
     for _, g in sh.groupby("cell", sort=False):
@@ -537,7 +580,7 @@ def run_bench(out: str | Path, profile: str, registry) -> Path:
     summary = pd.concat(parts, ignore_index=True)
     _plot_throughput(tp, out / "throughput.png")
     for name, df in (("two_disc", td), ("short_horizon", sh), ("long_run", lr), ("long_reference", lref),
-                     ("summary", summary), ("throughput", tp), ("specialised", sp)):
+                     ("summary", summary), ("throughput", tp), ("specialised", sp), ("threads", th)):
         atomic_write_text(out / f"{name}.csv", df.to_csv(index=False, float_format="%.6g"))
     atomic_write_json(out / "divergence.json", div)
     _plot(td, "e_restitution", out / "two_disc_restitution.png", "Two-disc head-on: restitution error")

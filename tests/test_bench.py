@@ -27,7 +27,7 @@ def test_outputs(results):
                  "divergence.json", "two_disc_restitution.png", "two_disc_contact_time.png",
                  f"short_horizon_{cell}.png", f"short_horizon_median_{cell}.png", f"long_tau_bias_{cell}.png",
                  f"long_ledger_{cell}.png",
-                 "throughput.csv", "throughput.png", "specialised.csv"):
+                 "throughput.csv", "throughput.png", "specialised.csv", "threads.csv"):
         assert (results / name).exists(), name
     summary = pd.read_csv(results / "summary.csv")
     methods = set(tagged(BACKENDS, PLANS["quick"].methods))
@@ -97,6 +97,26 @@ def test_cheapest_notes():
     assert t.loc["a", "dt"] == 1e-6 and t.loc["a", "cost_vs_a"] == 1.0
     assert t.loc["b", "note"].startswith("below the statistical resolution")
     assert t.loc["c", "note"] == "not measured for this method"
+
+
+def test_thread_scaling_table(results):
+    """Section (f): Verlet on one thread and on every core, interleaved
+    repeats on each scaled cell; the ratios are those of the medians and
+    of the bests (their values are the machine's, not asserted)."""
+    th = pd.read_csv(results / "threads.csv")
+    plan = PLANS["quick"]
+    if max_threads() < 2:
+        assert th.empty
+        return
+    assert list(th.cell) == [f"scaled {n}" for n in plan.sizes]
+    assert (th.method == plan.reference).all() and (th.threads == max_threads()).all()
+    assert (th.repeats == plan.thread_repeats).all() and (th.steps >= 50).all()
+    for kind in ("median", "best"):
+        assert (th[f"one_thread_{kind}_ms"] > 0).all() and (th[f"threads_{kind}_ms"] > 0).all()
+        np.testing.assert_allclose(th[f"speedup_{kind}"], th[f"one_thread_{kind}_ms"] / th[f"threads_{kind}_ms"],
+                                   rtol=1e-5)
+    assert (th.one_thread_best_ms <= th.one_thread_median_ms).all()
+    assert (th.threads_best_ms <= th.threads_median_ms).all()
 
 
 def test_throughput_table(results):
