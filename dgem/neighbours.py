@@ -244,6 +244,8 @@ def _cell_walk(begin, end, x, y, r, kind, sid, rank, slot, L, periodic, skin, nc
         yi = y[i]
         ri = r[i]
         sid_i = sid[i]
+        last = -1  # the rank of the last partner found, and whether they ascend
+        ascending = True
         for ddy in range(-1, 2):
             b = b0 + ddy
             if b < 0 or b >= ncy:
@@ -266,7 +268,8 @@ def _cell_walk(begin, end, x, y, r, kind, sid, rank, slot, L, periodic, skin, nc
                 # stop at the first rank <= t (the segment is sorted below)
                 for m in range(first[c + 1] - 1, first[c] - 1, -1):
                     j = member[m]
-                    if (j if mrank.shape[0] == 0 else mrank[m]) <= t:
+                    partner = j if mrank.shape[0] == 0 else mrank[m]
+                    if partner <= t:
                         break
                     if row_i and kind[j] != 0:
                         continue
@@ -277,7 +280,12 @@ def _cell_walk(begin, end, x, y, r, kind, sid, rank, slot, L, periodic, skin, nc
                         if npairs < cap:
                             _store_pair(pi, pj, poff, base + npairs, i, j, off, sid_i < sid[j])
                         npairs += 1
-        if npairs <= cap:
+                        ascending = ascending and partner > last
+                        last = partner
+        # a segment found in the order of its partners' ranks (most of
+        # them: 0 or 1 pairs) is sorted already; the sort's call cost about
+        # 15% of the walk at 1e5 discs
+        if npairs <= cap and not ascending:
             _sort_segment(pi, pj, poff, rank, base + start, base + npairs)
     return npairs
 
