@@ -114,7 +114,7 @@ def test_thread_scaling_table(results):
     for kind in ("median", "best"):
         assert (th[f"one_thread_{kind}_ms"] > 0).all() and (th[f"threads_{kind}_ms"] > 0).all()
         np.testing.assert_allclose(th[f"speedup_{kind}"], th[f"one_thread_{kind}_ms"] / th[f"threads_{kind}_ms"],
-                                   rtol=1e-5)
+                                   rtol=1e-4)  # the CSV keeps 6 digits
     assert (th.one_thread_best_ms <= th.one_thread_median_ms).all()
     assert (th.threads_best_ms <= th.threads_median_ms).all()
 
