@@ -47,7 +47,8 @@ method and its cost relative to LAMMPS.
 (e) ``specialised``: each specialised force kernel (contact.SPECIALISATIONS)
     against the general kernel of the same law on the bench's shear cells
     given the specialisation's material, with every native integrator: the
-    compiled loop's time, interleaved repeats, the best of each.
+    compiled loop's time, interleaved repeats, the median and best of each
+    and their ratios.
 (f) ``threads``: native Verlet's compiled loop on each scaled cell on one
     thread and on every core, interleaved repeats, their medians, bests
     and ratios: the thread scaling to quote, since (d) times each point
@@ -127,7 +128,7 @@ class Plan:
     #: tag of the backends timed on the scaled cells too
     scaled_methods: str = "scaled"
     particle_steps: float = 2e7  # work per throughput point (steps = this / N, at least 50)
-    special_repeats: int = 5  # section (e): interleaved repeats of each kernel
+    special_repeats: int = 9  # section (e): interleaved repeats of each kernel
     special_seconds: float = 0.5  # ... each about this long
     thread_repeats: int = 6  # section (f): interleaved repeats on one thread and on every core
     #: the native integrator of the converged references (it holds the engines' bits with their laws)
@@ -414,10 +415,11 @@ def specialised(plan: Plan, registry) -> pd.DataFrame:
     the specialisation's material (``Specialisation.example``), for each
     native integrator the bench compares, on one kernel thread: the loop
     time of ``plan.special_repeats`` interleaved repeats of the general and
-    the specialised kernel, each repeat about ``plan.special_seconds`` long,
-    the best of each, and their ratio ``speedup`` (> 1: the specialisation
-    is faster).  The two runs hold the same bits (tests/test_run.py), so
-    only their speed is compared."""
+    the specialised kernel, each repeat about ``plan.special_seconds`` long:
+    the median and the best of each, and their ratios ``speedup_median``
+    and ``speedup_best`` (> 1: the specialisation is faster); the two
+    differ by what this machine's noise does to a ratio.  The two runs hold
+    the same bits (tests/test_run.py), so only their speed is compared."""
     methods = list(dict.fromkeys(b.solver for b in _chosen(plan.methods, registry) if b.native))
     rows = []
     before = kernel_threads()
@@ -430,17 +432,21 @@ def specialised(plan: Plan, registry) -> pd.DataFrame:
                 for method in methods:
                     probe, _ = loop_seconds(sc, method, 50)
                     steps = max(50, int(50 * plan.special_seconds / max(probe, 1e-9)))
-                    best = {False: math.inf, True: math.inf}
+                    us = {False: [], True: []}
                     kernels = {}
                     for _ in range(plan.special_repeats):
-                        for special in (False, True):
+                        for special in us:
                             wall, kernels[special] = loop_seconds(sc, method, steps, specialise=special)
-                            best[special] = min(best[special], wall)
+                            us[special].append(1e6 * wall / steps)
+                    general, special = np.array(us[False]), np.array(us[True])
                     rows.append({"specialisation": spec.name, "cell": cell.name, "law": sc.law, "method": method,
-                                 "particles": sc.particles.n, "steps": steps, "kernel": kernels[True],
-                                 "general_us_per_step": 1e6 * best[False] / steps,
-                                 "specialised_us_per_step": 1e6 * best[True] / steps,
-                                 "speedup": best[False] / best[True]})
+                                 "particles": sc.particles.n, "steps": steps, "repeats": plan.special_repeats,
+                                 "kernel": kernels[True],
+                                 "general_median_us": float(np.median(general)), "general_best_us": float(general.min()),
+                                 "specialised_median_us": float(np.median(special)),
+                                 "specialised_best_us": float(special.min()),
+                                 "speedup_median": float(np.median(general) / np.median(special)),
+                                 "speedup_best": float(general.min() / special.min())})
     finally:
         set_threads(before)
     return pd.DataFrame(rows)

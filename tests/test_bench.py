@@ -169,9 +169,14 @@ def test_specialised_kernels_table(results):
     assert len(solvers) >= 2
     assert len(sp) == len(SPECIALISATIONS) * len(plan.cells) * len(solvers)
     assert set(sp.method) == solvers and set(sp.specialisation) == set(SPECIALISATIONS)
-    assert (sp.kernel == sp.specialisation).all()
-    assert (sp.general_us_per_step > 0).all() and (sp.specialised_us_per_step > 0).all() and (sp.steps >= 50).all()
-    assert np.allclose(sp.speedup, sp.general_us_per_step / sp.specialised_us_per_step, rtol=1e-5)  # csv: 6 digits
+    assert (sp.kernel == sp.specialisation).all() and (sp.repeats == plan.special_repeats).all()
+    times = sp[["general_median_us", "general_best_us", "specialised_median_us", "specialised_best_us"]]
+    assert (times > 0).all().all() and (sp.steps >= 50).all()
+    assert (sp.general_best_us <= sp.general_median_us).all()
+    assert (sp.specialised_best_us <= sp.specialised_median_us).all()
+    # csv: 6 significant digits, so a ratio of two rounded values to 1e-4
+    assert np.allclose(sp.speedup_median, sp.general_median_us / sp.specialised_median_us, rtol=1e-4)
+    assert np.allclose(sp.speedup_best, sp.general_best_us / sp.specialised_best_us, rtol=1e-4)
 
 
 @pytest.mark.parametrize("profile", sorted(PLANS))
