@@ -438,15 +438,16 @@ def specialised(plan: Plan, registry) -> pd.DataFrame:
                         for special in us:
                             wall, kernels[special] = loop_seconds(sc, method, steps, specialise=special)
                             us[special].append(1e6 * wall / steps)
-                    general, special = np.array(us[False]), np.array(us[True])
+                    general_us, special_us = np.array(us[False]), np.array(us[True])
                     rows.append({"specialisation": spec.name, "cell": cell.name, "law": sc.law, "method": method,
                                  "particles": sc.particles.n, "steps": steps, "repeats": plan.special_repeats,
                                  "kernel": kernels[True],
-                                 "general_median_us": float(np.median(general)), "general_best_us": float(general.min()),
-                                 "specialised_median_us": float(np.median(special)),
-                                 "specialised_best_us": float(special.min()),
-                                 "speedup_median": float(np.median(general) / np.median(special)),
-                                 "speedup_best": float(general.min() / special.min())})
+                                 "general_median_us": float(np.median(general_us)),
+                                 "general_best_us": float(general_us.min()),
+                                 "specialised_median_us": float(np.median(special_us)),
+                                 "specialised_best_us": float(special_us.min()),
+                                 "speedup_median": float(np.median(general_us) / np.median(special_us)),
+                                 "speedup_best": float(general_us.min() / special_us.min())})
     finally:
         set_threads(before)
     return pd.DataFrame(rows)
