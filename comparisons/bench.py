@@ -438,19 +438,24 @@ def specialised(plan: Plan, registry) -> pd.DataFrame:
                         for special in us:
                             wall, kernels[special] = loop_seconds(sc, method, steps, specialise=special)
                             us[special].append(1e6 * wall / steps)
-                    general_us, special_us = np.array(us[False]), np.array(us[True])
                     rows.append({"specialisation": spec.name, "cell": cell.name, "law": sc.law, "method": method,
                                  "particles": sc.particles.n, "steps": steps, "repeats": plan.special_repeats,
                                  "kernel": kernels[True],
-                                 "general_median_us": float(np.median(general_us)),
-                                 "general_best_us": float(general_us.min()),
-                                 "specialised_median_us": float(np.median(special_us)),
-                                 "specialised_best_us": float(special_us.min()),
-                                 "speedup_median": float(np.median(general_us) / np.median(special_us)),
-                                 "speedup_best": float(general_us.min() / special_us.min())})
+                                 **_medians_and_bests("general", us[False], "specialised", us[True], "us")})
     finally:
         set_threads(before)
     return pd.DataFrame(rows)
+
+
+def _medians_and_bests(slow: str, slow_times, fast: str, fast_times, unit: str) -> dict:
+    """The columns sections (e) and (f) report for two timings' repeats
+    (``unit`` per step): ``<slow>_median_<unit>``, ``<slow>_best_<unit>``,
+    the same for ``fast``, and the ratios of slow to fast, of the medians
+    (``speedup_median``) and of the bests (``speedup_best``)."""
+    a, b = np.asarray(slow_times), np.asarray(fast_times)
+    return {f"{slow}_median_{unit}": float(np.median(a)), f"{slow}_best_{unit}": float(a.min()),
+            f"{fast}_median_{unit}": float(np.median(b)), f"{fast}_best_{unit}": float(b.min()),
+            "speedup_median": float(np.median(a) / np.median(b)), "speedup_best": float(a.min() / b.min())}
 
 
 def thread_scaling(plan: Plan) -> pd.DataFrame:
@@ -476,13 +481,9 @@ def thread_scaling(plan: Plan) -> pd.DataFrame:
                 for threads in ms:
                     set_threads(threads)
                     ms[threads].append(1e3 * loop_seconds(sc, plan.reference, steps)[0] / steps)
-            one, many = np.array(ms[1]), np.array(ms[cores])
             rows.append({"cell": f"scaled {n}", "particles": sc.particles.n, "method": plan.reference,
                          "threads": cores, "steps": steps, "repeats": plan.thread_repeats,
-                         "one_thread_median_ms": float(np.median(one)), "one_thread_best_ms": float(one.min()),
-                         "threads_median_ms": float(np.median(many)), "threads_best_ms": float(many.min()),
-                         "speedup_median": float(np.median(one) / np.median(many)),
-                         "speedup_best": float(one.min() / many.min())})
+                         **_medians_and_bests("one_thread", ms[1], "threads", ms[cores], "ms")})
     finally:
         set_threads(before)
     return pd.DataFrame(rows, columns=["cell", "particles", "method", "threads", "steps", "repeats",
