@@ -42,9 +42,10 @@ going back).  Statuses are compared between iterates, from the predictor's
 evaluation on.
 
 Stopping: each disc's largest residual component within ``tol`` times that
-disc's load (its sum of contact force magnitudes plus the inertial terms of
-its acceleration), plus a round-off floor (those inertial terms and the
-contact stiffness times the positions' spacing); or, with ``global_test``,
+disc's load (its sum of contact force magnitudes plus its inertial force
+``M A``), plus a round-off floor (the inertial terms that the acceleration's
+formula cancels, which grow as 1/dt, and the contact stiffness times the
+positions' spacing); or, with ``global_test``,
 the fixed-point solver's global test.  A step that reaches ``max_iter`` force
 evaluations is committed and counted as unconverged.
 """
@@ -543,12 +544,16 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
             ki = m * (ca * max(abs(wk.dx[q]), abs(wk.dy[q])) + cv0 * max(abs(wk.vx0[q]), abs(wk.vy0[q]))
                       + ca0 * max(abs(wk.ax0[q]), abs(wk.ay0[q])))
             kr = st.inertia[q] / rq * (ca * abs(wk.dth[q]) + cv0 * abs(wk.w0[q]) + ca0 * abs(wk.aw0[q]))
-            # the disc's load: its contact forces and the inertial terms of
-            # eq. 31 (their tol is a correction of tol times the increment);
-            # round-off: those terms, and the contact forces' rounding with the
-            # positions (stiffness times the positions' spacing)
+            # the disc's load: its contact forces and its inertial force M A;
+            # round-off: the terms eq. 31 cancels and the contact forces'
+            # rounding with the positions (stiffness times the positions'
+            # spacing).  The cancelled terms grow as 1/dt, so they set the
+            # floor, never the tolerance: a tolerance on them accepts a
+            # velocity error of about tol |V0| per step whatever dt, which a
+            # collision of 1/dt steps adds up (docs/dgem-step.md)
             kq = max(ki, kr)
-            if rq_max > tol * (wk.fscale[q] + kq) + DGEM_ROUNDOFF * (kq + wk.kdisc[q] * (abs(st.x[q]) + abs(st.y[q]))):
+            aq = max(m * abs(st.ax[q]), m * abs(st.ay[q]), st.inertia[q] / rq * abs(st.aw[q]))
+            if rq_max > tol * (wk.fscale[q] + aq) + DGEM_ROUNDOFF * (kq + wk.kdisc[q] * (abs(st.x[q]) + abs(st.y[q]))):
                 each = False
             rmax = max(rmax, rq_max)
             smax = max(smax, wk.fscale[q])
