@@ -222,3 +222,9 @@ INVARIANCE_WINDOWS = 4
 #: the energy verdict (eq. 47): the share of tau_R gammadot in the dissipation rate
 #: is 1 (the paper) within this margin; the steady energy balance predicts 0
 ENERGY_SHARE_MARGIN = 0.5
+#: the dt -> 0 ladder (comparisons.limit, ``dgem limit``): the methods of one
+#: contact law it compares, dt levels as multiples of the paper's dt, and the
+#: strain of each run (its second half is the steady window)
+LIMIT_METHODS = ("verlet", "dgem-newton")
+LIMIT_LEVELS = (0.25, 0.5, 1.0, 2.0, 4.0)
+LIMIT_STRAIN = 20.0

@@ -411,6 +411,35 @@ class _Runner:
             return None  # a damaged checkpoint is ignored, never used
 
 
+def branch(source: _Runner, method: str, dt: float, **params) -> _Runner:
+    """A runner of integrator ``method`` at ``dt`` (s) that starts where
+    ``source`` stands: the same discs in the same slots, their positions,
+    velocities and spins, the pair list with its contact history, at the
+    same time (``source``'s time must be a whole number of steps ``dt``).
+    The set-up evaluation is redone, as at a run's start (a DGEM method
+    takes its A0 from the forces there), and the ledger starts there.
+
+    What it is for: running two integrators from one state of a sheared
+    cell, to see whether they converge to one trajectory as dt -> 0
+    (comparisons.limit.pathwise)."""
+    rc = resolve(source.scene, INTEGRATORS[method], dt=dt, params=params, allow_unstable_dt=True)
+    runner = _Runner(source.scene, rc, order=source.order)
+    t = source.step * source.rc.dt
+    steps = int(round(t / dt))
+    if abs(steps * dt - t) > 1e-9 * max(t, dt):
+        raise RunError(f"dt = {dt!r}: the source's time {t!r} s is not a whole number of such steps")
+    runner.st = State(*(a.copy() for a in source.st))
+    runner.nb = type(source.nb)(*(a.copy() for a in source.nb))
+    runner.wk = make_work(len(runner.st.x), runner.nb.i.shape[0], runner.krylov)
+    runner.step = steps
+    code = _init(runner.kernel, runner.st, runner.nb, runner.wk, runner.law, runner.prm, rc.dt, runner.L,
+                 runner.skin, runner.sums)
+    if code != 0:
+        raise RunError(f"branch: the set-up evaluation failed ({STATUS_TEXT.get(code, code)})")
+    _ledger_start(runner.st, runner.nb.slot, runner.sums, runner.led, runner.wk.chunks.discs)
+    return runner
+
+
 def loop_seconds(scene: Scene, method: str, steps: int, *, specialise: bool = True) -> tuple[float, str]:
     """Wall seconds of ``steps`` steps of the compiled loop of integrator
     ``method`` on ``scene`` (after its set-up evaluation and one warm-up

@@ -243,6 +243,70 @@ def compare_cmd(profile, backends, runs, reports, scheduler, workers, replicas, 
                    err=True)
 
 
+# ---------------------------------------------------------------- limit ----
+def _seed_range(text: str) -> tuple[int, ...]:
+    """'1-96' or '1,5,9' or '1-8,20-24' -> the seeds (one-line error otherwise)."""
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            lo, _, hi = part.partition("-")
+            a, b = int(lo), int(hi or lo)
+            if b < a or b - a > 100_000:
+                raise ValueError
+            seeds.extend(range(a, b + 1))
+    except ValueError:
+        _fail(f"seeds = {text!r}: must be integers or ranges like 1-96, comma-separated")
+    return tuple(seeds)
+
+
+def _floats(name: str, text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        _fail(f"{name} = {text!r}: must be comma-separated numbers")
+    return ()
+
+
+@main.command("limit")
+@click.option("--model", default="paper-A", show_default=True, help="paper-A or paper-B")
+@click.option("--packing", type=float, required=True, help="packing fraction")
+@click.option("--rate", type=float, default=10.0, show_default=True, help="shear rate (1/s)")
+@click.option("--methods", default=",".join(config.LIMIT_METHODS), show_default=True,
+              help="native integrators, comma-separated (the last is compared against the first)")
+@click.option("--levels", default=",".join(f"{k:g}" for k in config.LIMIT_LEVELS), show_default=True,
+              help="dt levels as multiples of the paper's dt, comma-separated")
+@click.option("--seeds", default="1-16", show_default=True, help="seeds, e.g. 1-96 or 1,3,5 (the same at every level)")
+@click.option("--strain", type=float, default=config.LIMIT_STRAIN, show_default=True, help="strain of each run")
+@click.option("--law", default=config.DEFAULT_LAW, show_default=True, help="contact law of every method")
+@click.option("--runs", type=click.Path(file_okay=False, path_type=Path), default=Path("runs"), show_default=True,
+              help="run cache")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="report folder (default reports/limit/MODEL-PACKING-RATE)")
+@click.option("--workers", type=int, default=None, help="local worker processes (default: one per core; 0: in this process)")
+@click.option("--scheduler", default=None, help="Dask scheduler address")
+def limit_cmd(model, packing, rate, methods, levels, seeds, strain, law, runs, out, workers, scheduler):
+    """The dt -> 0 ladder: do the methods of one contact law share their limit?"""
+    from comparisons.limit import Ladder, LimitError, run_ladder
+
+    if law not in LAWS:
+        _fail(f"law = {law!r}: must be one of {', '.join(LAWS)}")
+    try:
+        ladder = Ladder(model, packing, rate, methods=tuple(methods.split(",")), levels=_floats("levels", levels),
+                        seeds=_seed_range(seeds), strain=strain, law=law)
+        ladder.specs()[0].scene()  # the cell itself is checked before any run
+    except (LimitError, SceneError, ValueError) as e:
+        _fail(str(e))
+    if workers is not None and workers < 0:
+        _fail(f"workers = {workers}: must be >= 0 (0: in this process)")
+    out = out or Path("reports") / "limit" / f"{model}-{packing:g}-{rate:g}"
+    try:
+        summary = run_ladder(ladder, runs, out, workers=workers, scheduler=scheduler)
+    except LimitError as e:
+        _fail(str(e))
+    click.echo(summary.read_text())
+    click.echo(f"ladder report: {summary.parent}")
+
+
 # ------------------------------------------------------- bench, stress ----
 def _study(name: str, default_out: str, summary: str, show):
     """``dgem bench`` / ``dgem stress``: run ``comparisons.<name>`` with a plan

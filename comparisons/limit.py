@@ -1,0 +1,373 @@
+"""Do two native integrators with one contact law share their dt -> 0 limit?
+
+The harness reads a difference between a method at the paper's dt and a
+small-dt reference as integration error.  That holds only if every method
+of one contact law converges to the same steady state as dt -> 0.  This
+module runs the *ladder*: one cell, every chosen method at dt0 x each level,
+the same seeds at every level and for every method, and asks three questions
+of it (docs/physics.md, "One limit for DGEM and Verlet"):
+
+1. the steady means per method and level, with replica CIs;
+2. the difference between two methods at each level, per seed (ratio
+   estimator: the replica spread of ``q_a - R q_b`` gives the CI of
+   ``R = <q_a> / <q_b>``);
+3. each method's extrapolation to dt -> 0 and the difference of the two
+   limits.  Each seed's level means are fitted by least squares with the
+   same fixed design (``q(dt) = q0 + b dt`` or, where a quadratic term is
+   resolved, ``+ c dt^2``), so that every seed yields its own intercept; the
+   intercepts of independent seeds are independent replicas, whatever the
+   correlation between the levels or the methods of one seed, and their
+   spread gives the CI.  The order is chosen by a stated test: the mean
+   quadratic coefficient of either method's per-seed fits is resolved from
+   0 (family-wise 95% over the two methods; then the quadratic model is
+   used).
+
+Per strain window (``config.INVARIANCE_WINDOWS`` equal windows of each run)
+the same differences are given for tau, to see whether a gap grows with
+strain.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from baselines.backend import Backend
+from dgem import config
+from dgem.integrators import INTEGRATORS
+from dgem.io import atomic_write_text
+from dgem.builders import paper_cell
+from dgem.observables import A_FXL, A_FXU, A_N
+from dgem.run import _Runner, branch, resolve
+
+from .analysis import summarize
+from .campaign import RunSpec
+from .executor import execute
+
+#: the steady quantities the ladder compares (columns of analysis.summarize)
+QUANTITIES = ("tau", "ratio", "coordination", "ke_density_trans", "ke_density_rot", "sigma_yy")
+
+
+class LimitError(ValueError):
+    """A ladder argument out of its range (raised before any run starts)."""
+
+
+@dataclass(frozen=True)
+class Ladder:
+    """One cell's ladder: ``model``, ``packing``, ``rate`` (1/s), the native
+    ``methods`` (integrator names), dt ``levels`` (multiples of config.DT),
+    ``seeds``, ``strain`` of each run and the contact ``law``."""
+
+    model: str
+    packing: float
+    rate: float
+    methods: tuple[str, ...] = config.LIMIT_METHODS
+    levels: tuple[float, ...] = config.LIMIT_LEVELS
+    seeds: tuple[int, ...] = tuple(range(1, 17))
+    strain: float = config.LIMIT_STRAIN
+    law: str = config.DEFAULT_LAW
+
+    def __post_init__(self):
+        if self.model not in config.PRESETS:
+            raise LimitError(f"model = {self.model!r}: must be one of {', '.join(config.PRESETS)}")
+        for m in self.methods:
+            if m not in INTEGRATORS:
+                raise LimitError(f"methods: {m!r} is not a native integrator (allowed: {', '.join(INTEGRATORS)})")
+        if len(set(self.methods)) != len(self.methods) or not 1 <= len(self.methods):
+            raise LimitError(f"methods = {','.join(self.methods)}: must name one or more distinct integrators")
+        if len(set(self.levels)) < 2 or any(not (math.isfinite(k) and 0.0 < k <= 16.0) for k in self.levels):
+            raise LimitError(f"levels = {self.levels!r}: must be at least two distinct multiples of dt in (0, 16]")
+        if len(self.seeds) < 3 or len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
+            raise LimitError("seeds: must be at least 3 distinct integers >= 0")
+        if not (math.isfinite(self.strain) and 0.0 < self.strain <= 1000.0):
+            raise LimitError(f"strain = {self.strain!r}: must be in (0, 1000]")
+
+    def backend(self, method: str) -> Backend:
+        return Backend(method, method, self.law, label=f"{method} ({self.law} law)")
+
+    def specs(self) -> list[RunSpec]:
+        """Every run: method x level x seed, the same seeds everywhere."""
+        return [RunSpec(self.model, self.packing, self.rate, self.backend(m), self.strain, seed=s,
+                        dt=config.DT * k, role="ladder")
+                for m in self.methods for k in sorted(self.levels) for s in self.seeds]
+
+
+def pathwise(model: str, packing: float, rate: float, *, seed: int, strain0: float, horizon: float,
+             methods: tuple[str, str] = config.LIMIT_METHODS, levels=(0.25, 1 / 16, 1 / 64),
+             law: str = config.DEFAULT_LAW) -> pd.DataFrame:
+    """The deterministic side of the question: two methods started from one
+    state of the sheared cell, do they converge to one trajectory?
+
+    Native Verlet at the paper's dt shears the cell (``seed``) to
+    ``strain0``; from that state (positions, velocities, spins, contact
+    history) each method runs ``horizon`` seconds at dt0 x each level
+    (:func:`dgem.run.branch`).  Returns, per level, the largest distance
+    between the two methods' disc positions (m, across the period) and
+    velocities (m/s) at the end, and the relative difference of their mean
+    tau (eq. 48) over the horizon.  Same limit: the distances fall with dt
+    (at first order: both methods' dashpot forces jump at a contact's first
+    and last step).  The horizon must stay short of the chaos: two codes a
+    round-off apart separate by about 1% per step of dt0 (docs/physics.md)."""
+    scene = paper_cell(model, packing, rate, strain=strain0 + horizon * rate, seed=seed, law=law)
+    source = _Runner(scene, resolve(scene, INTEGRATORS["verlet"]))
+    source.init()
+    steps = int(round(strain0 / rate / config.DT))
+    code, _ = source.advance(steps)
+    if code != 0:
+        raise LimitError(f"pathwise: the shearing run stopped with status {code}")
+    source.step = steps
+    L = scene.domain.length
+    h, V = scene.boundary.height, scene.region_area
+    rows = []
+    for k in levels:
+        dt = config.DT * k
+        ends = []
+        for m in methods:
+            R = branch(source, m, dt)
+            code, _ = R.advance(int(round(horizon / dt)))
+            if code != 0:
+                raise LimitError(f"pathwise: {m} at dt0 x {k:g} stopped with status {code}")
+            tau = h / (2 * V) * (R.acc[A_FXU] - R.acc[A_FXL]) / R.acc[A_N]
+            ends.append((R.scene_state(), tau))
+        (a, ta), (b, tb) = ends
+        dx = a.x - b.x
+        dx -= L * np.round(dx / L)
+        rows.append({"level": k, "dt": dt, "position": float(np.sqrt(dx * dx + (a.y - b.y) ** 2).max()),
+                     "velocity": float(np.hypot(a.vx - b.vx, a.vy - b.vy).max()),
+                     "tau_rel": (ta - tb) / abs(tb) if tb else math.nan})
+    return pd.DataFrame(rows)
+
+
+def _t(dof: int, confidence: float = config.CONFIDENCE) -> float:
+    return float(stats.t.ppf(0.5 + confidence / 2, dof)) if dof >= 1 else math.nan
+
+
+def _mean_ci(v: np.ndarray, confidence: float = config.CONFIDENCE) -> tuple[float, float]:
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    if len(v) < 2:
+        return (float(v.mean()) if len(v) else math.nan), math.nan
+    return float(v.mean()), _t(len(v) - 1, confidence) * float(v.std(ddof=1)) / math.sqrt(len(v))
+
+
+def ratio_of_means(a: np.ndarray, b: np.ndarray) -> tuple[float, float, int]:
+    """``R - 1`` for ``R = mean(a) / mean(b)`` over paired replicas (seeds
+    where both are finite) and its CI half-width, from the replica spread
+    of ``(a - R b) / mean(b)`` (the ratio estimator's linearisation); n."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    ok = np.isfinite(a) & np.isfinite(b)
+    a, b = a[ok], b[ok]
+    n = len(a)
+    if n < 2 or b.mean() == 0.0:
+        return math.nan, math.nan, n
+    R = a.mean() / b.mean()
+    z = (a - R * b) / b.mean()
+    return float(R - 1.0), _t(n - 1) * float(z.std(ddof=1)) / math.sqrt(n), n
+
+
+def per_seed_fit(levels: np.ndarray, values: np.ndarray, order: int) -> np.ndarray:
+    """Least-squares coefficients ``(q0, b, [c])`` of ``q(k) = q0 + b k + c k^2``
+    for each row of ``values`` (seeds x levels, k the dt levels), one fixed
+    design for every seed: the coefficients are linear in each seed's data."""
+    X = np.vander(np.asarray(levels, float), order + 1, increasing=True)
+    return np.linalg.lstsq(X, np.asarray(values, float).T, rcond=None)[0].T
+
+
+def level_table(runs: pd.DataFrame, quantities=QUANTITIES) -> pd.DataFrame:
+    """Per method and level: seeds and the ensemble mean of each quantity with its replica CI."""
+    rows = []
+    for (method, level), g in runs.groupby(["method", "level"]):
+        row = {"method": method, "level": level, "dt": level * config.DT, "seeds": len(g)}
+        for q in quantities:
+            row[q], row[q + "_ci"] = _mean_ci(g[q].to_numpy())
+        row["unconverged"] = float(g["unconverged"].sum())
+        row["frozen_contacts"] = float(g["frozen_contacts"].sum())
+        row["energy_residual_rel"] = float(g["energy_residual_rel"].mean())
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _wide(runs: pd.DataFrame, method: str, q: str) -> pd.DataFrame:
+    return runs[runs.method == method].pivot_table(index="seed", columns="level", values=q, aggfunc="first")
+
+
+def differences(runs: pd.DataFrame, a: str, b: str, quantities=QUANTITIES) -> pd.DataFrame:
+    """``a`` against ``b`` at each level (and pooled over the levels), per
+    quantity: relative difference of the ensemble means with its CI."""
+    rows = []
+    for q in quantities:
+        wa, wb = _wide(runs, a, q), _wide(runs, b, q)
+        for level in sorted(set(wa.columns) & set(wb.columns)):
+            seeds = wa.index.intersection(wb.index)
+            d, ci, n = ratio_of_means(wa.loc[seeds, level].to_numpy(), wb.loc[seeds, level].to_numpy())
+            rows.append({"quantity": q, "level": level, "a": a, "b": b, "seeds": n, "rel_diff": d, "rel_ci": ci})
+    return pd.DataFrame(rows)
+
+
+def window_differences(runs: pd.DataFrame, a: str, b: str) -> pd.DataFrame:
+    """tau's relative difference ``a`` vs ``b`` per strain window and level."""
+    rows = []
+    for w in range(config.INVARIANCE_WINDOWS):
+        col = f"a_w{w}"
+        wa, wb = _wide(runs, a, col), _wide(runs, b, col)
+        for level in sorted(set(wa.columns) & set(wb.columns)):
+            seeds = wa.index.intersection(wb.index)
+            d, ci, n = ratio_of_means(wa.loc[seeds, level].to_numpy(), wb.loc[seeds, level].to_numpy())
+            rows.append({"window": w, "strain_from": w * runs.strain.iloc[0] / config.INVARIANCE_WINDOWS,
+                         "level": level, "seeds": n, "rel_diff": d, "rel_ci": ci,
+                         "a_mean": float(np.nanmean(wa.loc[seeds, level])),
+                         "b_mean": float(np.nanmean(wb.loc[seeds, level]))})
+    return pd.DataFrame(rows)
+
+
+def limits(runs: pd.DataFrame, a: str, b: str, quantities=QUANTITIES) -> pd.DataFrame:
+    """Each method's dt -> 0 intercept and the difference of the two, per quantity.
+
+    Only seeds with every level of both methods count.  ``order``: 2 when the
+    mean quadratic coefficient of the per-seed quadratic fits is resolved
+    from 0 for either method (family-wise 95%: Bonferroni over the two), else 1.  ``slope_*``: the fitted
+    coefficient b per unit of dt0 (relative to the intercept)."""
+    rows = []
+    for q in quantities:
+        wa, wb = _wide(runs, a, q), _wide(runs, b, q)
+        levels = sorted(set(wa.columns) & set(wb.columns))
+        seeds = wa.index.intersection(wb.index)
+        ya = wa.loc[seeds, levels].to_numpy(float)
+        yb = wb.loc[seeds, levels].to_numpy(float)
+        ok = np.isfinite(ya).all(axis=1) & np.isfinite(yb).all(axis=1)
+        ya, yb = ya[ok], yb[ok]
+        k = np.asarray(levels, float)
+        n = len(ya)
+        row = {"quantity": q, "a": a, "b": b, "seeds": n, "levels": " ".join(f"{x:g}" for x in k)}
+        if n < 3 or len(k) < 2:
+            rows.append(row)
+            continue
+        order = 1
+        curvature = []
+        if len(k) >= 4:
+            for y in (ya, yb):
+                c, cci = _mean_ci(per_seed_fit(k, y, 2)[:, 2], 1.0 - (1.0 - config.CONFIDENCE) / 2)
+                curvature.append((c, cci))
+            if any(abs(c) > cci for c, cci in curvature):
+                order = 2
+        fa, fb = per_seed_fit(k, ya, order), per_seed_fit(k, yb, order)
+        qa, qa_ci = _mean_ci(fa[:, 0])
+        qb, qb_ci = _mean_ci(fb[:, 0])
+        d, d_ci, _ = ratio_of_means(fa[:, 0], fb[:, 0])
+        # lack of fit: each level's ensemble mean against the fitted line, in its replica SE
+        lof = []
+        for y, f in ((ya, fa), (yb, fb)):
+            resid = y - np.vander(k, order + 1, increasing=True) @ f.mean(axis=0)
+            se = y.std(axis=0, ddof=1) / math.sqrt(n)
+            chi2 = float(np.sum((resid.mean(axis=0) / se) ** 2))
+            lof.append(float(stats.chi2.sf(chi2, len(k) - order - 1)) if len(k) > order + 1 else math.nan)
+        row.update(order=order, limit_a=qa, limit_a_ci=qa_ci, limit_b=qb, limit_b_ci=qb_ci,
+                   limit_rel_diff=d, limit_rel_ci=d_ci,
+                   slope_a=float(fa[:, 1].mean() / qa) if qa else math.nan,
+                   slope_b=float(fb[:, 1].mean() / qb) if qb else math.nan,
+                   curvature_a=curvature[0][0] if curvature else math.nan,
+                   curvature_b=curvature[1][0] if curvature else math.nan,
+                   lack_of_fit_p_a=lof[0], lack_of_fit_p_b=lof[1])
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def seeds_for(rel_sd: float, resolution: float, power: float = 0.0) -> int:
+    """Seeds that resolve a relative difference to +-``resolution`` (95%)
+    when one seed's paired difference has relative spread ``rel_sd``; with
+    ``power`` > 0, the seeds that detect a true difference of size
+    ``resolution`` with that probability (two-sided test at 95%)."""
+    z = _t(1000) + (float(stats.norm.ppf(power)) if power > 0 else 0.0)
+    return int(math.ceil((z * rel_sd / resolution) ** 2)) if resolution > 0 else 0
+
+
+def _pct(x: float, ci: float) -> str:
+    return "n/a" if not math.isfinite(x) else f"{100 * x:+.2f} ± {100 * ci:.2f}%"
+
+
+def report(ladder: Ladder, runs: pd.DataFrame, failed: list[str]) -> str:
+    """The ladder's summary as Markdown."""
+    a, b = (ladder.methods[-1], ladder.methods[0]) if len(ladder.methods) > 1 else (ladder.methods[0],) * 2
+    lv = level_table(runs)
+    diff = differences(runs, a, b)
+    lim = limits(runs, a, b)
+    win = window_differences(runs, a, b)
+    lines = [f"# dt -> 0 ladder: {ladder.model}, packing {ladder.packing:g}, {ladder.rate:g}/s, {ladder.law} law",
+             "", f"{len(ladder.seeds)} seeds ({min(ladder.seeds)}-{max(ladder.seeds)}), strain {ladder.strain:g} "
+             f"(steady window: its second half), levels dt0 x {', '.join(f'{k:g}' for k in sorted(ladder.levels))}, "
+             f"dt0 = {config.DT:g} s.  CIs: 95%, over seeds.", ""]
+    if failed:
+        lines += [f"{len(failed)} runs failed and are left out:", *[f"- {f}" for f in failed[:20]], ""]
+    lines += ["## Steady means", "", "| method | dt/dt0 | seeds | tau (N/m) | tau_R/tau | coordination | "
+              "ke trans (J/m^2) | unconverged steps |", "|---|---|---|---|---|---|---|---|"]
+    for r in lv.itertuples():
+        lines.append(f"| {r.method} | {r.level:g} | {r.seeds} | {r.tau:.5g} ± {r.tau_ci:.2g} | {r.ratio:.4g} ± "
+                     f"{r.ratio_ci:.2g} | {r.coordination:.4g} ± {r.coordination_ci:.2g} | {r.ke_density_trans:.4g} ± "
+                     f"{r.ke_density_trans_ci:.2g} | {r.unconverged:g} |")
+    lines += ["", f"## {a} against {b}, level by level (relative difference of the ensemble means)", "",
+              "| quantity | " + " | ".join(f"dt0 x {k:g}" for k in sorted(ladder.levels)) + " |",
+              "|---|" + "---|" * len(ladder.levels)]
+    for q, g in diff.groupby("quantity", sort=False):
+        cells = {r.level: _pct(r.rel_diff, r.rel_ci) for r in g.itertuples()}
+        lines.append(f"| {q} | " + " | ".join(cells.get(k, "n/a") for k in sorted(ladder.levels)) + " |")
+    lines += ["", "## The dt -> 0 limits (per-seed fits, shared design)", "",
+              f"| quantity | seeds | order | {b} limit | {a} limit | {a} - {b} | slope {b} | slope {a} | "
+              "lack-of-fit p |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in lim.itertuples():
+        if not hasattr(r, "order") or not math.isfinite(getattr(r, "limit_a", math.nan)):
+            lines.append(f"| {r.quantity} | {r.seeds} | n/a | | | | | | |")
+            continue
+        lines.append(f"| {r.quantity} | {r.seeds} | {int(r.order)} | {r.limit_b:.5g} ± {r.limit_b_ci:.2g} | "
+                     f"{r.limit_a:.5g} ± {r.limit_a_ci:.2g} | {_pct(r.limit_rel_diff, r.limit_rel_ci)} | "
+                     f"{100 * r.slope_b:+.2f}%/dt0 | {100 * r.slope_a:+.2f}%/dt0 | "
+                     f"{r.lack_of_fit_p_b:.2g}, {r.lack_of_fit_p_a:.2g} |")
+    lines += ["", f"## tau by strain window: {a} against {b}", "",
+              "| strain | " + " | ".join(f"dt0 x {k:g}" for k in sorted(ladder.levels)) + " |",
+              "|---|" + "---|" * len(ladder.levels)]
+    for w, g in win.groupby("window"):
+        cells = {r.level: _pct(r.rel_diff, r.rel_ci) for r in g.itertuples()}
+        lo = w * ladder.strain / config.INVARIANCE_WINDOWS
+        hi = (w + 1) * ladder.strain / config.INVARIANCE_WINDOWS
+        lines.append(f"| {lo:g}-{hi:g} | " + " | ".join(cells.get(k, "n/a") for k in sorted(ladder.levels)) + " |")
+    t = lim[lim.quantity == "tau"]
+    if len(t) and "limit_rel_ci" in t and math.isfinite(float(t.limit_rel_ci.iloc[0])):
+        # the spread of one seed's paired limit difference: what a target resolution would take
+        n = int(t.seeds.iloc[0])
+        rel_sd = float(t.limit_rel_ci.iloc[0]) * math.sqrt(n) / _t(n - 1)
+        lines += ["", f"Resolution reached for tau's limits: ±{100 * float(t.limit_rel_ci.iloc[0]):.2f}% with {n} "
+                  f"seeds; ±1.5% would take about {seeds_for(rel_sd, 0.015)} seeds, ±3% about "
+                  f"{seeds_for(rel_sd, 0.03)}; a true difference of 3% is detected 80% of the time with about "
+                  f"{seeds_for(rel_sd, 0.03, 0.8)} seeds."]
+    return "\n".join(lines) + "\n"
+
+
+def run_ladder(ladder: Ladder, runs: str | Path, out: str | Path, *, workers: int | None = None,
+               scheduler: str | None = None, progress: bool = True) -> Path:
+    """Run (or find cached) every run of ``ladder`` in ``runs`` and write
+    ``out``/runs.csv, levels.csv, differences.csv, limits.csv, windows.csv
+    and summary.md (written last).  Returns the summary's path."""
+    specs = ladder.specs()
+    outcomes = execute(specs, runs, scheduler=scheduler, workers=workers, progress=progress)
+    failed = [f"{o.spec.label()}: {o.status}: {o.reason.splitlines()[0] if o.reason else ''}"
+              for o in outcomes if not o.ok]
+    table = summarize(outcomes)
+    if table.empty:
+        raise LimitError("no run of the ladder finished: " + "; ".join(failed[:3]))
+    table = table.rename(columns={"backend": "method"})
+    table["level"] = np.round(table["dt"] / config.DT, 12)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    a, b = (ladder.methods[-1], ladder.methods[0]) if len(ladder.methods) > 1 else (ladder.methods[0],) * 2
+    keep = [c for c in table.columns if c not in ("phi_profile", "path")]
+    for name, frame in (("runs", table[keep]), ("levels", level_table(table)),
+                        ("differences", differences(table, a, b)), ("limits", limits(table, a, b)),
+                        ("windows", window_differences(table, a, b))):
+        atomic_write_text(out / f"{name}.csv", frame.to_csv(index=False))
+    summary = out / "summary.md"
+    atomic_write_text(summary, report(ladder, table, failed))
+    return summary

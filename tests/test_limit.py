@@ -1,0 +1,178 @@
+"""One dt -> 0 limit for DGEM and Verlet (comparisons/limit.py, docs/physics.md).
+
+Deterministic: with one contact law, velocity Verlet and the DGEM step solved
+by Newton must converge to the same collision map and the same trajectory
+as dt -> 0; their difference falls at first order (both methods' dashpot
+forces jump at a contact's first and last step).  Statistical: the ladder's
+per-seed extrapolations must find no difference where two synthetic methods
+share their limit, and must resolve one that is there.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from comparisons import limit
+from dgem import builders, config
+from dgem.integrators import INTEGRATORS
+from dgem.run import _Runner, resolve
+from dgem.scene import Boundary, Domain, Material, Particles, Run, Scene
+from harness.cli import main
+
+DT0 = config.DT
+
+
+def _after(scene: Scene, method: str, dt: float) -> np.ndarray:
+    """The free discs' (vx, vy, r w) once every contact has opened again."""
+    scene = scene.replace(run={"dt": dt})
+    R = _Runner(scene, resolve(scene, INTEGRATORS[method], dt=dt))
+    R.init()
+    code, _ = R.advance(int(scene.duration / dt) + 10)
+    assert code == 1  # loop.SEPARATED
+    st = R.scene_state()
+    free = st.kind == 0
+    return np.concatenate([st.vx[free], st.vy[free], st.w[free] * st.r[free]])
+
+
+def _row_impact(d: float, speed: float, angle_deg: float, *, U: float = 0.36, spin: float = 0.0) -> Scene:
+    """One disc of diameter ``d`` hitting an upper-row disc (0.01 m) that
+    slides at ``U`` (m/s): the disc-row collisions every tau (eq. 48) is made of."""
+    h = 0.1
+    th = math.radians(angle_deg)
+    v = np.array([speed * math.sin(th), speed * math.cos(th)])  # towards the row, tangential along +x
+    t0 = 1e-3 * d / v[1]
+    pos = np.array([0.05, h / 2 - 0.005 - d / 2]) - v * t0
+    parts = Particles.from_arrays(x=[0.05, pos[0]], y=[h / 2, pos[1]], d=[0.01, d], vx=[U, v[0]], vy=[0, v[1]],
+                                  omega=[0, spin], wall=[1, 0])
+    return Scene(name="row impact", law="kishino", material=Material(), domain=Domain(length=0.1),
+                 boundary=Boundary(rate=2 * U / h, height=h),
+                 run=Run(duration=t0 + 2e-3, dt=DT0, sample_interval=0.0, stop_at_separation=True),
+                 particles=parts, observables=("stress", "kinetic", "coordination"))
+
+
+CASES = {
+    "disc-disc sliding": lambda: builders.two_discs(0.006, 0.014, 0.3, 70.0),
+    "disc-disc, spin, sliding": lambda: builders.two_discs(0.01, 0.01, 0.3, 45.0, spin1=60.0),
+    "disc-disc, spins, sticking": lambda: builders.two_discs(0.01, 0.01, 0.3, 20.0, spin1=-80.0, spin2=30.0),
+    "on a moving row disc": lambda: _row_impact(0.006, 0.2, 30.0),
+    "on a moving row disc, spin": lambda: _row_impact(0.014, 0.2, 40.0, spin=50.0),
+}
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_verlet_and_dgem_share_the_collision_map(case):
+    """The velocities after an impact (kishino law, friction, damping):
+    Verlet's and Newton DGEM's differ by O(dt) and nothing more.  Measured:
+    the difference falls 4x per 4x in dt to 6e-6..2e-5 of the speed at
+    dt0/512; a term of the law that the two integrators discretised
+    differently would leave a floor."""
+    sc = CASES[case]()
+    gap = []
+    for k in (32, 512):
+        a, b = _after(sc, "verlet", DT0 / k), _after(sc, "dgem-newton", DT0 / k)
+        gap.append(np.abs(a - b).max() / np.abs(b).max())
+    assert gap[1] < 5e-5 and gap[1] < gap[0] / 8, gap
+
+
+def test_verlet_and_dgem_converge_to_one_trajectory_in_a_sheared_cell():
+    """From one state of a sheared paper-A cell (strain 3, its contact
+    history included), 2 ms of both methods: the largest distance between
+    their discs falls at first order (measured 6.6e-7, 1.7e-7, 4.1e-8 m)."""
+    d = limit.pathwise("paper-A", 0.55, 10.0, seed=1, strain0=3.0, horizon=2e-3, levels=(0.25, 1 / 16, 1 / 64))
+    pos, vel = d.position.to_numpy(), d.velocity.to_numpy()
+    assert np.all(pos[1:] < pos[:-1] / 3) and np.all(vel[1:] < vel[:-1] / 3), d
+    assert pos[-1] < 1e-7 and abs(d.tau_rel.iloc[-1]) < 2e-3, d
+
+
+# ---------------------------------------------------------------- statistics
+
+def _synthetic(rng, seeds, levels, limits, slopes, sd=0.13, curvature=0.0):
+    """Runs of two methods: tau = q0_m (1 + b_m k + c k^2) (1 + noise), seeds independent."""
+    rows = []
+    for m, q0, b in zip(("verlet", "dgem-newton"), limits, slopes):
+        for k in levels:
+            for s in range(seeds):
+                rows.append({"method": m, "level": k, "seed": s,
+                             "tau": q0 * (1 + b * k + curvature * k * k) * (1 + sd * rng.standard_normal())})
+    return pd.DataFrame(rows)
+
+
+def test_limits_find_no_difference_where_the_methods_share_one():
+    """Shared limit, different slopes (-1%/dt0 and +0.5%/dt0), 13% noise per
+    run: the 95% CI of the limits' difference covers 0 in about 95% of
+    ensembles (counted over 200)."""
+    rng = np.random.default_rng(5)
+    covered = []
+    for _ in range(200):
+        runs = _synthetic(rng, 48, (0.25, 0.5, 1, 2, 4), (0.08, 0.08), (-0.01, 0.005))
+        r = limit.limits(runs, "dgem-newton", "verlet", quantities=("tau",)).iloc[0]
+        covered.append(abs(r.limit_rel_diff) <= r.limit_rel_ci)
+    assert 0.91 <= np.mean(covered) <= 0.99, np.mean(covered)
+
+
+def test_limits_resolve_a_difference_that_is_there():
+    """Limits 4% apart, 10% noise, 400 seeds: the difference is resolved
+    (its CI excludes 0) and the CI contains the true 4%; the level-by-level
+    differences see it too."""
+    rng = np.random.default_rng(7)
+    runs = _synthetic(rng, 400, (0.25, 0.5, 1, 2, 4), (0.08, 0.0832), (-0.01, 0.0), sd=0.10)
+    r = limit.limits(runs, "dgem-newton", "verlet", quantities=("tau",)).iloc[0]
+    assert r.order == 1
+    assert abs(r.limit_rel_diff) > r.limit_rel_ci
+    assert abs(r.limit_rel_diff - 0.04) <= r.limit_rel_ci
+    d = limit.differences(runs, "dgem-newton", "verlet", quantities=("tau",))
+    assert (d.rel_diff - d.rel_ci > 0).all()
+
+
+def test_the_order_test_takes_a_resolved_curvature():
+    """A quadratic dt dependence (3% per dt0^2) is resolved and fitted:
+    order 2, and the limit is then unbiased; without curvature, order 1."""
+    rng = np.random.default_rng(11)
+    runs = _synthetic(rng, 200, (0.25, 0.5, 1, 2, 3, 4), (0.08, 0.08), (0.0, 0.0), sd=0.05, curvature=0.03)
+    r = limit.limits(runs, "dgem-newton", "verlet", quantities=("tau",)).iloc[0]
+    assert r.order == 2
+    assert abs(r.limit_a - 0.08) <= r.limit_a_ci * 1.5 and abs(r.limit_b - 0.08) <= r.limit_b_ci * 1.5
+
+
+def test_ratio_of_means_against_a_known_ratio():
+    rng = np.random.default_rng(3)
+    hits = 0
+    for _ in range(300):
+        b = 1.0 + 0.2 * rng.standard_normal(60)
+        a = 1.05 * (1.0 + 0.2 * rng.standard_normal(60))
+        d, ci, n = limit.ratio_of_means(a, b)
+        hits += abs(d - 0.05) <= ci
+        assert n == 60
+    assert 0.91 <= hits / 300 <= 0.99
+
+
+# ----------------------------------------------------------------------- CLI
+
+@pytest.mark.parametrize("args, field", [
+    (["--levels", "1,abc"], "levels"), (["--levels", "1"], "levels"), (["--seeds", "9-3"], "seeds"),
+    (["--seeds", "1,2"], "seeds"), (["--methods", "verlet,lammps"], "methods"), (["--strain", "-1"], "strain"),
+    (["--model", "paper-C"], "model"), (["--law", "hertz"], "law"), (["--packing", "0.99"], "packing"),
+])
+def test_limit_refuses_bad_input_in_one_line(tmp_path, args, field):
+    res = CliRunner().invoke(main, ["limit", "--packing", "0.55", "--runs", str(tmp_path), *args])
+    assert res.exit_code == 2, res.output
+    assert res.output.startswith("error: ") and field in res.output and len(res.output.splitlines()) == 1
+    assert not any(tmp_path.iterdir())  # nothing ran
+
+
+def test_limit_runs_a_ladder_and_writes_its_report(tmp_path):
+    res = CliRunner().invoke(main, ["limit", "--packing", "0.55", "--seeds", "1-3", "--levels", "1,2", "--strain",
+                                    "0.3", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "rep"),
+                                    "--workers", "0"])
+    assert res.exit_code == 0, res.output
+    runs = pd.read_csv(tmp_path / "rep" / "runs.csv")
+    assert len(runs) == 12 and set(runs.method) == {"verlet", "dgem-newton"}
+    assert sorted(set(runs.level)) == [1.0, 2.0] and set(runs.seed) == {1, 2, 3}
+    lim = pd.read_csv(tmp_path / "rep" / "limits.csv")
+    assert (lim.seeds[lim.quantity == "tau"] == 3).all()
+    text = (tmp_path / "rep" / "summary.md").read_text()
+    assert "## The dt -> 0 limits" in text and "dgem-newton - verlet" in text
