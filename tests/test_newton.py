@@ -12,13 +12,14 @@ from comparisons import two_body
 from dgem import builders, contact, forces, neighbours, state
 from dgem.integrators import INTEGRATORS
 from dgem.integrators import newton
-from dgem.run import _Runner, resolve, run
+from dgem.run import run
 from dgem.runfolder import RunFolder
 from dgem.scene import Material
 from dgem.state import N_SUMS, make_pairs, make_work
 
 from . import reference as ref
 from .test_kernels import _cell
+from .test_limit import _after
 
 LAWS = ("kishino", "lammps", "liggghts")
 PRM = contact.law_params(Material())
@@ -223,17 +224,6 @@ def test_newton_and_picard_agree_on_an_oblique_impact(tmp_path, law):
     assert np.abs(a.omega - b.omega).max() < 1e-9 * 1.0 / 0.003
 
 
-def _restitution_after(scene, method, dt):
-    """Head-on restitution of a two-disc scene once its contact has opened."""
-    scene = scene.replace(run={"dt": dt})
-    R = _Runner(scene, resolve(scene, INTEGRATORS[method], dt=dt))
-    R.init()
-    code, _ = R.advance(int(scene.duration / dt) + 10)
-    assert code == 1  # loop.SEPARATED
-    st = R.scene_state()
-    return (st.vx[1] - st.vx[0]) / dict(scene.build)["speed"]
-
-
 def test_dgem_newton_converges_as_dt_goes_to_zero():
     """Head-on impact, the analytic restitution: the Newton solver's error
     must fall with dt.  It rose on main (1.8e-4, 3.9e-4, 1.8e-3 at dt0/256,
@@ -243,6 +233,9 @@ def test_dgem_newton_converges_as_dt_goes_to_zero():
     1/dt steps added it up."""
     sc = builders.two_discs(0.006, 0.014, 0.3, 0.0)
     e_exact = two_body.analytic(sc).restitution
-    err = [abs(_restitution_after(sc, "dgem-newton", DT / k) - e_exact) / e_exact for k in (256, 1024, 4096)]
+    err = []
+    for k in (256, 1024, 4096):
+        v = _after(sc, "dgem-newton", DT / k)  # (vx, vy, r w) of both discs
+        err.append(abs((v[1] - v[0]) / 0.3 - e_exact) / e_exact)
     assert err[2] < err[1] < err[0], err
     assert err[2] < 2e-5, err
