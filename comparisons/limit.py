@@ -42,7 +42,7 @@ from dgem.integrators import INTEGRATORS
 from dgem.io import atomic_write_text
 from dgem.builders import paper_cell
 from dgem.observables import A_FXL, A_FXU, A_N
-from dgem.run import _Runner, branch, resolve
+from dgem.run import branch, start
 
 from .analysis import summarize
 from .campaign import RunSpec
@@ -89,6 +89,18 @@ class Ladder:
     def backend(self, method: str) -> Backend:
         return Backend(method, method, self.law, label=f"{method} ({self.law} law)")
 
+    def check(self) -> None:
+        """Every method takes every level on this cell (its stability
+        estimate, dashpots included), checked on the first seed's scene
+        before any run: a one-line :class:`LimitError` otherwise."""
+        scene = self.specs()[0].scene()
+        for m in self.methods:
+            limit = self.backend(m).dt_limit(scene)
+            for k in sorted(self.levels):
+                if config.DT * k > limit:
+                    raise LimitError(f"levels: {k:g} x dt0 = {config.DT * k:g} s is above {m}'s stability estimate "
+                                     f"on this cell ({limit:.4g} s = {limit / config.DT:.3g} x dt0)")
+
     def specs(self) -> list[RunSpec]:
         """Every run: method x level x seed, the same seeds everywhere."""
         return [RunSpec(self.model, self.packing, self.rate, self.backend(m), self.strain, seed=s,
@@ -113,8 +125,7 @@ def pathwise(model: str, packing: float, rate: float, *, seed: int, strain0: flo
     and last step).  The horizon must stay short of the chaos: two codes a
     round-off apart separate by about 1% per step of dt0 (docs/physics.md)."""
     scene = paper_cell(model, packing, rate, strain=strain0 + horizon * rate, seed=seed, law=law)
-    source = _Runner(scene, resolve(scene, INTEGRATORS["verlet"]))
-    source.init()
+    source = start(scene, "verlet")
     steps = int(round(strain0 / rate / config.DT))
     code, _ = source.advance(steps)
     if code != 0:

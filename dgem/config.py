@@ -223,8 +223,9 @@ INVARIANCE_WINDOWS = 4
 #: is 1 (the paper) within this margin; the steady energy balance predicts 0
 ENERGY_SHARE_MARGIN = 0.5
 #: the dt -> 0 ladder (comparisons.limit, ``dgem limit``): the methods of one
-#: contact law it compares, dt levels as multiples of the paper's dt, and the
-#: strain of each run (its second half is the steady window)
+#: contact law it compares, dt levels as multiples of the paper's dt (3 dt0 is
+#: the largest inside Verlet's stability estimate on the paper's cells, 3.4e-5 s),
+#: and the strain of each run (its second half is the steady window)
 LIMIT_METHODS = ("verlet", "dgem-newton")
-LIMIT_LEVELS = (0.25, 0.5, 1.0, 2.0, 4.0)
+LIMIT_LEVELS = (0.25, 0.5, 1.0, 2.0, 3.0)
 LIMIT_STRAIN = 20.0

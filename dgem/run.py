@@ -411,6 +411,18 @@ class _Runner:
             return None  # a damaged checkpoint is ignored, never used
 
 
+def start(scene: Scene, method: str, dt: float | None = None, **params) -> _Runner:
+    """A runner of ``scene`` with integrator ``method`` at ``dt`` (default the
+    scene's), set up and ready to step (``advance``), without a run folder:
+    for studies that step a cell and read its state in memory
+    (comparisons.limit.pathwise).  The arguments are checked as by :func:`run`."""
+    if method not in INTEGRATORS:
+        raise RunError(f"method = {method!r}: not a native integrator (allowed: {', '.join(INTEGRATORS)})")
+    runner = _Runner(scene, resolve(scene, INTEGRATORS[method], dt=dt, params=params))
+    runner.init()
+    return runner
+
+
 def branch(source: _Runner, method: str, dt: float, **params) -> _Runner:
     """A runner of integrator ``method`` at ``dt`` (s) that starts where
     ``source`` stands: the same discs in the same slots, their positions,

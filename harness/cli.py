@@ -293,7 +293,7 @@ def limit_cmd(model, packing, rate, methods, levels, seeds, strain, law, runs, o
     try:
         ladder = Ladder(model, packing, rate, methods=tuple(methods.split(",")), levels=_floats("levels", levels),
                         seeds=_seed_range(seeds), strain=strain, law=law)
-        ladder.specs()[0].scene()  # the cell itself is checked before any run
+        ladder.check()  # the cell and every (method, level) before any run
     except (LimitError, SceneError, ValueError) as e:
         _fail(str(e))
     if workers is not None and workers < 0:

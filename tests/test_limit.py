@@ -18,8 +18,7 @@ from click.testing import CliRunner
 
 from comparisons import limit
 from dgem import builders, config
-from dgem.integrators import INTEGRATORS
-from dgem.run import _Runner, resolve
+from dgem.run import start
 from dgem.scene import Boundary, Domain, Material, Particles, Run, Scene
 from harness.cli import main
 
@@ -29,8 +28,7 @@ DT0 = config.DT
 def _after(scene: Scene, method: str, dt: float) -> np.ndarray:
     """The free discs' (vx, vy, r w) once every contact has opened again."""
     scene = scene.replace(run={"dt": dt})
-    R = _Runner(scene, resolve(scene, INTEGRATORS[method], dt=dt))
-    R.init()
+    R = start(scene, method)
     code, _ = R.advance(int(scene.duration / dt) + 10)
     assert code == 1  # loop.SEPARATED
     st = R.scene_state()
@@ -156,6 +154,7 @@ def test_ratio_of_means_against_a_known_ratio():
     (["--levels", "1,abc"], "levels"), (["--levels", "1"], "levels"), (["--seeds", "9-3"], "seeds"),
     (["--seeds", "1,2"], "seeds"), (["--methods", "verlet,lammps"], "methods"), (["--strain", "-1"], "strain"),
     (["--model", "paper-C"], "model"), (["--law", "hertz"], "law"), (["--packing", "0.99"], "packing"),
+    (["--levels", "1,4"], "levels"), (["--workers", "-1"], "workers"),
 ])
 def test_limit_refuses_bad_input_in_one_line(tmp_path, args, field):
     res = CliRunner().invoke(main, ["limit", "--packing", "0.55", "--runs", str(tmp_path), *args])
