@@ -220,6 +220,26 @@ def differences(runs: pd.DataFrame, a: str, b: str, quantities=QUANTITIES) -> pd
     return pd.DataFrame(rows)
 
 
+def pooled_differences(runs: pd.DataFrame, a: str, b: str, max_level: float = 1.0,
+                       quantities=QUANTITIES) -> pd.DataFrame:
+    """``a`` against ``b`` pooled over the levels both ran up to ``max_level``:
+    each seed's mean over those levels is one replica (so the levels of one
+    seed may be correlated).  Sharper than one level, but it estimates the
+    difference at the levels' mean dt, not at dt -> 0: a check that no
+    difference shows at small dt, beside the limits' extrapolation."""
+    both = set(runs[runs.method == a].level) & set(runs[runs.method == b].level)
+    sub = runs[runs.level.isin([k for k in both if k <= max_level])]
+    rows = []
+    for q in quantities:
+        w = sub.pivot_table(index="seed", columns="method", values=q, aggfunc="mean")
+        if a not in w or b not in w:
+            continue
+        d, ci, n = ratio_of_means(w[a].to_numpy(), w[b].to_numpy())
+        rows.append({"quantity": q, "levels": " ".join(f"{k:g}" for k in sorted(set(sub.level))), "seeds": n,
+                     "rel_diff": d, "rel_ci": ci})
+    return pd.DataFrame(rows)
+
+
 def window_differences(runs: pd.DataFrame, a: str, b: str) -> pd.DataFrame:
     """tau's relative difference ``a`` vs ``b`` per strain window and level."""
     rows = []
@@ -326,6 +346,11 @@ def report(ladder: Ladder, runs: pd.DataFrame, failed: list[str]) -> str:
     for q, g in diff.groupby("quantity", sort=False):
         cells = {r.level: _pct(r.rel_diff, r.rel_ci) for r in g.itertuples()}
         lines.append(f"| {q} | " + " | ".join(cells.get(k, "n/a") for k in sorted(ladder.levels)) + " |")
+    pooled = pooled_differences(runs, a, b)
+    if len(pooled):
+        lines += ["", f"Pooled over the levels up to dt0 ({pooled.levels.iloc[0]}; each seed's mean over them, "
+                  f"{int(pooled.seeds.iloc[0])} seeds): " + "; ".join(f"{r.quantity} {_pct(r.rel_diff, r.rel_ci)}"
+                                                              for r in pooled.itertuples()) + "."]
     lines += ["", "## The dt -> 0 limits (per-seed fits, shared design)", "",
               f"| quantity | seeds | order | {b} limit | {a} limit | {a} - {b} | slope {b} | slope {a} | "
               "lack-of-fit p |", "|---|---|---|---|---|---|---|---|---|"]
@@ -377,7 +402,7 @@ def run_ladder(ladder: Ladder, runs: str | Path, out: str | Path, *, workers: in
     keep = [c for c in table.columns if c not in ("phi_profile", "path")]
     for name, frame in (("runs", table[keep]), ("levels", level_table(table)),
                         ("differences", differences(table, a, b)), ("limits", limits(table, a, b)),
-                        ("windows", window_differences(table, a, b))):
+                        ("pooled", pooled_differences(table, a, b)), ("windows", window_differences(table, a, b))):
         atomic_write_text(out / f"{name}.csv", frame.to_csv(index=False))
     summary = out / "summary.md"
     atomic_write_text(summary, report(ladder, table, failed))

@@ -124,6 +124,8 @@ def test_limits_resolve_a_difference_that_is_there():
     assert abs(r.limit_rel_diff - 0.04) <= r.limit_rel_ci
     d = limit.differences(runs, "dgem-newton", "verlet", quantities=("tau",))
     assert (d.rel_diff - d.rel_ci > 0).all()
+    p = limit.pooled_differences(runs, "dgem-newton", "verlet", quantities=("tau",)).iloc[0]
+    assert p.levels == "0.25 0.5 1" and p.seeds == 400 and p.rel_diff - p.rel_ci > 0
 
 
 def test_the_order_test_takes_a_resolved_curvature():
@@ -174,4 +176,5 @@ def test_limit_runs_a_ladder_and_writes_its_report(tmp_path):
     lim = pd.read_csv(tmp_path / "rep" / "limits.csv")
     assert (lim.seeds[lim.quantity == "tau"] == 3).all()
     text = (tmp_path / "rep" / "summary.md").read_text()
-    assert "## The dt -> 0 limits" in text and "dgem-newton - verlet" in text
+    assert "## The dt -> 0 limits" in text and "dgem-newton - verlet" in text and "Pooled over the levels" in text
+    assert (tmp_path / "rep" / "pooled.csv").exists()
