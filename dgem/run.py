@@ -423,7 +423,7 @@ def start(scene: Scene, method: str, dt: float | None = None, **params) -> _Runn
     return runner
 
 
-def branch(source: _Runner, method: str, dt: float, **params) -> _Runner:
+def branch(source: _Runner, method: str, dt: float, *, allow_unstable_dt: bool = False, **params) -> _Runner:
     """A runner of integrator ``method`` at ``dt`` (s) that starts where
     ``source`` stands: the same discs in the same slots, their positions,
     velocities and spins, the pair list with its contact history, at the
@@ -433,8 +433,9 @@ def branch(source: _Runner, method: str, dt: float, **params) -> _Runner:
 
     What it is for: running two integrators from one state of a sheared
     cell, to see whether they converge to one trajectory as dt -> 0
-    (comparisons.limit.pathwise)."""
-    rc = resolve(source.scene, INTEGRATORS[method], dt=dt, params=params, allow_unstable_dt=True)
+    (comparisons.limit.pathwise).  ``dt`` and ``params`` are checked as by
+    :func:`run` (``allow_unstable_dt`` as there)."""
+    rc = resolve(source.scene, INTEGRATORS[method], dt=dt, params=params, allow_unstable_dt=allow_unstable_dt)
     runner = _Runner(source.scene, rc, order=source.order)
     t = source.step * source.rc.dt
     steps = int(round(t / dt))

@@ -18,7 +18,7 @@ from click.testing import CliRunner
 
 from comparisons import limit
 from dgem import builders, config
-from dgem.run import start
+from dgem.run import RunError, branch, start
 from dgem.scene import Boundary, Domain, Material, Particles, Run, Scene
 from harness.cli import main
 
@@ -84,6 +84,29 @@ def test_verlet_and_dgem_converge_to_one_trajectory_in_a_sheared_cell():
     pos, vel = d.position.to_numpy(), d.velocity.to_numpy()
     assert np.all(pos[1:] < pos[:-1] / 3) and np.all(vel[1:] < vel[:-1] / 3), d
     assert pos[-1] < 1e-7 and abs(d.tau_rel.iloc[-1]) < 2e-3, d
+
+
+def test_branch_starts_from_its_source_and_checks_its_dt():
+    """A branch holds its source's discs, contact history and time; a dt
+    that does not divide the source's time, or one above the method's
+    stability estimate, is refused."""
+    sc = builders.paper_cell("paper-A", 0.55, 10.0, strain=0.1, seed=4)
+    source = start(sc, "verlet")
+    code, _ = source.advance(300)
+    assert code == 0
+    source.step = 300
+    b = branch(source, "dgem-newton", DT0 / 4)
+    assert b.step == 1200
+    for f in ("x", "y", "vx", "vy", "w"):
+        np.testing.assert_array_equal(getattr(b.st, f), getattr(source.st, f))
+    k = int(source.nb.n[0])
+    touching = source.nb.touch[:k] != 0
+    assert touching.any()
+    np.testing.assert_array_equal(b.nb.hist[:k][touching], source.nb.hist[:k][touching])
+    with pytest.raises(RunError, match="whole number"):
+        branch(source, "verlet", DT0 * 0.7)
+    with pytest.raises(RunError, match="stability"):
+        branch(source, "verlet", DT0 * 4)
 
 
 # ---------------------------------------------------------------- statistics
