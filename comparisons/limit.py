@@ -321,13 +321,24 @@ def _pct(x: float, ci: float) -> str:
     return "n/a" if not math.isfinite(x) else f"{100 * x:+.2f} ± {100 * ci:.2f}%"
 
 
-def report(ladder: Ladder, runs: pd.DataFrame, failed: list[str]) -> str:
-    """The ladder's summary as Markdown."""
-    a, b = (ladder.methods[-1], ladder.methods[0]) if len(ladder.methods) > 1 else (ladder.methods[0],) * 2
-    lv = level_table(runs)
-    diff = differences(runs, a, b)
-    lim = limits(runs, a, b)
-    win = window_differences(runs, a, b)
+def _compared(ladder: Ladder) -> tuple[str, str]:
+    """The two methods a ladder compares: its last against its first."""
+    return ladder.methods[-1], ladder.methods[0]
+
+
+def tables(ladder: Ladder, runs: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """Every table of the ladder's report, by name (the CSV files' names)."""
+    a, b = _compared(ladder)
+    return {"levels": level_table(runs), "differences": differences(runs, a, b), "limits": limits(runs, a, b),
+            "pooled": pooled_differences(runs, a, b), "windows": window_differences(runs, a, b)}
+
+
+def report(ladder: Ladder, runs: pd.DataFrame, failed: list[str], computed: dict[str, pd.DataFrame] | None = None
+           ) -> str:
+    """The ladder's summary as Markdown (``computed``: its :func:`tables`, if at hand)."""
+    a, b = _compared(ladder)
+    computed = computed or tables(ladder, runs)
+    lv, diff, lim, win = (computed[k] for k in ("levels", "differences", "limits", "windows"))
     lines = [f"# dt -> 0 ladder: {ladder.model}, packing {ladder.packing:g}, {ladder.rate:g}/s, {ladder.law} law",
              "", f"{len(ladder.seeds)} seeds ({min(ladder.seeds)}-{max(ladder.seeds)}), strain {ladder.strain:g} "
              f"(steady window: its second half), levels dt0 x {', '.join(f'{k:g}' for k in sorted(ladder.levels))}, "
@@ -346,7 +357,7 @@ def report(ladder: Ladder, runs: pd.DataFrame, failed: list[str]) -> str:
     for q, g in diff.groupby("quantity", sort=False):
         cells = {r.level: _pct(r.rel_diff, r.rel_ci) for r in g.itertuples()}
         lines.append(f"| {q} | " + " | ".join(cells.get(k, "n/a") for k in sorted(ladder.levels)) + " |")
-    pooled = pooled_differences(runs, a, b)
+    pooled = computed["pooled"]
     if len(pooled):
         lines += ["", f"Pooled over the levels up to dt0 ({pooled.levels.iloc[0]}; each seed's mean over them, "
                   f"{int(pooled.seeds.iloc[0])} seeds): " + "; ".join(f"{r.quantity} {_pct(r.rel_diff, r.rel_ci)}"
@@ -398,12 +409,10 @@ def run_ladder(ladder: Ladder, runs: str | Path, out: str | Path, *, workers: in
     table["level"] = np.round(table["dt"] / config.DT, 12)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    a, b = (ladder.methods[-1], ladder.methods[0]) if len(ladder.methods) > 1 else (ladder.methods[0],) * 2
     keep = [c for c in table.columns if c not in ("phi_profile", "path")]
-    for name, frame in (("runs", table[keep]), ("levels", level_table(table)),
-                        ("differences", differences(table, a, b)), ("limits", limits(table, a, b)),
-                        ("pooled", pooled_differences(table, a, b)), ("windows", window_differences(table, a, b))):
+    computed = tables(ladder, table)
+    for name, frame in {"runs": table[keep], **computed}.items():
         atomic_write_text(out / f"{name}.csv", frame.to_csv(index=False))
     summary = out / "summary.md"
-    atomic_write_text(summary, report(ladder, table, failed))
+    atomic_write_text(summary, report(ladder, table, failed, computed))
     return summary
