@@ -22,6 +22,14 @@ of it (docs/physics.md, "One limit for DGEM and Verlet"):
    0 (family-wise 95% over the two methods; then the quadratic model is
    used).
 
+4. each method's explicit error at the paper's dt, from the dt dependence
+   of all methods fitted jointly with the shared limit as their common
+   intercept (:func:`joint_fit`): the bias is measured where it is large (at
+   the coarse levels) and carried to dt0 by the fit, instead of being the
+   difference of two noisy means.  The fit is checked against each method's
+   own limit, its lack of fit, and the direct difference dt0 - finest level;
+   the summary's first lines state the answer, one sentence per method.
+
 Per strain window (``config.INVARIANCE_WINDOWS`` equal windows of each run)
 the same differences are given for tau, to see whether a gap grows with
 strain.
@@ -308,6 +316,191 @@ def limits(runs: pd.DataFrame, a: str, b: str, quantities=QUANTITIES) -> pd.Data
     return pd.DataFrame(rows)
 
 
+def _joint_design(cells: list[tuple[str, float]], methods: tuple[str, ...], orders: dict[str, int]) -> np.ndarray:
+    """Design matrix of ``q_m(k) = q0 + sum_p c_{m,p} k^p`` (p = 1..orders[m]):
+    one row per (method, level) cell, the intercept column shared."""
+    cols = [(m, p) for m in methods for p in range(1, orders[m] + 1)]
+    X = np.zeros((len(cells), 1 + len(cols)))
+    X[:, 0] = 1.0
+    for i, (m, k) in enumerate(cells):
+        for j, (mj, p) in enumerate(cols):
+            if mj == m:
+                X[i, 1 + j] = k ** p
+    return X
+
+
+def _coefficients(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """Per-seed least-squares coefficients (seeds x columns) of one fixed design."""
+    return np.linalg.lstsq(X, Y.T, rcond=None)[0].T
+
+
+def _lack_of_fit(X: np.ndarray, Y: np.ndarray) -> tuple[float, int]:
+    """p-value of Hotelling's T^2 test that the seeds' mean residual is zero.
+
+    Each seed's residual lies in the orthogonal complement of the design's
+    columns; projected on an orthonormal basis of it, the seeds are
+    independent replicas of a vector whose mean is zero when the model
+    holds, whatever the covariance between the cells of one seed (levels
+    and methods of one seed may be correlated).  Returns (p, dof)."""
+    n, cells = Y.shape
+    rank = np.linalg.matrix_rank(X)
+    q, _ = np.linalg.qr(X, mode="complete")
+    Z = Y @ q[:, rank:]
+    dof = cells - rank
+    if dof < 1 or n <= dof:
+        return math.nan, dof
+    zbar = Z.mean(axis=0)
+    S = np.cov(Z, rowvar=False, ddof=1).reshape(dof, dof)
+    t2 = n * float(zbar @ np.linalg.solve(S, zbar))
+    f = t2 * (n - dof) / (dof * (n - 1))
+    return float(stats.f.sf(f, dof, n - dof)), dof
+
+
+def _polynomial(coef: np.ndarray, orders: dict[str, int], methods: tuple[str, ...], method: str,
+                k: float) -> np.ndarray:
+    """Per seed: ``method``'s fitted departure from the intercept at level k."""
+    j, total = 1, np.zeros(len(coef))
+    for m in methods:
+        for p in range(1, orders[m] + 1):
+            if m == method:
+                total = total + coef[:, j] * k ** p
+            j += 1
+    return total
+
+
+def _largest_dt(q0: np.ndarray, coef: np.ndarray, orders, methods, method: str, tolerance: float,
+                kmax: float) -> tuple[float, float]:
+    """The largest level up to ``kmax`` below which ``method``'s fitted
+    |bias| stays within ``tolerance`` of the limit: (point estimate, the
+    level where the bias's upper 95% bound reaches it).  ``kmax`` where it
+    never does inside the ladder (a bound, not an estimate)."""
+    grid = np.linspace(0.0, kmax, 401)[1:]
+    point, bound = kmax, kmax
+    for k in grid:
+        e = _polynomial(coef, orders, methods, method, k)
+        b, ci, _ = ratio_of_means(q0 + e, q0)
+        if abs(b) > tolerance and point == kmax:
+            point = float(k)
+        if abs(b) + ci > tolerance and bound == kmax:
+            bound = float(k)
+    return point, bound
+
+
+def joint_fit(runs: pd.DataFrame, methods: tuple[str, ...] | None = None, quantities=QUANTITIES,
+              tolerances=config.BIAS_TOLERANCES) -> pd.DataFrame:
+    """Each method's explicit error at the paper's dt, from its dt dependence.
+
+    All methods of one contact law share their dt -> 0 limit, so the levels
+    of every method are fitted together, ``q_m(k) = q0 + b_m k + c_m k^2``
+    (k = dt / dt0), the intercept ``q0`` shared.  As in :func:`limits`,
+    every seed is fitted with one fixed design (only seeds with every
+    (method, level) cell count), so each seed's coefficients are one
+    independent replica and their spread gives the CIs, whatever the
+    correlation between the cells of one seed.
+
+    Per method the order is 2 where the mean quadratic coefficient of the
+    all-quadratic joint fit is resolved (Bonferroni over the methods), else
+    1.  The fit is checked three ways: the lack of fit of the joint model
+    (Hotelling's T^2 on the per-seed residuals, ``lack_of_fit_p``); the
+    shared limit itself (each method fitted alone: its intercept against
+    the joint one, ``own_limit_rel`` with its CI, resolved family-wise over
+    the methods: ``shared``); and the direct difference between dt0 and the
+    finest level beside the fitted one (``direct_rel`` and ``fitted_rel``,
+    with ``agrees`` when their per-seed difference is not resolved).  Per
+    method and quantity: ``bias_rel`` = ``q_m(dt0) / q0 - 1`` and its 95%
+    CI (ratio estimator over the seeds), ``resolved`` family-wise over the
+    whole table (Bonferroni), and, for every tolerance, the largest level
+    at which |bias| is within it (point estimate and the level where the
+    upper 95% bound reaches it; the largest level run where it never
+    does, ``*_beyond``)."""
+    methods = tuple(methods or sorted(set(runs.method)))
+    rows = []
+    for q in quantities:
+        wide = runs[runs.method.isin(methods)].pivot_table(index="seed", columns=["method", "level"], values=q,
+                                                            aggfunc="first")
+        cells = [(m, float(k)) for m, k in wide.columns]
+        Y = wide.to_numpy(float)
+        Y = Y[np.isfinite(Y).all(axis=1)]
+        n = len(Y)
+        per = {m: sorted(k for mm, k in cells if mm == m) for m in methods}
+        if n < 3 or any(len(per[m]) < 2 for m in methods):
+            rows += [{"quantity": q, "method": m, "seeds": n, "levels": " ".join(f"{k:g}" for k in per[m]),
+                      "status": "not estimated: fewer than 3 complete seeds or 2 levels"} for m in methods]
+            continue
+        # the order: per method, its quadratic term where resolved in the all-quadratic fit
+        orders = {m: 1 for m in methods}
+        full = {m: 2 if len(per[m]) >= 3 else 1 for m in methods}
+        Xf = _joint_design(cells, methods, full)
+        if np.linalg.matrix_rank(Xf) == Xf.shape[1] and Xf.shape[0] > Xf.shape[1]:
+            cf = _coefficients(Xf, Y)
+            bonf = 1.0 - (1.0 - config.CONFIDENCE) / len(methods)
+            for m in methods:
+                if full[m] == 2:
+                    j = 1 + sum(full[mm] for mm in methods[:methods.index(m)]) + 1
+                    c, cci = _mean_ci(cf[:, j], bonf)
+                    orders[m] = 2 if abs(c) > cci else 1
+        X = _joint_design(cells, methods, orders)
+        coef = _coefficients(X, Y)
+        q0 = coef[:, 0]
+        limit, limit_ci = _mean_ci(q0)
+        lof, lof_dof = _lack_of_fit(X, Y)
+        fine = {m: per[m][0] for m in methods}
+        walls = runs[runs.method.isin(methods)].groupby(["method", "level"])["wall_s"].mean()
+        for m in methods:
+            idx = [i for i, c in enumerate(cells) if c[0] == m]
+            own = _coefficients(np.vander(np.asarray([cells[i][1] for i in idx]), orders[m] + 1, increasing=True),
+                                Y[:, idx])
+            own_d, own_ci, _ = ratio_of_means(own[:, 0], q0)
+            e1 = _polynomial(coef, orders, methods, m, 1.0)
+            bias, bias_ci, _ = ratio_of_means(q0 + e1, q0)
+            row = {"quantity": q, "method": m, "seeds": n, "levels": " ".join(f"{k:g}" for k in per[m]),
+                   "order": orders[m], "status": "fitted", "limit": limit, "limit_ci": limit_ci,
+                   "bias_rel": bias, "bias_ci": bias_ci, "slope_rel": float(coef[:, 1 + sum(
+                       orders[mm] for mm in methods[:methods.index(m)])].mean() / limit) if limit else math.nan,
+                   "lack_of_fit_p": lof, "lack_of_fit_dof": lof_dof,
+                   "own_limit_rel": own_d, "own_limit_ci": own_ci}
+            # the direct check: dt0 against the finest level, measured and fitted
+            if 1.0 in per[m] and fine[m] < 1.0:
+                y1, yf = Y[:, cells.index((m, 1.0))], Y[:, cells.index((m, fine[m]))]
+                ef = _polynomial(coef, orders, methods, m, fine[m])
+                direct, direct_ci, _ = ratio_of_means(y1, yf)
+                fitted, fitted_ci, _ = ratio_of_means(q0 + e1, q0 + ef)
+                gap, gap_ci = _mean_ci(((y1 - yf) - (e1 - ef)) / yf.mean())
+                row.update(fine_level=fine[m], direct_rel=direct, direct_ci=direct_ci, fitted_rel=fitted,
+                           fitted_ci=fitted_ci, agrees=bool(abs(gap) <= gap_ci))
+            kmax = per[m][-1]
+            for tol in tolerances:
+                point, bound = _largest_dt(q0, coef, orders, methods, m, tol, kmax)
+                name = f"dt_{round(100 * tol):g}pct"
+                row[name], row[name + "_bound"] = point * config.DT, bound * config.DT
+                row[name + "_beyond"] = bool(bound >= kmax)
+                row[name + "_wall_s"] = _wall_at(walls.get(m), bound)
+            rows.append(row)
+    out = pd.DataFrame(rows)
+    if "own_limit_ci" in out:
+        # the shared limit: each method's own intercept against the joint one, family-wise over the methods
+        z = _t(10 ** 6, 1.0 - (1.0 - config.CONFIDENCE) / len(methods)) / _t(10 ** 6)
+        out["shared"] = ~(out.own_limit_rel.abs() > z * out.own_limit_ci)
+        # resolved: family-wise over every fitted bias of the table (Bonferroni)
+        fitted = out.status == "fitted"
+        z = _t(10 ** 6, 1.0 - (1.0 - config.CONFIDENCE) / max(int(fitted.sum()), 1)) / _t(10 ** 6)
+        out["resolved"] = fitted & (out.bias_rel.abs() > z * out.bias_ci)
+    return out
+
+
+def _wall_at(walls: pd.Series | None, level: float) -> float:
+    """Mean wall time (s) of one run at ``level``, interpolated over the
+    ladder's levels on log-log axes (a run's cost goes as 1/dt)."""
+    if walls is None or not len(walls):
+        return math.nan
+    k = np.log(np.asarray(walls.index, float))
+    w = np.log(np.asarray(walls.to_numpy(), float))
+    if len(k) == 1:
+        return float(np.exp(w[0]) * walls.index[0] / level)
+    return float(np.exp(np.interp(math.log(level), k, w, left=w[0] + k[0] - math.log(level),
+                                  right=w[-1] + k[-1] - math.log(level))))
+
+
 def seeds_for(rel_sd: float, resolution: float, power: float = 0.0) -> int:
     """Seeds that resolve a relative difference to +-``resolution`` (95%)
     when one seed's paired difference has relative spread ``rel_sd``; with
@@ -330,7 +523,51 @@ def tables(ladder: Ladder, runs: pd.DataFrame) -> dict[str, pd.DataFrame]:
     """Every table of the ladder's report, by name (the CSV files' names)."""
     a, b = _compared(ladder)
     return {"levels": level_table(runs), "differences": differences(runs, a, b), "limits": limits(runs, a, b),
-            "pooled": pooled_differences(runs, a, b), "windows": window_differences(runs, a, b)}
+            "pooled": pooled_differences(runs, a, b), "windows": window_differences(runs, a, b),
+            "bias": joint_fit(runs, ladder.methods)}
+
+
+def _dt_text(row, tol: float) -> str:
+    name = f"dt_{round(100 * tol):g}pct"
+    bound = float(row[name + "_bound"])
+    if bool(row[name + "_beyond"]):
+        return f"within {100 * tol:g}% at every level run (to {bound / config.DT:g} dt0)"
+    return (f"within {100 * tol:g}% up to dt = {bound:.2g} s ({bound / config.DT:.2g} dt0, the upper 95% bound; "
+            f"a run of the ladder's strain then takes {float(row[name + '_wall_s']):.2g} s)")
+
+
+def answer_sentences(ladder: Ladder, bias: pd.DataFrame, levels: pd.DataFrame) -> list[str]:
+    """One sentence per method: its error in tau at the paper's dt against
+    the shared dt -> 0 limit (value +- CI, or the bound it is below), its
+    energy-ledger residual there, and the dt at which it is within 1%."""
+    out = []
+    tau = bias[bias.quantity == "tau"]
+    for r in tau.itertuples():
+        row = r._asdict()
+        if r.status != "fitted":
+            out.append(f"**{r.method}**: tau's error at the paper's dt not estimated ({r.status}).")
+            continue
+        lv = levels[(levels.method == r.method) & (np.isclose(levels.level, 1.0))]
+        ledger = (f"; its energy ledger misses {100 * abs(float(lv.energy_residual_rel.iloc[0])):.2g}% of the "
+                  "boundary work there" if len(lv) else "")
+        if not r.shared:
+            out.append(f"**{r.method}**: its own dt -> 0 limit differs from the joint one by "
+                       f"{_pct(r.own_limit_rel, r.own_limit_ci)} (resolved): the methods do not share a limit, so "
+                       f"no error is stated{ledger}.")
+            continue
+        if r.lack_of_fit_p < 1.0 - config.CONFIDENCE:
+            out.append(f"**{r.method}**: the fit of tau(dt) fails its lack-of-fit test (p = {r.lack_of_fit_p:.2g}); "
+                       f"no error is stated from it" + (f" (direct dt0 vs dt0 x {r.fine_level:g}: "
+                                                        f"{_pct(r.direct_rel, r.direct_ci)})"
+                                                        if math.isfinite(row.get("direct_rel", math.nan)) else "")
+                       + f"{ledger}.")
+            continue
+        size = (f"differs from the shared dt -> 0 limit by {_pct(r.bias_rel, r.bias_ci)} (resolved)" if r.resolved
+                else f"is within {100 * (abs(r.bias_rel) + r.bias_ci):.2g}% of the shared dt -> 0 limit "
+                     f"({_pct(r.bias_rel, r.bias_ci)}, not resolved)")
+        out.append(f"**{r.method}**: tau at the paper's dt ({config.DT:g} s) {size}, over {r.seeds} seeds{ledger}; "
+                   f"{_dt_text(row, config.BIAS_TOLERANCES[0])}.")
+    return out
 
 
 def report(ladder: Ladder, runs: pd.DataFrame, failed: list[str], computed: dict[str, pd.DataFrame] | None = None
@@ -342,9 +579,12 @@ def report(ladder: Ladder, runs: pd.DataFrame, failed: list[str], computed: dict
     lines = [f"# dt -> 0 ladder: {ladder.model}, packing {ladder.packing:g}, {ladder.rate:g}/s, {ladder.law} law",
              "", f"{len(ladder.seeds)} seeds ({min(ladder.seeds)}-{max(ladder.seeds)}), strain {ladder.strain:g} "
              f"(steady window: its second half), levels dt0 x {', '.join(f'{k:g}' for k in sorted(ladder.levels))}, "
-             f"dt0 = {config.DT:g} s.  CIs: 95%, over seeds.", ""]
+             f"dt0 = {config.DT:g} s.  CIs: 95%, over seeds.", "",
+             *answer_sentences(ladder, computed["bias"], lv), ""]
     if failed:
-        lines += [f"{len(failed)} runs failed and are left out:", *[f"- {f}" for f in failed[:20]], ""]
+        lines += [f"{len(failed)} runs failed and are left out:", *[f"- {f}" for f in failed[:5]],
+                  *([f"- and {len(failed) - 5} more (runs.csv lists every finished run)"] if len(failed) > 5 else []),
+                  ""]
     lines += ["## Steady means", "", "| method | dt/dt0 | seeds | tau (N/m) | tau_R/tau | coordination | "
               "ke trans (J/m^2) | unconverged steps |", "|---|---|---|---|---|---|---|---|"]
     for r in lv.itertuples():
@@ -373,6 +613,25 @@ def report(ladder: Ladder, runs: pd.DataFrame, failed: list[str], computed: dict
                      f"{r.limit_a:.5g} ± {r.limit_a_ci:.2g} | {_pct(r.limit_rel_diff, r.limit_rel_ci)} | "
                      f"{100 * r.slope_b:+.2f}%/dt0 | {100 * r.slope_a:+.2f}%/dt0 | "
                      f"{r.lack_of_fit_p_b:.2g}, {r.lack_of_fit_p_a:.2g} |")
+    lines += ["", "## The explicit error: every method fitted jointly, the dt -> 0 limit shared", "",
+              "q_m(k) = q0 + b_m k (+ c_m k^2 where resolved), k = dt/dt0, one fixed design per seed; bias = "
+              "q_m(dt0)/q0 - 1, resolved family-wise over the table; own limit: the method fitted alone, against "
+              "q0; direct: dt0 against the finest level, beside the fit's value for the same difference.", "",
+              "| quantity | method | order | bias at dt0 | resolved | own limit - q0 | direct | fitted | agree | "
+              "lack-of-fit p | dt within 1% / 3% / 10% (upper bound, dt0) |", "|---" * 11 + "|"]
+    for r in computed["bias"].itertuples():
+        if r.status != "fitted":
+            lines.append(f"| {r.quantity} | {r.method} | {r.status} | | | | | | | | |")
+            continue
+        row = r._asdict()
+        dts = " / ".join(("≥" if row[f"dt_{round(100 * t):g}pct_beyond"] else "")
+                         + f"{row[f'dt_{round(100 * t):g}pct_bound'] / config.DT:.2g}" for t in config.BIAS_TOLERANCES)
+        direct = (_pct(r.direct_rel, r.direct_ci), _pct(r.fitted_rel, r.fitted_ci), "yes" if r.agrees else "NO") \
+            if math.isfinite(row.get("direct_rel", math.nan)) else ("n/a", "n/a", "n/a")
+        lines.append(f"| {r.quantity} | {r.method} | {r.order} | {_pct(r.bias_rel, r.bias_ci)} | "
+                     f"{'yes' if r.resolved else 'no'} | {_pct(r.own_limit_rel, r.own_limit_ci)}"
+                     f"{'' if r.shared else ' (not shared)'} | {direct[0]} | {direct[1]} | {direct[2]} | "
+                     f"{r.lack_of_fit_p:.2g} | {dts} |")
     lines += ["", f"## tau by strain window: {a} against {b}", "",
               "| strain | " + " | ".join(f"dt0 x {k:g}" for k in sorted(ladder.levels)) + " |",
               "|---|" + "---|" * len(ladder.levels)]
@@ -396,8 +655,8 @@ def report(ladder: Ladder, runs: pd.DataFrame, failed: list[str], computed: dict
 def run_ladder(ladder: Ladder, runs: str | Path, out: str | Path, *, workers: int | None = None,
                scheduler: str | None = None, progress: bool = True) -> Path:
     """Run (or find cached) every run of ``ladder`` in ``runs`` and write
-    ``out``/runs.csv, levels.csv, differences.csv, limits.csv, windows.csv
-    and summary.md (written last).  Returns the summary's path."""
+    ``out``/runs.csv, levels.csv, differences.csv, limits.csv, pooled.csv,
+    windows.csv, bias.csv and summary.md (written last).  Returns the summary's path."""
     specs = ladder.specs()
     outcomes = execute(specs, runs, scheduler=scheduler, workers=workers, progress=progress)
     failed = [f"{o.spec.label()}: {o.status}: {o.reason.splitlines()[0] if o.reason else ''}"

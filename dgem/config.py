@@ -229,3 +229,6 @@ ENERGY_SHARE_MARGIN = 0.5
 LIMIT_METHODS = ("verlet", "dgem-newton")
 LIMIT_LEVELS = (0.25, 0.5, 1.0, 2.0, 3.0)
 LIMIT_STRAIN = 20.0
+#: the explicit error (comparisons.limit.joint_fit): the tolerances on |bias|
+#: (fractions of the shared dt -> 0 limit) at which the largest dt is given
+BIAS_TOLERANCES = (0.01, 0.03, 0.10)

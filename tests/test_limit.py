@@ -111,14 +111,18 @@ def test_branch_starts_from_its_source_and_checks_its_dt():
 
 # ---------------------------------------------------------------- statistics
 
-def _synthetic(rng, seeds, levels, limits, slopes, sd=0.13, curvature=0.0):
-    """Runs of two methods: tau = q0_m (1 + b_m k + c k^2) (1 + noise), seeds independent."""
+def _synthetic(rng, seeds, levels, limits, slopes, sd=0.13, curvature=0.0, common=0.0):
+    """Runs of two methods: tau = q0_m (1 + b_m k + c k^2) (1 + noise), seeds
+    independent; ``common``: the sd of a noise term each seed shares between
+    all its runs (a seed's disc set and start), which correlates its cells."""
+    shared = common * rng.standard_normal(seeds)
     rows = []
     for m, q0, b in zip(("verlet", "dgem-newton"), limits, slopes):
         for k in levels:
             for s in range(seeds):
-                rows.append({"method": m, "level": k, "seed": s,
-                             "tau": q0 * (1 + b * k + curvature * k * k) * (1 + sd * rng.standard_normal())})
+                rows.append({"method": m, "level": k, "seed": s, "wall_s": 1.0 / k,
+                             "tau": q0 * (1 + b * k + curvature * k * k)
+                             * (1 + shared[s] + sd * rng.standard_normal())})
     return pd.DataFrame(rows)
 
 
@@ -161,6 +165,94 @@ def test_the_order_test_takes_a_resolved_curvature():
     assert abs(r.limit_a - 0.08) <= r.limit_a_ci * 1.5 and abs(r.limit_b - 0.08) <= r.limit_b_ci * 1.5
 
 
+def _bias(runs, method, **kw):
+    fit = limit.joint_fit(runs, ("verlet", "dgem-newton"), quantities=("tau",), **kw)
+    return fit.set_index("method").loc[method]
+
+
+def test_joint_fit_covers_the_known_bias_at_dt0():
+    """Shared limit, Verlet's bias -2% per dt0 and DGEM's +0.5%, 20% noise per
+    run plus a 10% part each seed shares between its runs, 48 seeds, levels
+    0.5-3: over 300 ensembles the 95% CI of each method's bias at dt0 covers
+    the true value 92-98% of the time (binomial sd 1.3% at 300), the shared
+    limit is accepted and the lack-of-fit test rejects at about its nominal
+    5%."""
+    rng = np.random.default_rng(21)
+    cover = {"verlet": [], "dgem-newton": []}
+    shared, rejected = [], []
+    for _ in range(300):
+        runs = _synthetic(rng, 48, (0.5, 1, 2, 3), (0.08, 0.08), (-0.02, 0.005), sd=0.2, common=0.1)
+        fit = limit.joint_fit(runs, ("verlet", "dgem-newton"), quantities=("tau",), tolerances=())
+        for r in fit.itertuples():
+            cover[r.method].append(abs(r.bias_rel - {"verlet": -0.02, "dgem-newton": 0.005}[r.method]) <= r.bias_ci)
+        shared.append(bool(fit.shared.all()))
+        rejected.append(fit.lack_of_fit_p.iloc[0] < 0.05)
+    for m, hits in cover.items():
+        assert 0.92 <= np.mean(hits) <= 0.98, (m, np.mean(hits))
+    assert np.mean(shared) >= 0.93
+    assert 0.01 <= np.mean(rejected) <= 0.10, np.mean(rejected)
+
+
+def test_joint_fit_negative_control_and_injected_bias():
+    """Two methods that are one integrator (no dt dependence, one limit):
+    nothing resolved, family-wise, in at least 93% of 200 ensembles.  A bias
+    injected into one of them, 3% at dt0 growing with dt, is recovered within
+    its CI and resolved with 400 seeds; a 3% offset at every level is a
+    second limit: the shared limit is rejected, the offset recovered."""
+    rng = np.random.default_rng(23)
+    quiet = []
+    for _ in range(200):
+        runs = _synthetic(rng, 48, (0.5, 1, 2, 3), (0.08, 0.08), (0.0, 0.0), sd=0.2)
+        fit = limit.joint_fit(runs, ("verlet", "dgem-newton"), quantities=("tau",), tolerances=())
+        quiet.append(not fit.resolved.any())
+    assert np.mean(quiet) >= 0.93, np.mean(quiet)
+    runs = _synthetic(rng, 400, (0.5, 1, 2, 3), (0.08, 0.08), (0.03, 0.0), sd=0.2)
+    r = _bias(runs, "verlet", tolerances=())
+    assert r.resolved and abs(r.bias_rel - 0.03) <= r.bias_ci and r.shared
+    runs = _synthetic(rng, 400, (0.5, 1, 2, 3), (0.08 * 1.03, 0.08), (0.0, 0.0), sd=0.1)
+    fit = limit.joint_fit(runs, ("verlet", "dgem-newton"), quantities=("tau",), tolerances=()).set_index("method")
+    assert not fit.shared.all()
+    own = fit.loc["verlet"].own_limit_rel - fit.loc["dgem-newton"].own_limit_rel
+    assert abs(own - 0.03) <= 2 * fit.loc["verlet"].own_limit_ci
+
+
+def test_joint_fit_takes_a_resolved_curvature_and_flags_a_misfit():
+    """Verlet's error quadratic in dt (1% dt0^-1 + 2% dt0^-2): order 2 for
+    Verlet, 1 for DGEM, the bias at dt0 (3%) recovered.  A level that jumps
+    off any polynomial (+8% at dt0 only) fails the lack-of-fit test and the
+    direct difference disagrees with the fitted one."""
+    rng = np.random.default_rng(29)
+    rows = []
+    for s in range(300):
+        for m, (b, c) in {"verlet": (0.01, 0.02), "dgem-newton": (0.0, 0.0)}.items():
+            for k in (0.25, 0.5, 1, 2, 3):
+                rows.append({"method": m, "level": k, "seed": s, "wall_s": 1.0 / k,
+                             "tau": 0.08 * (1 + b * k + c * k * k) * (1 + 0.05 * rng.standard_normal())})
+    runs = pd.DataFrame(rows)
+    fit = limit.joint_fit(runs, ("verlet", "dgem-newton"), quantities=("tau",), tolerances=()).set_index("method")
+    assert fit.loc["verlet"].order == 2 and fit.loc["dgem-newton"].order == 1
+    assert abs(fit.loc["verlet"].bias_rel - 0.03) <= fit.loc["verlet"].bias_ci
+    assert fit.loc["verlet"].agrees
+    bad = runs.copy()
+    hit = (bad.method == "verlet") & (bad.level == 1)
+    bad.loc[hit, "tau"] *= 1.08
+    fit = limit.joint_fit(bad, ("verlet", "dgem-newton"), quantities=("tau",), tolerances=()).set_index("method")
+    assert fit.loc["verlet"].lack_of_fit_p < 1e-3 and not fit.loc["verlet"].agrees
+
+
+def test_joint_fit_largest_dt_within_a_tolerance():
+    """A bias of exactly 2% per dt0, nearly noiseless: within 1% up to
+    dt0/2 and within 3% up to 1.5 dt0; 10% is never reached inside the
+    ladder (levels to 3 dt0), which is said.  The wall time follows 1/dt."""
+    rng = np.random.default_rng(31)
+    runs = _synthetic(rng, 24, (0.5, 1, 2, 3), (0.08, 0.08), (0.02, 0.0), sd=1e-5)
+    r = _bias(runs, "verlet")
+    assert r.dt_1pct == pytest.approx(0.5 * DT0, rel=0.02) and r.dt_1pct_bound <= r.dt_1pct
+    assert r.dt_3pct == pytest.approx(1.5 * DT0, rel=0.02) and not r.dt_3pct_beyond
+    assert r.dt_10pct_beyond and r.dt_10pct_bound == pytest.approx(3 * DT0)
+    assert r.dt_3pct_wall_s == pytest.approx(1.0 / (r.dt_3pct_bound / DT0), rel=1e-6)
+
+
 def test_ratio_of_means_against_a_known_ratio():
     rng = np.random.default_rng(3)
     hits = 0
@@ -201,3 +293,7 @@ def test_limit_runs_a_ladder_and_writes_its_report(tmp_path):
     text = (tmp_path / "rep" / "summary.md").read_text()
     assert "## The dt -> 0 limits" in text and "dgem-newton - verlet" in text and "Pooled over the levels" in text
     assert (tmp_path / "rep" / "pooled.csv").exists()
+    bias = pd.read_csv(tmp_path / "rep" / "bias.csv")
+    assert set(bias.method) == {"verlet", "dgem-newton"} and (bias.seeds[bias.quantity == "tau"] == 3).all()
+    first = text.split("## ")[0]  # the answer, before any table
+    assert "**verlet**: tau at the paper's dt" in first and "**dgem-newton**: tau at the paper's dt" in first
