@@ -56,7 +56,7 @@ from scipy import stats
 from dgem import source_hash
 from dgem.builders import paper_cell
 from dgem.config import (BAGNOLD_MAX_RATE, BLOCKS, INVARIANCE_WINDOWS, LIMIT_ALPHA, PRESETS, PROFILE_BINS,
-                         REFERENCE_SEEDS, STATIONARITY_ALPHA, TARGET_RESOLUTION)
+                         REFERENCE_SEEDS, STATIONARITY_ALPHA)
 from dgem.runfolder import RunFolder
 from dgem.scene import particle_params
 from dgem.stats import CONFIDENCE, STEADY_FROM, block_mean, steady, window_row
@@ -593,69 +593,4 @@ def bagnold_table(summary: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd
                      "ratio_rate_max": float(rr["rate"].max()) if len(rr) else math.nan,
                      "range_max": last, "range_n": len(rng), "limit": first_bad,
                      "rates": ",".join(f"{r:g}" for r in sorted(d["rate"]))})
-    return pd.DataFrame(rows)
-
-
-#: quantities of the answer table: the steady shear stress and the Reynolds ratio
-ANSWER_QUANTITIES = (("tau", "tau (eq. 48)"), ("ratio", "tau_R / tau (eq. 49 / eq. 48)"))
-
-
-def references(ladder: pd.DataFrame) -> pd.DataFrame:
-    """The dt-converged reference per (point, law) from the ensembles of the
-    reference ladder (one row per point, law and dt).
-
-    The reference is the finest level; it counts as converged for a quantity
-    when the two finest levels agree within their combined 95% CI (same
-    seeds), and the difference between them is reported either way."""
-    rows = []
-    for (model, packing, rate, law), g in ladder.groupby(["model", "packing", "rate", "law"], sort=False):
-        g = g.sort_values("dt", ascending=False)
-        fine = g.iloc[-1]
-        row = {"model": model, "packing": packing, "rate": rate, "law": law, "dt": float(fine["dt"]),
-               "levels": " ".join(f"{x:g}" for x in g["dt"]), "replicas": int(fine["replicas"]),
-               "stationary": bool(fine["stationary"])}
-        for q, _ in ANSWER_QUANTITIES:
-            row[q], row[q + "_ci"], row[q + "_se"] = float(fine[q]), float(fine[q + "_ci"]), float(fine[q + "_se"])
-            if len(g) >= 2:
-                coarse = g.iloc[-2]
-                step, step_ci = float(coarse[q] - fine[q]), math.hypot(coarse[q + "_ci"], fine[q + "_ci"])
-                row[q + "_level_step"], row[q + "_level_step_ci"] = step, step_ci
-                row[q + "_converged"] = bool(abs(step) <= step_ci)
-            else:
-                row[q + "_level_step"], row[q + "_level_step_ci"], row[q + "_converged"] = math.nan, math.nan, False
-        rows.append(row)
-    return pd.DataFrame(rows)
-
-
-def answer(summary: pd.DataFrame, refs: pd.DataFrame) -> pd.DataFrame:
-    """Each backend's error at the paper's dt against the reference of its law.
-
-    Per reference point, backend and quantity: the backend's ensemble value
-    and CI, the reference's, the error ``value - reference`` with the CI
-    ``hypot(ci, ci_ref)`` (independent replicas), both in % of the
-    reference, ``resolved`` when the error exceeds its CI, and the replicas
-    (per point, backend and reference alike) that would bring the CI to
-    ``TARGET_RESOLUTION``: ``R (1.96 se / target)^2`` from the standard
-    error of the difference (the t quantile of few replicas, which widens
-    the CI itself, tends to 1.96 for many)."""
-    rows = []
-    for ref in refs.itertuples(index=False):
-        at = summary[(summary.model == ref.model) & (summary.packing == ref.packing) & (summary.rate == ref.rate)
-                     & (summary.law == ref.law)]
-        for b in at.itertuples(index=False):
-            for q, label in ANSWER_QUANTITIES:
-                v, ci = float(getattr(b, q)), float(getattr(b, q + "_ci"))
-                rv, rci = float(getattr(ref, q)), float(getattr(ref, q + "_ci"))
-                err, eci = v - rv, math.hypot(ci, rci)
-                ese = math.hypot(float(getattr(b, q + "_se")), float(getattr(ref, q + "_se")))
-                pct = 100.0 / abs(rv) if rv else math.nan
-                rows.append({"model": ref.model, "packing": ref.packing, "rate": ref.rate, "backend": b.backend,
-                             "law": ref.law, "quantity": label, "value": v, "ci": ci, "reference": rv,
-                             "reference_ci": rci, "reference_dt": ref.dt,
-                             "reference_converged": bool(getattr(ref, q + "_converged")),
-                             "replicas": int(b.replicas), "stationary": bool(b.stationary and ref.stationary),
-                             "error_pct": err * pct, "error_ci_pct": eci * pct,
-                             "resolved": bool(abs(err) > eci),
-                             "replicas_for_target": math.ceil(b.replicas * (Z95 * ese * pct / TARGET_RESOLUTION) ** 2)
-                             if math.isfinite(ese * pct) else math.nan})
     return pd.DataFrame(rows)

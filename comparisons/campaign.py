@@ -31,6 +31,14 @@ Profiles:
     reached more strain.  Model B at 0.4 and 0.55 over 2-100/s, 2 s of
     simulated time at every rate (strain 4 to 200), analysed with every
     point counted, to see whether that protocol alone produces a limit.
+
+The answer table (every profile but fixed-time): at each answer point, every
+backend runs its *answer ladder*, dt0 x ``config.ANSWER_LEVELS`` up to its
+stability estimate on the cell, and per contact law its native Verlet also
+runs dt0 x ``config.ANSWER_FINE``; the same seeds (1..answer replicas) at
+every level.  ``comparisons.limit.answer_table`` fits every backend of one
+law jointly, their dt -> 0 limit shared, and reads each one's error at dt0
+off the fit.  The level-1 runs of the first seeds are the campaign's own.
 """
 from __future__ import annotations
 
@@ -61,7 +69,7 @@ FIG5 = (0.5, 10.0)  # the case of the paper's Fig. 5
 #: where the answer table measures each backend's error at the paper's dt
 ANSWER_POINTS = (("paper-A", 0.4, 10.0), ("paper-A", 0.55, 10.0), ("paper-A", 0.7, 10.0),
                  ("paper-B", 0.4, 10.0), ("paper-B", 0.55, 10.0))
-REFERENCE_LEVELS = (2, 4)
+#: the native integrator that anchors each contact law's answer ladder at the fine level
 REFERENCE_INTEGRATOR = "verlet"
 
 
@@ -78,7 +86,7 @@ class RunSpec:
     seed: int = config.DEFAULT_SEED
     dt: float = config.DT
     friction_deg: float | None = None
-    role: str = "campaign"  # or "reference": a run of the dt-converged reference ladder
+    role: str = "campaign"  # or "answer": a run of the answer ladder
     #: adaptive length (``run.until_ci``; 0: the whole strain): ``strain`` is then a cap
     until_ci: float = 0.0
 
@@ -108,12 +116,14 @@ class Profile:
     tag: str  # the registry's backends with this tag run in the profile
     description: str = ""
     replicas: int = 1  # independent seeds per point (1..replicas)
-    #: points where each backend's error at the paper's dt is measured against a
-    #: dt-converged reference of its contact law (the answer table)
-    reference_points: tuple[tuple[str, float, float], ...] = ()
-    #: the reference ladder: the paper's dt divided by these, finest last
-    reference_levels: tuple[int, ...] = REFERENCE_LEVELS
-    #: the native integrator that runs the ladder
+    #: points where each backend's error at the paper's dt is measured (the answer table)
+    answer_points: tuple[tuple[str, float, float], ...] = ()
+    #: seeds of the answer ladder (1..answer_replicas; None: the profile's replicas)
+    answer_replicas: int | None = None
+    #: the answer ladder's levels (multiples of the paper's dt) and fine level
+    answer_levels: tuple[float, ...] = config.ANSWER_LEVELS
+    answer_fine: float = config.ANSWER_FINE
+    #: the native integrator that anchors each law's ladder at the fine level
     reference_integrator: str = REFERENCE_INTEGRATOR
     #: fixed-time variant: model -> simulated time (s) at every rate, so that
     #: the strain grows with the rate; None runs every rate to ``strain``
@@ -149,23 +159,47 @@ class Profile:
                 for (m, p, r) in self.points for b in chosen for seed in range(1, reps + 1)]
 
     def reference_backend(self, law: str) -> Backend:
-        """The backend of the reference ladder for contact law ``law``."""
+        """The native Verlet of contact law ``law``, where no chosen backend is it."""
         return Backend(f"reference-{law}", self.reference_integrator, law,
-                       label=f"reference ({self.reference_integrator}, {law} law, small dt)", color="k", marker="x")
+                       label=f"reference ({self.reference_integrator}, {law} law)", color="k", marker="x")
 
-    def reference_specs(self, registry: Registry, backends: tuple[str, ...] | None = None, *,
-                        replicas: int | None = None) -> list[RunSpec]:
-        """The reference ladder: at every reference point, for the contact law
-        of every chosen backend, the reference integrator at dt / level for
-        each level, with the same seeds as the campaign."""
+    def answer_specs(self, registry: Registry, backends: tuple[str, ...] | None = None, *,
+                     replicas: int | None = None) -> list[RunSpec]:
+        """The answer ladder: at every answer point, every chosen backend at
+        dt0 x each answer level up to its stability estimate on the cell
+        (dashpots included, from the first seed's scene: a level above it is
+        not run, and the report's levels say so), and per contact law its
+        native Verlet (the chosen backend that is one, else
+        :meth:`reference_backend`) also at the fine level; seeds
+        1..``replicas`` (default: the profile's answer replicas) at every
+        level.  The level-1 runs of seeds the campaign has are its own runs
+        (the same run keys)."""
         chosen = [registry[b] for b in (self.backends(registry) if backends is None else backends)]
-        laws = list(dict.fromkeys(b.contact_law for b in chosen))
-        reps = self.replicas if replicas is None else replicas
-        return [RunSpec(m, p, r, self.reference_backend(law), self.run_strain(m, r), seed=seed,
-                        dt=config.DT / level,
-                        role="reference")
-                for (m, p, r) in self.reference_points for law in laws for level in self.reference_levels
-                for seed in range(1, reps + 1)]
+        reps = replicas if replicas is not None else (self.answer_replicas or self.replicas)
+        if isinstance(reps, bool) or not isinstance(reps, int) or not 3 <= reps <= 100_000:
+            raise ValueError(f"answer_replicas = {reps!r}: must be an integer in [3, 100000] (the joint fit's CIs "
+                             "need at least 3 seeds)")
+        out = []
+        for (m, p, r) in self.answer_points:
+            strain = self.run_strain(m, r)
+            ladder = list(chosen)
+            anchors = {}
+            for law in dict.fromkeys(b.contact_law for b in chosen):
+                anchor = next((b for b in chosen if b.solver == self.reference_integrator and b.contact_law == law
+                               and not b.params), None)
+                if anchor is None:
+                    anchor = self.reference_backend(law)
+                    ladder.append(anchor)
+                anchors[anchor.name] = anchor
+            scene = RunSpec(m, p, r, chosen[0], strain).scene()
+            for b in ladder:
+                limit = b.dt_limit(b.with_law(scene))
+                levels = [k for k in self.answer_levels if config.DT * k <= limit]
+                if b.name in anchors:
+                    levels = [self.answer_fine, *levels]
+                out += [RunSpec(m, p, r, b, strain, seed=seed, dt=config.DT * k, role="answer")
+                        for k in levels for seed in range(1, reps + 1)]
+        return out
 
 
 def _unique(points):
@@ -189,9 +223,11 @@ QUICK = Profile(
     ]),
     tag="quick",
     replicas=4,
-    reference_points=ANSWER_POINTS,
+    # the answer at Model A (strain 10); Model B's cells are the full and answer profiles'
+    answer_points=ANSWER_POINTS[:3],
+    answer_replicas=24,
     description="representative subset of Table 1, strain 10 (Model A) and 20 (Model B), 4 seeds per point, "
-                "about 10 minutes on 2 cores")
+                "and the answer ladder at Model A 0.4, 0.55, 0.7 with 24 seeds")
 
 FULL = Profile(
     name="full", strain={"paper-A": 40.0, "paper-B": 40.0},
@@ -202,8 +238,10 @@ FULL = Profile(
     ]),
     tag="full",
     replicas=4,
-    reference_points=ANSWER_POINTS,
-    description="the whole of Table 1, strain 40, 4 seeds per point (many hours on 2 cores: a Dask cluster)")
+    answer_points=ANSWER_POINTS,
+    answer_replicas=16,
+    description="the whole of Table 1, strain 40, 4 seeds per point, and the answer ladder at its five cells "
+                "with 16 seeds (many hours on 2 cores: a Dask cluster)")
 
 FIXED_TIME = Profile(
     name="fixed-time", strain={},
@@ -218,8 +256,8 @@ FIXED_TIME = Profile(
 
 ANSWER = dataclasses.replace(
     FULL, name="answer", points=ANSWER_POINTS,
-    description="the full profile's answer table alone: its five answer cells (strain 40, 4 seeds) and their "
-                "reference ladders, without the rest of Table 1 (about 15 minutes on 2 cores)")
+    description="the full profile's answer table alone: its five answer cells (strain 40) and their answer "
+                "ladders (16 seeds), without the rest of Table 1")
 
 PROFILES = {p.name: p for p in (QUICK, FULL, FIXED_TIME, ANSWER)}
 

@@ -444,6 +444,9 @@ def joint_fit(runs: pd.DataFrame, methods: tuple[str, ...] | None = None, quanti
         q0 = coef[:, 0]
         limit, limit_ci = _mean_ci(q0)
         lof, lof_dof = _lack_of_fit(X, Y)
+        # what pairing the seeds buys: the median correlation of one seed's runs across (method, level) cells
+        corr = np.corrcoef(Y, rowvar=False)
+        pairing = float(np.nanmedian(corr[np.triu_indices_from(corr, 1)])) if n > 2 else math.nan
         fine = {m: per[m][0] for m in methods}
         walls = runs[runs.method.isin(methods)].groupby(["method", "level"])["wall_s"].mean()
         for m in methods:
@@ -457,7 +460,7 @@ def joint_fit(runs: pd.DataFrame, methods: tuple[str, ...] | None = None, quanti
                    "order": orders[m], "status": "fitted", "limit": limit, "limit_ci": limit_ci,
                    "bias_rel": bias, "bias_ci": bias_ci, "slope_rel": float(coef[:, 1 + sum(
                        orders[mm] for mm in methods[:methods.index(m)])].mean() / limit) if limit else math.nan,
-                   "lack_of_fit_p": lof, "lack_of_fit_dof": lof_dof,
+                   "lack_of_fit_p": lof, "lack_of_fit_dof": lof_dof, "seed_correlation": pairing,
                    "own_limit_rel": own_d, "own_limit_ci": own_ci}
             # the direct check: dt0 against the finest level, measured and fitted
             if 1.0 in per[m] and fine[m] < 1.0:
@@ -479,13 +482,46 @@ def joint_fit(runs: pd.DataFrame, methods: tuple[str, ...] | None = None, quanti
     out = pd.DataFrame(rows)
     if "own_limit_ci" in out:
         # the shared limit: each method's own intercept against the joint one, family-wise over the methods
-        z = _t(10 ** 6, 1.0 - (1.0 - config.CONFIDENCE) / len(methods)) / _t(10 ** 6)
-        out["shared"] = ~(out.own_limit_rel.abs() > z * out.own_limit_ci)
-        # resolved: family-wise over every fitted bias of the table (Bonferroni)
-        fitted = out.status == "fitted"
-        z = _t(10 ** 6, 1.0 - (1.0 - config.CONFIDENCE) / max(int(fitted.sum()), 1)) / _t(10 ** 6)
-        out["resolved"] = fitted & (out.bias_rel.abs() > z * out.bias_ci)
-    return out
+        out["shared"] = ~(out.own_limit_rel.abs() > _bonferroni(len(methods)) * out.own_limit_ci)
+    return family_resolved(out)
+
+
+def _bonferroni(family: int) -> float:
+    """The factor that turns a 95% CI into a family-wise 95% one over ``family`` tests (Bonferroni, normal)."""
+    return _t(10 ** 6, 1.0 - (1.0 - config.CONFIDENCE) / max(family, 1)) / _t(10 ** 6)
+
+
+def family_resolved(fit: pd.DataFrame) -> pd.DataFrame:
+    """``resolved``: a fitted bias whose CI, widened family-wise over every
+    fitted row of the table (Bonferroni), excludes 0."""
+    if "bias_ci" not in fit:
+        return fit.assign(resolved=False)
+    fitted = fit.status == "fitted"
+    return fit.assign(resolved=fitted & (fit.bias_rel.abs() > _bonferroni(int(fitted.sum())) * fit.bias_ci))
+
+
+def answer_table(runs: pd.DataFrame, quantities=("tau", "ratio")) -> pd.DataFrame:
+    """The answer of ``make compare``: per answer point and contact law, every
+    backend of that law in the answer ladder (runs with role ``answer``: one
+    row per run, as :func:`comparisons.analysis.summarize` gives them)
+    fitted jointly (:func:`joint_fit`), each backend's bias at dt0 read off
+    the shared fit; ``resolved`` family-wise over the whole table; and each
+    backend's mean energy-ledger residual at dt0 (native backends)."""
+    ladder = runs[runs.role == "answer"].rename(columns={"backend": "method"})
+    if not len(ladder):
+        return pd.DataFrame()
+    ladder = ladder.assign(level=np.round(ladder["dt"] / config.DT, 12))
+    parts = []
+    for (model, packing, rate, law), g in ladder.groupby(["model", "packing", "rate", "law"], sort=False):
+        fit = joint_fit(g, tuple(dict.fromkeys(g.method)), quantities=quantities)
+        at_dt0 = g[np.isclose(g.level, 1.0)].groupby("method")["energy_residual_rel"].mean()
+        fit.insert(0, "law", law)
+        fit.insert(0, "rate", rate)
+        fit.insert(0, "packing", packing)
+        fit.insert(0, "model", model)
+        fit["energy_residual_rel"] = fit.method.map(at_dt0)
+        parts.append(fit)
+    return family_resolved(pd.concat(parts, ignore_index=True))
 
 
 def _wall_at(walls: pd.Series | None, level: float) -> float:
@@ -616,8 +652,13 @@ def report(ladder: Ladder, runs: pd.DataFrame, failed: list[str], computed: dict
     lines += ["", "## The explicit error: every method fitted jointly, the dt -> 0 limit shared", "",
               "q_m(k) = q0 + b_m k (+ c_m k^2 where resolved), k = dt/dt0, one fixed design per seed; bias = "
               "q_m(dt0)/q0 - 1, resolved family-wise over the table; own limit: the method fitted alone, against "
-              "q0; direct: dt0 against the finest level, beside the fit's value for the same difference.", "",
-              "| quantity | method | order | bias at dt0 | resolved | own limit - q0 | direct | fitted | agree | "
+              "q0; direct: dt0 against the finest level, beside the fit's value for the same difference.", ""]
+    corr = computed["bias"].get("seed_correlation")
+    if corr is not None and corr.notna().any():
+        lines += [f"One seed's runs correlate across the (method, level) cells by a median r = "
+                  f"{float(corr[computed['bias'].quantity == 'tau'].median()):.2f} for tau: pairing the seeds removes "
+                  "about that fraction of the variance of a difference between two cells.", ""]
+    lines += ["| quantity | method | order | bias at dt0 | resolved | own limit - q0 | direct | fitted | agree | "
               "lack-of-fit p | dt within 1% / 3% / 10% (upper bound, dt0) |", "|---" * 11 + "|"]
     for r in computed["bias"].itertuples():
         if r.status != "fitted":

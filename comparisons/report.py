@@ -28,10 +28,11 @@ from dgem.io import atomic_write_json, atomic_write_text, sha256_file
 from dgem.run import versions
 from dgem.runfolder import RunFolder
 
-from dgem.config import DT, STATIONARITY_ALPHA, TARGET_RESOLUTION
+from dgem.config import BIAS_TOLERANCES, CONFIDENCE, DT, STATIONARITY_ALPHA, TARGET_RESOLUTION
 
 from . import analysis, conclusions
-from .campaign import PROFILES, REFERENCE_LEVELS as PROFILE_LEVELS, RunSpec
+from .campaign import PROFILES, RunSpec
+from .limit import answer_table, seeds_for
 from .conclusions import REPRODUCED, differences, verdict_table
 from .executor import Outcome, execute
 from .figures import CAPTIONS, FIGURES
@@ -54,19 +55,19 @@ def resolve_backends(names: list[str] | None, default: tuple[str, ...], registry
 
 
 def specs_for(profile: str, registry, backends: list[str] | None = None, replicas: int | None = None,
-              until_ci: float = 0.0) -> list[RunSpec]:
+              until_ci: float = 0.0, answer_replicas: int | None = None) -> list[RunSpec]:
     """The profile's runs with the named backends (default: the profile's),
     looked up in ``registry``, and ``replicas`` seeds per point (default: the
-    profile's), followed by its reference ladder for the answer table (run
-    whole); ``until_ci``: the adaptive length of the native runs
-    (:meth:`Profile.specs`)."""
+    profile's), followed by its answer ladder (run whole) with
+    ``answer_replicas`` seeds (default: the profile's); ``until_ci``: the
+    adaptive length of the native runs (:meth:`Profile.specs`)."""
     if profile not in PROFILES:
         raise CompareError(f"profile = {profile!r}: unknown profile (allowed: {', '.join(PROFILES)})")
     p = PROFILES[profile]
     try:
         names = resolve_backends(backends, p.backends(registry), registry)
         return [*p.specs(registry, names, replicas=replicas, until_ci=until_ci),
-                *p.reference_specs(registry, names, replicas=replicas)]
+                *(p.answer_specs(registry, names, replicas=answer_replicas) if p.answer_points else [])]
     except ValueError as e:
         raise CompareError(str(e)) from None
 
@@ -83,17 +84,16 @@ def reference_of(registry) -> str:
 @dataclass
 class Analysis:
     """Every table of a report: ``runs`` one row per run (campaign and
-    reference ladder), ``summary`` one row per campaign point (replica
+    answer ladder; a run both use has a row for each), ``summary`` one row per campaign point (replica
     ensembles), ``bagnold`` fits and limits, ``verdicts``, ``differences``
-    from the reference backend, ``references`` (the dt-converged values per
-    law) and ``answer`` (each backend's error at the paper's dt)."""
+    from the reference backend and ``answer`` (each backend's error at the
+    paper's dt, from the joint fit of its law's answer ladder)."""
 
     runs: pd.DataFrame
     summary: pd.DataFrame
     bagnold: pd.DataFrame
     verdicts: pd.DataFrame
     differences: pd.DataFrame
-    references: pd.DataFrame
     answer: pd.DataFrame
 
 
@@ -104,19 +104,17 @@ def analyse(outcomes: list[Outcome], registry, *, require_stationary: bool = Tru
     runs = analysis.summarize(outcomes)
     empty = pd.DataFrame()
     if not len(runs):
-        return Analysis(runs, empty, empty, empty, empty, empty, empty)
-    campaign, ladder = runs[runs.role == "campaign"], runs[runs.role == "reference"]
+        return Analysis(runs, empty, empty, empty, empty, empty)
+    campaign = runs[runs.role == "campaign"]
     summary = analysis.ensembles(campaign) if len(campaign) else empty
     if not len(summary):
-        return Analysis(runs, summary, empty, empty, empty, empty, empty)
+        return Analysis(runs, summary, empty, empty, empty, empty)
     counted = summary[summary.stationary] if require_stationary else summary
     bagnold = analysis.bagnold_table(counted, campaign)
     backends = [b for b in registry if b in set(summary.backend)]
     ref = reference_of(registry)
-    refs = analysis.references(analysis.ensembles(ladder)) if len(ladder) else empty
-    answer = analysis.answer(summary, refs) if len(refs) else empty
     return Analysis(runs, summary, bagnold, verdict_table(counted, bagnold, backends, ref), differences(bagnold, ref),
-                    refs, answer)
+                    answer_table(runs))
 
 
 def headline(bagnold: pd.DataFrame) -> list[dict]:
@@ -158,8 +156,7 @@ def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s:
                              if o.reason else ""} for o in outcomes if not o.ok], columns=["run", "status", "reason"])
     written = []
     for name, df in (("summary", summary), ("runs", an.runs), ("bagnold", bagnold), ("verdicts", verdicts),
-                     ("differences", diffs), ("missing", missing), ("references", an.references),
-                     ("answer", an.answer)):
+                     ("differences", diffs), ("missing", missing), ("answer", an.answer)):
         written.append(atomic_write_text(out / f"{name}.csv", df.to_csv(index=False, float_format="%.6g")))
     texts = {}
     campaign = [o for o in outcomes if o.spec.role == "campaign"]
@@ -223,13 +220,14 @@ def _report_intact(out: Path, inputs: str) -> bool:
 
 def compare(profile: str = "quick", *, registry, backends: list[str] | None = None, replicas: int | None = None,
             runs: Path = Path("runs"), reports: Path = Path("reports"), scheduler: str | None = None,
-            workers: int | None = None, progress: bool = True, until_ci: float = 0.0) -> tuple[Path, list[Outcome]]:
+            workers: int | None = None, progress: bool = True, until_ci: float = 0.0,
+            answer_replicas: int | None = None) -> tuple[Path, list[Outcome]]:
     """Run (or reuse) a profile's campaign and write the report.  ``registry``:
     the backends (``harness.registry.BACKENDS``); ``backends``: names to run
     (default: the profile's); ``replicas``: seeds per point (default: the
     profile's; more replicas reuse the cached ones); ``until_ci``: stop each
     native run at that relative CI of tau (0: the profile's whole strain)."""
-    specs = specs_for(profile, registry, backends, replicas, until_ci)
+    specs = specs_for(profile, registry, backends, replicas, until_ci, answer_replicas)
     reference_of(registry)
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
         raise CompareError(f"workers = {workers!r}: must be an integer >= 0 (0: in this process, no Dask)")
@@ -240,41 +238,83 @@ def compare(profile: str = "quick", *, registry, backends: list[str] | None = No
     return index, outcomes
 
 
+def _pct(x: float, ci: float) -> str:
+    return "n/a" if not (math.isfinite(x) and math.isfinite(ci)) else f"{100 * x:+.2f} ± {100 * ci:.2f}%"
+
+
+def _column(df: pd.DataFrame, name: str) -> pd.Series:
+    return df[name] if name in df else pd.Series(np.nan, index=df.index)
+
+
 def _answer_view(ans: pd.DataFrame) -> pd.DataFrame:
-    """The answer table as shown: value, reference and error with their CIs."""
+    """The answer table as shown: per cell, backend and quantity, the bias at
+    dt0 against the shared dt -> 0 limit with its checks."""
     if ans is None or not len(ans):
         return ans
-    f = lambda x, c: f"{x:.4g} ± {c:.2g}"  # noqa: E731
+    fitted = ans[ans.status == "fitted"]
+    tol = f"dt_{round(100 * BIAS_TOLERANCES[0]):g}pct"
     return pd.DataFrame({
-        "cell": [f"{m[-1]} {p:g}, {r:g}/s" for m, p, r in zip(ans.model, ans.packing, ans.rate)],
-        "quantity": ans.quantity, "backend": ans.backend, "law": ans.law,
-        "value": [f(x, c) for x, c in zip(ans.value, ans.ci)],
-        "reference": [f(x, c) + ("" if ok else " (not converged)")
-                      for x, c, ok in zip(ans.reference, ans.reference_ci, ans.reference_converged)],
-        "error %": [f"{e:+.1f} ± {c:.1f}" for e, c in zip(ans.error_pct, ans.error_ci_pct)],
-        "resolved": ["yes" if x else "no" for x in ans.resolved],
-        "stationary": ["yes" if x else "no (drifts)" for x in ans.stationary],
-        "replicas": ans.replicas, f"replicas for ±{TARGET_RESOLUTION:g}%": ans.replicas_for_target})
+        "cell": [f"{m[-1]} {p:g}, {r:g}/s" for m, p, r in zip(fitted.model, fitted.packing, fitted.rate)],
+        "quantity": fitted.quantity, "backend": fitted.method, "law": fitted.law,
+        "levels (dt0)": fitted.levels, "seeds": fitted.seeds, "order": fitted.order,
+        "dt -> 0 limit": [f"{x:.4g} ± {c:.2g}" for x, c in zip(fitted.limit, fitted.limit_ci)],
+        "error at dt0": [_pct(x, c) for x, c in zip(fitted.bias_rel, fitted.bias_ci)],
+        "resolved": ["yes" if x else "no" for x in fitted.resolved],
+        "limit shared": ["yes" if x else f"no ({_pct(d, c)})"
+                         for x, d, c in zip(fitted.shared, fitted.own_limit_rel, fitted.own_limit_ci)],
+        "direct dt0 vs fine": [_pct(x, c) for x, c in zip(_column(fitted, "direct_rel"), _column(fitted, "direct_ci"))],
+        "lack-of-fit p": [f"{p:.2g}" for p in fitted.lack_of_fit_p],
+        f"dt within {100 * BIAS_TOLERANCES[0]:g}% (dt0)": [("≥" if beyond else "") + f"{b / DT:.2g}" for b, beyond in
+                                                          zip(fitted[tol + "_bound"], fitted[tol + "_beyond"])]})
 
 
-def _answer_text(ans: pd.DataFrame, refs: pd.DataFrame) -> str:
+def _answer_text(ans: pd.DataFrame) -> str:
+    """The answer on the first screen: one sentence per backend over the
+    answer cells (HTML), then how it was obtained."""
     if ans is None or not len(ans):
-        return "No reference ladder in this campaign (the profile names no reference points)."
-    tau = ans[ans.quantity.str.startswith("tau (")]
-    res = tau[tau.resolved]
-    conv = refs["tau_converged"].mean() if len(refs) else math.nan
-    step_ci = (100 * refs["tau_level_step_ci"] / refs["tau"].abs()).median() if len(refs) else math.nan
-    lead = (f"Error = backend at the paper's dt ({DT:g} s) minus the reference of its contact law (native Verlet "
-            f"at dt/{' and dt/'.join(map(str, PROFILE_LEVELS))}, the finest taken, same seeds), in % of the "
-            f"reference, with the 95% CI of the difference of independent replica means. ")
-    lead += (f"The tau error is resolved (its CI excludes zero) for {len(res)} of {len(tau)} backend-cell pairs"
-             + (": " + "; ".join(f"{r.backend} {r.model[-1]} {r.packing:g}: {r.error_pct:+.1f} ± {r.error_ci_pct:.1f}%"
-                                 for r in res.itertuples()) if len(res) else "") + ". ")
-    lead += (f"Resolution reached: median ±{tau.error_ci_pct.median():.1f}% (best ±{tau.error_ci_pct.min():.1f}%); "
-             f"±{TARGET_RESOLUTION:g}% would need about {int(tau.replicas_for_target.median())} replicas per point "
-             f"(median; the Dask path). References converged (dt/2 and dt/4 agree within their CI) in {conv:.0%} of "
-             f"the cells, a check only as sharp as that CI (median ±{step_ci:.1f}% of the reference).")
-    return lead
+        return "<p>No answer ladder in this campaign (the profile names no answer points).</p>"
+    tau = ans[(ans.quantity == "tau") & (ans.status == "fitted")]
+    tol = f"dt_{round(100 * BIAS_TOLERANCES[0]):g}pct"
+    items = []
+    for backend, g in tau.groupby("method", sort=False):
+        cells = []
+        for r in g.itertuples():
+            cell = f"{r.model[-1]} {r.packing:g}"
+            if not r.shared:
+                cells.append(f"{cell}: its own limit differs ({_pct(r.own_limit_rel, r.own_limit_ci)}), no error "
+                             "stated")
+            elif r.lack_of_fit_p < 1.0 - CONFIDENCE:
+                cells.append(f"{cell}: the fit fails its lack-of-fit test (p = {r.lack_of_fit_p:.2g}), no error stated")
+            else:
+                cells.append(f"{cell} {_pct(r.bias_rel, r.bias_ci)}" + (" (resolved)" if r.resolved else ""))
+        ok = g[g.shared & ~(g.lack_of_fit_p < 1.0 - CONFIDENCE)]
+        bound = (f"; every error not resolved is within {100 * float((ok.bias_rel.abs() + ok.bias_ci).max()):.2g}%"
+                 if len(ok) and not ok.resolved.all() else "")
+        ledger = g.energy_residual_rel.dropna()
+        ledger_text = (f"; the energy ledger misses {100 * float(ledger.abs().mean()):.2g}% of the boundary work at "
+                       "dt0" if len(ledger) else "")
+        reach = g[tol + "_bound"].min()
+        walls = g[tol + "_wall_s"]
+        reach_text = (f"; within {100 * BIAS_TOLERANCES[0]:g}% in every cell up to dt = {reach:.2g} s "
+                      f"({reach / DT:.2g} dt0, from the upper 95% bounds; one run of the profile's strain there: "
+                      f"{walls.min():.3g}-{walls.max():.3g} s)" if len(g) and math.isfinite(reach) else "")
+        items.append(f"<li><b>{html.escape(backend)}</b>: tau at the paper's dt ({DT:g} s) against the dt -> 0 limit "
+                     f"of its contact law: {html.escape('; '.join(cells))}{html.escape(bound)}"
+                     f"{html.escape(ledger_text)}{html.escape(reach_text)}.</li>")
+    n = int(tau.seeds.max()) if len(tau) else 0
+    width = tau.bias_ci.median() if len(tau) else math.nan
+    rel_sd = width * math.sqrt(n) / 1.96 if n else math.nan
+    lead = ("Error = the backend's steady tau at the paper's dt over the dt -> 0 limit of its contact law, minus 1 "
+            "(95% CI over seeds). Every backend of one law runs the answer ladder (dt0 x "
+            f"{', '.join(f'{k:g}' for k in sorted(set(float(x) for lv in ans.levels for x in str(lv).split())))}, up "
+            "to its stability estimate, the same seeds at every level); they are fitted jointly, the limit shared, "
+            "and each error is read off the fit at dt0 (comparisons/limit.py). 'Resolved' is family-wise over the "
+            f"table. Median resolution ±{100 * width:.2g}% with {n} seeds; ±{TARGET_RESOLUTION:g}% would take about "
+            f"{seeds_for(rel_sd, TARGET_RESOLUTION / 100) if math.isfinite(rel_sd) else 'n/a'} seeds (the Dask path). "
+            f"One seed's runs correlate across levels and backends by a median r = "
+            f"{tau.seed_correlation.median():.2f} (pairing the seeds removes about that fraction of a "
+            "difference's variance).")
+    return f"<ul class='answer'>{''.join(items)}</ul><p>{html.escape(lead)}</p>"
 
 
 def _uncertainty(summary: pd.DataFrame) -> str:
@@ -304,7 +344,7 @@ def _solver_health(runs: pd.DataFrame) -> str:
     if runs is None or not len(runs) or "unconverged" not in runs:
         return "No runs."
     parts = []
-    for b, g in runs.groupby("backend", sort=False):
+    for b, g in runs.drop_duplicates("key").groupby("backend", sort=False):  # a run of both roles once
         if g["evals_per_step"].max() <= 1.0:
             continue  # an explicit method: one evaluation per step, nothing to cap
         parts.append(f"{b}: {int(g['unconverged'].sum())} unconverged steps and "
@@ -406,7 +446,7 @@ vertical-align:top}}.ok{{background:#dfd}}.bad{{background:#fdd}}.warn{{backgrou
 campaign time {elapsed_s:.0f} s; dgem-harness {__version__}, Python {platform.python_version()},
 {time.strftime("%Y-%m-%d %H:%M")}.  Backends: {", ".join(backends)}.</p>
 <h2>The answer: each backend's error at the paper's dt</h2>
-<p>{html.escape(_answer_text(an.answer, an.references))}</p>
+{_answer_text(an.answer)}
 {_table(_answer_view(an.answer))}
 <h2>Uncertainty</h2>
 <p>{uncertainty}</p>

@@ -211,8 +211,8 @@ EQUALITY_MARGIN = 0.25
 #: samples between trajectory frames in campaign runs (profiles, Fig. 12)
 TRAJECTORY_EVERY = 5
 #: the answer table's target: each backend's error at the paper's dt resolved
-#: to this 95% half-width, in % of the reference (the replicas it would take are reported)
-TARGET_RESOLUTION = 3.0
+#: to this 95% half-width, in % of the dt -> 0 limit (the seeds it would take are reported)
+TARGET_RESOLUTION = 1.0
 #: family-wise false-alarm rate of the stationarity check of a campaign point
 #: (drift of tau, tau_R and the clustering index between the steady window's halves)
 STATIONARITY_ALPHA = 0.05
@@ -229,6 +229,11 @@ ENERGY_SHARE_MARGIN = 0.5
 LIMIT_METHODS = ("verlet", "dgem-newton")
 LIMIT_LEVELS = (0.25, 0.5, 1.0, 2.0, 3.0)
 LIMIT_STRAIN = 20.0
+#: the answer ladder of ``make compare`` (comparisons.campaign): every backend at
+#: dt0 x each level inside its stability estimate on the cell, and per contact
+#: law its native Verlet also at the fine level, which anchors the joint fit
+ANSWER_LEVELS = (1.0, 2.0, 3.0, 4.0)
+ANSWER_FINE = 0.5
 #: the explicit error (comparisons.limit.joint_fit): the tolerances on |bias|
 #: (fractions of the shared dt -> 0 limit) at which the largest dt is given
 BIAS_TOLERANCES = (0.01, 0.03, 0.10)

@@ -226,14 +226,17 @@ def run_cmd(scene_file, method, dt, out, allow_unstable_dt, force, no_resume, un
 @click.option("--until-ci", type=float, default=0.0, show_default=True,
               help="native runs stop once tau's steady mean reaches this relative 95%% CI, in [0, 1) "
                    "(0: every run its profile's whole strain)")
-def compare_cmd(profile, backends, runs, reports, scheduler, workers, replicas, until_ci):
+@click.option("--answer-replicas", type=int, default=None,
+              help="seeds of the answer ladder, >= 3 (default: the profile's; cached seeds are reused)")
+def compare_cmd(profile, backends, runs, reports, scheduler, workers, replicas, until_ci, answer_replicas):
     """Run the paper's campaigns with every backend and write reports/index.html."""
     from comparisons.report import CompareError, compare
 
     try:
         names = backends.split(",") if backends is not None else None  # "" is a bad name, not "all"
         index, outcomes = compare(profile, registry=BACKENDS, backends=names, replicas=replicas, runs=runs,
-                                  reports=reports, scheduler=scheduler, workers=workers, until_ci=until_ci)
+                                  reports=reports, scheduler=scheduler, workers=workers, until_ci=until_ci,
+                                  answer_replicas=answer_replicas)
     except CompareError as e:
         _fail(str(e))
     bad = [o for o in outcomes if not o.ok]

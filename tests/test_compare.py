@@ -35,13 +35,15 @@ STORED = Path(__file__).parent / "regression" / "quick_headline.json"
 #: seeds per point in the suite's quick campaign (make compare runs the profile's 4;
 #: two keep the suite within its time and still give replica CIs)
 TEST_REPLICAS = 2
+TEST_ANSWER_REPLICAS = 3  # the fewest the answer's joint fit takes
 VERDICTS = {"reproduced", "not reproduced", "inconclusive", "not tested", "reference"}
 
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     root = tmp_path_factory.mktemp("quick")
-    index, outcomes = compare("quick", registry=BACKENDS, replicas=TEST_REPLICAS, runs=root / "runs", reports=root / "reports", workers=2, progress=False)
+    index, outcomes = compare("quick", registry=BACKENDS, replicas=TEST_REPLICAS, runs=root / "runs", reports=root / "reports", workers=2, progress=False,
+                              answer_replicas=TEST_ANSWER_REPLICAS)
     return root, index, outcomes
 
 
@@ -51,7 +53,8 @@ def test_quick_report_is_complete(quick):
     # everything runs, except an engine this machine lacks (reported as such)
     bad = [(o.spec.label(), o.reason) for o in outcomes if not (o.ok or o.status == "unavailable")]
     assert not bad, bad
-    assert len(outcomes) == len(specs_for("quick", BACKENDS, replicas=TEST_REPLICAS))
+    assert len(outcomes) == len(specs_for("quick", BACKENDS, replicas=TEST_REPLICAS,
+                                          answer_replicas=TEST_ANSWER_REPLICAS))
     rep = root / "reports"
     for name in FIGURES:
         for ext in ("png", "csv", "txt"):
@@ -74,15 +77,22 @@ def test_quick_report_is_complete(quick):
     missing = pd.read_csv(rep / "missing.csv")
     assert list(missing.columns) == ["run", "status", "reason"]
     assert set(missing.status) <= {"unavailable"}
-    # the answer table: every backend that ran, at every reference point, against its law's dt/4 reference
-    refs, ans = pd.read_csv(rep / "references.csv"), pd.read_csv(rep / "answer.csv")
-    points = PROFILES["quick"].reference_points
+    # the answer table: every backend that ran, at every answer point, from the joint fit of its law's ladder
+    ans = pd.read_csv(rep / "answer.csv")
+    points = PROFILES["quick"].answer_points
     ran = {o.spec.backend.name for o in outcomes if o.ok and o.spec.role == "campaign"}
-    assert len(refs) == len(points) * len({BACKENDS[b].contact_law for b in ran})
-    assert (refs["dt"] == 2.5e-6).all() and (refs["replicas"] == TEST_REPLICAS).all()
-    assert set(ans.backend) == ran and len(ans) == 2 * len(points) * len(ran)
-    assert np.isfinite(ans[["error_pct", "error_ci_pct"]].to_numpy()).all() and (ans.error_ci_pct > 0).all()
+    assert ran <= set(ans.method) and len(ans) == 2 * len(points) * len(set(ans.method))
+    assert (ans.status == "fitted").all() and (ans.seeds == TEST_ANSWER_REPLICAS).all()
+    assert np.isfinite(ans[["bias_rel", "bias_ci", "limit"]].to_numpy()).all() and (ans.bias_ci > 0).all()
+    # each law's ladder: native Verlet anchors it at dt0/2; nothing above a backend's stability estimate
+    tau = ans[ans.quantity == "tau"].set_index(["model", "packing", "method"])
+    for (model, packing, method), r in tau.iterrows():
+        levels = [float(k) for k in r.levels.split()]
+        assert (levels[0] == 0.5) == (BACKENDS[method].solver == "verlet" if method in BACKENDS else True)
+        assert max(levels) == (4.0 if method == "dgem" else 3.0), (method, levels)
     assert "The answer: each backend's error at the paper's dt" in html
+    first = html[:html.index("<h2>Uncertainty")]
+    assert all(f"<b>{b}</b>: tau at the paper's dt" in first for b in ran)
     # stationarity: every point tested, the drifting ones listed and left out of the fits
     summary = pd.read_csv(rep / "summary.csv")
     assert summary.stationary.dtype == bool and "Stationarity" in html
@@ -114,7 +124,8 @@ def test_quick_headline_numbers_do_not_regress(quick):
 
 def test_rerun_uses_the_cache(quick):
     root, _, _ = quick
-    again = execute(specs_for("quick", BACKENDS, replicas=TEST_REPLICAS), root / "runs" / "cache", workers=2, progress=False)
+    again = execute(specs_for("quick", BACKENDS, replicas=TEST_REPLICAS, answer_replicas=TEST_ANSWER_REPLICAS),
+                    root / "runs" / "cache", workers=2, progress=False)
     assert {o.status for o in again} == {"cached"}
 
 
@@ -278,6 +289,12 @@ def test_existing_scheduler(tmp_path):
     assert outs[0].status == "completed"
 
 
+def _defines(spec: RunSpec) -> tuple:
+    """What makes a spec's run: its run key is a function of these alone."""
+    return (spec.model, spec.packing, spec.rate, spec.backend, spec.strain, spec.seed, spec.dt, spec.friction_deg,
+            spec.until_ci)
+
+
 def test_full_profile_is_the_paper_grid():
     """The full profile covers Table 1 and every one of its cells builds."""
     specs = specs_for("full", BACKENDS)
@@ -289,10 +306,11 @@ def test_full_profile_is_the_paper_grid():
     for model, packing in sorted(cells):
         RunSpec(model, packing, 10.0, BACKENDS["dgem"], 1.0).scene()
     # the answer profile is the full profile's answer table: the same runs, hence the same numbers
-    full = {s.key() for s in specs if s.role == "reference" or (s.model, s.packing, s.rate) in
-            PROFILES["full"].reference_points}
+    # (compared by what defines a run, of which the run key is a function: keying ~2000 specs builds every scene)
+    full = {_defines(s) for s in specs if s.role == "answer" or (s.model, s.packing, s.rate) in
+            PROFILES["full"].answer_points}
     answer = specs_for("answer", BACKENDS)
-    assert answer and {s.key() for s in answer} == full
+    assert answer and {_defines(s) for s in answer} == full
 
 
 def test_fixed_time_profile_runs_the_same_time_at_every_rate():

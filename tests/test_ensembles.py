@@ -17,8 +17,8 @@ import pytest
 from scipy import stats
 
 from comparisons import analysis
-from comparisons.analysis import (DRIFT_QUANTITIES, ENSEMBLE_MEANS, ENSEMBLE_QUANTITIES, answer, ensembles, fit_a, over_replicas,
-                                  references)
+from comparisons.analysis import DRIFT_QUANTITIES, ENSEMBLE_MEANS, ENSEMBLE_QUANTITIES, ensembles, fit_a, over_replicas
+from comparisons.limit import answer_table
 from dgem.config import STATIONARITY_ALPHA
 
 T975 = {2: stats.t.ppf(0.975, 1), 4: stats.t.ppf(0.975, 3), 6: stats.t.ppf(0.975, 5)}
@@ -121,52 +121,54 @@ def test_a_seed_missing_a_rate_is_left_out_of_the_spread():
     assert rep.ci == pytest.approx(T975[2] * np.std(per_seed, ddof=1) / math.sqrt(2))
 
 
-def _ladder_and_point(bias: float, spread: float, seeds: int = 4):
-    """A reference ladder (dt/2, dt/4) of the kishino law and one backend at the
-    paper's dt whose mean is off by ``bias`` (fraction); replica spread ``spread``."""
+def _answer_runs(bias: float, spread: float, seeds: int = 24, lammps_limit: float = 1.3):
+    """The answer ladder of one cell as run rows: verlet (0.5-3 dt0) and dgem
+    (1-4 dt0) of the kishino law sharing the limit 1.0, verlet off it by
+    ``bias`` per dt0; lammps and verlet-lammps of the lammps law sharing
+    ``lammps_limit``, with no dt dependence.  Replica spread ``spread``."""
     rng = np.random.default_rng(3)
     rows = []
-    for dt, backend, role, scale in ((5e-6, "reference-kishino", "reference", 1.0),
-                                     (2.5e-6, "reference-kishino", "reference", 1.0),
-                                     (1e-5, "verlet", "campaign", 1.0 + bias)):
-        for s in range(1, seeds + 1):
-            tau = scale * (1.0 + spread * rng.normal())
-            rows.append({"seed": s, "dt": dt, "backend": backend, "role": role, "tau": tau})
-    return rows
+    ladders = (("verlet", "kishino", (0.5, 1, 2, 3), 1.0, bias), ("dgem", "kishino", (1, 2, 3, 4), 1.0, 0.0),
+               ("verlet-lammps", "lammps", (0.5, 1, 2, 3), lammps_limit, 0.0),
+               ("lammps", "lammps", (1, 2, 3), lammps_limit, 0.0))
+    for backend, law, levels, limit, slope in ladders:
+        for k in levels:
+            for s in range(1, seeds + 1):
+                row = {"model": "paper-A", "packing": 0.7, "rate": 10.0, "backend": backend, "strain": 10.0,
+                       "seed": s, "dt": 1e-5 * k, "role": "answer", "law": law, "unconverged": 0.0,
+                       "frozen_contacts": 0.0, "wall_s": 1.0 / k, "steps": 100}
+                row = _fill(row, limit * (1.0 + slope * k) * (1.0 + spread * rng.normal()), 1e-3)
+                rows.append({**row, "energy_residual_rel": 0.01 * k})
+    return pd.DataFrame(rows)
 
 
-def _table(rows):
-    out = []
-    for r in rows:
-        row = {"model": "paper-A", "packing": 0.7, "rate": 10.0, "backend": r["backend"], "strain": 10.0,
-               "seed": r["seed"], "dt": r["dt"], "role": r["role"], "law": "kishino", "unconverged": 0.0, "frozen_contacts": 0.0,
-               "wall_s": 1.0, "steps": 100}
-        out.append(_fill(row, r["tau"], 1e-3))
-    return pd.DataFrame(out)
-
-
-@pytest.mark.parametrize("bias,spread,resolved", [(0.10, 0.01, True), (0.10, 0.30, False), (0.0, 0.01, False)])
+@pytest.mark.parametrize("bias,spread,resolved", [(0.05, 0.02, True), (0.05, 0.30, False), (0.0, 0.02, False)])
 def test_answer_resolves_a_bias_only_when_the_replicas_do(bias, spread, resolved):
-    runs = _table(_ladder_and_point(bias, spread))
-    refs = references(ensembles(runs[runs.role == "reference"]))
-    assert len(refs) == 1 and refs.iloc[0]["dt"] == 2.5e-6 and refs.iloc[0]["levels"] == "5e-06 2.5e-06"
-    ans = answer(ensembles(runs[runs.role == "campaign"]), refs)
-    tau = ans[ans.quantity.str.startswith("tau (")].iloc[0]
-    assert bool(tau.resolved) is resolved
-    assert tau.error_pct == pytest.approx(100 * (tau.value - tau.reference) / tau.reference)
-    # the CI of the error combines both replica CIs; the replicas for the target follow 1/sqrt(R) from its se
-    assert tau.error_ci_pct == pytest.approx(100 * math.hypot(tau.ci, tau.reference_ci) / tau.reference)
-    se_pct = tau.error_ci_pct / T975[4]
-    assert tau.replicas_for_target == math.ceil(4 * (1.959963984540054 * se_pct / 3.0) ** 2)
+    """Each law's backends are fitted together and apart from the other
+    law's (whose limit is 30% higher); Verlet's bias at dt0 is resolved
+    exactly when its replicas resolve it, the others' never (no dt
+    dependence), and the energy residual at dt0 rides along."""
+    ans = answer_table(_answer_runs(bias, spread))
+    tau = ans[ans.quantity == "tau"].set_index("method")
+    assert set(tau.index) == {"verlet", "dgem", "lammps", "verlet-lammps"} and (tau.status == "fitted").all()
+    assert tau.loc["verlet", "levels"] == "0.5 1 2 3" and tau.loc["dgem", "levels"] == "1 2 3 4"
+    for backend, limit in (("lammps", 1.3), ("dgem", 1.0)):  # each law its own limit
+        assert abs(tau.loc[backend, "limit"] - limit) <= 2 * tau.loc[backend, "limit_ci"]
+    assert bool(tau.loc["verlet", "resolved"]) is resolved
+    assert abs(tau.loc["verlet", "bias_rel"] - bias) <= tau.loc["verlet", "bias_ci"]
+    # the others have no dt dependence (whether one is flagged by chance is the negative control's
+    # rate, tests/test_limit.py): each within 2 CI half-widths of 0, about 4 sigma
+    null = tau.drop(index="verlet")
+    assert (null.bias_rel.abs() <= 2 * null.bias_ci).all() and tau.shared.all()
+    assert tau.loc["verlet", "energy_residual_rel"] == pytest.approx(0.01)
+    assert pd.isna(tau.loc["lammps", "direct_rel"]) and math.isfinite(tau.loc["verlet", "direct_rel"])
 
 
-def test_reference_not_converged_when_the_levels_disagree():
-    rows = _ladder_and_point(0.0, 0.001)
-    for r in rows:
-        if r["dt"] == 5e-6:
-            r["tau"] *= 1.2  # dt/2 is 20% off dt/4, far outside their CIs
-    refs = references(ensembles(_table([r for r in rows if r["role"] == "reference"])))
-    assert not refs.iloc[0].tau_converged and refs.iloc[0].tau_level_step > 0
+def test_answer_says_when_a_law_has_too_few_seeds():
+    runs = _answer_runs(0.05, 0.02, seeds=2)
+    ans = answer_table(runs)
+    assert (ans.status.str.startswith("not estimated")).all() and not ans.resolved.any()
+    assert answer_table(runs[runs.role == "campaign"]).empty
 
 
 # ------------------------------------------------------------ stationarity
