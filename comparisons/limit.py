@@ -488,7 +488,8 @@ def joint_fit(runs: pd.DataFrame, methods: tuple[str, ...] | None = None, quanti
 
 def _bonferroni(family: int) -> float:
     """The factor that turns a 95% CI into a family-wise 95% one over ``family`` tests (Bonferroni, normal)."""
-    return _t(10 ** 6, 1.0 - (1.0 - config.CONFIDENCE) / max(family, 1)) / _t(10 ** 6)
+    alpha = 1.0 - config.CONFIDENCE
+    return float(stats.norm.ppf(1.0 - alpha / (2 * max(family, 1))) / stats.norm.ppf(1.0 - alpha / 2))
 
 
 def family_resolved(fit: pd.DataFrame) -> pd.DataFrame:
