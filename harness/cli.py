@@ -175,7 +175,7 @@ def _solver_params(fn):
 @click.option("--force", is_flag=True, help="recompute even if OUT holds this finished run")
 @click.option("--no-resume", is_flag=True, help="ignore a checkpoint in OUT")
 @click.option("--until-ci", type=float, default=None,
-              help="stop once tau's steady mean reaches this relative 95%% CI, in [0, 1); the scene's length is "
+              help="stop once tau's steady mean reaches this relative 95% CI, in [0, 1); the scene's length is "
                    "then a cap (native methods); default the scene's run.until_ci")
 @click.option("-q", "--quiet", is_flag=True, help="no progress bar or summary")
 def run_cmd(scene_file, method, dt, out, allow_unstable_dt, force, no_resume, until_ci, quiet, **params):
@@ -224,7 +224,7 @@ def run_cmd(scene_file, method, dt, out, allow_unstable_dt, force, no_resume, un
 @click.option("--replicas", type=int, default=None,
               help="independent seeds per campaign point, >= 1 (default: the profile's; cached seeds are reused)")
 @click.option("--until-ci", type=float, default=0.0, show_default=True,
-              help="native runs stop once tau's steady mean reaches this relative 95%% CI, in [0, 1) "
+              help="native runs stop once tau's steady mean reaches this relative 95% CI, in [0, 1) "
                    "(0: every run its profile's whole strain)")
 @click.option("--answer-replicas", type=int, default=None,
               help="seeds of the answer ladder, >= 3 (default: the profile's; cached seeds are reused)")

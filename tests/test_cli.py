@@ -138,3 +138,14 @@ def test_fuzz_command_runs_fresh_examples():
     bad = subprocess.run([sys.executable, "-m", "harness.cli", "fuzz", "--examples", "0", "--differential", "0"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "nothing to run" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_help_shows_percent_signs_as_typed():
+    """Click prints help text as written: a doubled %% would reach the user."""
+    from click.testing import CliRunner
+
+    from harness.cli import main
+
+    for command in ("run", "compare"):
+        res = CliRunner().invoke(main, [command, "--help"], terminal_width=200)
+        assert res.exit_code == 0 and "95% CI" in res.output and "%%" not in res.output, res.output
