@@ -451,8 +451,7 @@ def joint_fit(runs: pd.DataFrame, methods: tuple[str, ...] | None = None, quanti
         walls = runs[runs.method.isin(methods)].groupby(["method", "level"])["wall_s"].mean()
         for m in methods:
             idx = [i for i, c in enumerate(cells) if c[0] == m]
-            own = _coefficients(np.vander(np.asarray([cells[i][1] for i in idx]), orders[m] + 1, increasing=True),
-                                Y[:, idx])
+            own = per_seed_fit(np.asarray([cells[i][1] for i in idx]), Y[:, idx], orders[m])
             own_d, own_ci, _ = ratio_of_means(own[:, 0], q0)
             e1 = _polynomial(coef, orders, methods, m, 1.0)
             bias, bias_ci, _ = ratio_of_means(q0 + e1, q0)
@@ -547,8 +546,9 @@ def seeds_for(rel_sd: float, resolution: float, power: float = 0.0) -> int:
     return int(math.ceil((z * rel_sd / resolution) ** 2)) if resolution > 0 else 0
 
 
-def _pct(x: float, ci: float) -> str:
-    return "n/a" if not math.isfinite(x) else f"{100 * x:+.2f} ± {100 * ci:.2f}%"
+def pct(x: float, ci: float) -> str:
+    """A relative value and its CI half-width in %, ``n/a`` when either is not finite."""
+    return "n/a" if not (math.isfinite(x) and math.isfinite(ci)) else f"{100 * x:+.2f} ± {100 * ci:.2f}%"
 
 
 def _compared(ladder: Ladder) -> tuple[str, str]:
@@ -573,6 +573,21 @@ def _dt_text(row, tol: float) -> str:
             f"a run of the ladder's strain then takes {float(row[name + '_wall_s']):.2g} s)")
 
 
+def bias_phrase(row) -> str:
+    """What a fitted row of :func:`joint_fit` says of its bias at dt0: the
+    value and CI (and whether resolved), or why no error is stated (the
+    limit not shared, the fit failing its lack-of-fit test)."""
+    if not row.shared:
+        return (f"its own dt -> 0 limit differs from the shared one by {pct(row.own_limit_rel, row.own_limit_ci)}, "
+                "so no error is stated")
+    if row.lack_of_fit_p < 1.0 - config.CONFIDENCE:
+        direct = getattr(row, "direct_rel", math.nan)
+        return (f"the fit fails its lack-of-fit test (p = {row.lack_of_fit_p:.2g}), so no error is stated"
+                + (f"; directly, dt0 against dt0 x {row.fine_level:g}: {pct(direct, row.direct_ci)}"
+                   if isinstance(direct, float) and math.isfinite(direct) else ""))
+    return pct(row.bias_rel, row.bias_ci) + (" (resolved)" if row.resolved else " (not resolved)")
+
+
 def answer_sentences(ladder: Ladder, bias: pd.DataFrame, levels: pd.DataFrame) -> list[str]:
     """One sentence per method: its error in tau at the paper's dt against
     the shared dt -> 0 limit (value +- CI, or the bound it is below), its
@@ -587,21 +602,12 @@ def answer_sentences(ladder: Ladder, bias: pd.DataFrame, levels: pd.DataFrame) -
         lv = levels[(levels.method == r.method) & (np.isclose(levels.level, 1.0))]
         ledger = (f"; its energy ledger misses {100 * abs(float(lv.energy_residual_rel.iloc[0])):.2g}% of the "
                   "boundary work there" if len(lv) else "")
-        if not r.shared:
-            out.append(f"**{r.method}**: its own dt -> 0 limit differs from the joint one by "
-                       f"{_pct(r.own_limit_rel, r.own_limit_ci)} (resolved): the methods do not share a limit, so "
-                       f"no error is stated{ledger}.")
+        if not r.shared or r.lack_of_fit_p < 1.0 - config.CONFIDENCE:
+            out.append(f"**{r.method}**: tau at the paper's dt: {bias_phrase(r)}{ledger}.")
             continue
-        if r.lack_of_fit_p < 1.0 - config.CONFIDENCE:
-            out.append(f"**{r.method}**: the fit of tau(dt) fails its lack-of-fit test (p = {r.lack_of_fit_p:.2g}); "
-                       f"no error is stated from it" + (f" (direct dt0 vs dt0 x {r.fine_level:g}: "
-                                                        f"{_pct(r.direct_rel, r.direct_ci)})"
-                                                        if math.isfinite(row.get("direct_rel", math.nan)) else "")
-                       + f"{ledger}.")
-            continue
-        size = (f"differs from the shared dt -> 0 limit by {_pct(r.bias_rel, r.bias_ci)} (resolved)" if r.resolved
+        size = (f"differs from the shared dt -> 0 limit by {bias_phrase(r)}" if r.resolved
                 else f"is within {100 * (abs(r.bias_rel) + r.bias_ci):.2g}% of the shared dt -> 0 limit "
-                     f"({_pct(r.bias_rel, r.bias_ci)}, not resolved)")
+                     f"({pct(r.bias_rel, r.bias_ci)}, not resolved)")
         out.append(f"**{r.method}**: tau at the paper's dt ({config.DT:g} s) {size}, over {r.seeds} seeds{ledger}; "
                    f"{_dt_text(row, config.BIAS_TOLERANCES[0])}.")
     return out
@@ -632,12 +638,12 @@ def report(ladder: Ladder, runs: pd.DataFrame, failed: list[str], computed: dict
               "| quantity | " + " | ".join(f"dt0 x {k:g}" for k in sorted(ladder.levels)) + " |",
               "|---|" + "---|" * len(ladder.levels)]
     for q, g in diff.groupby("quantity", sort=False):
-        cells = {r.level: _pct(r.rel_diff, r.rel_ci) for r in g.itertuples()}
+        cells = {r.level: pct(r.rel_diff, r.rel_ci) for r in g.itertuples()}
         lines.append(f"| {q} | " + " | ".join(cells.get(k, "n/a") for k in sorted(ladder.levels)) + " |")
     pooled = computed["pooled"]
     if len(pooled):
         lines += ["", f"Pooled over the levels up to dt0 ({pooled.levels.iloc[0]}; each seed's mean over them, "
-                  f"{int(pooled.seeds.iloc[0])} seeds): " + "; ".join(f"{r.quantity} {_pct(r.rel_diff, r.rel_ci)}"
+                  f"{int(pooled.seeds.iloc[0])} seeds): " + "; ".join(f"{r.quantity} {pct(r.rel_diff, r.rel_ci)}"
                                                               for r in pooled.itertuples()) + "."]
     lines += ["", "## The dt -> 0 limits (per-seed fits, shared design)", "",
               f"| quantity | seeds | order | {b} limit | {a} limit | {a} - {b} | slope {b} | slope {a} | "
@@ -647,7 +653,7 @@ def report(ladder: Ladder, runs: pd.DataFrame, failed: list[str], computed: dict
             lines.append(f"| {r.quantity} | {r.seeds} | n/a | | | | | | |")
             continue
         lines.append(f"| {r.quantity} | {r.seeds} | {int(r.order)} | {r.limit_b:.5g} ± {r.limit_b_ci:.2g} | "
-                     f"{r.limit_a:.5g} ± {r.limit_a_ci:.2g} | {_pct(r.limit_rel_diff, r.limit_rel_ci)} | "
+                     f"{r.limit_a:.5g} ± {r.limit_a_ci:.2g} | {pct(r.limit_rel_diff, r.limit_rel_ci)} | "
                      f"{100 * r.slope_b:+.2f}%/dt0 | {100 * r.slope_a:+.2f}%/dt0 | "
                      f"{r.lack_of_fit_p_b:.2g}, {r.lack_of_fit_p_a:.2g} |")
     lines += ["", "## The explicit error: every method fitted jointly, the dt -> 0 limit shared", "",
@@ -668,17 +674,17 @@ def report(ladder: Ladder, runs: pd.DataFrame, failed: list[str], computed: dict
         row = r._asdict()
         dts = " / ".join(("≥" if row[f"dt_{round(100 * t):g}pct_beyond"] else "")
                          + f"{row[f'dt_{round(100 * t):g}pct_bound'] / config.DT:.2g}" for t in config.BIAS_TOLERANCES)
-        direct = (_pct(r.direct_rel, r.direct_ci), _pct(r.fitted_rel, r.fitted_ci), "yes" if r.agrees else "NO") \
+        direct = (pct(r.direct_rel, r.direct_ci), pct(r.fitted_rel, r.fitted_ci), "yes" if r.agrees else "NO") \
             if math.isfinite(row.get("direct_rel", math.nan)) else ("n/a", "n/a", "n/a")
-        lines.append(f"| {r.quantity} | {r.method} | {r.order} | {_pct(r.bias_rel, r.bias_ci)} | "
-                     f"{'yes' if r.resolved else 'no'} | {_pct(r.own_limit_rel, r.own_limit_ci)}"
+        lines.append(f"| {r.quantity} | {r.method} | {r.order} | {pct(r.bias_rel, r.bias_ci)} | "
+                     f"{'yes' if r.resolved else 'no'} | {pct(r.own_limit_rel, r.own_limit_ci)}"
                      f"{'' if r.shared else ' (not shared)'} | {direct[0]} | {direct[1]} | {direct[2]} | "
                      f"{r.lack_of_fit_p:.2g} | {dts} |")
     lines += ["", f"## tau by strain window: {a} against {b}", "",
               "| strain | " + " | ".join(f"dt0 x {k:g}" for k in sorted(ladder.levels)) + " |",
               "|---|" + "---|" * len(ladder.levels)]
     for w, g in win.groupby("window"):
-        cells = {r.level: _pct(r.rel_diff, r.rel_ci) for r in g.itertuples()}
+        cells = {r.level: pct(r.rel_diff, r.rel_ci) for r in g.itertuples()}
         lo = w * ladder.strain / config.INVARIANCE_WINDOWS
         hi = (w + 1) * ladder.strain / config.INVARIANCE_WINDOWS
         lines.append(f"| {lo:g}-{hi:g} | " + " | ".join(cells.get(k, "n/a") for k in sorted(ladder.levels)) + " |")

@@ -32,7 +32,7 @@ from dgem.config import BIAS_TOLERANCES, CONFIDENCE, DT, STATIONARITY_ALPHA, TAR
 
 from . import analysis, conclusions
 from .campaign import PROFILES, RunSpec
-from .limit import answer_table, seeds_for
+from .limit import answer_table, bias_phrase, pct, seeds_for
 from .conclusions import REPRODUCED, differences, verdict_table
 from .executor import Outcome, execute
 from .figures import CAPTIONS, FIGURES
@@ -238,10 +238,6 @@ def compare(profile: str = "quick", *, registry, backends: list[str] | None = No
     return index, outcomes
 
 
-def _pct(x: float, ci: float) -> str:
-    return "n/a" if not (math.isfinite(x) and math.isfinite(ci)) else f"{100 * x:+.2f} ± {100 * ci:.2f}%"
-
-
 def _column(df: pd.DataFrame, name: str) -> pd.Series:
     return df[name] if name in df else pd.Series(np.nan, index=df.index)
 
@@ -258,11 +254,11 @@ def _answer_view(ans: pd.DataFrame) -> pd.DataFrame:
         "quantity": fitted.quantity, "backend": fitted.method, "law": fitted.law,
         "levels (dt0)": fitted.levels, "seeds": fitted.seeds, "order": fitted.order,
         "dt -> 0 limit": [f"{x:.4g} ± {c:.2g}" for x, c in zip(fitted.limit, fitted.limit_ci)],
-        "error at dt0": [_pct(x, c) for x, c in zip(fitted.bias_rel, fitted.bias_ci)],
+        "error at dt0": [pct(x, c) for x, c in zip(fitted.bias_rel, fitted.bias_ci)],
         "resolved": ["yes" if x else "no" for x in fitted.resolved],
-        "limit shared": ["yes" if x else f"no ({_pct(d, c)})"
+        "limit shared": ["yes" if x else f"no ({pct(d, c)})"
                          for x, d, c in zip(fitted.shared, fitted.own_limit_rel, fitted.own_limit_ci)],
-        "direct dt0 vs fine": [_pct(x, c) for x, c in zip(_column(fitted, "direct_rel"), _column(fitted, "direct_ci"))],
+        "direct dt0 vs fine": [pct(x, c) for x, c in zip(_column(fitted, "direct_rel"), _column(fitted, "direct_ci"))],
         "lack-of-fit p": [f"{p:.2g}" for p in fitted.lack_of_fit_p],
         f"dt within {100 * BIAS_TOLERANCES[0]:g}% (dt0)": [("≥" if beyond else "") + f"{b / DT:.2g}" for b, beyond in
                                                           zip(fitted[tol + "_bound"], fitted[tol + "_beyond"])]})
@@ -277,16 +273,7 @@ def _answer_text(ans: pd.DataFrame) -> str:
     tol = f"dt_{round(100 * BIAS_TOLERANCES[0]):g}pct"
     items = []
     for backend, g in tau.groupby("method", sort=False):
-        cells = []
-        for r in g.itertuples():
-            cell = f"{r.model[-1]} {r.packing:g}"
-            if not r.shared:
-                cells.append(f"{cell}: its own limit differs ({_pct(r.own_limit_rel, r.own_limit_ci)}), no error "
-                             "stated")
-            elif r.lack_of_fit_p < 1.0 - CONFIDENCE:
-                cells.append(f"{cell}: the fit fails its lack-of-fit test (p = {r.lack_of_fit_p:.2g}), no error stated")
-            else:
-                cells.append(f"{cell} {_pct(r.bias_rel, r.bias_ci)}" + (" (resolved)" if r.resolved else ""))
+        cells = [f"{r.model[-1]} {r.packing:g}: {bias_phrase(r)}" for r in g.itertuples()]
         ok = g[g.shared & ~(g.lack_of_fit_p < 1.0 - CONFIDENCE)]
         bound = (f"; every error not resolved is within {100 * float((ok.bias_rel.abs() + ok.bias_ci).max()):.2g}%"
                  if len(ok) and not ok.resolved.all() else "")
@@ -295,9 +282,12 @@ def _answer_text(ans: pd.DataFrame) -> str:
                        "dt0" if len(ledger) else "")
         reach = g[tol + "_bound"].min()
         walls = g[tol + "_wall_s"]
-        reach_text = (f"; within {100 * BIAS_TOLERANCES[0]:g}% in every cell up to dt = {reach:.2g} s "
-                      f"({reach / DT:.2g} dt0, from the upper 95% bounds; one run of the profile's strain there: "
-                      f"{walls.min():.3g}-{walls.max():.3g} s)" if len(g) and math.isfinite(reach) else "")
+        reach_text = ""
+        if len(g) and math.isfinite(reach):
+            cost = f"{walls.min():.3g}" + ("" if walls.min() == walls.max() else f"-{walls.max():.3g}")
+            reach_text = (f"; within {100 * BIAS_TOLERANCES[0]:g}% in every cell up to dt = {reach:.2g} s "
+                          f"({reach / DT:.2g} dt0, from the upper 95% bounds; one run of the profile's strain "
+                          f"there: {cost} s)")
         items.append(f"<li><b>{html.escape(backend)}</b>: tau at the paper's dt ({DT:g} s) against the dt -> 0 limit "
                      f"of its contact law: {html.escape('; '.join(cells))}{html.escape(bound)}"
                      f"{html.escape(ledger_text)}{html.escape(reach_text)}.</li>")
