@@ -210,21 +210,23 @@ def summary_code() -> str:
     return source_hash(("dgem", "comparisons"))
 
 
-def cached_summary(folder: Path) -> dict:
+def cached_summary(folder: Path, start: float | None = None) -> dict:
     """:func:`run_summary` of a finished, checked run folder, stored in it
     (``RunFolder.write_derived``) and read back while neither the run nor
     this code changed: a rerun of ``make compare`` does not recompute 540
-    summaries.  The stored values round-trip exactly."""
+    summaries.  The stored values round-trip exactly.  ``start``: as for
+    :func:`run_summary` (each window its own stored result)."""
     run = RunFolder(folder)
     code = summary_code()
-    pairs = run.derived(SUMMARY, code)
+    name = SUMMARY if start is None else f"{SUMMARY}-from-{start!r}"
+    pairs = run.derived(name, code)
     if pairs is None:
-        pairs = list(run_summary(folder).items())  # pairs: the columns keep their order
-        run.write_derived(SUMMARY, code, pairs)
+        pairs = list(run_summary(folder, start).items())  # pairs: the columns keep their order
+        run.write_derived(name, code, pairs)
     return dict(pairs)
 
 
-def run_summary(folder: Path) -> dict:
+def run_summary(folder: Path, start: float | None = None) -> dict:
     """Steady-window statistics of one run folder (one row of the summary).
 
     Besides the steady means and their block CIs: the drift of each of
@@ -235,12 +237,21 @@ def run_summary(folder: Path) -> dict:
     (``a_w{k}``) and the clustering index (``K_w{k}``).  The windows are
     those of the run's planned length: an adaptive run that stopped early
     (``run.until_ci``) has its own steady window (:func:`steady_from`) and
-    NaN for the strain windows it did not finish."""
+    NaN for the strain windows it did not finish.
+
+    ``start``: where the steady window starts, as a fraction of the run (in
+    [0, 1)); None, the run's own (:func:`steady_from`).  A long run whose
+    transient is a fixed strain keeps more of its samples with it
+    (``limit.Ladder.steady_strain``)."""
     run = RunFolder(folder)
     s = run.series()
     meta = run.meta()
     cell = RunCell(folder)
     n = len(s)
+    if start is not None:
+        if not (math.isfinite(start) and 0.0 <= start < 1.0):
+            raise ValueError(f"start = {start!r}: the steady window's start must be a fraction in [0, 1)")
+        cell.steady_from = float(start)
     start = cell.steady_from
     out: dict = {}
     for col in ("tau", "sigma_yy", "tau_R", "tau_R_total", "ke_density_trans", "ke_density_rot", "coordination"):
@@ -301,16 +312,19 @@ def _ledger_window(s: pd.DataFrame, start: float) -> dict:
     return {"dissipation_over_work": diss / work if work > 0 else math.nan, "dissipation_source": source}
 
 
-def summarize(outcomes) -> pd.DataFrame:
-    """One row per finished run: spec fields plus :func:`run_summary`."""
+def summarize(outcomes, steady_strain: float | None = None) -> pd.DataFrame:
+    """One row per finished run: spec fields plus :func:`run_summary`, its
+    steady window from the strain ``steady_strain`` where one is given (else
+    the run's own, :func:`steady_from`)."""
     rows = []
     for o in outcomes:
         if not o.ok:
             continue
+        start = None if steady_strain is None else steady_strain / o.spec.strain
         row = {"model": o.spec.model, "packing": o.spec.packing, "rate": o.spec.rate, "backend": o.spec.backend.name,
                "strain": o.spec.strain, "seed": o.spec.seed, "dt": o.spec.dt, "role": o.spec.role,
                "law": o.spec.backend.contact_law, "until_ci": o.spec.until_ci, "key": o.key, "path": str(o.path)}
-        row.update(cached_summary(o.path))
+        row.update(cached_summary(o.path, start))
         t = row["tau"]
         for name, col in (("ratio", "tau_R"), ("ratio_total", "tau_R_total")):  # eq. 49 / eq. 48, eq. 51 / eq. 48
             r = row[col]

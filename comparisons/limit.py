@@ -68,7 +68,11 @@ class LimitError(ValueError):
 class Ladder:
     """One cell's ladder: ``model``, ``packing``, ``rate`` (1/s), the native
     ``methods`` (integrator names), dt ``levels`` (multiples of config.DT),
-    ``seeds``, ``strain`` of each run and the contact ``law``."""
+    ``seeds``, ``strain`` of each run and the contact ``law``;
+    ``steady_strain``: the strain from which each run's steady means are
+    taken (None: its second half, as everywhere else).  A long run with a
+    transient of fixed strain keeps more of its samples: at strain 60 from
+    10, 5/3 of the window per unit of cost of the default's."""
 
     model: str
     packing: float
@@ -78,6 +82,7 @@ class Ladder:
     seeds: tuple[int, ...] = tuple(range(1, 17))
     strain: float = config.LIMIT_STRAIN
     law: str = config.DEFAULT_LAW
+    steady_strain: float | None = None
 
     def __post_init__(self):
         if self.model not in config.PRESETS:
@@ -93,6 +98,14 @@ class Ladder:
             raise LimitError("seeds: must be at least 3 distinct integers >= 0")
         if not (math.isfinite(self.strain) and 0.0 < self.strain <= 1000.0):
             raise LimitError(f"strain = {self.strain!r}: must be in (0, 1000]")
+        if self.steady_strain is not None and not (math.isfinite(self.steady_strain)
+                                                   and 0.0 <= self.steady_strain < self.strain):
+            raise LimitError(f"steady_strain = {self.steady_strain!r}: must be in [0, strain = {self.strain:g})")
+
+    def window_text(self) -> str:
+        """Where each run's steady window lies, in words."""
+        return ("its second half" if self.steady_strain is None
+                else f"strain {self.steady_strain:g}-{self.strain:g}")
 
     def backend(self, method: str) -> Backend:
         return Backend(method, method, self.law, label=f"{method} ({self.law} law)")
@@ -621,7 +634,7 @@ def report(ladder: Ladder, runs: pd.DataFrame, failed: list[str], computed: dict
     lv, diff, lim, win = (computed[k] for k in ("levels", "differences", "limits", "windows"))
     lines = [f"# dt -> 0 ladder: {ladder.model}, packing {ladder.packing:g}, {ladder.rate:g}/s, {ladder.law} law",
              "", f"{len(ladder.seeds)} seeds ({min(ladder.seeds)}-{max(ladder.seeds)}), strain {ladder.strain:g} "
-             f"(steady window: its second half), levels dt0 x {', '.join(f'{k:g}' for k in sorted(ladder.levels))}, "
+             f"(steady window: {ladder.window_text()}), levels dt0 x {', '.join(f'{k:g}' for k in sorted(ladder.levels))}, "
              f"dt0 = {config.DT:g} s.  CIs: 95%, over seeds.", "",
              *answer_sentences(ladder, computed["bias"], lv), ""]
     if failed:
@@ -709,7 +722,7 @@ def run_ladder(ladder: Ladder, runs: str | Path, out: str | Path, *, workers: in
     outcomes = execute(specs, runs, scheduler=scheduler, workers=workers, progress=progress)
     failed = [f"{o.spec.label()}: {o.status}: {o.reason.splitlines()[0] if o.reason else ''}"
               for o in outcomes if not o.ok]
-    table = summarize(outcomes)
+    table = summarize(outcomes, ladder.steady_strain)
     if table.empty:
         raise LimitError("no run of the ladder finished: " + "; ".join(failed[:3]))
     table = table.rename(columns={"backend": "method"})

@@ -280,6 +280,8 @@ def _floats(name: str, text: str) -> tuple[float, ...]:
               help="dt levels as multiples of the paper's dt, comma-separated")
 @click.option("--seeds", default="1-16", show_default=True, help="seeds, e.g. 1-96 or 1,3,5 (the same at every level)")
 @click.option("--strain", type=float, default=config.LIMIT_STRAIN, show_default=True, help="strain of each run")
+@click.option("--steady-strain", type=float, default=None,
+              help="strain from which the steady means are taken (default: each run's second half)")
 @click.option("--law", default=config.DEFAULT_LAW, show_default=True, help="contact law of every method")
 @click.option("--runs", type=click.Path(file_okay=False, path_type=Path), default=Path("runs"), show_default=True,
               help="run cache")
@@ -287,7 +289,7 @@ def _floats(name: str, text: str) -> tuple[float, ...]:
               help="report folder (default reports/limit/MODEL-PACKING-RATE)")
 @click.option("--workers", type=int, default=None, help="local worker processes (default: one per core; 0: in this process)")
 @click.option("--scheduler", default=None, help="Dask scheduler address")
-def limit_cmd(model, packing, rate, methods, levels, seeds, strain, law, runs, out, workers, scheduler):
+def limit_cmd(model, packing, rate, methods, levels, seeds, strain, steady_strain, law, runs, out, workers, scheduler):
     """The dt -> 0 ladder: do the methods of one contact law share their limit?"""
     from comparisons.limit import Ladder, LimitError, run_ladder
 
@@ -295,7 +297,7 @@ def limit_cmd(model, packing, rate, methods, levels, seeds, strain, law, runs, o
         _fail(f"law = {law!r}: must be one of {', '.join(LAWS)}")
     try:
         ladder = Ladder(model, packing, rate, methods=tuple(methods.split(",")), levels=_floats("levels", levels),
-                        seeds=_seed_range(seeds), strain=strain, law=law)
+                        seeds=_seed_range(seeds), strain=strain, law=law, steady_strain=steady_strain)
         ladder.check()  # the cell and every (method, level) before any run
     except (LimitError, SceneError, ValueError) as e:
         _fail(str(e))

@@ -19,6 +19,7 @@ from click.testing import CliRunner
 from comparisons import limit
 from dgem import builders, config
 from dgem.run import RunError, branch, start
+from dgem.runfolder import RunFolder
 from dgem.scene import Boundary, Domain, Material, Particles, Run, Scene
 from harness.cli import main
 
@@ -272,6 +273,7 @@ def test_ratio_of_means_against_a_known_ratio():
     (["--seeds", "1,2"], "seeds"), (["--methods", "verlet,lammps"], "methods"), (["--strain", "-1"], "strain"),
     (["--model", "paper-C"], "model"), (["--law", "hertz"], "law"), (["--packing", "0.99"], "packing"),
     (["--levels", "1,4"], "levels"), (["--workers", "-1"], "workers"),
+    (["--steady-strain", "20"], "steady_strain"), (["--steady-strain", "-1"], "steady_strain"),
 ])
 def test_limit_refuses_bad_input_in_one_line(tmp_path, args, field):
     res = CliRunner().invoke(main, ["limit", "--packing", "0.55", "--runs", str(tmp_path), *args])
@@ -297,3 +299,24 @@ def test_limit_runs_a_ladder_and_writes_its_report(tmp_path):
     assert set(bias.method) == {"verlet", "dgem-newton"} and (bias.seeds[bias.quantity == "tau"] == 3).all()
     first = text.split("## ")[0]  # the answer, before any table
     assert "**verlet**: tau at the paper's dt" in first and "**dgem-newton**: tau at the paper's dt" in first
+
+
+def test_limit_takes_its_steady_means_from_the_strain_asked(tmp_path):
+    """--steady-strain moves every run's steady window: tau is the mean of
+    the series rows from that strain (the default: the second half)."""
+    common = ["limit", "--packing", "0.55", "--seeds", "1-3", "--levels", "1,2", "--strain", "0.3",
+              "--runs", str(tmp_path / "runs"), "--workers", "0"]
+    for out, extra in (("half", []), ("from", ["--steady-strain", "0.06"])):
+        res = CliRunner().invoke(main, [*common, "--out", str(tmp_path / out), *extra])
+        assert res.exit_code == 0, res.output
+    assert "(steady window: strain 0.06-0.3)" in (tmp_path / "from" / "summary.md").read_text()
+    half, late = (pd.read_csv(tmp_path / out / "runs.csv").set_index("key") for out in ("half", "from"))
+    for folder in (tmp_path / "runs").iterdir():
+        if not (folder / "meta.json").exists():
+            continue
+        run = RunFolder(folder)
+        series = run.series()
+        key = run.meta()["key"]
+        strain = series.strain.to_numpy()
+        assert late.tau[key] == pytest.approx(series.tau[strain > 0.06 + 1e-9].mean(), rel=1e-12)
+        assert half.tau[key] == pytest.approx(series.tau[strain > 0.15 + 1e-9].mean(), rel=1e-12)
