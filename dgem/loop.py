@@ -22,14 +22,41 @@ GROW = 2  # the pair list is nearly full: grow it and call again
 NONFINITE = 11
 OVERLAP = 12
 ENERGY = 13
+ESCAPED = 15
 
 STATUS_TEXT = {
     OVERFLOW: "neighbour list overflow (pair count jumped past the capacity between rebuilds)",
     NONFINITE: "non-finite position, velocity or energy",
     OVERLAP: "contact overlap above the allowed fraction of a radius",
     ENERGY: "kinetic + elastic + dissipated energy grew beyond the energy put in",
+    ESCAPED: "a disc left the cell (an interior disc beyond the rows, or a disc moving more than half the "
+             "period in one step)",
     NO_SOLVER_ARRAYS: "internal: the Newton solver's scratch arrays were not allocated (make_work krylov = 0)",
 }
+
+
+@njit(cache=True, _nrt=False)
+def _escaped(st: State, dt, L) -> bool:
+    """True when a disc has left the cell: an interior disc whose centre
+    lies outside the band between the lowest and the highest row disc (no
+    rows, no band), or any disc whose speed carries it more than half the
+    period ``L`` (m; 0, none) in one step ``dt`` (s), where the minimum
+    image no longer finds its contacts.  Non-finite values are left to the
+    NONFINITE guard."""
+    n = st.x.shape[0]
+    lo = math.inf
+    hi = -math.inf
+    for i in range(n):
+        if st.kind[i] != 0:
+            lo = min(lo, st.y[i])
+            hi = max(hi, st.y[i])
+    reach = (0.5 * L / dt) ** 2 if L > 0.0 else math.inf
+    for i in range(n):
+        if st.kind[i] == 0 and (st.y[i] < lo or st.y[i] > hi) and lo <= hi:
+            return True
+        if st.vx[i] * st.vx[i] + st.vy[i] * st.vy[i] > reach:
+            return True
+    return False
 
 
 @njit(cache=True)
@@ -49,13 +76,25 @@ def _advance(kernel, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, iprm
     Returns ``(status, steps_done)``: status 0 when all steps were done,
     ``GROW`` / ``SEPARATED`` after a complete step, or an error code, in which
     case the state is that of the failing step (not usable).
+
+    :func:`_escaped` is checked at the start and after every step that
+    rebuilt the pair list: a disc cannot move more than skin / 2 without a
+    rebuild, so one that leaves the cell is caught within skin / 2 of its
+    border, at O(N) per rebuild, not per step.
     """
     cap = nb.i.shape[0]
+    if step0 == 0 and _escaped(st, dt, L):
+        return ESCAPED, 0
+    built = nb.nbuild[0]
     for s in range(nsteps):
         step = step0 + s + 1
         code, its, conv, ratio, matvecs, frozen = _step(kernel, st, nb, wk, law, prm, dt, L, skin, step, iprm, sums)
         if code != OK:
             return code, s
+        if nb.nbuild[0] != built:
+            built = nb.nbuild[0]
+            if _escaped(st, dt, L):
+                return ESCAPED, s
         _accumulate(st, nb.slot, sums, dt, rate, reynolds, its, conv, ratio, matvecs, frozen, acc, led, wk.chunks.discs)
         energy = led[L_K] + led[L_U]
         if not math.isfinite(energy):

@@ -140,7 +140,8 @@ def test_finished_run_is_not_recomputed(tmp_path, cell):
     assert other.meta["dt"] == 5e-6 and (tmp_path / "series.csv").stat().st_mtime_ns != stamp
 
 
-@pytest.mark.parametrize("perturb,code", [("nan", "NONFINITE"), ("overlap", "OVERLAP"), ("energy", "ENERGY")])
+@pytest.mark.parametrize("perturb,code", [("nan", "NONFINITE"), ("overlap", "OVERLAP"), ("energy", "ENERGY"),
+                                          ("beyond", "ESCAPED"), ("fast", "ESCAPED")])
 def test_each_instability_guard(cell, perturb, code):
     from dgem import loop
 
@@ -156,11 +157,61 @@ def test_each_instability_guard(cell, perturb, code):
         a, b = inner[0], inner[1]
         R.st.x[a] = R.st.x[b] + 0.2 * R.st.r[b]
         R.st.y[a] = R.st.y[b]
+    elif perturb == "beyond":  # an interior disc above the upper row
+        R.st.y[inner[0]] = R.st.y[R.st.kind == 1].max() + R.st.r[inner[0]]
+    elif perturb == "fast":  # a whole period in one step
+        R.st.vx[inner[0]] = R.L / rc.dt
     else:
         R.st.vx[inner] *= 10.0
         R.st.vy[inner] += 0.5
     status, done = R.advance(10)
     assert status == getattr(loop, code) and done == 0
+
+
+@pytest.mark.parametrize("method", ["verlet", "dgem-newton"])
+@pytest.mark.parametrize("where, speed", [("vy", 1e4), ("vy", 4e3), ("vx", 1e4)])
+def test_a_disc_that_leaves_the_cell_fails_the_run(tmp_path, method, where, speed):
+    """Issue 29's reproduction: one interior disc given 1e4 m/s used to fly
+    to y = 200 m in a run served as completed.  4e3 m/s up, from the disc
+    nearest the upper row, leaves the band within a step without moving half
+    the period in one (the band test, at the pair-list rebuild it forces)."""
+    sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=3)
+    p = sc.particles.arrays()
+    inner = np.flatnonzero(p["wall"] == 0)
+    k = inner[np.argmax(p["y"][inner])]
+    v = np.array(p[where], float)
+    v[k] = speed
+    with pytest.raises(run.RunFailed) as e:
+        run.run(sc.replace(particles={where: v}), method, tmp_path, progress=False)
+    assert "left the cell" in str(e.value) and e.value.step <= 2
+    assert RunFolder(tmp_path).meta()["status"] == "unstable"
+
+
+def test_the_escape_guard_against_numpy():
+    """loop._escaped against its definition, on states with discs moved at random."""
+    from dgem import loop
+
+    from dgem.integrators import INTEGRATORS
+
+    sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=3)
+    R = run_mod._Runner(sc, rc := run.resolve(sc, INTEGRATORS["verlet"]))
+    R.init()
+    st, L, dt = R.st, R.L, rc.dt
+    rng = np.random.default_rng(5)
+    y0, vx0 = st.y.copy(), st.vx.copy()
+    outcomes = set()
+    for _ in range(200):
+        st.y[:], st.vx[:] = y0, vx0
+        i = rng.integers(len(st.y))
+        st.y[i] += rng.normal(0.0, 0.05)
+        st.vx[i] = rng.normal(0.0, 0.6) * L / dt
+        rows = st.kind != 0
+        lo, hi = st.y[rows].min(), st.y[rows].max()
+        want = bool(np.any((st.kind == 0) & ((st.y < lo) | (st.y > hi)))
+                    or np.any(np.hypot(st.vx, st.vy) > 0.5 * L / dt))
+        assert loop._escaped(st, dt, L) == want
+        outcomes.add(want)
+    assert outcomes == {True, False}
 
 
 @pytest.mark.parametrize("signum", ["SIGINT", "SIGTERM"])
