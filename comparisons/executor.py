@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from baselines.common import EngineError, EngineUnavailable
-from dgem import source_hash
+from dgem import config, source_hash
 from dgem.builders import paper_cell, two_discs
 from dgem.integrators import INTEGRATORS
 from dgem.run import RunFailed, set_threads
@@ -140,6 +140,15 @@ def _warm_up() -> None:
         paper_cell("paper-A", 0.5, 10.0, strain=0.05)
 
 
+def check_workers(workers) -> None:
+    """A one-line ValueError unless ``workers`` is None (one per core) or an
+    integer in [0, config.MAX_WORKERS] (0: in this process, no Dask)."""
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or not 0 <= workers <= config.MAX_WORKERS):
+        raise ValueError(f"workers = {workers!r}: must be an integer in [0, {config.MAX_WORKERS}] "
+                         "(0: in this process, no Dask)")
+
+
 def execute(specs: list[RunSpec], cache: str | Path, *, scheduler: str | None = None, workers: int | None = None,
             progress: bool = True) -> list[Outcome]:
     """Run every spec (cached ones are not recomputed); outcomes in spec order.
@@ -147,8 +156,7 @@ def execute(specs: list[RunSpec], cache: str | Path, *, scheduler: str | None = 
     Specs with the same run key (two backend names for one configuration)
     are run once; each gets that run's outcome.  ``workers``: local worker
     processes (default one per core), 0 to run in this process."""
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
-        raise ValueError(f"workers = {workers!r}: must be an integer >= 0 (0: in this process, no Dask)")
+    check_workers(workers)
     cache = Path(cache)
     cache.mkdir(parents=True, exist_ok=True)
     outcomes: list[Outcome | None] = []

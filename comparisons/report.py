@@ -34,7 +34,7 @@ from . import analysis, conclusions
 from .campaign import PROFILES, RunSpec
 from .limit import answer_table, bias_phrase, pct, seeds_for
 from .conclusions import REPRODUCED, differences, verdict_table
-from .executor import Outcome, execute
+from .executor import Outcome, check_workers, execute
 from .figures import CAPTIONS, FIGURES
 
 
@@ -229,8 +229,10 @@ def compare(profile: str = "quick", *, registry, backends: list[str] | None = No
     native run at that relative CI of tau (0: the profile's whole strain)."""
     specs = specs_for(profile, registry, backends, replicas, until_ci, answer_replicas)
     reference_of(registry)
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
-        raise CompareError(f"workers = {workers!r}: must be an integer >= 0 (0: in this process, no Dask)")
+    try:
+        check_workers(workers)
+    except ValueError as e:
+        raise CompareError(str(e)) from None
     t0 = time.perf_counter()
     outcomes = execute(specs, Path(runs) / "cache", scheduler=scheduler, workers=workers, progress=progress)
     index = write_report(outcomes, reports, profile=profile, elapsed_s=time.perf_counter() - t0, registry=registry,

@@ -164,7 +164,8 @@ def paper_cell(model: str, packing: float, rate: float, *, strain: float = confi
     _check(math.isfinite(strain) and strain > 0.0, f"strain = {strain!r}: must be > 0")
     _check(math.isfinite(sample_strain) and 0.0 < sample_strain <= strain,
            f"sample_strain = {sample_strain!r}: must be in (0, strain]")
-    _check(isinstance(seed, (int, np.integer)) and seed >= 0, f"seed = {seed!r}: must be an integer >= 0")
+    _check(isinstance(seed, (int, np.integer)) and 0 <= seed <= config.MAX_SEED,
+           f"seed = {seed!r}: must be an integer in [0, {config.MAX_SEED}]")
     preset = config.PRESETS[model]
     comp = tuple(interior) if interior is not None else preset["interior"]
     _check(all(int(c) > 0 and float(d) > 0 for c, d in comp), f"interior = {comp!r}: counts and diameters must be > 0")
@@ -296,8 +297,8 @@ def scaled_cell(n_interior: int, packing: float, rate: float, **kw) -> Scene:
     packing: the four-size composition in the same proportions, the rows and
     the gap lengthened by the square root of the scale so the cell keeps its
     shape (for throughput and scaling studies)."""
-    _check(isinstance(n_interior, (int, np.integer)) and n_interior >= 10,
-           f"n_interior = {n_interior!r}: must be an integer >= 10")
+    _check(isinstance(n_interior, (int, np.integer)) and 10 <= n_interior <= config.MAX_DISCS,
+           f"n_interior = {n_interior!r}: must be an integer in [10, {config.MAX_DISCS}]")
     base = config.PRESETS["paper-B"]
     total = sum(c for c, _ in base["interior"])
     k = n_interior / total

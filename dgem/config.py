@@ -130,6 +130,20 @@ EXPLICIT_STABILITY = 2.0
 DGEM_STABILITY = math.sqrt(6.0)
 
 # --------------------------------------------------------------------------
+# Upper bounds of the integers a user sets
+# --------------------------------------------------------------------------
+#: Any count (iterations, products per solve, fuzz examples): the kernels
+#: take counts through float64 and cast them to int64, where 2^63 wrapped
+#: to a negative count (one iteration per step, every step unconverged).
+MAX_COUNT = 2**31 - 1
+#: A packing seed: a TOML integer is a signed 64-bit one.
+MAX_SEED = 2**63 - 1
+#: Interior discs of a scaled cell (about 1 GB of state and pair list).
+MAX_DISCS = 1_000_000
+#: Local worker processes.
+MAX_WORKERS = 1024
+
+# --------------------------------------------------------------------------
 # Run guards (instability detection)
 # --------------------------------------------------------------------------
 #: A contact overlap above this fraction of the smaller radius is a failure.

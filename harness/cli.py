@@ -291,6 +291,7 @@ def _floats(name: str, text: str) -> tuple[float, ...]:
 @click.option("--scheduler", default=None, help="Dask scheduler address")
 def limit_cmd(model, packing, rate, methods, levels, seeds, strain, steady_strain, law, runs, out, workers, scheduler):
     """The dt -> 0 ladder: do the methods of one contact law share their limit?"""
+    from comparisons.executor import check_workers
     from comparisons.limit import Ladder, LimitError, run_ladder
 
     if law not in LAWS:
@@ -301,8 +302,10 @@ def limit_cmd(model, packing, rate, methods, levels, seeds, strain, steady_strai
         ladder.check()  # the cell and every (method, level) before any run
     except (LimitError, SceneError, ValueError) as e:
         _fail(str(e))
-    if workers is not None and workers < 0:
-        _fail(f"workers = {workers}: must be >= 0 (0: in this process)")
+    try:
+        check_workers(workers)
+    except ValueError as e:
+        _fail(str(e))
     out = out or Path("reports") / "limit" / f"{model}-{packing:g}-{rate:g}"
     try:
         summary = run_ladder(ladder, runs, out, workers=workers, scheduler=scheduler)
@@ -353,9 +356,9 @@ def test_cmd(pytest_args):
 
 
 @main.command("fuzz")
-@click.option("--examples", type=click.IntRange(min=0), default=10_000, show_default=True,
+@click.option("--examples", type=click.IntRange(min=0, max=config.MAX_COUNT), default=10_000, show_default=True,
               help="generated scenes per native method (tests/test_fuzz.py)")
-@click.option("--differential", type=click.IntRange(min=0), default=1000, show_default=True,
+@click.option("--differential", type=click.IntRange(min=0, max=config.MAX_COUNT), default=1000, show_default=True,
               help="generated scenes per installed engine against native Verlet (tests/test_differential.py)")
 def fuzz_cmd(examples, differential):
     """Property-based tests on freshly drawn random scenes."""

@@ -58,7 +58,7 @@ def test_scene_scaled():
     assert sorted({d: inner.count(d) for d in inner}.items()) == [(0.006, 96), (0.008, 80), (0.01, 144),
                                                                   (0.014, 94)]
     p = _dgem("scene", "scaled", "--n", 5, "--packing", 0.6, "--rate", 10)
-    assert p.returncode == 2 and "n_interior = 5: must be an integer >= 10" in p.stderr
+    assert p.returncode == 2 and "n_interior = 5: must be an integer in [10, 1000000]" in p.stderr
 
 
 @pytest.mark.parametrize("args,message", [
@@ -85,7 +85,19 @@ def test_bad_run_input(tmp_path):
         (("run", f, "--method", "verlet", "--tol", 1e-6, "--out", tmp_path / "o"),
          "tol: not a parameter of verlet (its parameters: none)"),
         (("run", f, "--method", "dgem", "--max-iter", 0, "--out", tmp_path / "o"),
-         "max_iter = 0: must be an integer in [1, inf)"),
+         "max_iter = 0: must be an integer in [1, 2147483647]"),
+        # 2^63 - 1 used to pass, and wrapped to one iteration per step in the kernel
+        (("run", f, "--method", "dgem-newton", "--max-iter", 2**63 - 1, "--out", tmp_path / "o"),
+         "max_iter = 9223372036854775807: must be an integer in [1, 2147483647]"),
+        (("run", f, "--method", "dgem-newton", "--max-matvec", 2**31, "--out", tmp_path / "o"),
+         "max_matvec = 2147483648: must be an integer in [1, 2147483647]"),
+        (("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--seed", 10**20),
+         "seed = 100000000000000000000: must be an integer in [0, 9223372036854775807]"),
+        (("scene", "scaled", "--n", 10**20, "--packing", 0.5, "--rate", 10),
+         "n_interior = 100000000000000000000: must be an integer in [10, 1000000]"),
+        (("compare", "--workers", 10**5, "--runs", tmp_path / "r", "--reports", tmp_path / "rep"),
+         "workers = 100000: must be an integer in [0, 1024]"),
+        (("fuzz", "--examples", 10**22), "is not in the range 0<=x<=2147483647"),
         (("run", f, "--method", "dgem", "--tol", 2, "--out", tmp_path / "o"), "tol = 2.0: must be in (0, 1)"),
         (("run", f, "--method", "verlet", "--out", "/proc/dgem-nope/o"), "error: /proc/dgem-nope"),
         (("run", f, "--method", "verlet", "--dt", 1e-4, "--out", tmp_path / "o"), "above the verlet stability estimate"),

@@ -277,7 +277,7 @@ def test_backends_with_one_run_key_run_once(tmp_path):
     assert [o.spec.backend.name for o in outs] == ["dgem", "dgem-1e-8"]
     with pytest.raises(CompareError, match="backends: dgem named more than once"):
         specs_for("quick", BACKENDS, ["dgem", "dgem"])
-    with pytest.raises(ValueError, match=r"workers = -1: must be an integer >= 0"):
+    with pytest.raises(ValueError, match=r"workers = -1: must be an integer in \[0, 1024\]"):
         execute(specs, tmp_path, workers=-1)
 
 

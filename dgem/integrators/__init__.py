@@ -60,9 +60,10 @@ class Param:
     help: str = ""
 
     def allowed(self) -> str:
-        lo = ("(" if self.low_open else "[") + f"{self.low:g}"
-        hi = ("inf" if math.isinf(self.high) else f"{self.high:g}") + (")" if self.high_open or math.isinf(self.high)
-                                                                      else "]")
+        fmt = "d" if self.integer else "g"
+        lo = ("(" if self.low_open else "[") + format(int(self.low) if self.integer else self.low, fmt)
+        hi = ("inf" if math.isinf(self.high) else format(int(self.high) if self.integer else self.high, fmt)) \
+            + (")" if self.high_open or math.isinf(self.high) else "]")
         return ("an integer in " if self.integer else "in ") + f"{lo}, {hi}"
 
     def check(self, value: Any) -> float | int:
@@ -119,11 +120,11 @@ class Integrator:
 #: the Newton-Krylov solver's parameters (docs/dgem-step.md), shared by its schemes
 _NEWTON_PARAMS = (
     Param("tol", config.DGEM_TOL, 0.0, 1.0, option="--tol", help="relative residual tolerance"),
-    Param("max_iter", config.NEWTON_MAX_ITER, 1, math.inf, low_open=False, integer=True, option="--max-iter",
+    Param("max_iter", config.NEWTON_MAX_ITER, 1, config.MAX_COUNT, low_open=False, high_open=False, integer=True, option="--max-iter",
           help="force evaluations per step"),
     Param("eta", config.NEWTON_ETA, 0.0, 1.0, option="--eta",
           help="relative residual of each linear solve (inexact Newton)"),
-    Param("max_matvec", config.NEWTON_MAX_MATVEC, 1, math.inf, low_open=False, integer=True,
+    Param("max_matvec", config.NEWTON_MAX_MATVEC, 1, config.MAX_COUNT, low_open=False, high_open=False, integer=True,
           option="--max-matvec", help="matrix-vector products per linear solve"),
     Param("global_test", 0, 0, 1, low_open=False, high_open=False, integer=True, option="--global-test",
           help="1: stop on the fixed-point solver's global test instead of the per-disc one"),
@@ -134,7 +135,7 @@ INTEGRATORS = Registry("method", [
                summary="velocity Verlet in LAMMPS fix nve/sphere order (explicit DEM)"),
     Integrator("dgem", DGEM, config.DGEM_STABILITY, fixed_point_limit, params=(
         Param("tol", config.DGEM_TOL, 0.0, 1.0, option="--tol", help="relative residual tolerance"),
-        Param("max_iter", config.DGEM_MAX_ITER, 1, math.inf, low_open=False, integer=True, option="--max-iter",
+        Param("max_iter", config.DGEM_MAX_ITER, 1, config.MAX_COUNT, low_open=False, high_open=False, integer=True, option="--max-iter",
               help="force evaluations per step"),
     ), summary="the paper's implicit step, eqs. 26-38, fixed-point iteration of eq. 38"),
     Integrator("dgem-newton", NEWTON, newmark_limit(1.0 / 6.0, 0.5), lambda z: newmark_limit(1.0 / 6.0, 0.5),
