@@ -142,6 +142,9 @@ MAX_SEED = 2**63 - 1
 MAX_DISCS = 1_000_000
 #: Local worker processes.
 MAX_WORKERS = 1024
+#: Steps of one run (duration / dt).  The paper's longest ladder run, strain
+#: 60 at 10/s and dt0/4, is 2.4e6; 1e9 is about a day of a paper cell.
+MAX_STEPS = 10**9
 
 # --------------------------------------------------------------------------
 # Run guards (instability detection)

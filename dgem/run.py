@@ -146,6 +146,9 @@ def resolve(scene: Scene, solver, *, dt: float | None = None, params: dict[str, 
             f"range is (0, {lim:.4g}] s, or pass --allow-unstable-dt")
     if scene.duration < dt:
         raise RunError(f"run length {scene.duration:g} s: shorter than one step (dt = {dt:g} s)")
+    if not scene.duration / dt <= config.MAX_STEPS:
+        raise RunError(f"dt = {dt:g} s: the run ({scene.duration:g} s) would take {scene.duration / dt:.3g} steps, "
+                       f"above the limit of {config.MAX_STEPS:.0e} (config.MAX_STEPS): shorten it or raise dt")
     return RunConfig(solver.name, float(dt), tuple(values.items()), float(lim), float(omega_max(scene)),
                      bool(allow_unstable_dt), source_hash(tuple(solver.sources)))
 

@@ -376,6 +376,8 @@ def loads(text: str, source: str = "<string>") -> Scene:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise SceneError(f"{source}: malformed TOML: {e}") from None
+    except RecursionError:  # tomllib recurses per nesting level
+        raise SceneError(f"{source}: malformed TOML: arrays or tables nested too deep for a scene") from None
     return from_dict(data)
 
 

@@ -29,9 +29,10 @@ from dgem.registry import UnknownName
 from dgem.run import RunError, RunFailed, RunInterrupted
 from dgem.scene import SceneError, load, save
 
+from .entry import EXIT_INTERRUPTED, signal_name
 from .registry import BACKENDS
 
-EXIT_INPUT, EXIT_UNSTABLE, EXIT_ENGINE, EXIT_INTERRUPTED = 2, 3, 4, 130
+EXIT_INPUT, EXIT_UNSTABLE, EXIT_ENGINE = 2, 3, 4
 
 
 def _fail(msg: str, code: int = EXIT_INPUT) -> None:
@@ -51,6 +52,9 @@ class _Group(click.Group):
             _fail(str(e), EXIT_UNSTABLE)
         except RunInterrupted as e:
             _fail(str(e), EXIT_INTERRUPTED)
+        except KeyboardInterrupt as e:  # outside a native run's own handler (entry.py: SIGTERM too)
+            _fail(f"interrupted ({signal_name(e)}): the runs that finished are kept, and the same command again "
+                  "goes on from them", EXIT_INTERRUPTED)
         except EngineError as e:
             _fail(str(e), EXIT_ENGINE)
         except OSError as e:  # a path that cannot be read or written: the user's input
@@ -186,8 +190,14 @@ def run_cmd(scene_file, method, dt, out, allow_unstable_dt, force, no_resume, un
     sc = load(scene_file)
     if until_ci is not None:
         sc = sc.replace(run={"until_ci": until_ci})
-    res = run_solver(sc, method, out, dt=dt, allow_unstable_dt=allow_unstable_dt, progress=not quiet,
-                     resume=not no_resume, force=force, **params)
+    try:
+        res = run_solver(sc, method, out, dt=dt, allow_unstable_dt=allow_unstable_dt, progress=not quiet,
+                         resume=not no_resume, force=force, **params)
+    except RunInterrupted:
+        raise  # a native run's checkpoint, said by the group
+    except KeyboardInterrupt as e:  # an engine run (no checkpoint), or any run before it stepped
+        _fail(f"interrupted ({signal_name(e)}): nothing of this run is kept (an engine run has no checkpoint); "
+              "the same command again starts it over", EXIT_INTERRUPTED)
     if res.discarded:
         click.echo(f"note: discarded what {out} held before: {res.discarded}", err=True)
     if not quiet:
@@ -382,5 +392,6 @@ def fuzz_cmd(examples, differential):
     sys.exit(pytest.main([*map(str, targets), "-q", "-p", "no:cacheprovider", "-rs"]))
 
 
-if __name__ == "__main__":
-    main()
+if __name__ == "__main__":  # the console script is harness.entry:main (python -m harness)
+    from harness.entry import main as entry
+    entry()

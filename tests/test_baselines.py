@@ -270,14 +270,14 @@ def test_cli_runs_an_engine(tmp_path):
 
     f = tmp_path / "tiny.toml"
     f.write_text(_tiny_cell().to_toml())
-    p = subprocess.run([sys.executable, "-m", "harness.cli", "run", str(f), "--method", "lammps", "--out",
+    p = subprocess.run([sys.executable, "-m", "harness", "run", str(f), "--method", "lammps", "--out",
                         str(tmp_path / "o"), "-q"], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     meta = RunFolder(tmp_path / "o").meta()
     assert meta["method"] == "lammps" and meta["engine"] == "lammps" and meta["wall_s"] > 0
     for name in ("series.csv", "initial_state.csv", "final_state.csv", "engine/log.lammps"):
         assert (tmp_path / "o" / name).exists()
-    p = subprocess.run([sys.executable, "-m", "harness.cli", "run", str(f), "--method", "lammps", "--tol", "1e-6",
+    p = subprocess.run([sys.executable, "-m", "harness", "run", str(f), "--method", "lammps", "--tol", "1e-6",
                         "--out", str(tmp_path / "o2")], capture_output=True, text=True)
     assert p.returncode == 2 and "tol: not a parameter of lammps (its parameters: none)" in p.stderr
 
@@ -347,7 +347,7 @@ def test_killing_dgem_kills_its_engine(tmp_path):
 
     sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=5000.0, seed=1)  # minutes of engine time
     scene_mod.save(sc, tmp_path / "a.toml")
-    p = subprocess.Popen([sys.executable, "-m", "harness.cli", "run", str(tmp_path / "a.toml"), "--method", "lammps",
+    p = subprocess.Popen([sys.executable, "-m", "harness", "run", str(tmp_path / "a.toml"), "--method", "lammps",
                           "--out", str(tmp_path / "o"), "-q"], stderr=subprocess.DEVNULL)
     work = (tmp_path / "o" / "engine").resolve()
 
@@ -404,7 +404,7 @@ def test_an_unstable_engine_run_fails_like_a_native_one(tmp_path, name):
     assert folder.has("last_good_state.csv") and not folder.has("final_state.csv")
     assert folder.finished(folder.meta()["key"]) is None
     scene_mod.save(sc, tmp_path / "a.toml")
-    p = subprocess.run([sys.executable, "-m", "harness.cli", "run", str(tmp_path / "a.toml"), "--method", name,
+    p = subprocess.run([sys.executable, "-m", "harness", "run", str(tmp_path / "a.toml"), "--method", name,
                         "--dt", repr(dt), "--allow-unstable-dt", "--out", str(tmp_path / "b"), "-q"],
                        capture_output=True, text=True)
     assert p.returncode == 3 and "run unstable" in p.stderr and "Traceback" not in p.stderr

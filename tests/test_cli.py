@@ -10,7 +10,7 @@ import pytest
 from dgem import scene
 from dgem.runfolder import RunFolder
 
-DGEM = [sys.executable, "-m", "harness.cli"]
+DGEM = [sys.executable, "-m", "harness"]
 
 
 def _dgem(*args, cwd=None):
@@ -143,11 +143,11 @@ def test_fuzz_command_runs_fresh_examples():
     import subprocess
     import sys
 
-    p = subprocess.run([sys.executable, "-m", "harness.cli", "fuzz", "--examples", "3", "--differential", "2"],
+    p = subprocess.run([sys.executable, "-m", "harness", "fuzz", "--examples", "3", "--differential", "2"],
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "3 fresh random scenes per native method, 2 per engine" in p.stdout and "4 passed" in p.stdout
-    bad = subprocess.run([sys.executable, "-m", "harness.cli", "fuzz", "--examples", "0", "--differential", "0"],
+    bad = subprocess.run([sys.executable, "-m", "harness", "fuzz", "--examples", "0", "--differential", "0"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "nothing to run" in bad.stderr and "Traceback" not in bad.stderr
 
@@ -161,3 +161,48 @@ def test_help_shows_percent_signs_as_typed():
     for command in ("run", "compare"):
         res = CliRunner().invoke(main, [command, "--help"], terminal_width=200)
         assert res.exit_code == 0 and "95% CI" in res.output and "%%" not in res.output, res.output
+
+
+@pytest.mark.parametrize("signum", ["SIGINT", "SIGTERM"])
+def test_a_signal_during_start_up_is_one_line(signum):
+    """The imports take seconds: a signal then used to print a
+    KeyboardInterrupt traceback (SIGINT) or end dgem without a word (SIGTERM)."""
+    import signal
+    import time
+
+    p = subprocess.Popen([*DGEM, "scene", "paper-A", "--packing", "0.5", "--rate", "10"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    time.sleep(0.5)  # the entry point (no heavy import) has its handler; the command line is still loading
+    p.send_signal(getattr(signal, signum))
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 130 and out == "", err
+    assert err == f"error: interrupted ({signum}) during start-up; nothing was run\n"
+
+
+@pytest.mark.parametrize("signum", ["SIGINT", "SIGTERM"])
+def test_an_interrupted_engine_run_says_nothing_is_kept(tmp_path, signum):
+    """An engine run has no checkpoint: a signal gives exit 130 and one line,
+    as a native run's does (it said "Aborted!" and exit 1, or nothing and 143),
+    the engine is stopped, and no finished run is left to be served."""
+    import shutil
+    import signal
+    import time
+
+    if shutil.which("liggghts") is None:
+        pytest.skip("LIGGGHTS is not installed")
+    good = _dgem("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--strain", 50).stdout
+    (tmp_path / "a.toml").write_text(good)
+    p = subprocess.Popen([*DGEM, "run", str(tmp_path / "a.toml"), "--method", "liggghts", "--out",
+                          str(tmp_path / "o"), "-q"], stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while not (tmp_path / "o" / "engine").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.0)
+    p.send_signal(getattr(signal, signum))
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert err.startswith(f"error: interrupted ({signum}): nothing of this run is kept") and len(err.splitlines()) == 1
+    assert not (tmp_path / "o" / "meta.json").exists()
+    time.sleep(0.5)
+    ps = subprocess.run(["pgrep", "-f", str(tmp_path / "o")], capture_output=True, text=True)
+    assert ps.stdout.strip() == "", "the engine outlived the interrupted run"

@@ -359,6 +359,6 @@ def test_bad_profile_and_backend():
         specs_for("huge", BACKENDS)
     with pytest.raises(CompareError, match=r"backend = 'pfc3d': unknown"):
         specs_for("quick", BACKENDS, ["dgem", "pfc3d"])
-    p = subprocess.run([sys.executable, "-m", "harness.cli", "compare", "--profile", "huge"], capture_output=True,
+    p = subprocess.run([sys.executable, "-m", "harness", "compare", "--profile", "huge"], capture_output=True,
                        text=True)
     assert p.returncode == 2 and "unknown profile" in p.stderr and "Traceback" not in p.stderr

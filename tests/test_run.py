@@ -260,7 +260,7 @@ def test_the_cli_reports_an_interrupt_and_resumes(tmp_path, cell):
 
     long = cell.replace(run={"strain": 200.0})  # a few seconds of stepping
     scene_mod.save(long, tmp_path / "a.toml")
-    cmd = [sys.executable, "-m", "harness.cli", "run", str(tmp_path / "a.toml"), "--method", "verlet", "--out",
+    cmd = [sys.executable, "-m", "harness", "run", str(tmp_path / "a.toml"), "--method", "verlet", "--out",
            str(tmp_path / "o"), "-q"]
     p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60

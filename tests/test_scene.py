@@ -264,7 +264,7 @@ def test_a_non_utf8_scene_file_is_a_clean_error(tmp_path):
     bad.write_bytes('[scene]\nname = "caf\xe9"\n'.encode("latin-1"))
     with pytest.raises(SceneError, match="not UTF-8 text"):
         scene.load(bad)
-    p = subprocess.run([sys.executable, "-m", "harness.cli", "run", str(bad), "--method", "verlet", "--out",
+    p = subprocess.run([sys.executable, "-m", "harness", "run", str(bad), "--method", "verlet", "--out",
                         str(tmp_path / "o")], capture_output=True, text=True)
     assert p.returncode == 2 and "not UTF-8" in p.stderr and "Traceback" not in p.stderr
 
