@@ -115,6 +115,17 @@ def test_bad_run_input(tmp_path):
     broken = tmp_path / "broken.toml"
     broken.write_text(good[:200] + "\n[[[")
     cases.append((("run", broken, "--method", "dgem", "--out", tmp_path / "o"), "malformed TOML"))
+    deep = tmp_path / "deep.toml"  # tomllib recurses per level: a RecursionError traceback
+    deep.write_text("a = " + "[" * 1000 + "]" * 1000 + "\n")
+    cases.append((("run", deep, "--method", "dgem", "--out", tmp_path / "o"), "malformed TOML: arrays or tables "
+                   "nested too deep"))
+    # the smallest float dt: an OverflowError traceback; a strain of 1e30: 1e34 steps started
+    cases.append((("run", f, "--method", "verlet", "--dt", 5e-324, "--out", tmp_path / "o"),
+                  "would take inf steps, above the limit of 1e+09"))
+    endless = tmp_path / "endless.toml"
+    endless.write_text(_dgem("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--strain", 1e30).stdout)
+    cases.append((("run", endless, "--method", "verlet", "--out", tmp_path / "o"),
+                  "would take 1e+34 steps, above the limit of 1e+09"))
     for args, message in cases:
         p = _dgem(*args)
         assert p.returncode == 2, (args, p.stderr)
