@@ -23,9 +23,10 @@ Schema (one folder per run)::
                          (target, reached, stopped, steps_cap, strain_cap)
                          and "steady_from" (its steady window's start, a
                          fraction of its samples),
-                         and "files": the manifest, {path: [bytes, sha256]}
+                         "files": the manifest, {path: [bytes, sha256]}
                          of every other file of the run (engine/ included,
-                         the checkpoint not)
+                         the checkpoint not), and "seal": the SHA-256 of
+                         all the rest (:func:`seal`)
     engine/              engine runs: data file, input script, log, dumps
     derived/NAME.json    results other code computed from the finished run
                          (the analysis's summary, the campaign cache's
@@ -36,8 +37,10 @@ Schema (one folder per run)::
                          files (:meth:`RunFolder.derived`)
 
 A run is finished when meta.json has a finished status and the run key the
-caller expects, every file of its manifest is there with the size and
-checksum it lists, and series.csv holds the samples meta.json promises
+caller expects, its seal matches its content, its manifest lists every file
+of the run on disk (and both states), every file of the manifest is there
+with the size and checksum it lists, and series.csv holds the samples
+meta.json promises
 (:meth:`RunFolder.check` says which of these fails).  Before a run writes
 anything, :meth:`RunFolder.prepare` removes meta.json and then every file of
 the schema left by an earlier run (never a file the schema does not name),
@@ -45,6 +48,7 @@ so a folder never mixes two runs' files.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 import zipfile
@@ -62,6 +66,15 @@ STATE_COLUMNS = ("id", "x", "y", "vx", "vy", "omega", "d", "m", "boundary", "wal
 FINISHED = ("completed", "separated")
 #: which state file: initial, final, last_good
 STATES = {"initial": "initial_state.csv", "final": "final_state.csv", "last_good": "last_good_state.csv"}
+
+
+def seal(meta: dict[str, Any]) -> str:
+    """SHA-256 of meta.json's content but its seal, canonically serialised
+    (sorted keys; floats as Python writes them, which reads back to the same
+    value): meta.json seals itself, and an edit to any field (method, dt,
+    law, steps, a scene value, the manifest) is seen."""
+    body = {k: v for k, v in meta.items() if k != RunFolder.SEAL}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
 @dataclass(frozen=True)
@@ -85,6 +98,7 @@ class RunFolder:
 
     SERIES = "series.csv"
     META = "meta.json"
+    SEAL = "seal"  # meta.json's field holding the digest of the rest (:func:`seal`)
     TRAJECTORY = "trajectory.npz"
     CHECKPOINT = "checkpoint.npz"
     ENGINE = "engine"
@@ -143,6 +157,10 @@ class RunFolder:
         files = meta.get("files")
         if not isinstance(files, dict) or self.SERIES not in files:
             return None, "no manifest of its files (an older or damaged meta.json)"
+        if meta.get(self.SEAL) != seal(meta):
+            return None, "meta.json edited since it was written (its seal does not match its content)"
+        for name in self.unlisted(files, meta):
+            return None, f"{name} is not in the manifest"
         for name, entry in sorted(files.items()):
             why = self._verify(name, entry)
             if why:
@@ -155,6 +173,19 @@ class RunFolder:
         if len(series) != samples:
             return None, f"series.csv holds {len(series)} samples, meta.json promises {samples}"
         return (meta, series), ""
+
+    def unlisted(self, files: dict, meta: dict[str, Any]) -> list[str]:
+        """The run's files that its manifest ``files`` leaves out: every file of
+        the schema on disk (meta.json and the checkpoint aside), every file
+        under engine/, and the states a finished run always has."""
+        names = [self.SERIES, self.TRAJECTORY, *STATES.values()]
+        present = [n for n in names if (self.path / n).is_file()]
+        if self.engine_dir.is_dir():
+            present += [p.relative_to(self.path).as_posix() for p in sorted(self.engine_dir.rglob("*"))
+                        if p.is_file() and not p.name.endswith(".tmp")]
+        if meta.get("status") in FINISHED:
+            present += [STATES["initial"], STATES["final"]]
+        return sorted({n for n in present if n not in files})
 
     def finished(self, key: str) -> tuple[dict[str, Any], pd.DataFrame] | None:
         """(meta.json, series) of a finished, intact run with this key, else None."""
@@ -273,5 +304,6 @@ class RunFolder:
     def write_meta(self, meta: dict[str, Any]) -> None:
         """Write meta.json with the manifest of the run's files; call it last,
         after every other file of the run."""
-        atomic_write_json(self.path / self.META, {**meta, "files": self.manifest()})
+        full = {k: v for k, v in meta.items() if k != self.SEAL} | {"files": self.manifest()}
+        atomic_write_json(self.path / self.META, full | {self.SEAL: seal(full)})
 

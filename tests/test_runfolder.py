@@ -170,7 +170,7 @@ def test_a_cached_summary_is_the_computed_one_and_only_for_its_run_and_code(tmp_
     assert cached.exists()
     calls = []
     real = analysis.run_summary
-    monkeypatch.setattr(analysis, "run_summary", lambda folder: calls.append(folder) or real(folder))
+    monkeypatch.setattr(analysis, "run_summary", lambda folder, start=None: calls.append(folder) or real(folder, start))
     assert _same_summary(analysis.cached_summary(tmp_path), want) and not calls  # served from the cache
     # a damaged cache file is computed again, never served
     cached.write_text(cached.read_text()[:-30])
@@ -218,3 +218,46 @@ def test_the_fingerprint_changes_with_any_write_to_a_file_of_the_run(tmp_path, c
         fh.seek(len(text) // 2)
         fh.write(bytes([text[len(text) // 2] ^ 1]))
     assert folder.fingerprint() != second
+
+
+# ------------------------------------------------- meta.json seals itself
+
+
+@pytest.mark.parametrize("field, value", [
+    ("method", "dgem"), ("dt", 2e-5), ("law", "lammps"), ("steps", 7), ("status", "separated"),
+    ("scene.material.kn", 1.0), ("params", {"tol": 1e-3}), ("files.final_state.csv", None),
+])
+def test_an_edited_meta_json_is_not_served(tmp_path, cell, field, value):
+    """Issue 29: meta.json with method, dt, law, steps or a scene value
+    edited, or a file dropped from its manifest (and that file then edited),
+    was served as the finished run.  Each edit now recomputes, with a note."""
+    first = run.run(cell, "verlet", tmp_path, progress=False)
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    if field.startswith("files."):
+        del meta["files"]["final_state.csv"]
+        final = tmp_path / "final_state.csv"
+        final.write_text(final.read_text().replace("0.", "1.", 1))
+    elif field.startswith("scene."):
+        meta["scene"]["material"]["kn"] = value
+    else:
+        meta[field] = value
+    (tmp_path / "meta.json").write_text(json.dumps(meta))
+    again = run.run(cell, "verlet", tmp_path, progress=False)
+    assert not again.reused and ("seal" in again.discarded or "another run" in again.discarded), again.discarded
+    pd.testing.assert_frame_equal(again.series, first.series)
+    assert RunFolder(tmp_path).check(RunFolder(tmp_path).meta()["key"])[1] == ""
+
+
+def test_a_manifest_must_list_every_file_of_the_run(tmp_path, cell):
+    """Resealed by hand (the seal is a checksum, not a signature), a manifest
+    that leaves out a file of the run is still refused."""
+    from dgem.runfolder import seal
+
+    run.run(cell, "verlet", tmp_path, progress=False)
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    del meta["files"]["final_state.csv"]
+    meta["seal"] = seal(meta)
+    (tmp_path / "meta.json").write_text(json.dumps(meta))
+    assert RunFolder(tmp_path).check(meta["key"]) == (None, "final_state.csv is not in the manifest")
+    (tmp_path / "final_state.csv").unlink()  # gone as well: a finished run always has both states
+    assert RunFolder(tmp_path).check(meta["key"]) == (None, "final_state.csv is not in the manifest")
