@@ -29,7 +29,7 @@ from dgem.registry import UnknownName
 from dgem.run import RunError, RunFailed, RunInterrupted
 from dgem.scene import SceneError, load, save
 
-from .entry import EXIT_INTERRUPTED, signal_name
+from .signals import EXIT_INTERRUPTED, signal_name
 from .registry import BACKENDS
 
 EXIT_INPUT, EXIT_UNSTABLE, EXIT_ENGINE = 2, 3, 4
@@ -393,5 +393,4 @@ def fuzz_cmd(examples, differential):
 
 
 if __name__ == "__main__":  # the console script is harness.entry:main (python -m harness)
-    from harness.entry import main as entry
-    entry()
+    main()

@@ -4,7 +4,7 @@ answered alike everywhere, in one line and exit 130, start-up included.
 The imports behind the command line take seconds; a signal then used to
 print a ``KeyboardInterrupt`` traceback (SIGINT) or end the process with
 no word (SIGTERM).  This module imports nothing heavy: it turns SIGTERM
-into :class:`Interrupted` (a ``KeyboardInterrupt``, as SIGINT raises)
+into :class:`signals.Interrupted` (a ``KeyboardInterrupt``, as SIGINT raises)
 before the rest is loaded.  A native run's own handlers take over while it
 steps (``dgem.run``) and hand back to these.
 """
@@ -13,20 +13,7 @@ from __future__ import annotations
 import signal
 import sys
 
-EXIT_INTERRUPTED = 130
-
-
-class Interrupted(KeyboardInterrupt):
-    """A signal other than SIGINT stopped the command (``signum``)."""
-
-    def __init__(self, signum: int):
-        super().__init__(signum)
-        self.signum = signum
-
-
-def signal_name(exc: BaseException) -> str:
-    """The signal behind a KeyboardInterrupt: SIGINT unless it says otherwise."""
-    return signal.Signals(getattr(exc, "signum", signal.SIGINT)).name
+from .signals import EXIT_INTERRUPTED, Interrupted, signal_name
 
 
 def _raise(signum, frame):

@@ -156,7 +156,7 @@ def test_the_run_key_holds_every_parameter_of_the_integrator():
     assert run_key(sc, resolve(sc, dgem, params={"tol": 1e-8})) == run_key(sc, resolve(sc, dgem))  # the default
     with pytest.raises(RunError, match=r"tol: not a parameter of verlet \(its parameters: none\)"):
         resolve(sc, INTEGRATORS["verlet"], params={"tol": 1e-6})
-    with pytest.raises(RunError, match=r"max_iter = 2.5: must be an integer in \[1, inf\)"):
+    with pytest.raises(RunError, match=r"max_iter = 2.5: must be an integer in \[1, 2147483647\]"):
         resolve(sc, dgem, params={"max_iter": 2.5})
 
 
