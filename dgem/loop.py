@@ -38,8 +38,8 @@ STATUS_TEXT = {
 @njit(cache=True, _nrt=False)
 def _escaped(st: State, dt, L) -> bool:
     """True when a disc has left the cell: an interior disc whose centre
-    lies outside the band between the lowest and the highest row disc (no
-    rows, no band), or any disc whose speed carries it more than half the
+    lies below the lower row's lowest disc or above the upper row's highest
+    (a band only where both rows are: an impact on one row disc has none), or any disc whose speed carries it more than half the
     period ``L`` (m; 0, none) in one step ``dt`` (s), where the minimum
     image no longer finds its contacts.  Non-finite values are left to the
     NONFINITE guard."""
@@ -47,8 +47,9 @@ def _escaped(st: State, dt, L) -> bool:
     lo = math.inf
     hi = -math.inf
     for i in range(n):
-        if st.kind[i] != 0:
+        if st.kind[i] < 0:
             lo = min(lo, st.y[i])
+        elif st.kind[i] > 0:
             hi = max(hi, st.y[i])
     reach = (0.5 * L / dt) ** 2 if L > 0.0 else math.inf
     for i in range(n):

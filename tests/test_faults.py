@@ -41,7 +41,7 @@ assert all(o.ok for o in outcomes), [o.reason for o in outcomes if not o.ok]
 write_report(outcomes, root / "reports", profile="faults", elapsed_s=0.0, registry=BACKENDS)
 print("campaign finished")
 """
-TIMING = {"wall_s", "setup_s", "resumed", "files"}
+TIMING = {"wall_s", "setup_s", "resumed", "files", "seal"}  # the seal digests the timings too
 
 
 def _campaign(root: Path) -> subprocess.Popen:

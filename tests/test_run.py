@@ -205,8 +205,7 @@ def test_the_escape_guard_against_numpy():
         i = rng.integers(len(st.y))
         st.y[i] += rng.normal(0.0, 0.05)
         st.vx[i] = rng.normal(0.0, 0.6) * L / dt
-        rows = st.kind != 0
-        lo, hi = st.y[rows].min(), st.y[rows].max()
+        lo, hi = st.y[st.kind < 0].min(), st.y[st.kind > 0].max()
         want = bool(np.any((st.kind == 0) & ((st.y < lo) | (st.y > hi)))
                     or np.any(np.hypot(st.vx, st.vy) > 0.5 * L / dt))
         assert loop._escaped(st, dt, L) == want
