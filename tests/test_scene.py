@@ -101,6 +101,8 @@ def _bad(sc, **changes):
     ("run.strain", 0.0, "run.duration = 0.0, run.strain = 0.0: give exactly one of them (> 0)"),
     ("run.duration", 0.5, "run.duration = 0.5, run.strain = 2.0: give exactly one of them (> 0)"),
     ("run.sample_interval", 0.01, "run.sample_interval, run.sample_strain: give at most one of them"),
+    # dgem scene refused it (sample_strain in (0, strain]), a scene file did not: one rule
+    ("run.sample_strain", 3.0, "run.sample_strain = 3.0: a sample must not be longer than the run (run.strain = 2.0)"),
     ("run.until_ci", 1.0, "run.until_ci = 1.0: must be in [0, 1) (0: run the whole length)"),
     ("run.until_ci", -0.02, "run.until_ci = -0.02: must be in [0, 1)"),
     ("run.until_ci", float("nan"), "run.until_ci = nan: must be in [0, 1)"),
