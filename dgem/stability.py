@@ -60,15 +60,18 @@ def omega_max(scene: Scene) -> float:
 def explicit_limit(z: float) -> float:
     """Largest stable w dt of velocity Verlet (LAMMPS order: the dashpot sees the
     half-step velocity) for one spring-dashpot mode of damping ratio z:
-    ``2 (sqrt(1 + z^2) - z)``, 2 undamped (docs/physics.md, stability)."""
-    return 2.0 * (math.sqrt(1.0 + z * z) - z)
+    ``2 (sqrt(1 + z^2) - z)``, 2 undamped (docs/physics.md, stability);
+    evaluated as ``2 / (hypot(1, z) + z)``, which neither overflows nor
+    cancels for a heavily damped mode (kn = 5e-324 warned of an overflow)."""
+    return 2.0 / (math.hypot(1.0, z) + z)
 
 
 def fixed_point_limit(z: float) -> float:
     """Largest w dt at which the eq. 38 fixed point still contracts for one mode
     of damping ratio z, from ``(w dt)^2 / 6 + z w dt < 1``: ``sqrt(9 z^2 + 6) -
-    3 z``, sqrt(6) undamped."""
-    return math.sqrt(9.0 * z * z + 6.0) - 3.0 * z
+    3 z``, sqrt(6) undamped; evaluated as ``6 / (hypot(3 z, sqrt 6) + 3 z)``
+    (no overflow, no cancellation)."""
+    return 6.0 / (math.hypot(3.0 * z, math.sqrt(6.0)) + 3.0 * z)
 
 
 def newmark_limit(beta: float, gamma: float = 0.5) -> float:

@@ -271,7 +271,7 @@ def test_a_non_utf8_scene_file_is_a_clean_error(tmp_path):
     assert p.returncode == 2 and "not UTF-8" in p.stderr and "Traceback" not in p.stderr
 
 
-@pytest.mark.parametrize("z", [0.0, 0.1, 0.5, 1.0, 3.0])
+@pytest.mark.parametrize("z", [0.0, 0.1, 0.5, 1.0, 3.0, 1e3])
 def test_damped_explicit_limit_is_where_the_verlet_recursion_turns_unstable(z):
     """One spring-dashpot mode under velocity Verlet with the dashpot on the
     half-step velocity maps (x, u = dt v) to (x + u, -b x + (1 - a - b) u),
@@ -286,6 +286,20 @@ def test_damped_explicit_limit_is_where_the_verlet_recursion_turns_unstable(z):
     lim = explicit_limit(z)
     assert radius(0.999 * lim) <= 1.0 + 1e-12 < radius(1.001 * lim)
     assert explicit_limit(0.0) == 2.0
+
+
+def test_the_limits_of_a_heavily_damped_mode_neither_overflow_nor_cancel():
+    """kn = 5e-324 makes z about 1e160: 2 (sqrt(1 + z^2) - z) overflowed with a
+    RuntimeWarning (and cancels to 0 long before).  Both limits tend to 1 / z."""
+    import warnings
+
+    from dgem.stability import explicit_limit, fixed_point_limit
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for z in (1e8, 1e160, 1e300):
+            assert explicit_limit(z) == pytest.approx(1.0 / z, rel=1e-12)
+            assert fixed_point_limit(z) == pytest.approx(1.0 / z, rel=1e-12)
 
 
 def test_the_estimate_includes_the_dashpots():
