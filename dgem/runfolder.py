@@ -159,8 +159,9 @@ class RunFolder:
             return None, "no manifest of its files (an older or damaged meta.json)"
         if meta.get(self.SEAL) != seal(meta):
             return None, "meta.json edited since it was written (its seal does not match its content)"
-        for name in self.unlisted(files, meta):
-            return None, f"{name} is not in the manifest"
+        unlisted = self.unlisted(files, meta)
+        if unlisted:
+            return None, f"{unlisted[0]} is not in the manifest"
         for name, entry in sorted(files.items()):
             why = self._verify(name, entry)
             if why:

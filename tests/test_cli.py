@@ -7,6 +7,7 @@ import sys
 
 import pytest
 
+from baselines.engine import available
 from dgem import scene
 from dgem.runfolder import RunFolder
 
@@ -190,17 +191,15 @@ def test_a_signal_during_start_up_is_one_line(signum):
     assert err == f"error: interrupted ({signum}) during start-up; nothing was run\n"
 
 
+@pytest.mark.skipif(not available("liggghts"), reason="LIGGGHTS is not installed on this machine")
 @pytest.mark.parametrize("signum", ["SIGINT", "SIGTERM"])
 def test_an_interrupted_engine_run_says_nothing_is_kept(tmp_path, signum):
     """An engine run has no checkpoint: a signal gives exit 130 and one line,
     as a native run's does (it said "Aborted!" and exit 1, or nothing and 143),
     the engine is stopped, and no finished run is left to be served."""
-    import shutil
     import signal
     import time
 
-    if shutil.which("liggghts") is None:
-        pytest.skip("LIGGGHTS is not installed")
     good = _dgem("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--strain", 50).stdout
     (tmp_path / "a.toml").write_text(good)
     p = subprocess.Popen([*DGEM, "run", str(tmp_path / "a.toml"), "--method", "liggghts", "--out",
