@@ -135,6 +135,21 @@ def test_no_comment_points_outside_the_repository():
         assert (ROOT / "docs" / name).exists(), name
 
 
+def _history_references(text: str) -> list[str]:
+    """Commit hashes (7-40 hex digits, letters and digits both) and issue
+    numbers: references to a history that a reader of the repository lacks."""
+    hashes = [h for h in re.findall(r"\b[0-9a-f]{7,40}\b", text) if re.search(r"[a-f]", h) and re.search(r"\d", h)]
+    return hashes + re.findall(r"\bissues? ?#?\d+\b", text, flags=re.I)
+
+
+def test_the_user_documents_cite_no_commit_or_issue():
+    assert _history_references("fixed in 3a541b4 (issue 14), see issues 12") == ["3a541b4", "issue 14", "issues 12"]
+    assert _history_references("SHA-256, 1e-05 s, 0x1f, deadbeef") == []
+    for p in [ROOT / "README.md", *(ROOT / "docs").glob("*.md")]:
+        assert not _history_references(p.read_text()), p.name
+    assert len((ROOT / "README.md").read_text().splitlines()) <= 220, "the README is a user's guide, not a log"
+
+
 # ---------------------------------------------------------------- registries
 
 
