@@ -26,10 +26,10 @@ compare: setup
 	$(BIN)/dgem compare --profile $(PROFILE)
 
 bench: setup
-	$(BIN)/dgem bench --profile full
+	$(BIN)/dgem bench --profile full --page docs/results.md
 
 stress: setup
-	$(BIN)/dgem stress --profile full
+	$(BIN)/dgem stress --profile full --page docs/results.md
 
 fuzz: setup
 	$(BIN)/dgem fuzz --examples 10000 --differential 1000

@@ -62,6 +62,7 @@ from __future__ import annotations
 
 import math
 import shutil
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -79,6 +80,7 @@ from dgem.runfolder import RunFolder
 from dgem.scene import Particles
 from dgem.stats import block_mean, steady
 
+from .results import PROVENANCE, write_provenance
 from .trials import judge, run_method, workspace
 from .two_body import phase_errors
 
@@ -569,7 +571,9 @@ def _plot(df: pd.DataFrame, error: str, path: Path, title: str, ylabel: str | No
 def run_bench(out: str | Path, profile: str, registry) -> Path:
     """Run the work-precision benchmark; write CSVs, plots and the summary.
     ``registry``: the backends (``harness.registry.BACKENDS``)."""
+    start = time.perf_counter()
     with workspace(out, profile, PLANS, "bench") as (plan, out, work):
+        (out / PROVENANCE).unlink(missing_ok=True)  # the folder's tables are incomplete until it is rewritten
         tagged(registry, plan.methods), tagged(registry, plan.scaled_methods), registry[plan.cost_reference]
         td = two_disc(plan, work, registry)
         sh = short_horizon(plan, work, registry)
@@ -608,4 +612,5 @@ def run_bench(out: str | Path, profile: str, registry) -> Path:
         _plot(g, "ledger_residual_per_work", out / f"long_ledger_{cell.slug}.png",
               f"{cell.name}, strain {cell.strain:g}: energy-ledger residual (native methods)",
               "|W - dK - dU - D_v - D_f| / W at the end")
+    write_provenance(out, "bench", profile, time.perf_counter() - start)
     return out

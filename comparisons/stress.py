@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 import shutil
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,6 +48,7 @@ from dgem.runfolder import RunFolder
 from dgem.stability import omega_max
 from dgem.stiffness import network_omega_max
 
+from .results import PROVENANCE, write_provenance
 from .trials import judge, run_method, workspace
 
 HORIZON_STEPS = 500
@@ -190,7 +192,9 @@ def drift(backend: Backend, strain: float, work: Path) -> dict:
 def run_stress(out: str | Path, profile: str, registry) -> Path:
     """Run the stress test; write the tables.  ``registry``: the backends
     (``harness.registry.BACKENDS``)."""
+    start = time.perf_counter()
     with workspace(out, profile, PLANS, "stress") as (plan, out, work):
+        (out / PROVENANCE).unlink(missing_ok=True)  # the folder's tables are incomplete until it is rewritten
         methods = [b for b in (registry[n] for n in tagged(registry, plan.methods)) if b.available()]
         stab = pd.DataFrame([largest_stable(s, m, plan.bisections, work, plan.bracket)
                              for s in plan.scenes for m in methods])
@@ -215,4 +219,5 @@ def run_stress(out: str | Path, profile: str, registry) -> Path:
     md += [f"| {r.test} | {r.method} | {'pass' if r._4 else 'FAIL'} | {r.numbers} |"
            for r in table.itertuples()]
     atomic_write_text(out / "table.md", "\n".join(md) + "\n")
+    write_provenance(out, "stress", profile, time.perf_counter() - start)
     return out

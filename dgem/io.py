@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import stat
 import tempfile
 from pathlib import Path
 from typing import Any, Callable
@@ -25,11 +26,13 @@ def _atomic(path: str | Path, write: Callable[[Any], None], mode: str) -> Path:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         try:
             os.unlink(tmp)
         except OSError:
             pass
+        if isinstance(e, OSError) and e.filename is None:  # a failed write or flush (disk full): name the file
+            raise OSError(e.errno, e.strerror, str(path)) from e
         raise
     return path
 
@@ -42,6 +45,33 @@ def _umask() -> int:
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
     return _atomic(path, lambda fh: fh.write(text), "w")
+
+
+def write_named_file(path: str | Path, text: str) -> Path:
+    """Write ``text`` where a user pointed (``dgem scene -o``): a regular file
+    or a new path atomically; through a symlink to its target, atomically
+    there, the link kept; a stream (a FIFO, or a character device such as
+    /dev/null or /dev/stdout) directly, since renaming over it would replace
+    the device with a file.  Anything else (a directory, a socket, a block
+    device) raises IsADirectoryError or ValueError before anything is
+    written.  A failed write names the file (OSError.filename)."""
+    target = Path(os.path.realpath(path))  # a symlink's target, however many links deep
+    try:
+        mode = os.stat(target).st_mode
+    except FileNotFoundError:
+        mode = None
+    if mode is None or stat.S_ISREG(mode):
+        return atomic_write_text(target, text)
+    if stat.S_ISDIR(mode):
+        raise IsADirectoryError(21, "is a directory", str(path))
+    if not (stat.S_ISFIFO(mode) or stat.S_ISCHR(mode)):
+        raise ValueError(f"{path}: not a regular file, a symlink to one, a FIFO or a character device")
+    try:
+        with open(target, "w") as fh:
+            fh.write(text)
+    except OSError as e:  # the stream's own error (ENOSPC on /dev/full), with the name the user gave
+        raise OSError(e.errno, e.strerror, str(path)) from e
+    return target
 
 
 def atomic_write_json(path: str | Path, obj: Any) -> Path:

@@ -8,16 +8,20 @@ DEG [--spin1 W] [--spin2 W] [--friction-deg F] [--law L]`` and ``dgem run
 SCENE.toml --method dgem|verlet|lammps|liggghts [--dt S] [--tol X] --out DIR`` are a contract
 (other tools and tests call them).  Errors print one line naming the field and
 the allowed range, and exit with status 2 (bad input, a missing engine, a
-scene an engine cannot express), 3 (run unstable) or 4 (an engine failed;
-its log stays in OUT/engine).
+scene an engine cannot express), 3 (run unstable), 4 (an engine failed;
+its log stays in OUT/engine), 5 (the disk is full; the message names the
+file) or 130 (interrupted).
 """
 from __future__ import annotations
 
+import errno
 import importlib
+import re
 import sys
 from pathlib import Path
 
 import click
+from click.core import ParameterSource
 
 from baselines.backend import run as run_solver
 from baselines.common import CannotExpress, EngineError, EngineUnavailable
@@ -27,26 +31,58 @@ from dgem.contact import LAWS
 from dgem.integrators import INTEGRATORS
 from dgem.registry import UnknownName
 from dgem.run import RunError, RunFailed, RunInterrupted
-from dgem.scene import SceneError, load, save
+from dgem.io import write_named_file
+from dgem.scene import SceneError, load
 
 from .signals import EXIT_INTERRUPTED, signal_name
 from .registry import BACKENDS
 
-EXIT_INPUT, EXIT_UNSTABLE, EXIT_ENGINE = 2, 3, 4
+EXIT_INPUT, EXIT_UNSTABLE, EXIT_ENGINE, EXIT_DISK_FULL = 2, 3, 4, 5
 
 
 def _fail(msg: str, code: int = EXIT_INPUT) -> None:
+    ctx = click.get_current_context(silent=True)
+    if ctx is not None:  # inside a command: name the flags typed there
+        msg = _name_flags(msg, ctx)
     click.echo(f"error: {msg}", err=True)
     sys.exit(code)
+
+
+class _Typed(Exception):
+    """An input error whose message names the flag the user typed."""
+
+
+def _name_flags(message: str, ctx: click.Context) -> str:
+    """``message`` with a leading internal field name (``max_iter = 0: ...``)
+    (or ``run.until_ci = ...``) replaced by the flag the user typed for it on
+    this command line (``--max-iter = 0: ...``); a value from a scene file
+    keeps its field's name."""
+    for p in ctx.command.params:
+        if isinstance(p, click.Option) and p.name and ctx.get_parameter_source(p.name) is ParameterSource.COMMANDLINE:
+            message = re.sub(rf"^(\s*)(?:[a-z_]+\.)?{re.escape(p.name)}(?= =|:)", rf"\g<1>{max(p.opts, key=len)}",
+                             message, flags=re.M)
+    return message
+
+
+class _Command(click.Command):
+    """A command whose input errors name the flags typed, not the fields behind them."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except (SceneError, RunError, UnknownName) as e:
+            raise _Typed(_name_flags(str(e), ctx)) from e
 
 
 class _Group(click.Group):
     """Turns the package's input errors into one-line messages, no traceback."""
 
+    command_class = _Command
+
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
-        except (SceneError, RunError, UnknownName, CannotExpress, EngineUnavailable) as e:
+        except (_Typed, SceneError, RunError, UnknownName, CannotExpress, EngineUnavailable) as e:
             _fail(str(e))
         except RunFailed as e:
             _fail(str(e), EXIT_UNSTABLE)
@@ -57,9 +93,10 @@ class _Group(click.Group):
                   "goes on from them", EXIT_INTERRUPTED)
         except EngineError as e:
             _fail(str(e), EXIT_ENGINE)
-        except OSError as e:  # a path that cannot be read or written: the user's input
+        except OSError as e:  # a path that cannot be read or written: the user's input, unless the disk is full
             where = f"{e.filename}: " if e.filename else ""
-            _fail(f"{where}{e.strerror or e}")
+            full = e.errno in (errno.ENOSPC, errno.EDQUOT)
+            _fail(f"{where}{e.strerror or e}", EXIT_DISK_FULL if full else EXIT_INPUT)
 
 
 @click.group(cls=_Group)
@@ -84,8 +121,22 @@ _dt = click.option("--dt", type=float, default=config.DT, show_default=True, hel
 def _emit(sc, output: Path | None) -> None:
     if output is None:
         click.echo(sc.to_toml(), nl=False)
-    else:
-        save(sc, output)
+        return
+    try:
+        write_named_file(output, sc.to_toml())
+    except ValueError as e:
+        _fail(f"--output {e}")
+
+
+def _folder(ctx, param, value: Path | None) -> Path | None:
+    """An output folder option: a new path or a directory; a file or a
+    device is refused before any work (it would fail later as "File exists")."""
+    if value is not None and (value.exists() or value.is_symlink()) and not value.is_dir():
+        _fail(f"{max(param.opts, key=len)} {value}: exists and is not a directory")
+    return value
+
+
+_FOLDER = click.Path(file_okay=False, path_type=Path)
 
 
 def _cell_options(fn):
@@ -174,7 +225,7 @@ def _solver_params(fn):
               f"({', '.join(ENGINES)})")
 @click.option("--dt", type=float, default=None, help="time step (s); default the scene's run.dt")
 @_solver_params
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True, help="run folder")
+@click.option("--out", type=_FOLDER, callback=_folder, required=True, help="run folder")
 @click.option("--allow-unstable-dt", is_flag=True, help="run even above the stability estimate")
 @click.option("--force", is_flag=True, help="recompute even if OUT holds this finished run")
 @click.option("--no-resume", is_flag=True, help="ignore a checkpoint in OUT")
@@ -223,9 +274,9 @@ def run_cmd(scene_file, method, dt, out, allow_unstable_dt, force, no_resume, un
 @main.command("compare")
 @click.option("--profile", default="quick", show_default=True, help="campaign profile: quick, full, answer or fixed-time")
 @click.option("--backends", default=None, help="comma-separated subset, e.g. dgem,lammps (default: the profile's)")
-@click.option("--runs", type=click.Path(file_okay=False, path_type=Path), default=Path("runs"), show_default=True,
+@click.option("--runs", type=_FOLDER, callback=_folder, default=Path("runs"), show_default=True,
               help="run cache folder")
-@click.option("--reports", type=click.Path(file_okay=False, path_type=Path), default=Path("reports"),
+@click.option("--reports", type=_FOLDER, callback=_folder, default=Path("reports"),
               show_default=True, help="report folder")
 @click.option("--scheduler", default=None, help="Dask scheduler address (default: $DASK_SCHEDULER_ADDRESS, "
               "else a local cluster)")
@@ -293,9 +344,9 @@ def _floats(name: str, text: str) -> tuple[float, ...]:
 @click.option("--steady-strain", type=float, default=None,
               help="strain from which the steady means are taken (default: each run's second half)")
 @click.option("--law", default=config.DEFAULT_LAW, show_default=True, help="contact law of every method")
-@click.option("--runs", type=click.Path(file_okay=False, path_type=Path), default=Path("runs"), show_default=True,
+@click.option("--runs", type=_FOLDER, callback=_folder, default=Path("runs"), show_default=True,
               help="run cache")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+@click.option("--out", type=_FOLDER, callback=_folder, default=None,
               help="report folder (default reports/limit/MODEL-PACKING-RATE)")
 @click.option("--workers", type=int, default=None, help="local worker processes (default: one per core; 0: in this process)")
 @click.option("--scheduler", default=None, help="Dask scheduler address")
@@ -331,13 +382,23 @@ def _study(name: str, default_out: str, summary: str, show):
     profile (checked before any work) and the backend registry."""
     @main.command(name, help=summary)
     @click.option("--profile", default="full", show_default=True, help="full or quick")
-    @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path(default_out),
+    @click.option("--out", type=_FOLDER, callback=_folder, default=Path(default_out),
                   show_default=True)
-    def cmd(profile, out):
+    @click.option("--page", type=click.Path(dir_okay=False, path_type=Path), default=None,
+                  help=f"results page whose {name} section is rewritten from the output (make {name}: "
+                       "docs/results.md)")
+    def cmd(profile, out, page):
         study = importlib.import_module(f"comparisons.{name}")
         if profile not in study.PLANS:
             _fail(f"profile = {profile!r}: unknown {name} profile (allowed: {', '.join(study.PLANS)})")
-        show(getattr(study, f"run_{name}")(out, profile, BACKENDS))
+        if page is not None and (page.is_symlink() or (page.exists() and not page.is_file())):
+            _fail(f"--page {page}: must be a regular file or a new path")
+        res = getattr(study, f"run_{name}")(out, profile, BACKENDS)
+        show(res)
+        if page is not None:
+            from comparisons.results import update_page
+
+            click.echo(f"results page: {update_page(page, name, res)}")
 
     return cmd
 

@@ -189,3 +189,19 @@ def test_plans_end_every_run_at_the_same_time(profile):
         _whole_steps(c.strain / c.rate, plan.long_dts, "run length")
     with pytest.raises(ValueError, match="not a whole number of steps of dt = 8e-05"):
         _whole_steps(5e-3, (1e-5, 8e-5), "horizon")
+
+
+def test_results_page_section(results, tmp_path):
+    """`dgem bench --page` writes the bench section of docs/results.md from
+    the folder's own CSVs, with the provenance the bench wrote last."""
+    from comparisons.results import PROVENANCE, update_page
+
+    prov = json.loads((results / PROVENANCE).read_text())
+    assert prov["command"] == "bench" and prov["profile"] == "quick" and prov["machine"]["cores"] >= 1
+    page = update_page(tmp_path / "results.md", "bench", results).read_text()
+    assert "Profile `quick`" in page and prov["date"] in page and prov["machine"]["cpu"] in page
+    summary = pd.read_csv(results / "summary.csv")
+    assert page.count("\n| ") >= len(summary) + 2
+    for name in ("summary", "throughput", "specialised", "threads"):
+        assert f"### {name}" in page
+    assert "## make stress\n\nNot run yet." in page

@@ -59,16 +59,16 @@ def test_scene_scaled():
     assert sorted({d: inner.count(d) for d in inner}.items()) == [(0.006, 96), (0.008, 80), (0.01, 144),
                                                                   (0.014, 94)]
     p = _dgem("scene", "scaled", "--n", 5, "--packing", 0.6, "--rate", 10)
-    assert p.returncode == 2 and "n_interior = 5: must be an integer in [10, 1000000]" in p.stderr
+    assert p.returncode == 2 and "--n = 5: must be an integer in [10, 1000000]" in p.stderr
 
 
 @pytest.mark.parametrize("args,message", [
-    (("scene", "paper-A", "--packing", 0.9, "--rate", 1), "error: packing = 0.9: must be in (0, 0.8]"),
-    (("scene", "paper-A", "--packing", 0.5, "--rate", -1), "error: rate = -1.0: must be > 0"),
+    (("scene", "paper-A", "--packing", 0.9, "--rate", 1), "error: --packing = 0.9: must be in (0, 0.8]"),
+    (("scene", "paper-A", "--packing", 0.5, "--rate", -1), "error: --rate = -1.0: must be > 0"),
     (("scene", "two-discs", "--d1", 0.006, "--d2", 0.006, "--speed", 1, "--angle", 95),
-     "error: angle = 95.0: must be in [0, 90) degrees"),
+     "error: --angle = 95.0: must be in [0, 90) degrees"),
     (("scene", "two-discs", "--d1", 0.006, "--d2", 0.006, "--speed", 1, "--angle", 0, "--friction-deg", 90),
-     "error: invalid scene:\n  material.friction_deg = 90.0: must be in [0, 90)"),
+     "error: invalid scene:\n  --friction-deg = 90.0: must be in [0, 90)"),
 ])
 def test_bad_scene_arguments(args, message):
     p = _dgem(*args)
@@ -82,37 +82,40 @@ def test_bad_run_input(tmp_path):
     f = tmp_path / "a.toml"
     f.write_text(good)
     cases = [
-        (("run", f, "--method", "euler", "--out", tmp_path / "o"), "method = 'euler': unknown method"),
+        (("run", f, "--method", "euler", "--out", tmp_path / "o"), "--method = 'euler': unknown method"),
         (("run", f, "--method", "verlet", "--tol", 1e-6, "--out", tmp_path / "o"),
-         "tol: not a parameter of verlet (its parameters: none)"),
+         "--tol: not a parameter of verlet (its parameters: none)"),
         (("run", f, "--method", "dgem", "--max-iter", 0, "--out", tmp_path / "o"),
-         "max_iter = 0: must be an integer in [1, 2147483647]"),
+         "--max-iter = 0: must be an integer in [1, 2147483647]"),
         # 2^63 - 1 used to pass, and wrapped to one iteration per step in the kernel
         (("run", f, "--method", "dgem-newton", "--max-iter", 2**63 - 1, "--out", tmp_path / "o"),
-         "max_iter = 9223372036854775807: must be an integer in [1, 2147483647]"),
+         "--max-iter = 9223372036854775807: must be an integer in [1, 2147483647]"),
         (("run", f, "--method", "dgem-newton", "--max-matvec", 2**31, "--out", tmp_path / "o"),
-         "max_matvec = 2147483648: must be an integer in [1, 2147483647]"),
+         "--max-matvec = 2147483648: must be an integer in [1, 2147483647]"),
         (("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--seed", 10**20),
-         "seed = 100000000000000000000: must be an integer in [0, 9223372036854775807]"),
+         "--seed = 100000000000000000000: must be an integer in [0, 9223372036854775807]"),
         (("scene", "scaled", "--n", 10**20, "--packing", 0.5, "--rate", 10),
-         "n_interior = 100000000000000000000: must be an integer in [10, 1000000]"),
+         "--n = 100000000000000000000: must be an integer in [10, 1000000]"),
         (("compare", "--workers", 10**5, "--runs", tmp_path / "r", "--reports", tmp_path / "rep"),
-         "workers = 100000: must be an integer in [0, 1024]"),
+         "--workers = 100000: must be an integer in [0, 1024]"),
         (("fuzz", "--examples", 10**22), "is not in the range 0<=x<=2147483647"),
-        (("run", f, "--method", "dgem", "--tol", 2, "--out", tmp_path / "o"), "tol = 2.0: must be in (0, 1)"),
+        (("run", f, "--method", "dgem", "--tol", 2, "--out", tmp_path / "o"), "--tol = 2.0: must be in (0, 1)"),
         (("run", f, "--method", "verlet", "--out", "/proc/dgem-nope/o"), "error: /proc/dgem-nope"),
         (("run", f, "--method", "verlet", "--dt", 1e-4, "--out", tmp_path / "o"), "above the verlet stability estimate"),
         (("run", tmp_path / "none.toml", "--method", "verlet", "--out", tmp_path / "o"), "cannot read"),
         (("run", f, "--method", "verlet", "--until-ci", 1.5, "--out", tmp_path / "o"),
-         "run.until_ci = 1.5: must be in [0, 1)"),
+         "--until-ci = 1.5: must be in [0, 1)"),
         (("run", f, "--method", "lammps", "--until-ci", 0.02, "--out", tmp_path / "o"),
          "lammps: run.until_ci = 0.02: an engine runs the whole length"),
         (("compare", "--until-ci", -1, "--runs", tmp_path / "r", "--reports", tmp_path / "rep"),
-         "until_ci = -1.0: must be in [0, 1)"),
+         "--until-ci = -1.0: must be in [0, 1)"),
     ]
     bad = tmp_path / "bad.toml"
     bad.write_text(good.replace("kn = 50000.0", "kn = -5.0"))
     cases.append((("run", bad, "--method", "dgem", "--out", tmp_path / "o"), "material.kn = -5.0: must be a finite number > 0"))
+    typed = tmp_path / "typed.toml"  # the same field from a scene file keeps its name
+    typed.write_text(good.replace("until_ci = 0.0", "until_ci = 1.5"))
+    cases.append((("run", typed, "--method", "verlet", "--out", tmp_path / "o"), "run.until_ci = 1.5: must be in"))
     broken = tmp_path / "broken.toml"
     broken.write_text(good[:200] + "\n[[[")
     cases.append((("run", broken, "--method", "dgem", "--out", tmp_path / "o"), "malformed TOML"))
@@ -147,7 +150,7 @@ def test_unstable_run_exit_status(tmp_path):
 @pytest.mark.parametrize("study", ["bench", "stress"])
 def test_unknown_study_profile_is_refused_before_any_work(tmp_path, study):
     p = _dgem(study, "--profile", "huge", "--out", tmp_path / "o")
-    assert p.returncode == 2 and p.stderr.startswith(f"error: profile = 'huge': unknown {study} profile")
+    assert p.returncode == 2 and p.stderr.startswith(f"error: --profile = 'huge': unknown {study} profile")
     assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
 
 
@@ -216,3 +219,71 @@ def test_an_interrupted_engine_run_says_nothing_is_kept(tmp_path, signum):
     time.sleep(0.5)
     ps = subprocess.run(["pgrep", "-f", str(tmp_path / "o")], capture_output=True, text=True)
     assert ps.stdout.strip() == "", "the engine outlived the interrupted run"
+
+
+def test_scene_output_keeps_special_files(tmp_path):
+    """`dgem scene -o` writes a stream directly and a symlink's target, and
+    refuses what it cannot write; renaming a temporary file over them made
+    regular files of devices, FIFOs and links."""
+    import stat
+    import threading
+
+    from click.testing import CliRunner
+
+    from harness.cli import main
+
+    expected = _dgem("scene", "paper-A", "--packing", 0.5, "--rate", 10).stdout
+    args = ["scene", "paper-A", "--packing", "0.5", "--rate", "10", "-o"]
+
+    def emit(target):
+        return CliRunner().invoke(main, [*args, str(target)])
+
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_text()))
+    reader.start()
+    res = emit(fifo)
+    reader.join(30)
+    assert res.exit_code == 0 and got == [expected] and stat.S_ISFIFO(os.lstat(fifo).st_mode)
+
+    (tmp_path / "link").symlink_to("real.toml")
+    assert emit(tmp_path / "link").exit_code == 0
+    assert (tmp_path / "link").is_symlink() and (tmp_path / "real.toml").read_text() == expected
+
+    res = emit(tmp_path)
+    assert res.exit_code == 2 and "is a directory" in res.output
+    for name, minor, code, message in (("null", 3, 0, ""), ("full", 7, 5, "full: No space left on device")):
+        node = tmp_path / name  # a private copy of /dev/null and /dev/full: a bug here harms only the copy
+        try:
+            os.mknod(node, stat.S_IFCHR | 0o666, os.makedev(1, minor))
+        except PermissionError:
+            continue
+        res = emit(node)
+        assert res.exit_code == code and message in res.output and stat.S_ISCHR(os.lstat(node).st_mode), res.output
+
+
+def test_an_output_folder_that_is_a_file_is_refused_before_any_work(tmp_path):
+    f = tmp_path / "a.toml"
+    f.write_text(_dgem("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--strain", 0.1).stdout)
+    os.mkfifo(tmp_path / "fifo")
+    for args, flag in ((("run", f, "--method", "verlet", "--out", tmp_path / "fifo"), "--out"),
+                       (("compare", "--runs", tmp_path / "fifo"), "--runs"),
+                       (("limit", "--packing", 0.55, "--out", tmp_path / "fifo"), "--out")):
+        p = _dgem(*args)
+        assert p.returncode == 2 and p.stderr == f"error: {flag} {tmp_path / 'fifo'}: exists and is not a directory\n"
+
+
+def test_a_full_disk_has_its_own_exit_status_and_names_the_file(tmp_path):
+    f = tmp_path / "a.toml"
+    f.write_text(_dgem("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--strain", 2).stdout)
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16k", "tmpfs", str(disk)], capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        p = _dgem("run", f, "--method", "verlet", "--out", disk / "run")
+    finally:
+        subprocess.run(["umount", str(disk)], check=True)
+    assert p.returncode == 5, p.stderr
+    assert p.stderr.startswith(f"error: {disk / 'run'}/") and p.stderr.endswith(": No space left on device\n")

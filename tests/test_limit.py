@@ -273,7 +273,7 @@ def test_ratio_of_means_against_a_known_ratio():
     (["--seeds", "1,2"], "seeds"), (["--methods", "verlet,lammps"], "methods"), (["--strain", "-1"], "strain"),
     (["--model", "paper-C"], "model"), (["--law", "hertz"], "law"), (["--packing", "0.99"], "packing"),
     (["--levels", "1,4"], "levels"), (["--workers", "-1"], "workers"),
-    (["--steady-strain", "20"], "steady_strain"), (["--steady-strain", "-1"], "steady_strain"),
+    (["--steady-strain", "20"], "--steady-strain ="), (["--steady-strain", "-1"], "--steady-strain ="),
 ])
 def test_limit_refuses_bad_input_in_one_line(tmp_path, args, field):
     res = CliRunner().invoke(main, ["limit", "--packing", "0.55", "--runs", str(tmp_path), *args])

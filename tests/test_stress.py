@@ -47,3 +47,14 @@ def test_two_disc_limits_match_theory(results):
 def test_grazing_impacts_never_gain_kinetic_energy(results):
     g = pd.read_csv(results / "grazing.csv")
     assert g["pass"].all() and (g.ke_final_over_initial < 1).all()
+
+
+def test_results_page_section(results, tmp_path):
+    """`dgem stress --page` writes its section of the results page from table.csv."""
+    from comparisons.results import update_page
+
+    page = update_page(tmp_path / "results.md", "stress", results).read_text()
+    table = pd.read_csv(results / "table.csv")
+    assert "Profile `quick`" in page and "## make bench\n\nNot run yet." in page
+    for r in table.itertuples():
+        assert f"| {r.test} | {r.method} | {'pass' if r._4 else 'FAIL'} |" in page
