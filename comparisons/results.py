@@ -48,9 +48,11 @@ def _cpu_model() -> str:
 
 
 def machine() -> dict:
-    """What a measurement ran on: CPU model, core count, OS, Python and the
-    project's numerical packages."""
-    return {"cpu": _cpu_model(), "cores": os.cpu_count() or 1, "system": platform.platform(), **versions()}
+    """What a measurement ran on: CPU model, core count, OS, the load average
+    over the last minute (other work on the machine slows every timing),
+    Python and the project's numerical packages."""
+    return {"cpu": _cpu_model(), "cores": os.cpu_count() or 1, "system": platform.platform(),
+            "load_1min": round(os.getloadavg()[0], 2), **versions()}
 
 
 def write_provenance(out: str | Path, command: str, profile: str, seconds: float) -> Path:
@@ -80,7 +82,7 @@ def markdown_table(frame: pd.DataFrame, columns: list[str] | None = None) -> lis
 def _provenance_line(p: dict) -> str:
     m = p["machine"]
     return (f"Profile `{p['profile']}`, {p['date']}, {p['seconds']:.0f} s; {m['cpu']}, {m['cores']} cores, "
-            f"{m['system']}; Python {m['python']}, numpy {m['numpy']}, numba {m['numba']}, "
+            f"load average {m['load_1min']:g} at the end; {m['system']}; Python {m['python']}, numpy {m['numpy']}, numba {m['numba']}, "
             f"dgem-harness {m['dgem']}.")
 
 
