@@ -130,99 +130,102 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
     folder, done, discarded = claim(out, key, force=force)
     if done is not None:
         return done
-    out = folder.path
-    work = folder.engine_dir
-    work.mkdir(parents=True, exist_ok=True)
-    total = int(round(scene.duration / rc.dt))
-    every = max(1, int(round(scene.sample_interval / rc.dt)))
-    want_traj = "trajectory" in scene.observables
-    skin = config.SKIN_FRACTION * float(min(scene.particles.d))
-    data = deck.data_file(scene)
-    script = deck.input_script(scene, dt=rc.dt, steps=total, every=every, skin=skin,
-                               dump_every=every * scene.run.trajectory_every if want_traj else 0)
-    atomic_write_text(work / runner.DATA, data)
-    atomic_write_text(work / runner.INPUT, script)
-    t0 = time.perf_counter()
-    proc = _start(runner, runner.command(exe), work, timeout)
-    elapsed = time.perf_counter() - t0
-    atomic_write_text(work / "stdout.txt", proc.stdout + proc.stderr)
-    log = work / runner.LOG
-    base = base_meta(scene, rc, key, desc.law) | {
-        "steps_requested": total, "steps_per_sample": every, "engine": engine, "engine_executable": exe,
-        "deck": {"input": script, "data": data}, "engine_dir": str(work), "iterations_mean": 1.0,
-        "unconverged_steps": 0, "resumed": False}
-    nan_ledger = {"ke0": _kinetic0(scene), "elastic0": math.nan}
-    if proc.returncode != 0:
-        error = _last_error(log, proc.stderr)
-        if "Lost atoms" not in error:
-            raise EngineError(f"{engine}: exited with status {proc.returncode}: {error} (log kept in {work})")
-        # discs lost: the engine's own sign of an instability (the native guard's exit status)
+    try:
+        out = folder.path
+        work = folder.engine_dir
+        work.mkdir(parents=True, exist_ok=True)
+        total = int(round(scene.duration / rc.dt))
+        every = max(1, int(round(scene.sample_interval / rc.dt)))
+        want_traj = "trajectory" in scene.observables
+        skin = config.SKIN_FRACTION * float(min(scene.particles.d))
+        data = deck.data_file(scene)
+        script = deck.input_script(scene, dt=rc.dt, steps=total, every=every, skin=skin,
+                                   dump_every=every * scene.run.trajectory_every if want_traj else 0)
+        atomic_write_text(work / runner.DATA, data)
+        atomic_write_text(work / runner.INPUT, script)
+        t0 = time.perf_counter()
+        proc = _start(runner, runner.command(exe), work, timeout)
+        elapsed = time.perf_counter() - t0
+        atomic_write_text(work / "stdout.txt", proc.stdout + proc.stderr)
+        log = work / runner.LOG
+        base = base_meta(scene, rc, key, desc.law) | {
+            "steps_requested": total, "steps_per_sample": every, "engine": engine, "engine_executable": exe,
+            "deck": {"input": script, "data": data}, "engine_dir": str(work), "iterations_mean": 1.0,
+            "unconverged_steps": 0, "resumed": False}
+        nan_ledger = {"ke0": _kinetic0(scene), "elastic0": math.nan}
+        if proc.returncode != 0:
+            error = _last_error(log, proc.stderr)
+            if "Lost atoms" not in error:
+                raise EngineError(f"{engine}: exited with status {proc.returncode}: {error} (log kept in {work})")
+            # discs lost: the engine's own sign of an instability (the native guard's exit status)
+            try:
+                th = read_thermo(log)
+                steps, raws = raw_samples(scene, th, every, rc.dt)
+            except ValueError:
+                steps, raws = [], []
+            rows = [_row(scene, raw | nan_ledger, step, rc.dt) for step, raw in zip(steps, raws)]
+            step = (int(steps[-1]) if len(steps) else 0) + every  # the engine checks at its sample steps
+            _unstable(folder, scene, base, series_frame(rows, scene), [], rc.dt,
+                      {"step": step, "t": step * rc.dt, "code": OVERLAP,
+                       "reason": f"{engine}: {error} (detected at the sample step)"})
         try:
             th = read_thermo(log)
-            steps, raws = raw_samples(scene, th, every, rc.dt)
-        except ValueError:
-            steps, raws = [], []
-        rows = [_row(scene, raw | nan_ledger, step, rc.dt) for step, raw in zip(steps, raws)]
-        step = (int(steps[-1]) if len(steps) else 0) + every  # the engine checks at its sample steps
-        _unstable(folder, scene, base, series_frame(rows, scene), [], rc.dt,
-                  {"step": step, "t": step * rc.dt, "code": OVERLAP,
-                   "reason": f"{engine}: {error} (detected at the sample step)"})
-    try:
-        th = read_thermo(log)
-    except ValueError as e:
-        raise EngineError(f"{engine}: {e} (log kept in {work})") from None
-    _check_initial(scene, work / "initial.lammpstrj", engine)  # reads with read_dump: written before any step
-    steps, raws = raw_samples(scene, th, every, rc.dt)
-    rows = []
-    status = "completed"
-    touched = False
-    for step, raw in zip(steps, raws):
-        raw.update(nan_ledger)
-        rows.append(_row(scene, raw, step, rc.dt))
-        touched = touched or raw["contact_ends"] > 0
-        if scene.run.stop_at_separation and touched and raw["contact_ends"] == 0:
-            status = "separated"  # the native rule, applied to the engine's samples
-            break
-    series = series_frame(rows, scene)
-    last = int(series["step"].iloc[-1]) if len(series) else 0
-    try:
-        final = _read(work / "final.lammpstrj", engine, scene)
+        except ValueError as e:
+            raise EngineError(f"{engine}: {e} (log kept in {work})") from None
+        _check_initial(scene, work / "initial.lammpstrj", engine)  # reads with read_dump: written before any step
+        steps, raws = raw_samples(scene, th, every, rc.dt)
+        rows = []
+        status = "completed"
+        touched = False
+        for step, raw in zip(steps, raws):
+            raw.update(nan_ledger)
+            rows.append(_row(scene, raw, step, rc.dt))
+            touched = touched or raw["contact_ends"] > 0
+            if scene.run.stop_at_separation and touched and raw["contact_ends"] == 0:
+                status = "separated"  # the native rule, applied to the engine's samples
+                break
+        series = series_frame(rows, scene)
+        last = int(series["step"].iloc[-1]) if len(series) else 0
+        try:
+            final = _read(work / "final.lammpstrj", engine, scene)
+            if want_traj:
+                fr = _read(work / "traj.lammpstrj", engine, scene)
+        except LostDiscs as e:  # an engine that drops discs without an error (LIGGGHTS)
+            failure = _guard(scene, series, [], rc.dt, nan_ledger["ke0"]) or {
+                "step": last, "t": last * rc.dt, "code": OVERLAP, "reason": f"{e} (by the end of the run)"}
+            _unstable(folder, scene, base, series, [], rc.dt, failure)
+        frames = None
+        dumped = [(int(final.step[-1]), final)]
         if want_traj:
-            fr = _read(work / "traj.lammpstrj", engine, scene)
-    except LostDiscs as e:  # an engine that drops discs without an error (LIGGGHTS)
-        failure = _guard(scene, series, [], rc.dt, nan_ledger["ke0"]) or {
-            "step": last, "t": last * rc.dt, "code": OVERLAP, "reason": f"{e} (by the end of the run)"}
-        _unstable(folder, scene, base, series, [], rc.dt, failure)
-    frames = None
-    dumped = [(int(final.step[-1]), final)]
-    if want_traj:
-        keep = fr.step <= last
-        frames = np.stack([fr.x[keep], fr.y[keep], fr.vx[keep], fr.vy[keep], fr.omega[keep]], axis=1)
-        dumped = [(int(fr.step[k]), _frame(fr, k)) for k in np.flatnonzero(keep)] + dumped
-        if status == "separated":
-            hit = np.flatnonzero(fr.step == last)
-            if hit.size:
-                final = _frame(fr, int(hit[0]))
-    failure = _guard(scene, series, dumped, rc.dt, nan_ledger["ke0"])
-    per_step = _per_step_guard(scene, desc, np.asarray(series["step"], dtype=np.int64),
-                               np.array([raw["guard"] for raw in raws[:len(series)]]), every, rc.dt,
-                               lambda windows: _replay(scene, desc, exe, work, rc.dt, every, skin, windows),
-                               before=failure["step"] if failure else None)
-    failure = min([f for f in (failure, per_step) if f], key=lambda f: f["step"], default=None)
-    if failure:
-        _unstable(folder, scene, base, series, dumped, rc.dt, failure)
-    folder.write_series(series)
-    folder.write_state("initial", state_frame(scene, make_state(scene)))
-    folder.write_state("final", _state_from_frame(scene, final))
-    if frames is not None:
-        folder.write_trajectory(frames, fr.step[keep] * rc.dt)
-    meta = base | {
-        "steps": last if status == "separated" else total, "steps_run": total, "samples": len(series),
-        "wall_s": th.loop_s, "setup_s": elapsed - th.loop_s, "engine_version": th.version, "status": status,
-        "failure": None,
-    }
-    folder.write_meta(meta)
-    return RunResult(out, status, series, meta, discarded=discarded)
+            keep = fr.step <= last
+            frames = np.stack([fr.x[keep], fr.y[keep], fr.vx[keep], fr.vy[keep], fr.omega[keep]], axis=1)
+            dumped = [(int(fr.step[k]), _frame(fr, k)) for k in np.flatnonzero(keep)] + dumped
+            if status == "separated":
+                hit = np.flatnonzero(fr.step == last)
+                if hit.size:
+                    final = _frame(fr, int(hit[0]))
+        failure = _guard(scene, series, dumped, rc.dt, nan_ledger["ke0"])
+        per_step = _per_step_guard(scene, desc, np.asarray(series["step"], dtype=np.int64),
+                                   np.array([raw["guard"] for raw in raws[:len(series)]]), every, rc.dt,
+                                   lambda windows: _replay(scene, desc, exe, work, rc.dt, every, skin, windows),
+                                   before=failure["step"] if failure else None)
+        failure = min([f for f in (failure, per_step) if f], key=lambda f: f["step"], default=None)
+        if failure:
+            _unstable(folder, scene, base, series, dumped, rc.dt, failure)
+        folder.write_series(series)
+        folder.write_state("initial", state_frame(scene, make_state(scene)))
+        folder.write_state("final", _state_from_frame(scene, final))
+        if frames is not None:
+            folder.write_trajectory(frames, fr.step[keep] * rc.dt)
+        meta = base | {
+            "steps": last if status == "separated" else total, "steps_run": total, "samples": len(series),
+            "wall_s": th.loop_s, "setup_s": elapsed - th.loop_s, "engine_version": th.version, "status": status,
+            "failure": None,
+        }
+        folder.write_meta(meta)
+        return RunResult(out, status, series, meta, discarded=discarded)
+    finally:
+        folder.unlock()  # the folder is another writer's to take from here
 
 
 def loop_time(scene: Scene, engine: str, work: str | Path, *, dt: float | None = None,
@@ -414,8 +417,10 @@ def _unstable(folder, scene: Scene, base: dict, series: pd.DataFrame, dumped: li
     folder.write_state("last_good", good_state)
     folder.write_meta(base | {"steps": failure["step"], "samples": len(kept), "status": "unstable",
                               "failure": failure, "last_good_t": good_t, "wall_s": math.nan, "setup_s": math.nan})
+    # the last good state is the last frame dumped before the failure; without one it is the initial state
+    state = f"t = {good_t:.6g} s" if good else "the initial state: no frame was dumped before the failure"
     raise RunFailed(f"run unstable at step {failure['step']} (t = {failure['t']:.6g} s): {failure['reason']}; wrote "
-                    f"{len(kept)} samples and last_good_state.csv (t = {good_t:.6g} s) to {folder.path}",
+                    f"{len(kept)} samples and last_good_state.csv ({state}) to {folder.path}",
                     step=failure["step"], reason=failure["reason"], out=folder.path)
 
 

@@ -32,7 +32,7 @@ from dgem.builders import paper_cell, two_discs
 from dgem.integrators import INTEGRATORS
 from dgem.run import RunFailed, set_threads
 from dgem.run import run as run_native
-from dgem.runfolder import RunFolder
+from dgem.runfolder import FolderBusy, RunFolder
 
 from .campaign import RunSpec
 
@@ -121,7 +121,7 @@ def run_one(spec: RunSpec, cache: str, threads: int | None = None) -> Outcome:
                        wall_s=float(res.meta["wall_s"]))
     except EngineUnavailable as e:
         return Outcome(spec, key, path, "unavailable", str(e))
-    except (RunFailed, EngineError) as e:
+    except (RunFailed, EngineError, FolderBusy) as e:  # FolderBusy: another campaign runs this entry now
         return Outcome(spec, key, path, "failed", str(e))
     except OSError as e:
         why = "disk full" if e.errno == errno.ENOSPC else "I/O error"

@@ -171,14 +171,22 @@ def claim(out: str | Path, key: str, *, force: bool = False, resume: bool = Fals
     run with this key found there (reused unless ``force``); otherwise the
     folder has been cleared of every earlier run's files
     (:meth:`RunFolder.prepare`; the checkpoint kept when ``resume``) and
-    ``discarded`` says in one line why what was there could not be used."""
-    folder = RunFolder(out)
-    done, why = folder.check(key)
-    if done is not None and not force:
-        return folder, RunResult(folder.path, done[0]["status"], done[1], done[0], reused=True), ""
-    if done is not None:
-        why = "recomputed on request (force)"
-    folder.prepare(keep_checkpoint=resume)
+    ``discarded`` says in one line why what was there could not be used.
+    The folder is locked for this process (:meth:`RunFolder.lock`;
+    :class:`dgem.runfolder.FolderBusy` when another holds it) unless ``done``;
+    the caller unlocks it when the run ends."""
+    folder = RunFolder(out).lock()  # before anything is read: a second writer is refused, not interleaved
+    try:
+        done, why = folder.check(key)
+        if done is not None and not force:
+            folder.unlock()
+            return folder, RunResult(folder.path, done[0]["status"], done[1], done[0], reused=True), ""
+        if done is not None:
+            why = "recomputed on request (force)"
+        folder.prepare(keep_checkpoint=resume)
+    except BaseException:
+        folder.unlock()
+        raise
     return folder, None, why
 
 
@@ -384,12 +392,18 @@ class _Runner:
         folder.write_checkpoint(**arrays)
 
     def load(self, folder: RunFolder, key: str):
+        """Restore this runner from ``folder``'s checkpoint of run ``key``:
+        returns ``(rows, traj, traj_t, wall_s, in_sample)``, or, when the
+        checkpoint cannot be used, one line saying why.  Nothing of the
+        runner changes unless every array was read."""
         z = folder.read_checkpoint()
         if z is None:
-            return None  # absent or damaged: ignored, never used
+            return f"{RunFolder.CHECKPOINT} is unreadable"
         try:
-            if str(z["key"][0]) != key or not np.array_equal(z["order"], self.order):
-                return None
+            if str(z["key"][0]) != key:
+                return f"{RunFolder.CHECKPOINT} belongs to another run"
+            if not np.array_equal(z["order"], self.order):
+                return f"{RunFolder.CHECKPOINT} holds the discs in another order"
             st = State(*(z[f"st_{f}"].copy() for f in State._fields))
             nb = make_pairs(len(st.x), int(z["nb_cap"][0]))
             k = len(z["nb_i"])
@@ -400,18 +414,21 @@ class _Runner:
             nb.yref[:] = z["nb_yref"]
             nb.nbuild[:] = z["nb_nbuild"]
             _set_slots(st.rank, nb.slot, nb.ordered)
-            self.st, self.nb = st, nb
-            self.wk = make_work(len(st.x), nb.i.shape[0], self.krylov)
-            self.led[:] = z["led"]
-            self.sums[:] = z["sums"]
-            self.acc[:] = z["acc"]
-            self.step = int(z["step"][0])
+            led, sums, acc = (np.array(z[n], dtype=float) for n in ("led", "sums", "acc"))
+            if led.shape != self.led.shape or sums.shape != self.sums.shape or acc.shape != self.acc.shape:
+                raise ValueError("reduction arrays of another shape")
+            step = int(z["step"][0])
             rows = [list(r) for r in z["rows"]]
             traj = list(z["traj"]) if "traj" in z else []
             traj_t = list(z["traj_t"]) if "traj_t" in z else []
-            return rows, traj, traj_t, float(z["wall_s"][0]), int(z["in_sample"][0])
-        except (KeyError, ValueError, IndexError):
-            return None  # a damaged checkpoint is ignored, never used
+            got = rows, traj, traj_t, float(z["wall_s"][0]), int(z["in_sample"][0])
+        except (KeyError, ValueError, IndexError, TypeError) as e:
+            return f"{RunFolder.CHECKPOINT} is damaged ({type(e).__name__})"
+        self.st, self.nb = st, nb
+        self.wk = make_work(len(st.x), nb.i.shape[0], self.krylov)
+        self.led[:], self.sums[:], self.acc[:] = led, sums, acc
+        self.step = step
+        return got
 
 
 def start(scene: Scene, method: str, dt: float | None = None, **params) -> _Runner:
@@ -505,141 +522,146 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     folder, done, discarded = claim(out, key, force=force, resume=resume)
     if done is not None:
         return done
-    out = folder.path
-    t_setup = time.perf_counter()
-    R = _Runner(scene, rc)
-    R.init()
-    folder.write_state("initial", state_frame(scene, R.scene_state()))
-    total = int(round(scene.duration / rc.dt))
-    per_sample = max(1, int(round(scene.sample_interval / rc.dt)))
-    rows: list[list[float]] = []
-    traj: list[np.ndarray] = []
-    traj_t: list[float] = []
-    want_traj = "trajectory" in scene.observables
-    until = scene.run.until_ci
-    samples_cap = -(-total // per_sample)
-    steady_row = window_row(config.STEADY_FROM, samples_cap)  # the capped run's steady window
-    tau_col = SERIES_COLUMNS.index("tau")
-    reached = math.nan  # relative CI of tau at the last check of the stop rule
-    wall_s = 0.0
-    resumed = False
-    partial = 0  # steps of the current sample already in R.acc (a resume mid-sample)
-    if resume and folder.has(RunFolder.CHECKPOINT):
-        got = R.load(folder, key)
-        if got is not None:
-            rows, traj, traj_t, wall_s, partial = got
-            resumed = True
-    if want_traj and not traj:
-        traj.append(_snapshot(scene, R.scene_state()))
-        traj_t.append(0.0)
-    R.advance(0)  # compile before timing the loop
-    setup_s = time.perf_counter() - t_setup
-    good, good_step = R.scene_state(), R.step
-    status = "completed"
-    failure = None
-    last_ckpt = time.perf_counter()
-    bar = _progress(total, R.step, progress)
-    cols = SERIES_COLUMNS
-    chunk = max(1, config.ADVANCE_PARTICLE_STEPS // max(len(R.st.x), 1))
-    at_boundary = partial == 0  # the arrays match ``rows`` (a checkpoint may be taken)
-
-    def interrupted(in_sample: int) -> RunInterrupted:
-        R.save(folder, key, rows, traj, traj_t, wall_s, in_sample)
-        name = signal.Signals(stop.signum).name
-        return RunInterrupted(f"interrupted ({name}) at step {R.step} of {total}; checkpoint written to {out}, "
-                              "run the same command again to resume", step=R.step, signum=stop.signum, out=out)
-
     try:
-        with _Interrupts() as stop:
-            while R.step < total:
-                n = min(per_sample, total - (R.step - partial))
-                if partial == 0:
-                    R.acc[:] = 0.0
-                done, partial = partial, 0
-                at_boundary = False
-                while done < n:
-                    t0 = time.perf_counter()
-                    code, k = R.advance(min(n - done, chunk))
-                    wall_s += time.perf_counter() - t0
-                    R.step += k
-                    done += k
-                    if code == GROW:
-                        R.grow(int(config.NEIGHBOUR_GROWTH * R.nb.i.shape[0]))
-                    elif code == SEPARATED:
-                        status = "separated"
+        out = folder.path
+        t_setup = time.perf_counter()
+        R = _Runner(scene, rc)
+        R.init()
+        folder.write_state("initial", state_frame(scene, R.scene_state()))
+        total = int(round(scene.duration / rc.dt))
+        per_sample = max(1, int(round(scene.sample_interval / rc.dt)))
+        rows: list[list[float]] = []
+        traj: list[np.ndarray] = []
+        traj_t: list[float] = []
+        want_traj = "trajectory" in scene.observables
+        until = scene.run.until_ci
+        samples_cap = -(-total // per_sample)
+        steady_row = window_row(config.STEADY_FROM, samples_cap)  # the capped run's steady window
+        tau_col = SERIES_COLUMNS.index("tau")
+        reached = math.nan  # relative CI of tau at the last check of the stop rule
+        wall_s = 0.0
+        resumed = False
+        partial = 0  # steps of the current sample already in R.acc (a resume mid-sample)
+        if resume and folder.has(RunFolder.CHECKPOINT):
+            got = R.load(folder, key)
+            if isinstance(got, str):  # said, never used: the run starts again from its first step
+                discarded = "; ".join(filter(None, (discarded, f"{got}: the run starts again from step 0")))
+            else:
+                rows, traj, traj_t, wall_s, partial = got
+                resumed = True
+        if want_traj and not traj:
+            traj.append(_snapshot(scene, R.scene_state()))
+            traj_t.append(0.0)
+        R.advance(0)  # compile before timing the loop
+        setup_s = time.perf_counter() - t_setup
+        good, good_step = R.scene_state(), R.step
+        status = "completed"
+        failure = None
+        last_ckpt = time.perf_counter()
+        bar = _progress(total, R.step, progress)
+        cols = SERIES_COLUMNS
+        chunk = max(1, config.ADVANCE_PARTICLE_STEPS // max(len(R.st.x), 1))
+        at_boundary = partial == 0  # the arrays match ``rows`` (a checkpoint may be taken)
+
+        def interrupted(in_sample: int) -> RunInterrupted:
+            R.save(folder, key, rows, traj, traj_t, wall_s, in_sample)
+            name = signal.Signals(stop.signum).name
+            return RunInterrupted(f"interrupted ({name}) at step {R.step} of {total}; checkpoint written to {out}, "
+                                  "run the same command again to resume", step=R.step, signum=stop.signum, out=out)
+
+        try:
+            with _Interrupts() as stop:
+                while R.step < total:
+                    n = min(per_sample, total - (R.step - partial))
+                    if partial == 0:
+                        R.acc[:] = 0.0
+                    done, partial = partial, 0
+                    at_boundary = False
+                    while done < n:
+                        t0 = time.perf_counter()
+                        code, k = R.advance(min(n - done, chunk))
+                        wall_s += time.perf_counter() - t0
+                        R.step += k
+                        done += k
+                        if code == GROW:
+                            R.grow(int(config.NEIGHBOUR_GROWTH * R.nb.i.shape[0]))
+                        elif code == SEPARATED:
+                            status = "separated"
+                            break
+                        elif code != 0:
+                            failure = {"step": R.step + 1, "t": (R.step + 1) * rc.dt, "code": int(code),
+                                       "reason": STATUS_TEXT.get(code, f"status {code}")}
+                            break
+                        if stop.signum and done < n:
+                            raise interrupted(done)
+                    if failure:
                         break
-                    elif code != 0:
-                        failure = {"step": R.step + 1, "t": (R.step + 1) * rc.dt, "code": int(code),
-                                   "reason": STATUS_TEXT.get(code, f"status {code}")}
+                    row = series_row(native_raw(R.acc, R.led, R.ranked_state()), step=R.step, dt=rc.dt,
+                                     rate=scene.boundary.rate, height=scene.boundary.height, area=scene.region_area,
+                                     n_interior=scene.n_interior)
+                    rows.append([row[c] for c in cols])
+                    if (until > 0 and status == "completed" and len(rows) - steady_row >= config.UNTIL_CI_MIN_SAMPLES
+                            and R.step < total):
+                        precise, reached = precise_enough(np.array([r[tau_col] for r in rows]), steady_row, until)
+                        if precise:
+                            status = "precise"
+                    if want_traj and (len(rows) % scene.run.trajectory_every == 0 or status != "completed"):
+                        traj.append(_snapshot(scene, R.scene_state()))
+                        traj_t.append(R.step * rc.dt)
+                    good, good_step = R.scene_state(), R.step
+                    at_boundary = True
+                    if bar is not None:
+                        bar.update(done)
+                    if status != "completed":
                         break
-                    if stop.signum and done < n:
-                        raise interrupted(done)
-                if failure:
-                    break
-                row = series_row(native_raw(R.acc, R.led, R.ranked_state()), step=R.step, dt=rc.dt,
-                                 rate=scene.boundary.rate, height=scene.boundary.height, area=scene.region_area,
-                                 n_interior=scene.n_interior)
-                rows.append([row[c] for c in cols])
-                if (until > 0 and status == "completed" and len(rows) - steady_row >= config.UNTIL_CI_MIN_SAMPLES
-                        and R.step < total):
-                    precise, reached = precise_enough(np.array([r[tau_col] for r in rows]), steady_row, until)
-                    if precise:
-                        status = "precise"
-                if want_traj and (len(rows) % scene.run.trajectory_every == 0 or status != "completed"):
-                    traj.append(_snapshot(scene, R.scene_state()))
-                    traj_t.append(R.step * rc.dt)
-                good, good_step = R.scene_state(), R.step
-                at_boundary = True
-                if bar is not None:
-                    bar.update(done)
-                if status != "completed":
-                    break
-                if stop.signum and R.step < total:
-                    raise interrupted(0)
-                if time.perf_counter() - last_ckpt > config.CHECKPOINT_EVERY_S:
-                    R.save(folder, key, rows, traj, traj_t, wall_s)
-                    last_ckpt = time.perf_counter()
-    except RunInterrupted:
-        raise
-    except KeyboardInterrupt:
-        # raised outside the signal flag (not the main thread): keep the last
-        # consistent point, now if at a sample boundary, else the last periodic checkpoint
-        if at_boundary:
-            R.save(folder, key, rows, traj, traj_t, wall_s)
-        raise
-    finally:
-        if bar is not None:
-            bar.close()
-    series = series_frame(rows, scene)
-    folder.write_series(series)
-    if want_traj:
-        folder.write_trajectory(np.stack(traj), np.array(traj_t))
-    meta = base_meta(scene, rc, key, scene.law) | {
-        "steps": int(R.step), "steps_requested": total, "steps_per_sample": per_sample, "samples": len(series),
-        "wall_s": wall_s, "setup_s": setup_s, "resumed": resumed, "threads": kernel_threads(),
-        "force_kernel": R.force_kernel,
-        "neighbour_rebuilds": int(R.nb.nbuild[0]), "pair_capacity": int(R.nb.i.shape[0]),
-        "unconverged_steps": int(series["unconverged"].sum()) if len(series) else 0,
-        "iterations_mean": float((series["iterations_mean"] * 1.0).mean()) if len(series) else None,
-        "status": "unstable" if failure else "completed" if status == "precise" else status, "failure": failure,
-    }
-    if until > 0:
-        meta["until_ci"] = {"target": until, "reached": reached if math.isfinite(reached) else None,
-                            "stopped": status == "precise",
-                            "steps_cap": total, "strain_cap": total * rc.dt * scene.boundary.rate}
-        meta["steady_from"] = steady_row / len(series) if len(series) else config.STEADY_FROM
-    if failure:
-        folder.write_state("last_good", state_frame(scene, good))
-        meta["last_good_t"] = good_step * rc.dt
+                    if stop.signum and R.step < total:
+                        raise interrupted(0)
+                    if time.perf_counter() - last_ckpt > config.CHECKPOINT_EVERY_S:
+                        R.save(folder, key, rows, traj, traj_t, wall_s)
+                        last_ckpt = time.perf_counter()
+        except RunInterrupted:
+            raise
+        except KeyboardInterrupt:
+            # raised outside the signal flag (not the main thread): keep the last
+            # consistent point, now if at a sample boundary, else the last periodic checkpoint
+            if at_boundary:
+                R.save(folder, key, rows, traj, traj_t, wall_s)
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
+        series = series_frame(rows, scene)
+        folder.write_series(series)
+        if want_traj:
+            folder.write_trajectory(np.stack(traj), np.array(traj_t))
+        meta = base_meta(scene, rc, key, scene.law) | {
+            "steps": int(R.step), "steps_requested": total, "steps_per_sample": per_sample, "samples": len(series),
+            "wall_s": wall_s, "setup_s": setup_s, "resumed": resumed, "threads": kernel_threads(),
+            "force_kernel": R.force_kernel,
+            "neighbour_rebuilds": int(R.nb.nbuild[0]), "pair_capacity": int(R.nb.i.shape[0]),
+            "unconverged_steps": int(series["unconverged"].sum()) if len(series) else 0,
+            "iterations_mean": float((series["iterations_mean"] * 1.0).mean()) if len(series) else None,
+            "status": "unstable" if failure else "completed" if status == "precise" else status, "failure": failure,
+        }
+        if until > 0:
+            meta["until_ci"] = {"target": until, "reached": reached if math.isfinite(reached) else None,
+                                "stopped": status == "precise",
+                                "steps_cap": total, "strain_cap": total * rc.dt * scene.boundary.rate}
+            meta["steady_from"] = steady_row / len(series) if len(series) else config.STEADY_FROM
+        if failure:
+            folder.write_state("last_good", state_frame(scene, good))
+            meta["last_good_t"] = good_step * rc.dt
+            folder.write_meta(meta)
+            raise RunFailed(
+                f"run unstable at step {failure['step']} (t = {failure['t']:.6g} s): {failure['reason']}; "
+                f"wrote {len(series)} samples and last_good_state.csv (t = {meta['last_good_t']:.6g} s) to {out}",
+                step=failure["step"], reason=failure["reason"], out=out)
+        folder.write_state("final", state_frame(scene, R.scene_state()))
+        folder.remove_checkpoint()
         folder.write_meta(meta)
-        raise RunFailed(
-            f"run unstable at step {failure['step']} (t = {failure['t']:.6g} s): {failure['reason']}; "
-            f"wrote {len(series)} samples and last_good_state.csv (t = {meta['last_good_t']:.6g} s) to {out}",
-            step=failure["step"], reason=failure["reason"], out=out)
-    folder.write_state("final", state_frame(scene, R.scene_state()))
-    folder.remove_checkpoint()
-    folder.write_meta(meta)
-    return RunResult(out, meta["status"], series, meta, discarded=discarded)
+        return RunResult(out, meta["status"], series, meta, discarded=discarded)
+    finally:
+        folder.unlock()  # the folder is another writer's to take from here
 
 
 def series_frame(rows: list, scene: Scene) -> pd.DataFrame:

@@ -28,6 +28,8 @@ Schema (one folder per run)::
                          the checkpoint not), and "seal": the SHA-256 of
                          all the rest (:func:`seal`)
     engine/              engine runs: data file, input script, log, dumps
+    .lock                held (flock) by the one process writing the folder,
+                         which wrote its pid there (:meth:`RunFolder.lock`)
     derived/NAME.json    results other code computed from the finished run
                          (the analysis's summary, the campaign cache's
                          check), each with the hash of that code and the
@@ -48,8 +50,11 @@ so a folder never mixes two runs' files.
 """
 from __future__ import annotations
 
+import errno
+import fcntl
 import hashlib
 import json
+import os
 import shutil
 import zipfile
 from collections import defaultdict
@@ -93,6 +98,10 @@ class Trajectory:
         return len(self.t)
 
 
+class FolderBusy(RuntimeError):
+    """Another process holds the run folder's lock."""
+
+
 class RunFolder:
     """Reader and writer of one run folder (schema in the module docstring)."""
 
@@ -103,9 +112,47 @@ class RunFolder:
     CHECKPOINT = "checkpoint.npz"
     ENGINE = "engine"
     DERIVED = "derived"
+    LOCK = ".lock"
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
+        self._lock = None  # the open lock file while this process writes the folder
+
+    def lock(self) -> "RunFolder":
+        """Take the folder for this process alone (an exclusive flock on
+        ``.lock``, which then holds this pid), or raise :class:`FolderBusy`
+        naming the process that holds it.  The kernel drops a flock when its
+        process dies, however it dies: a lock left by a killed writer is
+        taken over without a stale-lock rule.  Held until :meth:`unlock`."""
+        if self._lock is not None:
+            return self
+        self.path.mkdir(parents=True, exist_ok=True)
+        fh = open(self.path / self.LOCK, "a+")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            if e.errno not in (errno.EAGAIN, errno.EACCES):
+                fh.close()
+                raise
+            fh.seek(0)
+            holder = fh.read().strip() or "unknown"
+            fh.close()
+            raise FolderBusy(f"{self.path}: another run is writing this folder (pid {holder}); wait for it, "
+                             "or give another --out") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"{os.getpid()}\n")
+        fh.flush()
+        self._lock = fh
+        return self
+
+    def unlock(self) -> None:
+        """Release :meth:`lock` (the file stays: removing it would race a
+        process that opened it to wait)."""
+        if self._lock is not None:
+            fh, self._lock = self._lock, None
+            fcntl.flock(fh, fcntl.LOCK_UN)
+            fh.close()
 
     def __repr__(self) -> str:
         return f"RunFolder({str(self.path)!r})"

@@ -32,6 +32,7 @@ from dgem.integrators import INTEGRATORS
 from dgem.registry import UnknownName
 from dgem.run import RunError, RunFailed, RunInterrupted
 from dgem.io import write_named_file
+from dgem.runfolder import FolderBusy
 from dgem.scene import SceneError, load
 
 from .signals import EXIT_INTERRUPTED, signal_name
@@ -82,7 +83,7 @@ class _Group(click.Group):
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
-        except (_Typed, SceneError, RunError, UnknownName, CannotExpress, EngineUnavailable) as e:
+        except (_Typed, SceneError, RunError, UnknownName, CannotExpress, EngineUnavailable, FolderBusy) as e:
             _fail(str(e))
         except RunFailed as e:
             _fail(str(e), EXIT_UNSTABLE)
@@ -423,7 +424,8 @@ def test_cmd(pytest_args):
     tests = root / "tests"
     if not tests.is_dir():
         _fail(f"tests folder not found at {tests} (run from a source checkout)")
-    sys.exit(pytest.main([str(tests), "-q", *pytest_args]))
+    # the slowest ten tests are listed at the end: the suite must stay a matter of minutes
+    sys.exit(pytest.main([str(tests), "-q", "--durations=10", *pytest_args]))
 
 
 @main.command("fuzz")

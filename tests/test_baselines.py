@@ -397,10 +397,14 @@ def test_an_unstable_engine_run_fails_like_a_native_one(tmp_path, name):
 
     sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=1)
     dt = 3.0 * dt_limit(sc, solver(name).stability_factor)
-    with pytest.raises(run.RunFailed, match="run unstable at step"):
+    with pytest.raises(run.RunFailed, match="run unstable at step") as e:
         engine.run(sc, name, tmp_path / "a", dt=dt, allow_unstable_dt=True)
     folder = RunFolder(tmp_path / "a")
     assert folder.meta()["status"] == "unstable" and folder.meta()["failure"]["step"] > 0
+    # the message says which state last_good_state.csv holds (it said "t = 0 s" after 9 samples)
+    good_t = folder.meta()["last_good_t"]
+    assert (f"last_good_state.csv (t = {good_t:.6g} s)" if good_t > 0 else
+            "last_good_state.csv (the initial state: no frame was dumped before the failure)") in str(e.value)
     assert folder.has("last_good_state.csv") and not folder.has("final_state.csv")
     assert folder.finished(folder.meta()["key"]) is None
     scene_mod.save(sc, tmp_path / "a.toml")

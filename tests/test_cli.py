@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -17,6 +18,30 @@ DGEM = [sys.executable, "-m", "harness"]
 def _dgem(*args, cwd=None):
     return subprocess.run([*DGEM, *map(str, args)], capture_output=True, text=True, cwd=cwd,
                           env=os.environ | {"PYTHONWARNINGS": "ignore"})
+
+
+class _Completed:
+    """What :func:`_cli` returns, shaped like subprocess.CompletedProcess."""
+
+    def __init__(self, result):
+        self.returncode = result.exit_code
+        self.stdout = result.stdout
+        self.stderr = result.stderr
+        if result.exception is not None and not isinstance(result.exception, SystemExit):
+            import traceback
+
+            self.stderr += "Traceback:\n" + "".join(traceback.format_exception(result.exception))
+
+
+def _cli(*args):
+    """``dgem ARGS`` in this process (no interpreter start-up, seconds per
+    call saved): for input errors, which the command refuses before any work.
+    The console script itself (harness.entry) is exercised through :func:`_dgem`."""
+    from click.testing import CliRunner
+
+    from harness.cli import main
+
+    return _Completed(CliRunner().invoke(main, list(map(str, args))))
 
 
 def test_scene_paper_and_run(tmp_path):
@@ -71,14 +96,14 @@ def test_scene_scaled():
      "error: invalid scene:\n  --friction-deg = 90.0: must be in [0, 90)"),
 ])
 def test_bad_scene_arguments(args, message):
-    p = _dgem(*args)
+    p = _cli(*args)
     assert p.returncode == 2
     assert p.stderr.startswith(message), p.stderr
     assert "Traceback" not in p.stderr
 
 
 def test_bad_run_input(tmp_path):
-    good = _dgem("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--strain", 0.1).stdout
+    good = _cli("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--strain", 0.1).stdout
     f = tmp_path / "a.toml"
     f.write_text(good)
     cases = [
@@ -127,11 +152,11 @@ def test_bad_run_input(tmp_path):
     cases.append((("run", f, "--method", "verlet", "--dt", 5e-324, "--out", tmp_path / "o"),
                   "would take inf steps, above the limit of 1e+09"))
     endless = tmp_path / "endless.toml"
-    endless.write_text(_dgem("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--strain", 1e30).stdout)
+    endless.write_text(_cli("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--strain", 1e30).stdout)
     cases.append((("run", endless, "--method", "verlet", "--out", tmp_path / "o"),
                   "would take 1e+34 steps, above the limit of 1e+09"))
     for args, message in cases:
-        p = _dgem(*args)
+        p = _cli(*args)
         assert p.returncode == 2, (args, p.stderr)
         assert message in p.stderr and "Traceback" not in p.stderr, p.stderr
     assert not (tmp_path / "o" / "series.csv").exists()
@@ -187,7 +212,14 @@ def test_a_signal_during_start_up_is_one_line(signum):
 
     p = subprocess.Popen([*DGEM, "scene", "paper-A", "--packing", "0.5", "--rate", "10"], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
-    time.sleep(0.5)  # the entry point (no heavy import) has its handler; the command line is still loading
+    # wait until the entry point runs (it catches SIGTERM: bit 14 of the kernel's mask of caught signals),
+    # not a fixed time, which a loaded machine can spend before the interpreter is up
+    deadline = time.time() + 60
+    while time.time() < deadline and p.poll() is None:
+        caught = [ln for ln in Path(f"/proc/{p.pid}/status").read_text().splitlines() if ln.startswith("SigCgt:")]
+        if caught and int(caught[0].split()[1], 16) >> (signal.SIGTERM - 1) & 1:
+            break
+        time.sleep(0.005)
     p.send_signal(getattr(signal, signum))
     out, err = p.communicate(timeout=60)
     assert p.returncode == 130 and out == "", err

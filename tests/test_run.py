@@ -105,6 +105,37 @@ def test_damaged_checkpoint_is_not_used(tmp_path, cell, damage):
     (tmp_path / "checkpoint.npz").write_bytes(damage)
     res = run.run(cell, "verlet", tmp_path, progress=False)
     assert not res.meta["resumed"] and res.status == "completed"
+    assert res.discarded.endswith("checkpoint.npz is unreadable: the run starts again from step 0"), res.discarded
+
+
+@pytest.mark.parametrize("dropped", ["led", "rows", "nb_hist"])
+def test_a_checkpoint_missing_an_array_is_said_and_restores_nothing(tmp_path, cell, monkeypatch, dropped):
+    """A readable checkpoint that lacks one array is refused with a note, and
+    the run starts from step 0 exactly as a fresh one: the restore used to
+    take the discs' state before it found the gap, and then step from it."""
+    ref = run.run(cell, "verlet", tmp_path / "ref", progress=False).series
+    monkeypatch.setattr(config, "CHECKPOINT_EVERY_S", -1.0)
+    calls = {"n": 0}
+    real = run_mod.series_row
+
+    def interrupt_after_5(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 6:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(run_mod, "series_row", interrupt_after_5)
+    with pytest.raises(KeyboardInterrupt):
+        run.run(cell, "verlet", tmp_path / "b", progress=False)
+    monkeypatch.setattr(run_mod, "series_row", real)
+    path = tmp_path / "b" / "checkpoint.npz"
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files if k != dropped}
+    np.savez(path, **arrays)
+    res = run.run(cell, "verlet", tmp_path / "b", progress=False)
+    assert not res.meta["resumed"]
+    assert res.discarded.endswith(f"checkpoint.npz is damaged (KeyError): the run starts again from step 0")
+    pd.testing.assert_frame_equal(res.series, ref)
 
 
 def test_output_files_follow_the_umask(tmp_path, cell):

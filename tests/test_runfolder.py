@@ -261,3 +261,53 @@ def test_a_manifest_must_list_every_file_of_the_run(tmp_path, cell):
     assert RunFolder(tmp_path).check(meta["key"]) == (None, "final_state.csv is not in the manifest")
     (tmp_path / "final_state.csv").unlink()  # gone as well: a finished run always has both states
     assert RunFolder(tmp_path).check(meta["key"]) == (None, "final_state.csv is not in the manifest")
+
+
+def test_one_writer_per_folder_in_one_process(tmp_path):
+    from dgem.runfolder import FolderBusy
+
+    first = RunFolder(tmp_path).lock()
+    with pytest.raises(FolderBusy, match=rf"another run is writing this folder \(pid {__import__('os').getpid()}\)"):
+        RunFolder(tmp_path).lock()
+    first.unlock()
+    RunFolder(tmp_path).lock().unlock()  # free again
+
+
+def test_one_writer_per_folder_two_real_processes(tmp_path):
+    """A second `dgem run` into a folder that a running one writes is refused
+    in one line naming the first one's pid, before it touches a file; once
+    the first is killed (-9: no clean-up), the folder is taken over."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from dgem import scene as scene_mod
+
+    long, short = tmp_path / "long.toml", tmp_path / "short.toml"
+    scene_mod.save(builders.paper_cell("paper-A", 0.5, 10.0, strain=400.0, seed=1), long)
+    scene_mod.save(builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=1), short)
+    out = tmp_path / "o"
+    cmd = [sys.executable, "-m", "harness", "run"]
+    first = subprocess.Popen([*cmd, str(long), "--method", "verlet", "--out", str(out), "-q"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and first.poll() is None:
+            if (out / "initial_state.csv").exists() and (out / ".lock").read_text().strip() == str(first.pid):
+                break
+            time.sleep(0.05)
+        assert first.poll() is None, "the first run ended before the test could race it"
+        before = sorted(p.name for p in out.iterdir())
+        second = subprocess.run([*cmd, str(short), "--method", "verlet", "--out", str(out), "-q"],
+                                capture_output=True, text=True)
+        assert second.returncode == 2 and second.stderr == (
+            f"error: {out}: another run is writing this folder (pid {first.pid}); wait for it, or give another --out\n")
+        assert sorted(p.name for p in out.iterdir()) == before
+    finally:
+        first.send_signal(signal.SIGKILL)
+        first.wait()
+    third = subprocess.run([*cmd, str(short), "--method", "verlet", "--out", str(out), "-q"],
+                           capture_output=True, text=True)
+    assert third.returncode == 0, third.stderr
+    assert RunFolder(out).finished(RunFolder(out).meta()["key"]) is not None
