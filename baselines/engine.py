@@ -127,7 +127,7 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
     if exe is None:
         raise EngineUnavailable(f"{engine}: not installed on this machine; {runner.HINT}")
     key = run_key(scene, rc)
-    folder, done, discarded = claim(out, key, force=force)
+    folder, done, discarded = claim(out, rc, key, force=force)
     if done is not None:
         return done
     try:

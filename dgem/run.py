@@ -35,7 +35,8 @@ from .integrators import INTEGRATORS, ParamError, _init
 from .loop import GROW, SEPARATED, STATUS_TEXT, _advance
 from .observables import N_ACC, N_LED, SERIES_COLUMNS, _ledger_start, native_raw, series_row
 from .runfolder import RunFolder
-from .scene import Scene, particle_params
+from .scene import Scene, SceneError, particle_params
+from .scene import from_dict as scene_from_dict
 from .stability import omega_max, stiffest
 from .stats import precise_enough, window_row
 from .neighbours import _set_slots, memory_order
@@ -153,17 +154,32 @@ def resolve(scene: Scene, solver, *, dt: float | None = None, params: dict[str, 
                      bool(allow_unstable_dt), source_hash(tuple(solver.sources)))
 
 
-def run_key(scene: Scene, rc: RunConfig) -> str:
-    """Hash of everything that determines a run's result: the scene, the
-    solver, dt, every solver parameter, and the code (hash of the solver's sources)."""
+def _key(scene: Scene, method: str, dt: float, params, code: str) -> str:
     h = hashlib.sha256()
     h.update(scene.to_toml().encode())
-    h.update(json.dumps([rc.method, repr(rc.dt), [[k, repr(v)] for k, v in rc.params], __version__,
-                         rc.code]).encode())
+    # parameters by name: meta.json stores them with sorted keys, and meta_key must give the same hash
+    h.update(json.dumps([method, repr(dt), [[k, repr(v)] for k, v in sorted(params)], __version__, code]).encode())
     return h.hexdigest()[:20]
 
 
-def claim(out: str | Path, key: str, *, force: bool = False, resume: bool = False
+def run_key(scene: Scene, rc: RunConfig) -> str:
+    """Hash of everything that determines a run's result: the scene, the
+    solver, dt, every solver parameter, and the code (hash of the solver's sources)."""
+    return _key(scene, rc.method, rc.dt, rc.params, rc.code)
+
+
+def meta_key(meta: dict[str, Any], code: str) -> str:
+    """The run key that meta.json's own scene, method, dt and params give
+    with the solver code ``code``: a meta.json whose fields were edited and
+    resealed by hand (its seal is a checksum, not a signature) no longer
+    gives the key it states.  "" when those fields cannot be read."""
+    try:
+        return _key(scene_from_dict(meta["scene"]), meta["method"], meta["dt"], tuple(meta["params"].items()), code)
+    except (KeyError, TypeError, ValueError, AttributeError, SceneError):
+        return ""
+
+
+def claim(out: str | Path, rc: RunConfig, key: str, *, force: bool = False, resume: bool = False
           ) -> tuple[RunFolder, RunResult | None, str]:
     """Open the run folder ``out`` for the run ``key``.
 
@@ -178,6 +194,8 @@ def claim(out: str | Path, key: str, *, force: bool = False, resume: bool = Fals
     folder = RunFolder(out).lock()  # before anything is read: a second writer is refused, not interleaved
     try:
         done, why = folder.check(key)
+        if done is not None and meta_key(done[0], rc.code) != key:
+            done, why = None, "meta.json's scene, method, dt or params do not give its run key (edited)"
         if done is not None and not force:
             folder.unlock()
             return folder, RunResult(folder.path, done[0]["status"], done[1], done[0], reused=True), ""
@@ -519,7 +537,7 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     integrator = INTEGRATORS[method]
     rc = resolve(scene, integrator, dt=dt, params=params, allow_unstable_dt=allow_unstable_dt)
     key = run_key(scene, rc)
-    folder, done, discarded = claim(out, key, force=force, resume=resume)
+    folder, done, discarded = claim(out, rc, key, force=force, resume=resume)
     if done is not None:
         return done
     try:

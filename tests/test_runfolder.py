@@ -248,6 +248,32 @@ def test_an_edited_meta_json_is_not_served(tmp_path, cell, field, value):
     assert RunFolder(tmp_path).check(RunFolder(tmp_path).meta()["key"])[1] == ""
 
 
+@pytest.mark.parametrize("field, value", [
+    ("method", "dgem"), ("dt", 2e-5), ("scene.material.kn", 1.0), ("params", {"tol": 1e-3}),
+])
+def test_a_resealed_meta_json_must_still_give_its_key(tmp_path, cell, field, value):
+    """Edited and resealed by hand, meta.json passes its seal; its scene,
+    method, dt and params must then still hash to its key, or the run is
+    recomputed with a note (the caller asks for the original key, so the
+    edited fields would otherwise be served as this run's)."""
+    from dgem.runfolder import seal
+
+    first = run.run(cell, "verlet", tmp_path, progress=False)
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    if field.startswith("scene."):
+        meta["scene"]["material"]["kn"] = value
+    else:
+        meta[field] = value
+    meta["seal"] = seal(meta)
+    (tmp_path / "meta.json").write_text(json.dumps(meta))
+    assert RunFolder(tmp_path).check(meta["key"])[1] == ""  # the folder's own checks pass
+    again = run.run(cell, "verlet", tmp_path, progress=False)
+    assert not again.reused and again.discarded == "meta.json's scene, method, dt or params do not give its run " \
+                                                   "key (edited)", again.discarded
+    pd.testing.assert_frame_equal(again.series, first.series)
+    assert run.run(cell, "verlet", tmp_path, progress=False).reused  # the recomputed folder is served
+
+
 def test_a_manifest_must_list_every_file_of_the_run(tmp_path, cell):
     """Resealed by hand (the seal is a checksum, not a signature), a manifest
     that leaves out a file of the run is still refused."""
