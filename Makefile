@@ -32,7 +32,7 @@ stress: setup
 	$(BIN)/dgem stress --profile full --page docs/results.md
 
 fuzz: setup
-	$(BIN)/dgem fuzz --examples 10000 --differential 1000
+	$(BIN)/dgem fuzz --examples 10000 --differential 1000 --tamper 2000
 
 clean:
 	rm -rf $(VENV) runs reports

@@ -174,7 +174,12 @@ def meta_key(meta: dict[str, Any], code: str) -> str:
     resealed by hand (its seal is a checksum, not a signature) no longer
     gives the key it states.  "" when those fields cannot be read."""
     try:
-        return _key(scene_from_dict(meta["scene"]), meta["method"], meta["dt"], tuple(meta["params"].items()), code)
+        scene = scene_from_dict(meta["scene"])
+        # the scene as a run writes it: a value the scene does not use (a row disc's velocity, which the
+        # rows' motion sets) edited in meta.json would otherwise hash to the same key
+        if json.dumps(scene.to_dict(), sort_keys=True) != json.dumps(meta["scene"], sort_keys=True):
+            return ""
+        return _key(scene, meta["method"], meta["dt"], tuple(meta["params"].items()), code)
     except (KeyError, TypeError, ValueError, AttributeError, SceneError):
         return ""
 

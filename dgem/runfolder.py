@@ -190,6 +190,10 @@ class RunFolder:
         files all match the manifest, else ``(None, why)``: one line naming
         what is wrong ("" when the folder holds no run at all)."""
         if not self.has(self.META):
+            left = [n for n in (self.SERIES, self.TRAJECTORY, *STATES.values()) if self.has(n)]
+            if left or self.engine_dir.is_dir():
+                return None, f"no meta.json beside {left[0] if left else 'engine/'} (a run that did not finish, " \
+                             "or its manifest removed)"
             return None, ""
         try:
             meta = self.meta()

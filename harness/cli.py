@@ -433,7 +433,9 @@ def test_cmd(pytest_args):
               help="generated scenes per native method (tests/test_fuzz.py)")
 @click.option("--differential", type=click.IntRange(min=0, max=config.MAX_COUNT), default=1000, show_default=True,
               help="generated scenes per installed engine against native Verlet (tests/test_differential.py)")
-def fuzz_cmd(examples, differential):
+@click.option("--tamper", type=click.IntRange(min=0, max=config.MAX_COUNT), default=0, show_default=True,
+              help="random edits of finished run folders, each followed by a rerun (tests/test_tamper.py)")
+def fuzz_cmd(examples, differential, tamper):
     """Property-based tests on freshly drawn random scenes."""
     import os
 
@@ -442,16 +444,19 @@ def fuzz_cmd(examples, differential):
     except ImportError:
         _fail("pytest is not installed: pip install 'dgem-harness[test]' (make setup installs it)")
     tests = Path(__file__).resolve().parents[1] / "tests"
-    targets = [tests / name for name, n in (("test_fuzz.py", examples), ("test_differential.py", differential)) if n]
+    targets = [tests / name for name, n in (("test_fuzz.py", examples), ("test_differential.py", differential),
+                                            ("test_tamper.py", tamper)) if n]
     for target in targets:
         if not target.is_file():
             _fail(f"{target} not found (run from a source checkout)")
     if not targets:
-        _fail("--examples and --differential are both 0: nothing to run")
+        _fail("--examples, --differential and --tamper are all 0: nothing to run")
     os.environ["DGEM_FUZZ_EXAMPLES"] = str(examples)
     os.environ["DGEM_DIFF_EXAMPLES"] = str(differential)
+    os.environ["DGEM_TAMPER_EDITS"] = str(tamper)
     os.environ["DGEM_FUZZ_FRESH"] = "1"
-    click.echo(f"{examples} fresh random scenes per native method, {differential} per engine against native Verlet")
+    click.echo(f"{examples} fresh random scenes per native method, {differential} per engine against native Verlet, "
+               f"{tamper} random edits of finished run folders")
     sys.exit(pytest.main([*map(str, targets), "-q", "-p", "no:cacheprovider", "-rs"]))
 
 

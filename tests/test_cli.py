@@ -1,6 +1,8 @@
 """The CLI contract: the documented forms work, bad input gives one line."""
 from __future__ import annotations
 
+import re
+
 import os
 import subprocess
 import sys
@@ -183,10 +185,13 @@ def test_fuzz_command_runs_fresh_examples():
     import subprocess
     import sys
 
-    p = subprocess.run([sys.executable, "-m", "harness", "fuzz", "--examples", "3", "--differential", "2"],
-                       capture_output=True, text=True, timeout=600)
+    p = subprocess.run([sys.executable, "-m", "harness", "fuzz", "--examples", "3", "--differential", "2",
+                        "--tamper", "4"], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stdout + p.stderr
-    assert "3 fresh random scenes per native method, 2 per engine" in p.stdout and "4 passed" in p.stdout
+    assert "3 fresh random scenes per native method, 2 per engine against native Verlet, 4 random edits" in p.stdout
+    # test_fuzz's two native methods, test_differential's installed engines, test_tamper's natives and engines
+    engines = sum(available(name) for name in ("lammps", "liggghts"))
+    assert re.search(rf"\b{4 + 2 * engines} passed", p.stdout), p.stdout
     bad = subprocess.run([sys.executable, "-m", "harness", "fuzz", "--examples", "0", "--differential", "0"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "nothing to run" in bad.stderr and "Traceback" not in bad.stderr

@@ -44,6 +44,7 @@ DAMAGES = {
     "final state truncated": ("final_state.csv", _cut_mid_line),
     "trajectory truncated": ("trajectory.npz", _cut_mid_line),
     "meta.json truncated": ("meta.json", _cut_mid_line),
+    "meta.json removed": ("meta.json", lambda p: p.unlink()),  # an unfinished run, said to be one
 }
 
 
@@ -250,6 +251,8 @@ def test_an_edited_meta_json_is_not_served(tmp_path, cell, field, value):
 
 @pytest.mark.parametrize("field, value", [
     ("method", "dgem"), ("dt", 2e-5), ("scene.material.kn", 1.0), ("params", {"tol": 1e-3}),
+    # a row disc's vy: the rows' motion sets it, so the scene read back drops it and hashes to the same key
+    ("scene.particles.vy", 0.25),
 ])
 def test_a_resealed_meta_json_must_still_give_its_key(tmp_path, cell, field, value):
     """Edited and resealed by hand, meta.json passes its seal; its scene,
@@ -260,7 +263,10 @@ def test_a_resealed_meta_json_must_still_give_its_key(tmp_path, cell, field, val
 
     first = run.run(cell, "verlet", tmp_path, progress=False)
     meta = json.loads((tmp_path / "meta.json").read_text())
-    if field.startswith("scene."):
+    if field == "scene.particles.vy":
+        row = meta["scene"]["particles"]["wall"].index(next(w for w in meta["scene"]["particles"]["wall"] if w))
+        meta["scene"]["particles"]["vy"][row] = value
+    elif field.startswith("scene."):
         meta["scene"]["material"]["kn"] = value
     else:
         meta[field] = value
