@@ -33,7 +33,7 @@ def solver(name: str):
         return INTEGRATORS[name]
     if name in ENGINES:
         return ENGINES[name]
-    raise RunError(f"method = {name!r}: unknown method (allowed: {', '.join([*INTEGRATORS, *ENGINES])})")
+    raise RunError(INTEGRATORS.unknown(name, allowed=[*INTEGRATORS, *ENGINES]))
 
 
 def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, allow_unstable_dt: bool = False,

@@ -89,7 +89,7 @@ class Ladder:
             raise LimitError(f"model = {self.model!r}: must be one of {', '.join(config.PRESETS)}")
         for m in self.methods:
             if m not in INTEGRATORS:
-                raise LimitError(f"methods: {m!r} is not a native integrator (allowed: {', '.join(INTEGRATORS)})")
+                raise LimitError(INTEGRATORS.unknown(m, "methods"))
         if len(set(self.methods)) != len(self.methods) or not 1 <= len(self.methods):
             raise LimitError(f"methods = {','.join(self.methods)}: must name one or more distinct integrators")
         if len(set(self.levels)) < 2 or any(not (math.isfinite(k) and 0.0 < k <= 16.0) for k in self.levels):

@@ -108,7 +108,7 @@ BUILD_CHUNK_DISCS = 2048
 #: (|M A| + sum of |contact forces| on that particle).
 DGEM_TOL = 1.0e-8
 DGEM_MAX_ITER = 100
-#: The Newton-Krylov solver (dgem-newton, dgem-hht; docs/dgem-step.md):
+#: The Newton-Krylov solver (dgem, dgem-hht; docs/dgem-step.md):
 #: force evaluations per step; each linear solve's relative residual (inexact
 #: Newton: the contact linearisation is itself accurate to about delta / d, so
 #: a tighter solve buys nothing) and its matrix-vector products; the GMRES
@@ -243,7 +243,7 @@ ENERGY_SHARE_MARGIN = 0.5
 #: contact law it compares, dt levels as multiples of the paper's dt (3 dt0 is
 #: the largest inside Verlet's stability estimate on the paper's cells, 3.4e-5 s),
 #: and the strain of each run (its second half is the steady window)
-LIMIT_METHODS = ("verlet", "dgem-newton")
+LIMIT_METHODS = ("verlet", "dgem")
 LIMIT_LEVELS = (0.25, 0.5, 1.0, 2.0, 3.0)
 LIMIT_STRAIN = 20.0
 #: the answer ladder of ``make compare`` (comparisons.campaign): every backend at

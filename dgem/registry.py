@@ -25,8 +25,10 @@ class Registry(Mapping):
     entries : descriptors with a ``name`` attribute, in display order.
     """
 
-    def __init__(self, what: str, entries: Iterable[Any] = ()):
+    def __init__(self, what: str, entries: Iterable[Any] = (), renamed: Mapping[str, str] | None = None):
         self.what = what
+        #: old name -> new name: an old name is refused with the new one in the message
+        self.renamed: dict[str, str] = dict(renamed or {})
         self._items: dict[str, Any] = {}
         for e in entries:
             self.register(e)
@@ -41,7 +43,15 @@ class Registry(Mapping):
 
     def extended(self, *entries: Any) -> "Registry":
         """A copy with ``entries`` added (the original is unchanged)."""
-        return Registry(self.what, [*self._items.values(), *entries])
+        return Registry(self.what, [*self._items.values(), *entries], self.renamed)
+
+    def unknown(self, name: object, what: str | None = None, allowed: Iterable[str] | None = None) -> str:
+        """The one-line message for a name not here: the new name of a renamed
+        one, else the allowed names (``allowed``: this registry's, unless given)."""
+        what = what or self.what
+        if isinstance(name, str) and name in self.renamed:
+            return f"{what} = {name!r}: renamed, now {self.renamed[name]!r}"
+        return f"{what} = {name!r}: unknown (allowed: {', '.join(allowed if allowed is not None else self._items)})"
 
     def get(self, name: str, default=None):  # type: ignore[override]
         return self._items.get(name, default)
@@ -50,7 +60,7 @@ class Registry(Mapping):
         try:
             return self._items[name]
         except (KeyError, TypeError):
-            raise UnknownName(f"{self.what} = {name!r}: unknown (allowed: {', '.join(self._items)})") from None
+            raise UnknownName(self.unknown(name)) from None
 
     def __contains__(self, name: object) -> bool:
         return isinstance(name, str) and name in self._items

@@ -460,7 +460,7 @@ def start(scene: Scene, method: str, dt: float | None = None, **params) -> _Runn
     for studies that step a cell and read its state in memory
     (comparisons.limit.pathwise).  The arguments are checked as by :func:`run`."""
     if method not in INTEGRATORS:
-        raise RunError(f"method = {method!r}: not a native integrator (allowed: {', '.join(INTEGRATORS)})")
+        raise RunError(INTEGRATORS.unknown(method))
     runner = _Runner(scene, resolve(scene, INTEGRATORS[method], dt=dt, params=params))
     runner.init()
     return runner
@@ -537,8 +537,8 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     force : recompute even if ``out`` holds a finished run with the same key.
     """
     if method not in INTEGRATORS:
-        raise RunError(f"method = {method!r}: not a native integrator (allowed: {', '.join(INTEGRATORS)}; "
-                       "engines run through baselines.backend.run)")
+        raise RunError(INTEGRATORS.unknown(method) + ("" if method in INTEGRATORS.renamed else
+                                                      "; engines run through baselines.backend.run"))
     integrator = INTEGRATORS[method]
     rc = resolve(scene, integrator, dt=dt, params=params, allow_unstable_dt=allow_unstable_dt)
     key = run_key(scene, rc)

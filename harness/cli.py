@@ -220,10 +220,29 @@ def _solver_params(fn):
     return fn
 
 
+def _backend_solver(name: str, scene, params: dict) -> tuple[str, dict]:
+    """The solver and parameters ``dgem run --method NAME`` runs: a solver's
+    own name (an integrator or an engine) as it is, with the scene's law; a
+    backend variant (``dgem-1e-6``, ``verlet-lammps``) its solver, with its
+    parameters wherever no flag gives one, on a scene whose law is the
+    variant's (never silently another law)."""
+    if name in INTEGRATORS or name in ENGINES or name in INTEGRATORS.renamed:
+        return name, params  # the solver's own checks refuse a renamed name
+    if name not in BACKENDS:
+        _fail(BACKENDS.unknown(name, "method"))
+    backend = BACKENDS[name]
+    if backend.contact_law != scene.law:
+        _fail(f"method = {name!r}: runs the {backend.contact_law} law, the scene's is {scene.law} (set the "
+              f"scene's law, or use --method {backend.solver})")
+    given = {k: v for k, v in params.items() if v is not None}
+    return backend.solver, {**params, **dict(backend.params), **given}
+
+
 @main.command("run")
 @click.argument("scene_file", type=click.Path(path_type=Path))
-@click.option("--method", required=True, help=f"a native integrator ({', '.join(INTEGRATORS)}) or an engine "
-              f"({', '.join(ENGINES)})")
+@click.option("--method", required=True, help=f"a backend, as dgem compare --backends names them "
+              f"({', '.join(BACKENDS)}): a solver by its own name runs the scene's law; a variant adds its "
+              "parameters, and its law must be the scene's")
 @click.option("--dt", type=float, default=None, help="time step (s); default the scene's run.dt")
 @_solver_params
 @click.option("--out", type=_FOLDER, callback=_folder, required=True, help="run folder")
@@ -242,6 +261,7 @@ def run_cmd(scene_file, method, dt, out, allow_unstable_dt, force, no_resume, un
     sc = load(scene_file)
     if until_ci is not None:
         sc = sc.replace(run={"until_ci": until_ci})
+    method, params = _backend_solver(method, sc, params)
     try:
         res = run_solver(sc, method, out, dt=dt, allow_unstable_dt=allow_unstable_dt, progress=not quiet,
                          resume=not no_resume, force=force, **params)

@@ -26,7 +26,7 @@ STRESS = ("stress", "stress-quick")
 BACKENDS = Registry("backend", [
     # the method this harness is about: every other backend is compared with it.  The
     # paper's discrete equations (eqs. 26-37), solved by Newton-Krylov
-    Backend("dgem", "dgem-newton", "kishino", label="DGEM", color="C0", marker="o", reference=True,
+    Backend("dgem", "dgem", "kishino", label="DGEM", color="C0", marker="o", reference=True,
             tags=(*CAMPAIGNS, *STRESS, "bench", "bench-quick", "scaled")),
     # explicit DEM with the paper's law, then the engines with their own laws
     Backend("verlet", "verlet", "kishino", label="native DEM (Verlet)", color="C1", marker="s",
@@ -41,18 +41,18 @@ BACKENDS = Registry("backend", [
     Backend("verlet-liggghts", "verlet", "liggghts", label="native DEM, liggghts law", color="C5", marker="P",
             tags=("full",)),
     # the same equations by the paper's own fixed-point iteration (eq. 38)
-    Backend("dgem-picard", "dgem", "kishino", label="DGEM, eq. 38 fixed point", color="C9", marker="x",
+    Backend("dgem-picard", "dgem-picard", "kishino", label="DGEM, eq. 38 fixed point", color="C9", marker="x",
             tags=(*STRESS, "bench", "bench-quick", "scaled")),
     # beyond the paper: average acceleration (Newmark beta = 1/4), the same Newton solver
     Backend("dgem-hht", "dgem-hht", "kishino", label="DGEM, beta 1/4", color="C6", marker="*",
             tags=(*STRESS, "bench", "bench-quick", "scaled", "full")),
     # DGEM at looser tolerances (work-precision in the bench)
-    Backend("dgem-1e-4", "dgem-newton", "kishino", params=(("tol", 1e-4),), label="DGEM, tol 1e-4", color="C7",
+    Backend("dgem-1e-4", "dgem", "kishino", params=(("tol", 1e-4),), label="DGEM, tol 1e-4", color="C7",
             marker="o", tags=("bench", "scaled")),
-    Backend("dgem-1e-6", "dgem-newton", "kishino", params=(("tol", 1e-6),), label="DGEM, tol 1e-6", color="C8",
+    Backend("dgem-1e-6", "dgem", "kishino", params=(("tol", 1e-6),), label="DGEM, tol 1e-6", color="C8",
             marker="o", tags=("bench", "bench-quick", "scaled")),
-    Backend("dgem-1e-8", "dgem-newton", "kishino", params=(("tol", 1e-8),), label="DGEM, tol 1e-8", color="navy",
+    Backend("dgem-1e-8", "dgem", "kishino", params=(("tol", 1e-8),), label="DGEM, tol 1e-8", color="navy",
             marker="o", tags=("bench",)),
-    Backend("dgem-picard-1e-4", "dgem", "kishino", params=(("tol", 1e-4),), label="DGEM fixed point, tol 1e-4",
+    Backend("dgem-picard-1e-4", "dgem-picard", "kishino", params=(("tol", 1e-4),), label="DGEM fixed point, tol 1e-4",
             color="gray", marker="+", tags=("bench", "scaled")),
 ])

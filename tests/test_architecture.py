@@ -158,13 +158,13 @@ def test_registry_lookups_fail_with_the_allowed_names():
         LAWS["hertz"]
     with pytest.raises(ValueError, match="registered twice"):
         Registry("x", [LAWS["kishino"], LAWS["kishino"]])
-    assert list(INTEGRATORS) == ["verlet", "dgem", "dgem-newton", "dgem-hht"]
+    assert list(INTEGRATORS) == ["verlet", "dgem", "dgem-picard", "dgem-hht"]
     assert sum(b.reference for b in BACKENDS.values()) == 1
 
 
 def test_the_run_key_holds_every_parameter_of_the_integrator():
     sc = builders.two_discs(0.006, 0.006, 1.0, 30.0)
-    dgem = INTEGRATORS["dgem"]
+    dgem = INTEGRATORS["dgem-picard"]
     keys = {run_key(sc, resolve(sc, dgem, params=p)) for p in
             ({}, {"tol": 1e-6}, {"max_iter": 50}, {"tol": 1e-6, "max_iter": 50})}
     assert len(keys) == 4
@@ -180,7 +180,7 @@ def test_a_throwaway_backend_goes_through_run_key_campaign_and_figures(tmp_path)
     without stale history, and DGEM at a loose tolerance."""
     fresh = Backend("verlet-fresh", "verlet", "liggghts-fresh", label="throw-away: Verlet, fresh history",
                     color="C9", marker="x", tags=("throwaway",))
-    loose = Backend("dgem-loose", "dgem", "kishino", params=(("tol", 1e-3),), label="throw-away: DGEM tol 1e-3",
+    loose = Backend("dgem-loose", "dgem-picard", "kishino", params=(("tol", 1e-3),), label="throw-away: DGEM tol 1e-3",
                     color="C8", marker="*", tags=("throwaway",))
     registry = BACKENDS.extended(fresh, loose)
     assert "verlet-fresh" not in BACKENDS  # the original registry is unchanged

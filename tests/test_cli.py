@@ -57,11 +57,26 @@ def test_scene_paper_and_run(tmp_path):
     assert r.returncode == 0, r.stderr
     meta = RunFolder(tmp_path / "out").meta()
     assert meta["dt"] == 5e-6 and meta["method"] == "verlet" and meta["law"] == "lammps"
-    r = _dgem("run", f, "--method", "dgem", "--tol", 1e-6, "--out", tmp_path / "dg", "-q")
+    r = _dgem("run", f, "--method", "dgem-picard", "--tol", 1e-6, "--out", tmp_path / "dg", "-q")
     assert r.returncode == 0 and r.stdout == ""
-    r = _dgem("run", f, "--method", "dgem", "--tol", 1e-6, "--out", tmp_path / "dg")
+    r = _dgem("run", f, "--method", "dgem-picard", "--tol", 1e-6, "--out", tmp_path / "dg")
     assert r.returncode == 0 and "reused the finished run with the same key" in r.stdout
     assert RunFolder(tmp_path / "dg").meta()["params"] == {"tol": 1e-6, "max_iter": 100}
+    # a backend variant by the name dgem compare --backends gives it: its solver, on a scene of its law
+    r = _dgem("run", f, "--method", "verlet-lammps", "--out", tmp_path / "vl", "-q")
+    assert r.returncode == 0, r.stderr
+    assert RunFolder(tmp_path / "vl").meta()["method"] == "verlet"
+
+
+def test_run_takes_a_backend_variants_parameters_unless_a_flag_gives_one(tmp_path):
+    f = tmp_path / "a.toml"
+    f.write_text(_cli("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--strain", 0.02).stdout)
+    r = _cli("run", f, "--method", "dgem-picard-1e-4", "--max-iter", 7, "--out", tmp_path / "o", "-q")
+    assert r.returncode == 0, r.stderr
+    meta = RunFolder(tmp_path / "o").meta()
+    assert meta["method"] == "dgem-picard" and meta["params"] == {"tol": 1e-4, "max_iter": 7}
+    r = _cli("run", f, "--method", "dgem-picard-1e-4", "--tol", 1e-3, "--out", tmp_path / "p", "-q")
+    assert r.returncode == 0 and RunFolder(tmp_path / "p").meta()["params"]["tol"] == 1e-3
 
 
 def test_scene_paper_b_and_two_discs():
@@ -109,15 +124,20 @@ def test_bad_run_input(tmp_path):
     f = tmp_path / "a.toml"
     f.write_text(good)
     cases = [
-        (("run", f, "--method", "euler", "--out", tmp_path / "o"), "--method = 'euler': unknown method"),
+        (("run", f, "--method", "euler", "--out", tmp_path / "o"), "--method = 'euler': unknown (allowed: dgem, verlet, lammps, liggghts, verlet-lammps,"),
+        # a solver's old name is refused with its new one, never run as something else
+        (("run", f, "--method", "dgem-newton", "--out", tmp_path / "o"), "--method = 'dgem-newton': renamed, now 'dgem'"),
+        (("run", f, "--method", "verlet-lammps", "--out", tmp_path / "o"),
+         "--method = 'verlet-lammps': runs the lammps law, the scene's is kishino (set the scene's law, or use "
+         "--method verlet)"),
         (("run", f, "--method", "verlet", "--tol", 1e-6, "--out", tmp_path / "o"),
          "--tol: not a parameter of verlet (its parameters: none)"),
-        (("run", f, "--method", "dgem", "--max-iter", 0, "--out", tmp_path / "o"),
+        (("run", f, "--method", "dgem-picard", "--max-iter", 0, "--out", tmp_path / "o"),
          "--max-iter = 0: must be an integer in [1, 2147483647]"),
         # 2^63 - 1 used to pass, and wrapped to one iteration per step in the kernel
-        (("run", f, "--method", "dgem-newton", "--max-iter", 2**63 - 1, "--out", tmp_path / "o"),
+        (("run", f, "--method", "dgem", "--max-iter", 2**63 - 1, "--out", tmp_path / "o"),
          "--max-iter = 9223372036854775807: must be an integer in [1, 2147483647]"),
-        (("run", f, "--method", "dgem-newton", "--max-matvec", 2**31, "--out", tmp_path / "o"),
+        (("run", f, "--method", "dgem", "--max-matvec", 2**31, "--out", tmp_path / "o"),
          "--max-matvec = 2147483648: must be an integer in [1, 2147483647]"),
         (("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--seed", 10**20),
          "--seed = 100000000000000000000: must be an integer in [0, 9223372036854775807]"),

@@ -46,13 +46,13 @@ from .fuzz_scenes import damping_number, random_scene
 
 FUZZ_EXAMPLES = int(os.environ.get("DGEM_FUZZ_EXAMPLES", "300"))
 FRESH = os.environ.get("DGEM_FUZZ_FRESH") == "1"
-MOMENTUM_TOL = {"verlet": 1e-13, "dgem": 1e-9}
+MOMENTUM_TOL = {"verlet": 1e-13, "dgem-picard": 1e-9}
 LEDGER_TOL = 0.5
 PHYSICAL = ["t", "ke_trans", "ke_rot", "work", "elastic", "diss_viscous", "diss_friction", "energy_residual",
             "momentum_x", "momentum_y", "overlap_max"]
 
 
-@pytest.mark.parametrize("method", ["verlet", "dgem"])
+@pytest.mark.parametrize("method", ["verlet", "dgem-picard"])
 @settings(max_examples=FUZZ_EXAMPLES, deadline=None, derandomize=not FRESH, database=None,
           suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1))

@@ -483,7 +483,7 @@ def test_verlet_step_matches_reference(law):
 @pytest.mark.parametrize("law", LAWS)
 def test_dgem_step_matches_reference(law):
     """One DGEM step against a NumPy transcription of eqs. 30, 31, 36 and 38."""
-    sc, st, nb, wk, sums, lid, L, skin = _one_step_setup(law, "dgem")
+    sc, st, nb, wk, sums, lid, L, skin = _one_step_setup(law, "dgem-picard")
     dt, tol, max_iter = 1e-5, 1e-10, 200
     k = int(nb.n[0])
     inner = st.kind == 0

@@ -72,7 +72,7 @@ def test_verlet_and_dgem_share_the_collision_map(case):
     sc = CASES[case]()
     gap = []
     for k in (32, 512):
-        a, b = _after(sc, "verlet", DT0 / k), _after(sc, "dgem-newton", DT0 / k)
+        a, b = _after(sc, "verlet", DT0 / k), _after(sc, "dgem", DT0 / k)
         gap.append(np.abs(a - b).max() / np.abs(b).max())
     assert gap[1] < 5e-5 and gap[1] < gap[0] / 8, gap
 
@@ -96,7 +96,7 @@ def test_branch_starts_from_its_source_and_checks_its_dt():
     code, _ = source.advance(300)
     assert code == 0
     source.step = 300
-    b = branch(source, "dgem-newton", DT0 / 4)
+    b = branch(source, "dgem", DT0 / 4)
     assert b.step == 1200
     for f in ("x", "y", "vx", "vy", "w"):
         np.testing.assert_array_equal(getattr(b.st, f), getattr(source.st, f))
@@ -118,7 +118,7 @@ def _synthetic(rng, seeds, levels, limits, slopes, sd=0.13, curvature=0.0, commo
     all its runs (a seed's disc set and start), which correlates its cells."""
     shared = common * rng.standard_normal(seeds)
     rows = []
-    for m, q0, b in zip(("verlet", "dgem-newton"), limits, slopes):
+    for m, q0, b in zip(("verlet", "dgem"), limits, slopes):
         for k in levels:
             for s in range(seeds):
                 rows.append({"method": m, "level": k, "seed": s, "wall_s": 1.0 / k,
@@ -135,7 +135,7 @@ def test_limits_find_no_difference_where_the_methods_share_one():
     covered = []
     for _ in range(200):
         runs = _synthetic(rng, 48, (0.25, 0.5, 1, 2, 4), (0.08, 0.08), (-0.01, 0.005))
-        r = limit.limits(runs, "dgem-newton", "verlet", quantities=("tau",)).iloc[0]
+        r = limit.limits(runs, "dgem", "verlet", quantities=("tau",)).iloc[0]
         covered.append(abs(r.limit_rel_diff) <= r.limit_rel_ci)
     assert 0.91 <= np.mean(covered) <= 0.99, np.mean(covered)
 
@@ -146,13 +146,13 @@ def test_limits_resolve_a_difference_that_is_there():
     differences see it too."""
     rng = np.random.default_rng(7)
     runs = _synthetic(rng, 400, (0.25, 0.5, 1, 2, 4), (0.08, 0.0832), (-0.01, 0.0), sd=0.10)
-    r = limit.limits(runs, "dgem-newton", "verlet", quantities=("tau",)).iloc[0]
+    r = limit.limits(runs, "dgem", "verlet", quantities=("tau",)).iloc[0]
     assert r.order == 1
     assert abs(r.limit_rel_diff) > r.limit_rel_ci
     assert abs(r.limit_rel_diff - 0.04) <= r.limit_rel_ci
-    d = limit.differences(runs, "dgem-newton", "verlet", quantities=("tau",))
+    d = limit.differences(runs, "dgem", "verlet", quantities=("tau",))
     assert (d.rel_diff - d.rel_ci > 0).all()
-    p = limit.pooled_differences(runs, "dgem-newton", "verlet", quantities=("tau",)).iloc[0]
+    p = limit.pooled_differences(runs, "dgem", "verlet", quantities=("tau",)).iloc[0]
     assert p.levels == "0.25 0.5 1" and p.seeds == 400 and p.rel_diff - p.rel_ci > 0
 
 
@@ -161,13 +161,13 @@ def test_the_order_test_takes_a_resolved_curvature():
     order 2, and the limit is then unbiased; without curvature, order 1."""
     rng = np.random.default_rng(11)
     runs = _synthetic(rng, 200, (0.25, 0.5, 1, 2, 3, 4), (0.08, 0.08), (0.0, 0.0), sd=0.05, curvature=0.03)
-    r = limit.limits(runs, "dgem-newton", "verlet", quantities=("tau",)).iloc[0]
+    r = limit.limits(runs, "dgem", "verlet", quantities=("tau",)).iloc[0]
     assert r.order == 2
     assert abs(r.limit_a - 0.08) <= r.limit_a_ci * 1.5 and abs(r.limit_b - 0.08) <= r.limit_b_ci * 1.5
 
 
 def _bias(runs, method, **kw):
-    fit = limit.joint_fit(runs, ("verlet", "dgem-newton"), quantities=("tau",), **kw)
+    fit = limit.joint_fit(runs, ("verlet", "dgem"), quantities=("tau",), **kw)
     return fit.set_index("method").loc[method]
 
 
@@ -179,13 +179,13 @@ def test_joint_fit_covers_the_known_bias_at_dt0():
     limit is accepted and the lack-of-fit test rejects at about its nominal
     5%."""
     rng = np.random.default_rng(21)
-    cover = {"verlet": [], "dgem-newton": []}
+    cover = {"verlet": [], "dgem": []}
     shared, rejected = [], []
     for _ in range(300):
         runs = _synthetic(rng, 48, (0.5, 1, 2, 3), (0.08, 0.08), (-0.02, 0.005), sd=0.2, common=0.1)
-        fit = limit.joint_fit(runs, ("verlet", "dgem-newton"), quantities=("tau",), tolerances=())
+        fit = limit.joint_fit(runs, ("verlet", "dgem"), quantities=("tau",), tolerances=())
         for r in fit.itertuples():
-            cover[r.method].append(abs(r.bias_rel - {"verlet": -0.02, "dgem-newton": 0.005}[r.method]) <= r.bias_ci)
+            cover[r.method].append(abs(r.bias_rel - {"verlet": -0.02, "dgem": 0.005}[r.method]) <= r.bias_ci)
         shared.append(bool(fit.shared.all()))
         rejected.append(fit.lack_of_fit_p.iloc[0] < 0.05)
     for m, hits in cover.items():
@@ -204,16 +204,16 @@ def test_joint_fit_negative_control_and_injected_bias():
     quiet = []
     for _ in range(200):
         runs = _synthetic(rng, 48, (0.5, 1, 2, 3), (0.08, 0.08), (0.0, 0.0), sd=0.2)
-        fit = limit.joint_fit(runs, ("verlet", "dgem-newton"), quantities=("tau",), tolerances=())
+        fit = limit.joint_fit(runs, ("verlet", "dgem"), quantities=("tau",), tolerances=())
         quiet.append(not fit.resolved.any())
     assert np.mean(quiet) >= 0.93, np.mean(quiet)
     runs = _synthetic(rng, 400, (0.5, 1, 2, 3), (0.08, 0.08), (0.03, 0.0), sd=0.2)
     r = _bias(runs, "verlet", tolerances=())
     assert r.resolved and abs(r.bias_rel - 0.03) <= r.bias_ci and r.shared
     runs = _synthetic(rng, 400, (0.5, 1, 2, 3), (0.08 * 1.03, 0.08), (0.0, 0.0), sd=0.1)
-    fit = limit.joint_fit(runs, ("verlet", "dgem-newton"), quantities=("tau",), tolerances=()).set_index("method")
+    fit = limit.joint_fit(runs, ("verlet", "dgem"), quantities=("tau",), tolerances=()).set_index("method")
     assert not fit.shared.all()
-    own = fit.loc["verlet"].own_limit_rel - fit.loc["dgem-newton"].own_limit_rel
+    own = fit.loc["verlet"].own_limit_rel - fit.loc["dgem"].own_limit_rel
     assert abs(own - 0.03) <= 2 * fit.loc["verlet"].own_limit_ci
 
 
@@ -225,19 +225,19 @@ def test_joint_fit_takes_a_resolved_curvature_and_flags_a_misfit():
     rng = np.random.default_rng(29)
     rows = []
     for s in range(300):
-        for m, (b, c) in {"verlet": (0.01, 0.02), "dgem-newton": (0.0, 0.0)}.items():
+        for m, (b, c) in {"verlet": (0.01, 0.02), "dgem": (0.0, 0.0)}.items():
             for k in (0.25, 0.5, 1, 2, 3):
                 rows.append({"method": m, "level": k, "seed": s, "wall_s": 1.0 / k,
                              "tau": 0.08 * (1 + b * k + c * k * k) * (1 + 0.05 * rng.standard_normal())})
     runs = pd.DataFrame(rows)
-    fit = limit.joint_fit(runs, ("verlet", "dgem-newton"), quantities=("tau",), tolerances=()).set_index("method")
-    assert fit.loc["verlet"].order == 2 and fit.loc["dgem-newton"].order == 1
+    fit = limit.joint_fit(runs, ("verlet", "dgem"), quantities=("tau",), tolerances=()).set_index("method")
+    assert fit.loc["verlet"].order == 2 and fit.loc["dgem"].order == 1
     assert abs(fit.loc["verlet"].bias_rel - 0.03) <= fit.loc["verlet"].bias_ci
     assert fit.loc["verlet"].agrees
     bad = runs.copy()
     hit = (bad.method == "verlet") & (bad.level == 1)
     bad.loc[hit, "tau"] *= 1.08
-    fit = limit.joint_fit(bad, ("verlet", "dgem-newton"), quantities=("tau",), tolerances=()).set_index("method")
+    fit = limit.joint_fit(bad, ("verlet", "dgem"), quantities=("tau",), tolerances=()).set_index("method")
     assert fit.loc["verlet"].lack_of_fit_p < 1e-3 and not fit.loc["verlet"].agrees
 
 
@@ -288,17 +288,17 @@ def test_limit_runs_a_ladder_and_writes_its_report(tmp_path):
                                     "--workers", "0"])
     assert res.exit_code == 0, res.output
     runs = pd.read_csv(tmp_path / "rep" / "runs.csv")
-    assert len(runs) == 12 and set(runs.method) == {"verlet", "dgem-newton"}
+    assert len(runs) == 12 and set(runs.method) == {"verlet", "dgem"}
     assert sorted(set(runs.level)) == [1.0, 2.0] and set(runs.seed) == {1, 2, 3}
     lim = pd.read_csv(tmp_path / "rep" / "limits.csv")
     assert (lim.seeds[lim.quantity == "tau"] == 3).all()
     text = (tmp_path / "rep" / "summary.md").read_text()
-    assert "## The dt -> 0 limits" in text and "dgem-newton - verlet" in text and "Pooled over the levels" in text
+    assert "## The dt -> 0 limits" in text and "dgem - verlet" in text and "Pooled over the levels" in text
     assert (tmp_path / "rep" / "pooled.csv").exists()
     bias = pd.read_csv(tmp_path / "rep" / "bias.csv")
-    assert set(bias.method) == {"verlet", "dgem-newton"} and (bias.seeds[bias.quantity == "tau"] == 3).all()
+    assert set(bias.method) == {"verlet", "dgem"} and (bias.seeds[bias.quantity == "tau"] == 3).all()
     first = text.split("## ")[0]  # the answer, before any table
-    assert "**verlet**: tau at the paper's dt" in first and "**dgem-newton**: tau at the paper's dt" in first
+    assert "**verlet**: tau at the paper's dt" in first and "**dgem**: tau at the paper's dt" in first
 
 
 def test_limit_takes_its_steady_means_from_the_strain_asked(tmp_path):

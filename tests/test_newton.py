@@ -168,11 +168,11 @@ def test_newton_and_picard_agree_on_a_sheared_cell():
 
     sc = builders.paper_cell("paper-A", 0.8, 10.0, strain=1.0, seed=3)
     runners = {}
-    for method in ("dgem-newton", "dgem"):
+    for method in ("dgem", "dgem-picard"):
         rc = resolve(sc, INTEGRATORS[method], params={"tol": 1e-10, "max_iter": 500})
         runners[method] = _Runner(sc, rc)
         runners[method].init()
-    newton_run, picard_run = runners["dgem-newton"], runners["dgem"]
+    newton_run, picard_run = runners["dgem"], runners["dgem-picard"]
     assert newton_run.advance(2000) == (0, 2000)  # strain 0.2
     newton_run.step = 2000
     picard_run.st = type(newton_run.st)(*(a.copy() for a in newton_run.st))
@@ -194,7 +194,7 @@ def test_newton_and_picard_agree_on_a_sheared_cell():
         assert np.abs(getattr(newton_run.st, c) - getattr(picard_run.st, c)).max() < 1e-9 * d
 
 
-@pytest.mark.parametrize("method", ["dgem-newton", "dgem-hht"])
+@pytest.mark.parametrize("method", ["dgem", "dgem-hht"])
 def test_newton_solvers_take_few_evaluations_and_cap_no_step(tmp_path, method):
     """At the paper's dt on a dense sheared cell: every step converged, at most
     5 force evaluations and 40 products per step on average (the issue's
@@ -213,11 +213,11 @@ def test_newton_and_picard_agree_on_an_oblique_impact(tmp_path, law):
     single contact: no status cycling, the fixed point converges)."""
     sc = builders.two_discs(0.006, 0.010, 1.0, 40.0, spin1=50.0, law=law, dt=1e-6)
     out = {}
-    for method in ("dgem", "dgem-newton"):
+    for method in ("dgem-picard", "dgem"):
         res = run(sc, method, tmp_path / method, progress=False, tol=1e-11, max_iter=500)
         assert res.status == "separated" and res.series.unconverged.sum() == 0
         out[method] = RunFolder(res.out).trajectory()
-    a, b = out["dgem"], out["dgem-newton"]
+    a, b = out["dgem-picard"], out["dgem"]
     assert a.vx.shape == b.vx.shape and a.vx.shape[0] > 50
     for c in ("vx", "vy"):
         assert np.abs(getattr(a, c) - getattr(b, c)).max() < 1e-9 * 1.0
@@ -235,7 +235,7 @@ def test_dgem_newton_converges_as_dt_goes_to_zero():
     e_exact = two_body.analytic(sc).restitution
     err = []
     for k in (256, 1024, 4096):
-        v = _after(sc, "dgem-newton", DT / k)  # (vx, vy, r w) of both discs
+        v = _after(sc, "dgem", DT / k)  # (vx, vy, r w) of both discs
         err.append(abs((v[1] - v[0]) / 0.3 - e_exact) / e_exact)
     assert err[2] < err[1] < err[0], err
     assert err[2] < 2e-5, err

@@ -22,7 +22,7 @@ def cell():
     return builders.paper_cell("paper-A", 0.5, 10.0, strain=0.5, seed=2)
 
 
-@pytest.mark.parametrize("method", ["verlet", "dgem"])
+@pytest.mark.parametrize("method", ["verlet", "dgem-picard"])
 def test_outputs(tmp_path, cell, method):
     res = run.run(cell, method, tmp_path, progress=False)
     s = RunFolder(tmp_path).series()
@@ -58,13 +58,13 @@ def test_unobserved_columns_are_blank(tmp_path, cell):
     assert s["tau"].notna().all() and s["energy_residual"].notna().all()
 
 
-@pytest.mark.parametrize("method", ["verlet", "dgem"])
+@pytest.mark.parametrize("method", ["verlet", "dgem-picard"])
 def test_unstable_run_stops_and_keeps_what_it_had(tmp_path, cell, method):
     from dgem.integrators import INTEGRATORS
     from dgem.stability import dt_limit
 
     dt = 4.0 * dt_limit(cell, INTEGRATORS[method].stability_factor)
-    extra = {"max_iter": 20} if method == "dgem" else {}
+    extra = {"max_iter": 20} if method == "dgem-picard" else {}
     with pytest.raises(run.RunFailed) as e:
         run.run(cell, method, tmp_path, dt=dt, allow_unstable_dt=True, progress=False, **extra)
     assert f"run unstable at step {e.value.step}" in str(e.value)
@@ -78,7 +78,7 @@ def test_unstable_run_stops_and_keeps_what_it_had(tmp_path, cell, method):
 
 
 def test_interrupted_run_resumes_to_the_same_result(tmp_path, cell, monkeypatch):
-    ref = run.run(cell, "dgem", tmp_path / "ref", progress=False).series
+    ref = run.run(cell, "dgem-picard", tmp_path / "ref", progress=False).series
     monkeypatch.setattr(config, "CHECKPOINT_EVERY_S", -1.0)  # checkpoint every sample
     calls = {"n": 0}
     real = run_mod.series_row
@@ -91,10 +91,10 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, cell, monkeypatch)
 
     monkeypatch.setattr(run_mod, "series_row", interrupt_after_5)
     with pytest.raises(KeyboardInterrupt):
-        run.run(cell, "dgem", tmp_path / "b", progress=False)
+        run.run(cell, "dgem-picard", tmp_path / "b", progress=False)
     assert (tmp_path / "b" / "checkpoint.npz").exists()
     monkeypatch.setattr(run_mod, "series_row", real)
-    res = run.run(cell, "dgem", tmp_path / "b", progress=False)
+    res = run.run(cell, "dgem-picard", tmp_path / "b", progress=False)
     assert res.meta["resumed"]
     # the resumed run is the uninterrupted one, bit for bit
     pd.testing.assert_frame_equal(res.series, ref)
@@ -199,7 +199,7 @@ def test_each_instability_guard(cell, perturb, code):
     assert status == getattr(loop, code) and done == 0
 
 
-@pytest.mark.parametrize("method", ["verlet", "dgem-newton"])
+@pytest.mark.parametrize("method", ["verlet", "dgem"])
 @pytest.mark.parametrize("where, speed", [("vy", 1e4), ("vy", 4e3), ("vx", 1e4)])
 def test_a_disc_that_leaves_the_cell_fails_the_run(tmp_path, method, where, speed):
     """Issue 29's reproduction: one interior disc given 1e4 m/s used to fly
@@ -245,7 +245,7 @@ def test_the_escape_guard_against_numpy():
 
 
 @pytest.mark.parametrize("signum", ["SIGINT", "SIGTERM"])
-@pytest.mark.parametrize("method", ["verlet", "dgem"])
+@pytest.mark.parametrize("method", ["verlet", "dgem-picard"])
 def test_a_signal_mid_sample_checkpoints_and_the_rerun_is_bit_identical(tmp_path, cell, monkeypatch, method, signum):
     """SIGINT / SIGTERM arrive while the loop steps: the run stops at a
     consistent step (here in the middle of a sample), writes a checkpoint
@@ -325,7 +325,7 @@ def _same_bits(runners):
     return True
 
 
-@pytest.mark.parametrize("method", ["verlet", "dgem", "dgem-newton", "dgem-hht"])
+@pytest.mark.parametrize("method", ["verlet", "dgem-picard", "dgem", "dgem-hht"])
 def test_no_result_depends_on_which_slot_holds_which_disc(method):
     """Every sum whose result depends on its order follows the discs' ranks
     (State.rank, the memory order of the initial positions), not their
@@ -376,7 +376,7 @@ def test_no_result_depends_on_which_slot_holds_which_disc(method):
 
 
 @pytest.mark.skipif(run_mod.max_threads() < 2, reason="one core: nothing to compare")
-@pytest.mark.parametrize("method, steps", [("verlet", 40), ("dgem-newton", 4)])
+@pytest.mark.parametrize("method, steps", [("verlet", 40), ("dgem", 4)])
 def test_a_cell_of_several_chunks_holds_its_bits_in_any_slots_and_threads(method, steps):
     """Above 2 x BUILD_CHUNK_DISCS discs the build and the pair loop split
     the discs into chunks of ranks: a run in memory order on one thread,
@@ -406,7 +406,7 @@ def test_a_cell_of_several_chunks_holds_its_bits_in_any_slots_and_threads(method
 
 
 @pytest.mark.parametrize("law", ["lammps", "liggghts", "kishino"])
-@pytest.mark.parametrize("method", ["verlet", "dgem", "dgem-newton", "dgem-hht"])
+@pytest.mark.parametrize("method", ["verlet", "dgem-picard", "dgem", "dgem-hht"])
 def test_the_frictionless_kernel_holds_the_general_kernels_bits(law, method):
     """A frictionless cell (friction_deg = 0, ct = 0) runs the specialised
     kernel (contact.SPECIALISATIONS): positions, velocities, spins, the

@@ -48,7 +48,7 @@ DAMAGES = {
 }
 
 
-@pytest.mark.parametrize("method", ["verlet", "dgem"])
+@pytest.mark.parametrize("method", ["verlet", "dgem-picard"])
 @pytest.mark.parametrize("damage", list(DAMAGES))
 def test_a_damaged_run_is_recomputed_and_says_why(tmp_path, cell, method, damage):
     first = run.run(cell, method, tmp_path, progress=False)
@@ -225,7 +225,7 @@ def test_the_fingerprint_changes_with_any_write_to_a_file_of_the_run(tmp_path, c
 
 
 @pytest.mark.parametrize("field, value", [
-    ("method", "dgem"), ("dt", 2e-5), ("law", "lammps"), ("steps", 7), ("status", "separated"),
+    ("method", "dgem-picard"), ("dt", 2e-5), ("law", "lammps"), ("steps", 7), ("status", "separated"),
     ("scene.material.kn", 1.0), ("params", {"tol": 1e-3}), ("files.final_state.csv", None),
 ])
 def test_an_edited_meta_json_is_not_served(tmp_path, cell, field, value):
@@ -250,7 +250,7 @@ def test_an_edited_meta_json_is_not_served(tmp_path, cell, field, value):
 
 
 @pytest.mark.parametrize("field, value", [
-    ("method", "dgem"), ("dt", 2e-5), ("scene.material.kn", 1.0), ("params", {"tol": 1e-3}),
+    ("method", "dgem-picard"), ("dt", 2e-5), ("scene.material.kn", 1.0), ("params", {"tol": 1e-3}),
     # a row disc's vy: the rows' motion sets it, so the scene read back drops it and hashes to the same key
     ("scene.particles.vy", 0.25),
 ])

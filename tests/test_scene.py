@@ -166,12 +166,14 @@ def test_unattainable_packing_is_refused():
 
 
 def test_bad_run_arguments(paper_a, tmp_path):
-    with pytest.raises(run.RunError, match=r"method = .rk4.: not a native integrator \(allowed: verlet, dgem, dgem-newton, dgem-hht; engines"):
+    with pytest.raises(run.RunError, match=r"method = .rk4.: unknown \(allowed: verlet, dgem, dgem-picard, dgem-hht\); engines"):
         run.run(paper_a, "rk4", tmp_path)
+    with pytest.raises(run.RunError, match=r"^method = 'dgem-newton': renamed, now 'dgem'$"):
+        run.run(paper_a, "dgem-newton", tmp_path)
     with pytest.raises(run.RunError, match=r"dt = 0.0001 s: above the verlet stability estimate .* allowed range is"):
         run.run(paper_a, "verlet", tmp_path, dt=1e-4)
     with pytest.raises(run.RunError, match=r"tol = 2: must be in \(0, 1\)"):
-        run.run(paper_a, "dgem", tmp_path, tol=2)
+        run.run(paper_a, "dgem-picard", tmp_path, tol=2)
     assert not (tmp_path / "series.csv").exists(), "refused before any work"
 
 
@@ -185,9 +187,9 @@ def test_stability_estimate_is_the_stiffest_contact(paper_a):
     m = 4 / 3 * np.pi * 1000 * 0.003**3
     assert omega_max(paper_a) == pytest.approx(np.sqrt(7 * 3.5e4 / m))
     assert dt_limit(paper_a, factor["verlet"]) == pytest.approx(2 / np.sqrt(7 * 3.5e4 / m))
-    assert dt_limit(paper_a, factor["dgem"]) == pytest.approx(np.sqrt(6) / np.sqrt(7 * 3.5e4 / m))
+    assert dt_limit(paper_a, factor["dgem-picard"]) == pytest.approx(np.sqrt(6) / np.sqrt(7 * 3.5e4 / m))
     # the paper's dt is inside both limits
-    assert 1e-5 < dt_limit(paper_a, factor["verlet"]) < dt_limit(paper_a, factor["dgem"])
+    assert 1e-5 < dt_limit(paper_a, factor["verlet"]) < dt_limit(paper_a, factor["dgem-picard"])
 
 
 def test_replace_validates(paper_a):

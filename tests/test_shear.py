@@ -25,7 +25,7 @@ def cell():
     return builders.paper_cell("paper-A", 0.6, 10.0, strain=1.0, seed=3)
 
 
-@pytest.mark.parametrize("method", ["verlet", "dgem"])
+@pytest.mark.parametrize("method", ["verlet", "dgem-picard"])
 def test_momentum_balance(tmp_path, cell, method):
     res = run.run(cell, method, tmp_path, progress=False)
     s = res.series
@@ -45,7 +45,7 @@ def test_momentum_balance(tmp_path, cell, method):
 
 
 @pytest.mark.parametrize("law", ["kishino", "lammps", "liggghts"])
-@pytest.mark.parametrize("method", ["verlet", "dgem"])
+@pytest.mark.parametrize("method", ["verlet", "dgem-picard"])
 def test_energy_ledger_closes_and_converges(tmp_path, cell, method, law):
     sc = cell.replace(law=law)
     rel = {}
@@ -61,7 +61,7 @@ def test_energy_ledger_closes_and_converges(tmp_path, cell, method, law):
     assert rel[2.5e-6] < 0.5 * rel[1e-5], rel
 
 
-@pytest.mark.parametrize("method", ["verlet", "dgem"])
+@pytest.mark.parametrize("method", ["verlet", "dgem-picard"])
 def test_work_is_power_of_tau(tmp_path, cell, method):
     s = run.run(cell, method, tmp_path, progress=False).series
     dt_s = np.diff(np.concatenate([[0.0], s["t"].to_numpy()]))

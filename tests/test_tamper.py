@@ -126,7 +126,7 @@ def tamper(folder, rng) -> str:
 
 
 def _backends():
-    names = ["verlet", "dgem-newton"]
+    names = ["verlet", "dgem"]
     return names + [n for n in ("lammps", "liggghts") if available(n)]
 
 

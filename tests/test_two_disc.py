@@ -69,7 +69,7 @@ def test_head_on_damped_converges(tmp_path, method):
     assert err[-1, 1] < 2e-3
 
 
-@pytest.mark.parametrize("method", ["verlet", "dgem", "dgem-newton"])
+@pytest.mark.parametrize("method", ["verlet", "dgem-picard", "dgem"])
 @pytest.mark.parametrize("law", ["kishino", "lammps", "liggghts"])
 def test_oblique_gross_sliding(tmp_path, method, law):
     d0, d1 = 0.006, 0.010
@@ -120,7 +120,7 @@ def test_oblique_gross_sliding(tmp_path, method, law):
     else:
         # the Newton solver balances linear momentum exactly but leaves an
         # angular-momentum residual of its tolerance's order (measured 2e-11)
-        assert dL <= (1e-9 if method == "dgem-newton" else 1e-12) * lscale
+        assert dL <= (1e-9 if method == "dgem" else 1e-12) * lscale
 
 
 def _ledger_residuals(tmp_path, law, angle, friction_deg):

@@ -33,7 +33,7 @@ from . import dgem as _dgem
 from . import newton as _newton
 from . import verlet as _verlet
 
-VERLET, DGEM, NEWTON, HHT = 0, 1, 2, 3
+VERLET, PICARD, NEWTON, HHT = 0, 1, 2, 3
 
 
 class ParamError(ValueError):
@@ -133,14 +133,15 @@ _NEWTON_PARAMS = (
 INTEGRATORS = Registry("method", [
     Integrator("verlet", VERLET, config.EXPLICIT_STABILITY, explicit_limit,
                summary="velocity Verlet in LAMMPS fix nve/sphere order (explicit DEM)"),
-    Integrator("dgem", DGEM, config.DGEM_STABILITY, fixed_point_limit, params=(
+    # the reference: the paper's equations solved to tolerance (a method is called what its backend is called)
+    Integrator("dgem", NEWTON, newmark_limit(1.0 / 6.0, 0.5), lambda z: newmark_limit(1.0 / 6.0, 0.5),
+               params=_NEWTON_PARAMS, krylov=config.NEWTON_KRYLOV,
+               summary="the paper's implicit step, eqs. 26-37, solved by Newton-Krylov"),
+    Integrator("dgem-picard", PICARD, config.DGEM_STABILITY, fixed_point_limit, params=(
         Param("tol", config.DGEM_TOL, 0.0, 1.0, option="--tol", help="relative residual tolerance"),
         Param("max_iter", config.DGEM_MAX_ITER, 1, config.MAX_COUNT, low_open=False, high_open=False, integer=True, option="--max-iter",
               help="force evaluations per step"),
     ), summary="the paper's implicit step, eqs. 26-38, fixed-point iteration of eq. 38"),
-    Integrator("dgem-newton", NEWTON, newmark_limit(1.0 / 6.0, 0.5), lambda z: newmark_limit(1.0 / 6.0, 0.5),
-               params=_NEWTON_PARAMS, krylov=config.NEWTON_KRYLOV,
-               summary="the paper's implicit step, eqs. 26-37, solved by Newton-Krylov"),
     Integrator("dgem-hht", HHT, math.inf, lambda z: math.inf, params=(
         *_NEWTON_PARAMS,
         Param("alpha", 0.0, -1.0 / 3.0, 0.0, low_open=False, high_open=False, option="--alpha",
@@ -148,7 +149,7 @@ INTEGRATORS = Registry("method", [
     ), krylov=config.NEWTON_KRYLOV,
        summary="DGEM's step with beta = (1 - alpha)^2 / 4, gamma = 1/2 - alpha (HHT-alpha; 0: average "
                "acceleration), by Newton-Krylov: unconditionally stable for linear contacts"),
-])
+], renamed={"dgem-newton": "dgem"})
 
 
 @njit(cache=True)
@@ -167,7 +168,7 @@ def _step(kernel, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, i
     solver products, frozen contacts)."""
     if kernel == VERLET:
         return _verlet._step(st, nb, wk, law, prm, dt, L, skin, step, sums), 1, True, 0.0, 0, 0
-    if kernel == DGEM:
+    if kernel == PICARD:
         code, its, conv, ratio = _dgem._step(st, nb, wk, law, prm, dt, L, skin, step, iprm[0], int(iprm[1]), sums)
         return code, its, conv, ratio, 0, 0
     if kernel == NEWTON:
