@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dgem import config
+from dgem import config, source_hash
 from dgem.integrators import INTEGRATORS
 from dgem.run import RunError, RunResult, resolve, run_key
 from dgem.run import run as run_native
@@ -118,6 +118,11 @@ class Backend:
     def with_law(self, scene: Scene) -> Scene:
         """``scene`` with this backend's contact law."""
         return scene if scene.law == self.contact_law else scene.replace(law=self.contact_law)
+
+    @property
+    def code(self) -> str:
+        """Hash of its solver's sources (part of every run key it makes)."""
+        return source_hash(tuple(self.descriptor.sources))
 
     def key(self, scene: Scene, *, dt: float | None = None) -> str:
         """The run key of ``scene`` under this backend (every parameter in it)."""

@@ -30,7 +30,7 @@ from baselines.common import EngineError, EngineUnavailable
 from dgem import config, source_hash
 from dgem.builders import paper_cell, two_discs
 from dgem.integrators import INTEGRATORS
-from dgem.run import RunFailed, set_threads
+from dgem.run import RunFailed, served, set_threads
 from dgem.run import run as run_native
 from dgem.runfolder import FolderBusy, RunFolder
 
@@ -55,11 +55,13 @@ class Outcome:
 VERIFIED = "cache-entry"
 
 
-def entry_ok(path: Path, key: str) -> bool:
+def entry_ok(path: Path, key: str, solver_code: str) -> bool:
     """True when ``path`` holds a complete, readable run with this key: a
-    finished meta.json whose manifest's checksums all match, the samples it
-    promises with tau in every one, and at least two trajectory frames
-    (campaign runs record a trajectory).
+    finished run as :func:`dgem.run.served` serves it (its manifest's
+    checksums all match, and meta.json gives the key with the solver code
+    ``solver_code``, ``Backend.code``), the samples it promises with tau in
+    every one, and at least two trajectory frames (campaign runs record a
+    trajectory).
 
     The full check reads every file of the run; once passed, it is recorded
     in the run (``RunFolder.write_derived``) and later checks accept the
@@ -71,7 +73,7 @@ def entry_ok(path: Path, key: str) -> bool:
     if folder.derived(VERIFIED, code) == key:
         return True
     try:
-        done = folder.finished(key)
+        done = served(folder, key, solver_code)[0]
         if done is None or done[1]["tau"].isna().any():
             return False
         traj = folder.trajectory()
@@ -104,19 +106,20 @@ def run_one(spec: RunSpec, cache: str, threads: int | None = None) -> Outcome:
     except ValueError as e:  # a spec the builder or the run validation refuses
         return Outcome(spec, "", Path(cache), "failed", f"refused before running: {e}")
     path = Path(cache) / key
-    if entry_ok(path, key):
+    code = spec.backend.code
+    if entry_ok(path, key, code):
         return Outcome(spec, key, path, "cached")
     redone, force = "", False
     if path.exists():
         # partial or corrupt: the run clears it (keeping a native checkpoint of this key, so it resumes);
         # a finished run without what a campaign needs (tau, trajectory frames) is recomputed outright
-        done, why = RunFolder(path).check(key)
+        done, why = served(RunFolder(path), key, code)
         force = done is not None
         redone = "finished, but without tau in every sample or a trajectory" if force else \
             (why or "incomplete (no finished run)")
     try:
         res = spec.backend.run(scene, path, force=force)
-        entry_ok(path, key)  # checked in full once and recorded: the next campaign does not read it again
+        entry_ok(path, key, code)  # checked in full once and recorded: the next campaign does not read it again
         return Outcome(spec, key, path, "completed", f"redone: {redone}" if redone else "",
                        wall_s=float(res.meta["wall_s"]))
     except EngineUnavailable as e:
@@ -171,7 +174,7 @@ def execute(specs: list[RunSpec], cache: str | Path, *, scheduler: str | None = 
             outcomes.append(Outcome(s, "", cache, "failed", f"refused before running: {e}"))
             continue
         keyed.append((s, k))
-        if entry_ok(cache / k, k):
+        if entry_ok(cache / k, k, s.backend.code):
             outcomes.append(Outcome(s, k, cache / k, "cached"))
         else:
             outcomes.append(None)

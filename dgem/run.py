@@ -184,6 +184,18 @@ def meta_key(meta: dict[str, Any], code: str) -> str:
         return ""
 
 
+def served(folder: RunFolder, key: str, code: str) -> tuple[tuple[dict[str, Any], pd.DataFrame] | None, str]:
+    """The finished run with this key in ``folder``, as it may be served:
+    ``((meta, series), "")`` when its files match its manifest
+    (:meth:`RunFolder.check`) and its meta.json's own scene, method, dt and
+    params, with the solver code ``code``, give the key (:func:`meta_key`);
+    else ``(None, why)`` in one line ("" for an empty folder)."""
+    done, why = folder.check(key)
+    if done is not None and meta_key(done[0], code) != key:
+        return None, "meta.json's scene, method, dt or params do not give its run key (edited)"
+    return done, why
+
+
 def claim(out: str | Path, rc: RunConfig, key: str, *, force: bool = False, resume: bool = False
           ) -> tuple[RunFolder, RunResult | None, str]:
     """Open the run folder ``out`` for the run ``key``.
@@ -198,9 +210,7 @@ def claim(out: str | Path, rc: RunConfig, key: str, *, force: bool = False, resu
     the caller unlocks it when the run ends."""
     folder = RunFolder(out).lock()  # before anything is read: a second writer is refused, not interleaved
     try:
-        done, why = folder.check(key)
-        if done is not None and meta_key(done[0], rc.code) != key:
-            done, why = None, "meta.json's scene, method, dt or params do not give its run key (edited)"
+        done, why = served(folder, key, rc.code)
         if done is not None and not force:
             folder.unlock()
             return folder, RunResult(folder.path, done[0]["status"], done[1], done[0], reused=True), ""

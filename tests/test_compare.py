@@ -175,8 +175,8 @@ def test_corrupt_entries_are_redone_and_campaigns_resume(tmp_path):
     assert [o.status for o in first] == ["completed", "completed"]
     # a verified entry is accepted from its fingerprint, without reading its files again ...
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(RunFolder, "finished", lambda self, key: pytest.fail("read in full"))
-        assert entry_ok(first[0].path, first[0].key)
+        mp.setattr(RunFolder, "check", lambda self, key: pytest.fail("read in full"))
+        assert entry_ok(first[0].path, first[0].key, first[0].spec.backend.code)
     # ... and checked in full again after any write (one byte flipped in place, same size)
     state = first[0].path / "final_state.csv"
     data = bytearray(state.read_bytes())
@@ -185,14 +185,14 @@ def test_corrupt_entries_are_redone_and_campaigns_resume(tmp_path):
         time.sleep(0.01)  # past the file system clock's tick
         with open(state, "r+b") as fh:
             fh.write(data)
-        assert entry_ok(first[0].path, first[0].key) is expect
+        assert entry_ok(first[0].path, first[0].key, first[0].spec.backend.code) is expect
     # simulate a crash in the middle of writing one entry
     bad = first[0].path / "series.csv"
     bad.write_text(bad.read_text()[:200])
-    assert not entry_ok(first[0].path, first[0].key)
+    assert not entry_ok(first[0].path, first[0].key, first[0].spec.backend.code)
     again = execute(specs, tmp_path, workers=1, progress=False)
     assert [o.status for o in again] == ["completed", "cached"]
-    assert entry_ok(again[0].path, again[0].key)
+    assert entry_ok(again[0].path, again[0].key, again[0].spec.backend.code)
     assert again[0].reason.startswith("redone: series.csv is 200 bytes") and not again[1].reason
 
 

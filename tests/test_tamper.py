@@ -157,3 +157,47 @@ def test_a_tampered_run_folder_serves_the_untouched_run_or_recomputes_with_a_not
         shutil.rmtree(work)
     # both outcomes occur: an edit outside the run's files (a stray file, a lock, derived/) is served untouched
     assert per_method < 20 or min(seen.values()) > 0, seen
+
+
+def test_a_tampered_campaign_cache_serves_the_untouched_runs_or_redoes_them_with_a_note(tmp_path):
+    """The same edits to the entries of a finished campaign's cache (the
+    executor's fingerprinted verification record, derived/, among the
+    files): a rerun of the campaign gives each entry as it was, or redoes it
+    and says why."""
+    from comparisons.campaign import RunSpec
+    from comparisons.executor import execute
+    from harness.registry import BACKENDS
+
+    specs = [RunSpec("paper-A", 0.55, 10.0, BACKENDS[b], 0.5, seed=2) for b in ("verlet", "dgem")]  # two frames
+    pristine = tmp_path / "pristine"
+    first = execute(specs, pristine, workers=0, progress=False)
+    assert all(o.status == "completed" for o in first)
+    before = {o.key: (RunFolder(o.path).meta(), RunFolder(o.path).series()) for o in first}
+    # the executor's own check of an entry used to skip the key recomputation: a resealed scene was served
+    work = tmp_path / "resealed"
+    shutil.copytree(pristine, work)
+    meta = json.loads((work / first[0].key / "meta.json").read_text())
+    meta["scene"]["material"]["kn"] *= 2
+    meta["seal"] = seal(meta)
+    (work / first[0].key / "meta.json").write_text(json.dumps(meta))
+    again = execute(specs, work, workers=0, progress=False)
+    assert [o.status for o in again] == ["completed", "cached"], [(o.status, o.reason) for o in again]
+    assert again[0].reason == "redone: meta.json's scene, method, dt or params do not give its run key (edited)"
+    assert RunFolder(again[0].path).meta()["scene"] == before[first[0].key][0]["scene"]
+    rng = np.random.default_rng(None if FRESH else 20261223)
+    seen = {"cached": 0, "completed": 0}
+    for k in range(max(1, TAMPER_EDITS // 10)):  # a campaign rerun checks every entry: ten times an edit
+        work = tmp_path / f"edit{k}"
+        shutil.copytree(pristine, work)
+        victim = first[rng.integers(len(first))]
+        what = tamper(work / victim.key, rng)
+        for o in execute(specs, work, workers=0, progress=False):
+            meta, series = before[o.key]
+            pd.testing.assert_frame_equal(RunFolder(o.path).series(), series, obj=what)
+            if o.status == "cached":
+                assert RunFolder(o.path).meta() == meta, f"{what}: served with another meta.json"
+            else:
+                assert o.status == "completed" and o.reason.startswith("redone: "), (what, o.status, o.reason)
+            seen[o.status] += 1
+        shutil.rmtree(work)
+    assert min(seen.values()) > 0, seen  # the untouched entry of each edit is served from the cache
