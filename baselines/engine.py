@@ -31,7 +31,8 @@ from dgem.observables import SERIES_COLUMNS, series_row
 from dgem.registry import Registry
 from dgem.loop import ENERGY, NONFINITE, OVERLAP, STATUS_TEXT
 from dgem.neighbours import pairs_within
-from dgem.run import RunFailed, RunResult, base_meta, claim, make_state, resolve, run_key, series_frame, state_frame
+from dgem.run import (RunResult, base_meta, claim, fail_unstable, make_state, resolve, run_key, series_frame,
+                      state_frame)
 from dgem.scene import Scene, particle_params
 
 from .common import CannotExpress, EngineError, EngineUnavailable, raw_samples, read_dump, read_loop_time, read_thermo
@@ -414,14 +415,10 @@ def _unstable(folder, scene: Scene, base: dict, series: pd.DataFrame, dumped: li
     folder.write_state("initial", state_frame(scene, make_state(scene)))
     good_state = _state_from_frame(scene, good[-1]) if good else state_frame(scene, make_state(scene))
     good_t = float(good[-1].step[-1]) * dt if good else 0.0
-    folder.write_state("last_good", good_state)
-    folder.write_meta(base | {"steps": failure["step"], "samples": len(kept), "status": "unstable",
-                              "failure": failure, "last_good_t": good_t, "wall_s": math.nan, "setup_s": math.nan})
     # the last good state is the last frame dumped before the failure; without one it is the initial state
-    state = f"t = {good_t:.6g} s" if good else "the initial state: no frame was dumped before the failure"
-    raise RunFailed(f"run unstable at step {failure['step']} (t = {failure['t']:.6g} s): {failure['reason']}; wrote "
-                    f"{len(kept)} samples and last_good_state.csv ({state}) to {folder.path}",
-                    step=failure["step"], reason=failure["reason"], out=folder.path)
+    fail_unstable(folder, base | {"steps": failure["step"], "samples": len(kept), "status": "unstable",
+                                  "failure": failure, "wall_s": math.nan, "setup_s": math.nan},
+                  good_state, good_t, dumped=bool(good))
 
 
 def _check(scene: Scene, desc: Engine) -> None:

@@ -223,6 +223,23 @@ def claim(out: str | Path, rc: RunConfig, key: str, *, force: bool = False, resu
     return folder, None, why
 
 
+def fail_unstable(folder: RunFolder, meta: dict[str, Any], last_good: pd.DataFrame, last_good_t: float, *,
+                  dumped: bool = True) -> None:
+    """End an unstable run, native or engine, by one rule: its samples before
+    the failure are written already; write the last good state
+    (``last_good``, at ``last_good_t`` s), then meta.json (``meta``, with
+    its "failure" and "samples"), and raise :class:`RunFailed` naming both.
+    ``dumped``: False when ``last_good`` is the initial state because no
+    frame came before the failure (an engine's dumps)."""
+    failure = meta["failure"]
+    folder.write_state("last_good", last_good)
+    folder.write_meta(meta | {"status": "unstable", "last_good_t": last_good_t})
+    state = f"t = {last_good_t:.6g} s" if dumped else "the initial state: no frame was dumped before the failure"
+    raise RunFailed(f"run unstable at step {failure['step']} (t = {failure['t']:.6g} s): {failure['reason']}; wrote "
+                    f"{meta['samples']} samples and last_good_state.csv ({state}) to {folder.path}",
+                    step=failure["step"], reason=failure["reason"], out=folder.path)
+
+
 def base_meta(scene: Scene, rc: RunConfig, key: str, law: str) -> dict[str, Any]:
     """The meta.json fields every backend writes (``law``: the law it ran)."""
     return {
@@ -682,13 +699,7 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
                                 "steps_cap": total, "strain_cap": total * rc.dt * scene.boundary.rate}
             meta["steady_from"] = steady_row / len(series) if len(series) else config.STEADY_FROM
         if failure:
-            folder.write_state("last_good", state_frame(scene, good))
-            meta["last_good_t"] = good_step * rc.dt
-            folder.write_meta(meta)
-            raise RunFailed(
-                f"run unstable at step {failure['step']} (t = {failure['t']:.6g} s): {failure['reason']}; "
-                f"wrote {len(series)} samples and last_good_state.csv (t = {meta['last_good_t']:.6g} s) to {out}",
-                step=failure["step"], reason=failure["reason"], out=out)
+            fail_unstable(folder, meta, state_frame(scene, good), good_step * rc.dt)
         folder.write_state("final", state_frame(scene, R.scene_state()))
         folder.remove_checkpoint()
         folder.write_meta(meta)
