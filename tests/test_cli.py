@@ -17,6 +17,16 @@ from dgem.runfolder import RunFolder
 DGEM = [sys.executable, "-m", "harness"]
 
 
+def _as_from_a_terminal():
+    """Popen's preexec_fn: SIGINT at its default, as a terminal's foreground
+    job has it.  A command started in the background of a shell without job
+    control (CI, nohup) inherits SIGINT ignored, and dgem, like every Unix
+    program, then leaves it ignored; the SIGINT tests need a Ctrl-C to land."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _dgem(*args, cwd=None):
     return subprocess.run([*DGEM, *map(str, args)], capture_output=True, text=True, cwd=cwd,
                           env=os.environ | {"PYTHONWARNINGS": "ignore"})
@@ -236,7 +246,7 @@ def test_a_signal_during_start_up_is_one_line(signum):
     import time
 
     p = subprocess.Popen([*DGEM, "scene", "paper-A", "--packing", "0.5", "--rate", "10"], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
+                         stderr=subprocess.PIPE, text=True, preexec_fn=_as_from_a_terminal)
     # wait until the entry point runs (it catches SIGTERM: bit 14 of the kernel's mask of caught signals),
     # not a fixed time, which a loaded machine can spend before the interpreter is up
     deadline = time.time() + 60
@@ -263,7 +273,8 @@ def test_an_interrupted_engine_run_says_nothing_is_kept(tmp_path, signum):
     good = _dgem("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--strain", 50).stdout
     (tmp_path / "a.toml").write_text(good)
     p = subprocess.Popen([*DGEM, "run", str(tmp_path / "a.toml"), "--method", "liggghts", "--out",
-                          str(tmp_path / "o"), "-q"], stderr=subprocess.PIPE, text=True)
+                          str(tmp_path / "o"), "-q"], stderr=subprocess.PIPE, text=True,
+                         preexec_fn=_as_from_a_terminal)
     deadline = time.time() + 60
     while not (tmp_path / "o" / "engine").exists() and time.time() < deadline:
         time.sleep(0.05)
