@@ -5,13 +5,17 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test compare bench stress fuzz setup engines clean
+.PHONY: test compare bench stress fuzz setup engines browser clean
 
-setup: $(STAMP) engines
+setup: $(STAMP) engines browser
 
 # LIGGGHTS from Debian where apt-get works (instant when already installed)
 engines:
 	@sh baselines/liggghts/install.sh
+
+# Debian's chromium and its driver, for the test that opens the report in a real browser
+browser:
+	@sh tests/install_browser.sh
 
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)

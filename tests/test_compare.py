@@ -103,6 +103,46 @@ def test_quick_report_is_complete(quick):
     assert ((native.dissipation_over_work - 1).abs() < 0.3).all(), native.dissipation_over_work.describe()
 
 
+def test_the_answer_is_on_the_first_screen_of_a_real_browser(quick):
+    """The quick report in headless Chromium at 1280x800: one answer
+    sentence per backend, every one on the first screen, every figure
+    loaded, and no horizontal scroll."""
+    import shutil
+
+    webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is not installed (make setup installs it)")
+    chromium, driver = shutil.which("chromium"), shutil.which("chromedriver")
+    if not (chromium and driver):
+        pytest.skip("chromium and chromium-driver are not installed (make setup installs them where apt-get works)")
+    root, index, outcomes = quick
+    options = webdriver.ChromeOptions()
+    options.binary_location = chromium
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"):
+        options.add_argument(arg)
+    browser = webdriver.Chrome(service=webdriver.ChromeService(executable_path=driver), options=options)
+    try:
+        # the viewport itself, not the window around it
+        browser.execute_cdp_cmd("Emulation.setDeviceMetricsOverride",
+                                {"width": 1280, "height": 800, "deviceScaleFactor": 1, "mobile": False})
+        browser.get(index.as_uri())
+        width, height, scroll, client = browser.execute_script(
+            "return [innerWidth, innerHeight, document.documentElement.scrollWidth, "
+            "document.documentElement.clientWidth]")
+        images = browser.execute_script(
+            "return Array.from(document.images).map(i => [i.getAttribute('src'), i.complete && i.naturalWidth > 0])")
+        answers = browser.execute_script(
+            "return Array.from(document.querySelectorAll('ul.answer li')).map(li => "
+            "[li.querySelector('b').textContent, li.getBoundingClientRect().bottom])")
+    finally:
+        browser.quit()
+    assert (width, height) == (1280, 800)
+    assert scroll <= client, f"horizontal scroll: the page is {scroll} px wide in {client}"
+    assert len(images) >= len(FIGURES) and all(ok for _, ok in images), [src for src, ok in images if not ok]
+    ran = {o.spec.backend.name for o in outcomes if o.ok and o.spec.role == "campaign"}
+    assert ran <= {name for name, _ in answers}, answers
+    below = [(name, bottom) for name, bottom in answers if bottom > height]
+    assert not below, f"answer sentences below the first screen: {below}"
+
+
 def test_quick_headline_numbers_do_not_regress(quick):
     root, _, _ = quick
     new = {(d["model"], d["backend"], d["packing"], d["quantity"]): d
