@@ -573,139 +573,183 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
     if done is not None:
         return done
     try:
-        out = folder.path
+        return _NativeRun(scene, rc, key, folder, discarded, resume).execute(progress)
+    finally:
+        folder.unlock()  # the folder is another writer's to take from here
+
+
+class _NativeRun:
+    """One native run into its claimed folder, as named steps: set up (and
+    resume from a checkpoint), step sample by sample, then write what it
+    made (:meth:`finish`).  What a checkpoint holds is what this object
+    carries between samples: ``rows``, ``traj``, ``traj_t``, ``wall_s`` and
+    ``partial`` (steps of the current sample already summed, after a resume
+    mid-sample)."""
+
+    def __init__(self, scene: Scene, rc: RunConfig, key: str, folder: RunFolder, discarded: str, resume: bool):
         t_setup = time.perf_counter()
-        R = _Runner(scene, rc)
+        self.scene, self.rc, self.key, self.folder, self.discarded = scene, rc, key, folder, discarded
+        self.runner = R = _Runner(scene, rc)
         R.init()
         folder.write_state("initial", state_frame(scene, R.scene_state()))
-        total = int(round(scene.duration / rc.dt))
-        per_sample = max(1, int(round(scene.sample_interval / rc.dt)))
-        rows: list[list[float]] = []
-        traj: list[np.ndarray] = []
-        traj_t: list[float] = []
-        want_traj = "trajectory" in scene.observables
-        until = scene.run.until_ci
-        samples_cap = -(-total // per_sample)
-        steady_row = window_row(config.STEADY_FROM, samples_cap)  # the capped run's steady window
-        tau_col = SERIES_COLUMNS.index("tau")
-        reached = math.nan  # relative CI of tau at the last check of the stop rule
-        wall_s = 0.0
-        resumed = False
-        partial = 0  # steps of the current sample already in R.acc (a resume mid-sample)
+        self.total = int(round(scene.duration / rc.dt))
+        self.per_sample = max(1, int(round(scene.sample_interval / rc.dt)))
+        self.rows: list[list[float]] = []
+        self.traj: list[np.ndarray] = []
+        self.traj_t: list[float] = []
+        self.wall_s = 0.0
+        self.partial = 0
+        self.resumed = False
+        self.want_traj = "trajectory" in scene.observables
+        self.until = scene.run.until_ci
+        self.steady_row = window_row(config.STEADY_FROM, -(-self.total // self.per_sample))  # the capped run's
+        self.reached = math.nan  # relative CI of tau at the last check of the stop rule
+        self.status = "completed"  # then "separated", "precise" (the stop rule) ...
+        self.failure: dict[str, Any] | None = None  # ... or a failure
         if resume and folder.has(RunFolder.CHECKPOINT):
             got = R.load(folder, key)
             if isinstance(got, str):  # said, never used: the run starts again from its first step
-                discarded = "; ".join(filter(None, (discarded, f"{got}: the run starts again from step 0")))
+                self.discarded = "; ".join(filter(None, (discarded, f"{got}: the run starts again from step 0")))
             else:
-                rows, traj, traj_t, wall_s, partial = got
-                resumed = True
-        if want_traj and not traj:
-            traj.append(_snapshot(scene, R.scene_state()))
-            traj_t.append(0.0)
+                self.rows, self.traj, self.traj_t, self.wall_s, self.partial = got
+                self.resumed = True
+        if self.want_traj and not self.traj:
+            self.traj.append(_snapshot(scene, R.scene_state()))
+            self.traj_t.append(0.0)
         R.advance(0)  # compile before timing the loop
-        setup_s = time.perf_counter() - t_setup
-        good, good_step = R.scene_state(), R.step
-        status = "completed"
-        failure = None
+        self.setup_s = time.perf_counter() - t_setup
+        self.good, self.good_step = R.scene_state(), R.step  # the last sample boundary: an unstable run's state
+        self.at_boundary = self.partial == 0  # the arrays match ``rows`` (a checkpoint may be taken)
+
+    def execute(self, progress: bool) -> RunResult:
+        self.loop(progress)
+        return self.finish()
+
+    def save(self, in_sample: int = 0) -> None:
+        self.runner.save(self.folder, self.key, self.rows, self.traj, self.traj_t, self.wall_s, in_sample)
+
+    def interrupted(self, signum: int, in_sample: int) -> RunInterrupted:
+        """Checkpoint where the run stands and say how to resume."""
+        self.save(in_sample)
+        step, out = self.runner.step, self.folder.path
+        return RunInterrupted(f"interrupted ({signal.Signals(signum).name}) at step {step} of {self.total}; "
+                              f"checkpoint written to {out}, run the same command again to resume",
+                              step=step, signum=signum, out=out)
+
+    def loop(self, progress: bool) -> None:
+        """Step sample by sample to the end, a stop or a failure; checkpoint
+        every config.CHECKPOINT_EVERY_S and on a signal."""
+        R = self.runner
         last_ckpt = time.perf_counter()
-        bar = _progress(total, R.step, progress)
-        cols = SERIES_COLUMNS
-        chunk = max(1, config.ADVANCE_PARTICLE_STEPS // max(len(R.st.x), 1))
-        at_boundary = partial == 0  # the arrays match ``rows`` (a checkpoint may be taken)
-
-        def interrupted(in_sample: int) -> RunInterrupted:
-            R.save(folder, key, rows, traj, traj_t, wall_s, in_sample)
-            name = signal.Signals(stop.signum).name
-            return RunInterrupted(f"interrupted ({name}) at step {R.step} of {total}; checkpoint written to {out}, "
-                                  "run the same command again to resume", step=R.step, signum=stop.signum, out=out)
-
+        bar = _progress(self.total, R.step, progress)
         try:
             with _Interrupts() as stop:
-                while R.step < total:
-                    n = min(per_sample, total - (R.step - partial))
-                    if partial == 0:
-                        R.acc[:] = 0.0
-                    done, partial = partial, 0
-                    at_boundary = False
-                    while done < n:
-                        t0 = time.perf_counter()
-                        code, k = R.advance(min(n - done, chunk))
-                        wall_s += time.perf_counter() - t0
-                        R.step += k
-                        done += k
-                        if code == GROW:
-                            R.grow(int(config.NEIGHBOUR_GROWTH * R.nb.i.shape[0]))
-                        elif code == SEPARATED:
-                            status = "separated"
-                            break
-                        elif code != 0:
-                            failure = {"step": R.step + 1, "t": (R.step + 1) * rc.dt, "code": int(code),
-                                       "reason": STATUS_TEXT.get(code, f"status {code}")}
-                            break
-                        if stop.signum and done < n:
-                            raise interrupted(done)
-                    if failure:
+                while R.step < self.total:
+                    done = self.sample(stop)
+                    if self.failure:
                         break
-                    row = series_row(native_raw(R.acc, R.led, R.ranked_state()), step=R.step, dt=rc.dt,
-                                     rate=scene.boundary.rate, height=scene.boundary.height, area=scene.region_area,
-                                     n_interior=scene.n_interior)
-                    rows.append([row[c] for c in cols])
-                    if (until > 0 and status == "completed" and len(rows) - steady_row >= config.UNTIL_CI_MIN_SAMPLES
-                            and R.step < total):
-                        precise, reached = precise_enough(np.array([r[tau_col] for r in rows]), steady_row, until)
-                        if precise:
-                            status = "precise"
-                    if want_traj and (len(rows) % scene.run.trajectory_every == 0 or status != "completed"):
-                        traj.append(_snapshot(scene, R.scene_state()))
-                        traj_t.append(R.step * rc.dt)
-                    good, good_step = R.scene_state(), R.step
-                    at_boundary = True
+                    self.record()
                     if bar is not None:
                         bar.update(done)
-                    if status != "completed":
+                    if self.status != "completed":
                         break
-                    if stop.signum and R.step < total:
-                        raise interrupted(0)
+                    if stop.signum and R.step < self.total:
+                        raise self.interrupted(stop.signum, 0)
                     if time.perf_counter() - last_ckpt > config.CHECKPOINT_EVERY_S:
-                        R.save(folder, key, rows, traj, traj_t, wall_s)
+                        self.save()
                         last_ckpt = time.perf_counter()
         except RunInterrupted:
             raise
         except KeyboardInterrupt:
             # raised outside the signal flag (not the main thread): keep the last
             # consistent point, now if at a sample boundary, else the last periodic checkpoint
-            if at_boundary:
-                R.save(folder, key, rows, traj, traj_t, wall_s)
+            if self.at_boundary:
+                self.save()
             raise
         finally:
             if bar is not None:
                 bar.close()
-        series = series_frame(rows, scene)
+
+    def sample(self, stop) -> int:
+        """Advance through one sample (the rest of it after a resume
+        mid-sample), in compiled chunks; returns the steps taken.  Sets
+        ``status`` (separated) or ``failure``; a signal between chunks
+        checkpoints mid-sample and raises RunInterrupted."""
+        R, rc = self.runner, self.rc
+        n = min(self.per_sample, self.total - (R.step - self.partial))
+        if self.partial == 0:
+            R.acc[:] = 0.0
+        done, self.partial = self.partial, 0
+        self.at_boundary = False
+        chunk = max(1, config.ADVANCE_PARTICLE_STEPS // max(len(R.st.x), 1))
+        while done < n:
+            t0 = time.perf_counter()
+            code, k = R.advance(min(n - done, chunk))
+            self.wall_s += time.perf_counter() - t0
+            R.step += k
+            done += k
+            if code == GROW:
+                R.grow(int(config.NEIGHBOUR_GROWTH * R.nb.i.shape[0]))
+            elif code == SEPARATED:
+                self.status = "separated"
+                break
+            elif code != 0:
+                self.failure = {"step": R.step + 1, "t": (R.step + 1) * rc.dt, "code": int(code),
+                                "reason": STATUS_TEXT.get(code, f"status {code}")}
+                break
+            if stop.signum and done < n:
+                raise self.interrupted(stop.signum, done)
+        return done
+
+    def record(self) -> None:
+        """The sample's row of eq. 48's series, the stop rule, a trajectory
+        frame, and the state as the last good one."""
+        R, scene = self.runner, self.scene
+        row = series_row(native_raw(R.acc, R.led, R.ranked_state()), step=R.step, dt=self.rc.dt,
+                         rate=scene.boundary.rate, height=scene.boundary.height, area=scene.region_area,
+                         n_interior=scene.n_interior)
+        self.rows.append([row[c] for c in SERIES_COLUMNS])
+        if (self.until > 0 and self.status == "completed"
+                and len(self.rows) - self.steady_row >= config.UNTIL_CI_MIN_SAMPLES and R.step < self.total):
+            tau = np.array([r[SERIES_COLUMNS.index("tau")] for r in self.rows])
+            precise, self.reached = precise_enough(tau, self.steady_row, self.until)
+            if precise:
+                self.status = "precise"
+        if self.want_traj and (len(self.rows) % scene.run.trajectory_every == 0 or self.status != "completed"):
+            self.traj.append(_snapshot(scene, R.scene_state()))
+            self.traj_t.append(R.step * self.rc.dt)
+        self.good, self.good_step = R.scene_state(), R.step
+        self.at_boundary = True
+
+    def finish(self) -> RunResult:
+        """Write the series, the trajectory, the states and meta.json (last);
+        an unstable run ends in :func:`fail_unstable`."""
+        R, scene, rc, folder = self.runner, self.scene, self.rc, self.folder
+        series = series_frame(self.rows, scene)
         folder.write_series(series)
-        if want_traj:
-            folder.write_trajectory(np.stack(traj), np.array(traj_t))
-        meta = base_meta(scene, rc, key, scene.law) | {
-            "steps": int(R.step), "steps_requested": total, "steps_per_sample": per_sample, "samples": len(series),
-            "wall_s": wall_s, "setup_s": setup_s, "resumed": resumed, "threads": kernel_threads(),
-            "force_kernel": R.force_kernel,
+        if self.want_traj:
+            folder.write_trajectory(np.stack(self.traj), np.array(self.traj_t))
+        status = "unstable" if self.failure else "completed" if self.status == "precise" else self.status
+        meta = base_meta(scene, rc, self.key, scene.law) | {
+            "steps": int(R.step), "steps_requested": self.total, "steps_per_sample": self.per_sample,
+            "samples": len(series), "wall_s": self.wall_s, "setup_s": self.setup_s, "resumed": self.resumed,
+            "threads": kernel_threads(), "force_kernel": R.force_kernel,
             "neighbour_rebuilds": int(R.nb.nbuild[0]), "pair_capacity": int(R.nb.i.shape[0]),
             "unconverged_steps": int(series["unconverged"].sum()) if len(series) else 0,
             "iterations_mean": float((series["iterations_mean"] * 1.0).mean()) if len(series) else None,
-            "status": "unstable" if failure else "completed" if status == "precise" else status, "failure": failure,
+            "status": status, "failure": self.failure,
         }
-        if until > 0:
-            meta["until_ci"] = {"target": until, "reached": reached if math.isfinite(reached) else None,
-                                "stopped": status == "precise",
-                                "steps_cap": total, "strain_cap": total * rc.dt * scene.boundary.rate}
-            meta["steady_from"] = steady_row / len(series) if len(series) else config.STEADY_FROM
-        if failure:
-            fail_unstable(folder, meta, state_frame(scene, good), good_step * rc.dt)
+        if self.until > 0:
+            meta["until_ci"] = {"target": self.until, "reached": self.reached if math.isfinite(self.reached) else None,
+                                "stopped": self.status == "precise",
+                                "steps_cap": self.total, "strain_cap": self.total * rc.dt * scene.boundary.rate}
+            meta["steady_from"] = self.steady_row / len(series) if len(series) else config.STEADY_FROM
+        if self.failure:
+            fail_unstable(folder, meta, state_frame(scene, self.good), self.good_step * rc.dt)
         folder.write_state("final", state_frame(scene, R.scene_state()))
         folder.remove_checkpoint()
         folder.write_meta(meta)
-        return RunResult(out, meta["status"], series, meta, discarded=discarded)
-    finally:
-        folder.unlock()  # the folder is another writer's to take from here
+        return RunResult(folder.path, meta["status"], series, meta, discarded=self.discarded)
 
 
 def series_frame(rows: list, scene: Scene) -> pd.DataFrame:
