@@ -132,101 +132,116 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
     if done is not None:
         return done
     try:
-        out = folder.path
-        work = folder.engine_dir
-        work.mkdir(parents=True, exist_ok=True)
-        total = int(round(scene.duration / rc.dt))
-        every = max(1, int(round(scene.sample_interval / rc.dt)))
-        want_traj = "trajectory" in scene.observables
-        skin = config.SKIN_FRACTION * float(min(scene.particles.d))
-        data = deck.data_file(scene)
-        script = deck.input_script(scene, dt=rc.dt, steps=total, every=every, skin=skin,
-                                   dump_every=every * scene.run.trajectory_every if want_traj else 0)
-        atomic_write_text(work / runner.DATA, data)
-        atomic_write_text(work / runner.INPUT, script)
-        t0 = time.perf_counter()
-        proc = _start(runner, runner.command(exe), work, timeout)
-        elapsed = time.perf_counter() - t0
-        atomic_write_text(work / "stdout.txt", proc.stdout + proc.stderr)
-        log = work / runner.LOG
-        base = base_meta(scene, rc, key, desc.law) | {
-            "steps_requested": total, "steps_per_sample": every, "engine": engine, "engine_executable": exe,
-            "deck": {"input": script, "data": data}, "engine_dir": str(work), "iterations_mean": 1.0,
-            "unconverged_steps": 0, "resumed": False}
-        nan_ledger = {"ke0": _kinetic0(scene), "elastic0": math.nan}
-        if proc.returncode != 0:
-            error = _last_error(log, proc.stderr)
-            if "Lost atoms" not in error:
-                raise EngineError(f"{engine}: exited with status {proc.returncode}: {error} (log kept in {work})")
-            # discs lost: the engine's own sign of an instability (the native guard's exit status)
-            try:
-                th = read_thermo(log)
-                steps, raws = raw_samples(scene, th, every, rc.dt)
-            except ValueError:
-                steps, raws = [], []
-            rows = [_row(scene, raw | nan_ledger, step, rc.dt) for step, raw in zip(steps, raws)]
-            step = (int(steps[-1]) if len(steps) else 0) + every  # the engine checks at its sample steps
-            _unstable(folder, scene, base, series_frame(rows, scene), [], rc.dt,
-                      {"step": step, "t": step * rc.dt, "code": OVERLAP,
-                       "reason": f"{engine}: {error} (detected at the sample step)"})
-        try:
-            th = read_thermo(log)
-        except ValueError as e:
-            raise EngineError(f"{engine}: {e} (log kept in {work})") from None
-        _check_initial(scene, work / "initial.lammpstrj", engine)  # reads with read_dump: written before any step
-        steps, raws = raw_samples(scene, th, every, rc.dt)
-        rows = []
-        status = "completed"
-        touched = False
-        for step, raw in zip(steps, raws):
-            raw.update(nan_ledger)
-            rows.append(_row(scene, raw, step, rc.dt))
-            touched = touched or raw["contact_ends"] > 0
-            if scene.run.stop_at_separation and touched and raw["contact_ends"] == 0:
-                status = "separated"  # the native rule, applied to the engine's samples
-                break
-        series = series_frame(rows, scene)
-        last = int(series["step"].iloc[-1]) if len(series) else 0
-        try:
-            final = _read(work / "final.lammpstrj", engine, scene)
-            if want_traj:
-                fr = _read(work / "traj.lammpstrj", engine, scene)
-        except LostDiscs as e:  # an engine that drops discs without an error (LIGGGHTS)
-            failure = _guard(scene, series, [], rc.dt, nan_ledger["ke0"]) or {
-                "step": last, "t": last * rc.dt, "code": OVERLAP, "reason": f"{e} (by the end of the run)"}
-            _unstable(folder, scene, base, series, [], rc.dt, failure)
-        frames = None
-        dumped = [(int(final.step[-1]), final)]
-        if want_traj:
-            keep = fr.step <= last
-            frames = np.stack([fr.x[keep], fr.y[keep], fr.vx[keep], fr.vy[keep], fr.omega[keep]], axis=1)
-            dumped = [(int(fr.step[k]), _frame(fr, k)) for k in np.flatnonzero(keep)] + dumped
-            if status == "separated":
-                hit = np.flatnonzero(fr.step == last)
-                if hit.size:
-                    final = _frame(fr, int(hit[0]))
-        failure = _guard(scene, series, dumped, rc.dt, nan_ledger["ke0"])
-        per_step = _per_step_guard(scene, desc, np.asarray(series["step"], dtype=np.int64),
-                                   np.array([raw["guard"] for raw in raws[:len(series)]]), every, rc.dt,
-                                   lambda windows: _replay(scene, desc, exe, work, rc.dt, every, skin, windows),
-                                   before=failure["step"] if failure else None)
-        failure = min([f for f in (failure, per_step) if f], key=lambda f: f["step"], default=None)
-        if failure:
-            _unstable(folder, scene, base, series, dumped, rc.dt, failure)
-        folder.write_series(series)
-        folder.write_state("initial", state_frame(scene, make_state(scene)))
-        folder.write_state("final", _state_from_frame(scene, final))
-        if frames is not None:
-            folder.write_trajectory(frames, fr.step[keep] * rc.dt)
-        meta = base | {
-            "steps": last if status == "separated" else total, "steps_run": total, "samples": len(series),
-            "wall_s": th.loop_s, "setup_s": elapsed - th.loop_s, "engine_version": th.version, "status": status,
-            "failure": None,
-        }
-        folder.write_meta(meta)
-        return RunResult(out, status, series, meta, discarded=discarded)
+        return _run_engine(scene, desc, rc, exe, key, folder, discarded, timeout)
     finally:
         folder.unlock()  # the folder is another writer's to take from here
+
+
+def _run_engine(scene: Scene, desc: Engine, rc, exe: str, key: str, folder, discarded: str,
+                timeout: float | None) -> RunResult:
+    """The engine run in its claimed folder, as steps: write the deck, run
+    the engine, read its samples (a failed run's, where it lost discs),
+    read its dumps, apply the native guards, write what it made."""
+    deck, runner, engine = desc.deck, desc.runner, desc.name
+    work = folder.engine_dir
+    work.mkdir(parents=True, exist_ok=True)
+    total = int(round(scene.duration / rc.dt))
+    every = max(1, int(round(scene.sample_interval / rc.dt)))
+    want_traj = "trajectory" in scene.observables
+    skin = config.SKIN_FRACTION * float(min(scene.particles.d))
+    data = deck.data_file(scene)
+    script = deck.input_script(scene, dt=rc.dt, steps=total, every=every, skin=skin,
+                               dump_every=every * scene.run.trajectory_every if want_traj else 0)
+    atomic_write_text(work / runner.DATA, data)
+    atomic_write_text(work / runner.INPUT, script)
+    t0 = time.perf_counter()
+    proc = _start(runner, runner.command(exe), work, timeout)
+    elapsed = time.perf_counter() - t0
+    atomic_write_text(work / "stdout.txt", proc.stdout + proc.stderr)
+    base = base_meta(scene, rc, key, desc.law) | {
+        "steps_requested": total, "steps_per_sample": every, "engine": engine, "engine_executable": exe,
+        "deck": {"input": script, "data": data}, "engine_dir": str(work), "iterations_mean": 1.0,
+        "unconverged_steps": 0, "resumed": False}
+    nan_ledger = {"ke0": _kinetic0(scene), "elastic0": math.nan}
+    if proc.returncode != 0:
+        _failed_engine(folder, scene, engine, base, work / runner.LOG, proc, every, rc.dt, nan_ledger)
+    try:
+        th = read_thermo(work / runner.LOG)
+    except ValueError as e:
+        raise EngineError(f"{engine}: {e} (log kept in {work})") from None
+    _check_initial(scene, work / "initial.lammpstrj", engine)  # reads with read_dump: written before any step
+    steps, raws = raw_samples(scene, th, every, rc.dt)
+    series, status = _engine_series(scene, steps, raws, nan_ledger, rc.dt)
+    last = int(series["step"].iloc[-1]) if len(series) else 0
+    try:
+        final = _read(work / "final.lammpstrj", engine, scene)
+        fr = _read(work / "traj.lammpstrj", engine, scene) if want_traj else None
+    except LostDiscs as e:  # an engine that drops discs without an error (LIGGGHTS)
+        failure = _guard(scene, series, [], rc.dt, nan_ledger["ke0"]) or {
+            "step": last, "t": last * rc.dt, "code": OVERLAP, "reason": f"{e} (by the end of the run)"}
+        _unstable(folder, scene, base, series, [], rc.dt, failure)
+    dumped = [(int(final.step[-1]), final)]
+    if fr is not None:
+        keep = fr.step <= last
+        dumped = [(int(fr.step[k]), _frame(fr, k)) for k in np.flatnonzero(keep)] + dumped
+        if status == "separated":
+            hit = np.flatnonzero(fr.step == last)
+            if hit.size:
+                final = _frame(fr, int(hit[0]))
+    failure = _guard(scene, series, dumped, rc.dt, nan_ledger["ke0"])
+    per_step = _per_step_guard(scene, desc, np.asarray(series["step"], dtype=np.int64),
+                               np.array([raw["guard"] for raw in raws[:len(series)]]), every, rc.dt,
+                               lambda windows: _replay(scene, desc, exe, work, rc.dt, every, skin, windows),
+                               before=failure["step"] if failure else None)
+    failure = min([f for f in (failure, per_step) if f], key=lambda f: f["step"], default=None)
+    if failure:
+        _unstable(folder, scene, base, series, dumped, rc.dt, failure)
+    folder.write_series(series)
+    folder.write_state("initial", state_frame(scene, make_state(scene)))
+    folder.write_state("final", _state_from_frame(scene, final))
+    if fr is not None:
+        frames = np.stack([fr.x[keep], fr.y[keep], fr.vx[keep], fr.vy[keep], fr.omega[keep]], axis=1)
+        folder.write_trajectory(frames, fr.step[keep] * rc.dt)
+    meta = base | {
+        "steps": last if status == "separated" else total, "steps_run": total, "samples": len(series),
+        "wall_s": th.loop_s, "setup_s": elapsed - th.loop_s, "engine_version": th.version, "status": status,
+        "failure": None,
+    }
+    folder.write_meta(meta)
+    return RunResult(folder.path, status, series, meta, discarded=discarded)
+
+
+def _failed_engine(folder, scene: Scene, engine: str, base: dict, log: Path, proc, every: int, dt: float,
+                   nan_ledger: dict) -> None:
+    """An engine that exited with an error: lost discs are its own sign of
+    an instability (the native guard's exit status: the samples before it
+    are kept, the run is unstable); anything else is an EngineError."""
+    error = _last_error(log, proc.stderr)
+    if "Lost atoms" not in error:
+        raise EngineError(f"{engine}: exited with status {proc.returncode}: {error} (log kept in {log.parent})")
+    try:
+        steps, raws = raw_samples(scene, read_thermo(log), every, dt)
+    except ValueError:
+        steps, raws = [], []
+    rows = [_row(scene, raw | nan_ledger, step, dt) for step, raw in zip(steps, raws)]
+    step = (int(steps[-1]) if len(steps) else 0) + every  # the engine checks at its sample steps
+    _unstable(folder, scene, base, series_frame(rows, scene), [], dt,
+              {"step": step, "t": step * dt, "code": OVERLAP,
+               "reason": f"{engine}: {error} (detected at the sample step)"})
+
+
+def _engine_series(scene: Scene, steps, raws, nan_ledger: dict, dt: float) -> tuple[pd.DataFrame, str]:
+    """The series of the engine's samples, and "separated" where the native
+    rule stops a two-body run (its contact has ended), else "completed"."""
+    rows = []
+    touched = False
+    for step, raw in zip(steps, raws):
+        raw.update(nan_ledger)
+        rows.append(_row(scene, raw, step, dt))
+        touched = touched or raw["contact_ends"] > 0
+        if scene.run.stop_at_separation and touched and raw["contact_ends"] == 0:
+            return series_frame(rows, scene), "separated"  # the native rule, applied to the engine's samples
+    return series_frame(rows, scene), "completed"
 
 
 def loop_time(scene: Scene, engine: str, work: str | Path, *, dt: float | None = None,
