@@ -220,8 +220,9 @@ def test_fuzz_command_runs_fresh_examples():
     assert p.returncode == 0, p.stdout + p.stderr
     assert "3 fresh random scenes per native method, 2 per engine against native Verlet, 4 random edits" in p.stdout
     # test_fuzz's two native methods, test_differential's installed engines, test_tamper's natives and engines
+    # and its campaign cache
     engines = sum(available(name) for name in ("lammps", "liggghts"))
-    assert re.search(rf"\b{4 + 2 * engines} passed", p.stdout), p.stdout
+    assert re.search(rf"\b{5 + 2 * engines} passed", p.stdout), p.stdout
     bad = subprocess.run([sys.executable, "-m", "harness", "fuzz", "--examples", "0", "--differential", "0"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "nothing to run" in bad.stderr and "Traceback" not in bad.stderr
