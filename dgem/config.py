@@ -115,6 +115,8 @@ DGEM_MAX_ITER = 100
 #: basis size (restart length)
 NEWTON_MAX_ITER = 20
 NEWTON_ETA = 1.0e-4
+#: its smallest: a linear solve's relative residual below round-off cannot be reached (and 1e-100 divided by zero)
+NEWTON_ETA_MIN = 1.0e-16
 NEWTON_MAX_MATVEC = 60
 NEWTON_KRYLOV = 20
 #: halvings of a Newton correction that raised the residual's norm (each one

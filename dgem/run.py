@@ -135,6 +135,12 @@ def resolve(scene: Scene, solver, *, dt: float | None = None, params: dict[str, 
     dt = scene.run.dt if dt is None else dt
     if isinstance(dt, bool) or not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise RunError(f"dt = {dt!r}: must be a finite number > 0 (s)")
+    pp = particle_params(scene)
+    tiny, huge = np.finfo(np.float64).tiny, np.finfo(np.float64).max
+    if not (pp["inertia"].min() >= tiny and pp["m"].max() * huge >= 1.0 and np.isfinite(pp["m"]).all()):
+        raise RunError(f"material.density = {scene.material.density:g} kg/m^3: gives disc masses "
+                       f"{pp['m'].min():.3g}-{pp['m'].max():.3g} kg and rotary inertias from "
+                       f"{pp['inertia'].min():.3g} kg m^2, outside what float64 arithmetic can divide by")
     try:
         values = solver.resolve_params(params)
     except ParamError as e:
@@ -208,9 +214,19 @@ def claim(out: str | Path, rc: RunConfig, key: str, *, force: bool = False, resu
     The folder is locked for this process (:meth:`RunFolder.lock`;
     :class:`dgem.runfolder.FolderBusy` when another holds it) unless ``done``;
     the caller unlocks it when the run ends."""
-    folder = RunFolder(out).lock()  # before anything is read: a second writer is refused, not interleaved
+    folder = RunFolder(out)
+    fresh = not (folder.path / RunFolder.LOCK).exists()  # no run has ever written here
+    folder.lock()  # before anything is read: a second writer is refused, not interleaved
+    foreign = folder.foreign() if fresh else []
+    if foreign:  # a run clears its folder: never a folder of someone else's files
+        folder.unlock()
+        (folder.path / RunFolder.LOCK).unlink(missing_ok=True)
+        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+        raise RunError(f"out = {folder.path}: holds {shown}, which no run wrote; give a new or empty folder")
     try:
         done, why = served(folder, key, rc.code)
+        if resume and why.startswith("no meta.json") and folder.has(RunFolder.CHECKPOINT):
+            why = ""  # an interrupted run: its checkpoint says whether it resumes (_Runner.load)
         if done is not None and not force:
             folder.unlock()
             return folder, RunResult(folder.path, done[0]["status"], done[1], done[0], reused=True), ""
@@ -449,6 +465,8 @@ class _Runner:
         z = folder.read_checkpoint()
         if z is None:
             return f"{RunFolder.CHECKPOINT} is unreadable"
+        if isinstance(z, str):
+            return f"{RunFolder.CHECKPOINT} was changed since it was written (its digest does not match)"
         try:
             if str(z["key"][0]) != key:
                 return f"{RunFolder.CHECKPOINT} belongs to another run"
@@ -574,6 +592,10 @@ def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, 
         return done
     try:
         return _NativeRun(scene, rc, key, folder, discarded, resume).execute(progress)
+    except (ZeroDivisionError, FloatingPointError, OverflowError) as e:  # raised by the compiled step
+        raise RunError(f"the step's arithmetic failed ({type(e).__name__}: {e}): a scene or solver value is out of "
+                       f"floating-point range (material, dt, the solver's parameters); {out} holds no finished run"
+                       ) from None
     finally:
         folder.unlock()  # the folder is another writer's to take from here
 

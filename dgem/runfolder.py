@@ -73,6 +73,17 @@ FINISHED = ("completed", "separated")
 STATES = {"initial": "initial_state.csv", "final": "final_state.csv", "last_good": "last_good_state.csv"}
 
 
+def array_digest(arrays: dict[str, np.ndarray]) -> str:
+    """SHA-256 of named arrays: each name, dtype, shape and bytes, in name
+    order (a checkpoint's seal, as :func:`seal` is meta.json's)."""
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
 def seal(meta: dict[str, Any]) -> str:
     """SHA-256 of meta.json's content but its seal, canonically serialised
     (sorted keys; floats as Python writes them, which reads back to the same
@@ -108,6 +119,7 @@ class RunFolder:
     SERIES = "series.csv"
     META = "meta.json"
     SEAL = "seal"  # meta.json's field holding the digest of the rest (:func:`seal`)
+    DIGEST = "digest"  # the checkpoint's array holding the digest of the others (:func:`array_digest`)
     TRAJECTORY = "trajectory.npz"
     CHECKPOINT = "checkpoint.npz"
     ENGINE = "engine"
@@ -145,6 +157,19 @@ class RunFolder:
         fh.flush()
         self._lock = fh
         return self
+
+    def foreign(self) -> list[str]:
+        """What the folder holds that is not a run's: every entry but the
+        schema's files, the lock and temporary files; engine/ and derived/
+        count as a run's only beside its meta.json (a run written before
+        folders were locked)."""
+        ours = {self.META, self.SERIES, self.TRAJECTORY, self.CHECKPOINT, self.LOCK, *STATES.values()}
+        if not self.path.is_dir():
+            return []
+        if (self.path / self.META).is_file():
+            ours |= {self.engine_dir.name, self.DERIVED}
+        return sorted(p.name for p in self.path.iterdir()
+                      if p.name not in ours and not (p.name.startswith(".") and p.name.endswith(".tmp")))
 
     def unlock(self) -> None:
         """Release :meth:`lock` (the file stays: removing it would race a
@@ -195,6 +220,8 @@ class RunFolder:
                 return None, f"no meta.json beside {left[0] if left else 'engine/'} (a run that did not finish, " \
                              "or its manifest removed)"
             return None, ""
+        if not (self.path / self.META).is_file():  # a FIFO would block the read, a link to /dev/zero never end it
+            return None, "meta.json is not a regular file"
         try:
             meta = self.meta()
         except (OSError, ValueError) as e:
@@ -301,13 +328,20 @@ class RunFolder:
         return {p.relative_to(self.path).as_posix(): [p.stat().st_size, sha256_file(p)] for p in paths
                 if p.is_file() and not p.name.endswith(".tmp")}
 
-    def read_checkpoint(self) -> dict[str, np.ndarray] | None:
-        """The checkpoint's arrays (loaded, file closed), or None when absent or unreadable."""
+    def read_checkpoint(self) -> dict[str, np.ndarray] | str | None:
+        """The checkpoint's arrays (loaded, file closed); None when absent or
+        unreadable, "edited" when its arrays do not give the digest it was
+        written with (:func:`array_digest`: a changed value would be resumed
+        from, and the run served)."""
         try:
             with np.load(self.path / self.CHECKPOINT, allow_pickle=False) as z:
-                return {k: np.array(z[k]) for k in z.files}
+                arrays = {k: np.array(z[k]) for k in z.files}
         except (OSError, ValueError, EOFError, zipfile.BadZipFile):
             return None
+        digest = arrays.pop(self.DIGEST, None)
+        if digest is None or digest.shape != (1,) or str(digest[0]) != array_digest(arrays):
+            return "edited"
+        return arrays
 
     # ---- writers -----------------------------------------------------------
     def create(self) -> "RunFolder":
@@ -330,7 +364,9 @@ class RunFolder:
         for tmp in self.path.glob(".*.tmp"):
             tmp.unlink(missing_ok=True)
         for sub in (self.engine_dir, self.path / self.DERIVED):
-            if sub.exists():
+            if sub.is_symlink():  # the link goes, never what it points to
+                sub.unlink()
+            elif sub.exists():
                 shutil.rmtree(sub)
         return self
 
@@ -348,7 +384,7 @@ class RunFolder:
                          vy=frames[:, 3], omega=frames[:, 4], t=np.asarray(t, dtype=np.float64))
 
     def write_checkpoint(self, **arrays: np.ndarray) -> None:
-        atomic_write_npz(self.path / self.CHECKPOINT, **arrays)
+        atomic_write_npz(self.path / self.CHECKPOINT, **arrays, **{self.DIGEST: np.array([array_digest(arrays)])})
 
     def remove_checkpoint(self) -> None:
         (self.path / self.CHECKPOINT).unlink(missing_ok=True)

@@ -11,7 +11,7 @@ import pytest
 from dgem import builders, config, observables, run
 from dgem import run as run_mod
 from dgem.observables import L_DV, SERIES_COLUMNS
-from dgem.runfolder import RunFolder
+from dgem.runfolder import RunFolder, array_digest
 
 REQUIRED = ("t", "strain", "tau", "sigma_yy", "tau_R", "tau_R_total", "ke_trans", "ke_rot", "work", "elastic",
             "diss_viscous", "diss_friction", "energy_residual", "iterations_mean", "iterations_max")
@@ -95,9 +95,43 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, cell, monkeypatch)
     assert (tmp_path / "b" / "checkpoint.npz").exists()
     monkeypatch.setattr(run_mod, "series_row", real)
     res = run.run(cell, "dgem-picard", tmp_path / "b", progress=False)
-    assert res.meta["resumed"]
+    assert res.meta["resumed"] and res.discarded == ""  # a resume discards nothing, and says nothing
     # the resumed run is the uninterrupted one, bit for bit
     pd.testing.assert_frame_equal(res.series, ref)
+
+
+def test_an_edited_checkpoint_is_not_resumed_from(tmp_path, cell, monkeypatch):
+    """A checkpoint carries the digest of its arrays: one disc's velocity
+    changed in it used to be resumed from without a word, and the changed
+    run served from then on."""
+    ref = run.run(cell, "verlet", tmp_path / "ref", progress=False).series
+    path = _interrupted_checkpoint(cell, tmp_path / "b", monkeypatch)
+    with np.load(path) as z:
+        arrays = {k: np.array(z[k]) for k in z.files}
+    arrays["st_vx"][25] += 0.5
+    np.savez(path, **arrays)
+    res = run.run(cell, "verlet", tmp_path / "b", progress=False)
+    assert not res.meta["resumed"]
+    assert res.discarded == "checkpoint.npz was changed since it was written (its digest does not match): the run " \
+                            "starts again from step 0", res.discarded
+    pd.testing.assert_frame_equal(res.series, ref)
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("eta", 1e-100, r"eta = 1e-100: must be in \[1e-16, 1\)"),
+    ("density", 5e-324, r"material.density = 4.94066e-324 kg/m\^3: gives disc masses 0-0 kg"),
+    ("cn", 1e300, r"the step's arithmetic failed \(ZeroDivisionError"),
+])
+def test_values_out_of_floating_point_range_are_one_line_errors(tmp_path, cell, field, value, message):
+    """Each of these was a ZeroDivisionError traceback from the compiled step."""
+    scene, params = cell, {}
+    if field == "eta":
+        params = {"eta": value}
+    else:
+        scene = cell.replace(material={field: value})
+    with pytest.raises(run.RunError, match=message):
+        run.run(scene, "dgem", tmp_path, progress=False, **params)
+    assert not (tmp_path / "meta.json").exists()
 
 
 @pytest.mark.parametrize("damage", [b"not a checkpoint", b"", b"PK\x03\x04 truncated zip"])
@@ -108,15 +142,11 @@ def test_damaged_checkpoint_is_not_used(tmp_path, cell, damage):
     assert res.discarded.endswith("checkpoint.npz is unreadable: the run starts again from step 0"), res.discarded
 
 
-@pytest.mark.parametrize("dropped", ["led", "rows", "nb_hist"])
-def test_a_checkpoint_missing_an_array_is_said_and_restores_nothing(tmp_path, cell, monkeypatch, dropped):
-    """A readable checkpoint that lacks one array is refused with a note, and
-    the run starts from step 0 exactly as a fresh one: the restore used to
-    take the discs' state before it found the gap, and then step from it."""
-    ref = run.run(cell, "verlet", tmp_path / "ref", progress=False).series
+def _interrupted_checkpoint(cell, out, monkeypatch):
+    """The checkpoint of a Verlet run of ``cell`` interrupted after five samples."""
     monkeypatch.setattr(config, "CHECKPOINT_EVERY_S", -1.0)
-    calls = {"n": 0}
     real = run_mod.series_row
+    calls = {"n": 0}
 
     def interrupt_after_5(*a, **k):
         calls["n"] += 1
@@ -126,12 +156,22 @@ def test_a_checkpoint_missing_an_array_is_said_and_restores_nothing(tmp_path, ce
 
     monkeypatch.setattr(run_mod, "series_row", interrupt_after_5)
     with pytest.raises(KeyboardInterrupt):
-        run.run(cell, "verlet", tmp_path / "b", progress=False)
+        run.run(cell, "verlet", out, progress=False)
     monkeypatch.setattr(run_mod, "series_row", real)
-    path = tmp_path / "b" / "checkpoint.npz"
+    return out / RunFolder.CHECKPOINT
+
+
+@pytest.mark.parametrize("dropped", ["led", "rows", "nb_hist"])
+def test_a_checkpoint_missing_an_array_is_said_and_restores_nothing(tmp_path, cell, monkeypatch, dropped):
+    """A readable checkpoint that lacks one array is refused with a note, and
+    the run starts from step 0 exactly as a fresh one: the restore used to
+    take the discs' state before it found the gap, and then step from it."""
+    ref = run.run(cell, "verlet", tmp_path / "ref", progress=False).series
+    path = _interrupted_checkpoint(cell, tmp_path / "b", monkeypatch)
     with np.load(path) as z:
-        arrays = {k: z[k] for k in z.files if k != dropped}
-    np.savez(path, **arrays)
+        arrays = {k: z[k] for k in z.files if k not in (dropped, RunFolder.DIGEST)}
+    # sealed as written: the digest alone would refuse it before the restore is tried
+    np.savez(path, **arrays, **{RunFolder.DIGEST: np.array([array_digest(arrays)])})
     res = run.run(cell, "verlet", tmp_path / "b", progress=False)
     assert not res.meta["resumed"]
     assert res.discarded.endswith(f"checkpoint.npz is damaged (KeyError): the run starts again from step 0")

@@ -143,8 +143,9 @@ def test_an_engine_run_leaves_no_native_checkpoint(tmp_path, cell):
 
 
 def test_files_the_schema_does_not_name_are_left_alone(tmp_path, cell):
-    (tmp_path / "notes.txt").write_text("mine")
+    """Beside a run's own files (a folder no run wrote is refused: below)."""
     run.run(cell, "verlet", tmp_path, progress=False)
+    (tmp_path / "notes.txt").write_text("mine")
     run.run(cell, "verlet", tmp_path, force=True, progress=False)
     assert (tmp_path / "notes.txt").read_text() == "mine"
 
@@ -343,3 +344,55 @@ def test_one_writer_per_folder_two_real_processes(tmp_path):
                            capture_output=True, text=True)
     assert third.returncode == 0, third.stderr
     assert RunFolder(out).finished(RunFolder(out).meta()["key"]) is not None
+
+
+def test_a_folder_no_run_wrote_is_refused_and_left_as_it_was(tmp_path, cell):
+    """A run clears its folder (the schema's files, engine/, derived/): given
+    a folder of someone else's files, it used to delete their engine/ and
+    derived/ folders and write beside the rest (--out / wrote into /)."""
+    own = tmp_path / "mine"
+    (own / "engine").mkdir(parents=True)
+    (own / "engine" / "notes.txt").write_text("mine")
+    (own / "derived").mkdir()
+    (own / "derived" / "mine.json").write_text("{}")
+    with pytest.raises(run.RunError, match=r"out = .*mine: holds derived, engine, which no run wrote; give a new "
+                                           r"or empty folder"):
+        run.run(cell, "verlet", own, progress=False)
+    assert sorted(p.relative_to(own).as_posix() for p in own.rglob("*")) == [
+        "derived", "derived/mine.json", "engine", "engine/notes.txt"]
+    # an empty folder, or one a run wrote (stray files beside its own), is a run folder
+    (tmp_path / "empty").mkdir()
+    assert run.run(cell, "verlet", tmp_path / "empty", progress=False).status == "completed"
+    (tmp_path / "empty" / "stray.txt").write_text("x")
+    assert run.run(cell, "verlet", tmp_path / "empty", progress=False).reused
+
+
+def test_a_symlinked_engine_folder_is_unlinked_not_followed(tmp_path, cell):
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "keep.txt").write_text("keep")
+    first = run.run(cell, "verlet", tmp_path / "o", progress=False)
+    (tmp_path / "o" / "engine").symlink_to(elsewhere)
+    again = run.run(cell, "verlet", tmp_path / "o", progress=False)
+    assert not again.reused and "engine" in again.discarded, again.discarded
+    pd.testing.assert_frame_equal(again.series, first.series)
+    assert (elsewhere / "keep.txt").read_text() == "keep" and not (tmp_path / "o" / "engine").exists()
+
+
+@pytest.mark.parametrize("kind", ["fifo", "link to /dev/zero"])
+def test_a_meta_json_that_is_not_a_file_is_not_read(tmp_path, cell, kind):
+    """A FIFO blocked the check for ever; a link to /dev/zero read until
+    memory ran out."""
+    import os
+
+    first = run.run(cell, "verlet", tmp_path, progress=False)
+    meta = tmp_path / "meta.json"
+    meta.unlink()
+    if kind == "fifo":
+        os.mkfifo(meta)
+    else:
+        meta.symlink_to("/dev/zero")
+    again = run.run(cell, "verlet", tmp_path, progress=False)
+    assert again.discarded == "meta.json is not a regular file" and not again.reused
+    pd.testing.assert_frame_equal(again.series, first.series)
+    assert meta.is_file() and not meta.is_symlink()

@@ -122,7 +122,7 @@ _NEWTON_PARAMS = (
     Param("tol", config.DGEM_TOL, 0.0, 1.0, option="--tol", help="relative residual tolerance"),
     Param("max_iter", config.NEWTON_MAX_ITER, 1, config.MAX_COUNT, low_open=False, high_open=False, integer=True, option="--max-iter",
           help="force evaluations per step"),
-    Param("eta", config.NEWTON_ETA, 0.0, 1.0, option="--eta",
+    Param("eta", config.NEWTON_ETA, config.NEWTON_ETA_MIN, 1.0, low_open=False, option="--eta",
           help="relative residual of each linear solve (inexact Newton)"),
     Param("max_matvec", config.NEWTON_MAX_MATVEC, 1, config.MAX_COUNT, low_open=False, high_open=False, integer=True,
           option="--max-matvec", help="matrix-vector products per linear solve"),
