@@ -384,7 +384,7 @@ def loads(text: str, source: str = "<string>") -> Scene:
 def load(path: str | Path) -> Scene:
     path = Path(path)
     try:
-        text = path.read_bytes().decode("utf-8")
+        text = path.read_bytes().decode("utf-8-sig")  # a byte-order mark, as some editors write, is not content
     except OSError as e:
         raise SceneError(f"scene file {path}: cannot read ({e.strerror})") from None
     except UnicodeDecodeError as e:
@@ -469,6 +469,10 @@ def validate(scene: Scene) -> None:
                                                                                   r.sample_interval)
         length = f"run.strain = {r.strain!r}" if r.strain > 0 else f"run.duration = {r.duration!r} s"
         e.append(f"{given[0]} = {given[1]!r}: a sample must not be longer than the run ({length})")
+    if not e and not scene.duration / r.dt <= config.MAX_STEPS:  # the run's rule too (dgem.run.resolve), at its dt
+        length = f"run.strain = {r.strain!r}" if r.strain > 0 else f"run.duration = {r.duration!r} s"
+        e.append(f"{length}: takes {scene.duration / r.dt:.3g} steps of run.dt = {r.dt!r} s, above the limit "
+                 f"of {config.MAX_STEPS:.0e} (config.MAX_STEPS)")
     if e:
         raise SceneError("invalid scene:\n  " + "\n  ".join(e))
     _validate_particles(scene, e)
@@ -508,6 +512,8 @@ def _validate_particles(scene: Scene, e: list[str]) -> None:
             e.append(f"domain.length = {L!r}: must exceed twice the largest diameter ({float(2 * p['d'].max())!r})")
     if (wall != 0).any():
         b = scene.boundary
+        if L <= 0:  # rows moving through free space leave it, and eq. 48 divides by the cell's length
+            e.append("domain.length = 0: a cell with boundary rows must be periodic (domain.length > 0)")
         if b.height <= 0:
             e.append("boundary.height: must be > 0 when the scene has boundary rows")
         else:

@@ -107,6 +107,10 @@ def _bad(sc, **changes):
     ("run.until_ci", -0.02, "run.until_ci = -0.02: must be in [0, 1)"),
     ("run.until_ci", float("nan"), "run.until_ci = nan: must be in [0, 1)"),
     ("material.color", 1.0, "material.color: unknown field"),
+    # a sheared cell in free space "completed", its stress divided by a zero length
+    ("domain.length", 0.0, "domain.length = 0: a cell with boundary rows must be periodic (domain.length > 0)"),
+    # dgem scene wrote it and exited 0; dgem run refused it: one rule
+    ("run.strain", 1e30, "run.strain = 1e+30: takes 1e+34 steps of run.dt = 1e-05 s, above the limit of 1e+09"),
 ])
 def test_bad_scene_values_are_named(paper_a, field, value, message):
     with pytest.raises(SceneError) as e:
@@ -258,6 +262,13 @@ def test_build_and_observables_must_be_plain(paper_a):
     d["scene"]["observables"] = "stress"
     with pytest.raises(SceneError, match="scene.observables = 'stress': must be a list"):
         scene.from_dict(d)
+
+
+def test_a_byte_order_mark_is_not_content(tmp_path, paper_a):
+    """Some editors start a UTF-8 file with one; it read as malformed TOML."""
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + paper_a.to_toml().encode())
+    assert scene.load(path).to_toml() == paper_a.to_toml()
 
 
 def test_a_non_utf8_scene_file_is_a_clean_error(tmp_path):
