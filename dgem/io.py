@@ -57,7 +57,9 @@ def write_named_file(path: str | Path, text: str) -> Path:
     written.  A failed write names the file (OSError.filename)."""
     target = Path(os.path.realpath(path))  # a symlink's target, however many links deep
     try:
-        mode = os.stat(target).st_mode
+        # the path as given, links followed: /dev/stdout's target on a pipe (/proc/self/fd/1 ->
+        # "pipe:[N]") is no name realpath can give, but the stream is there to write
+        mode = os.stat(path).st_mode
     except FileNotFoundError:
         mode = None
     if mode is None or stat.S_ISREG(mode):
@@ -67,11 +69,11 @@ def write_named_file(path: str | Path, text: str) -> Path:
     if not (stat.S_ISFIFO(mode) or stat.S_ISCHR(mode)):
         raise ValueError(f"{path}: not a regular file, a symlink to one, a FIFO or a character device")
     try:
-        with open(target, "w") as fh:
+        with open(path, "w") as fh:
             fh.write(text)
     except OSError as e:  # the stream's own error (ENOSPC on /dev/full), with the name the user gave
         raise OSError(e.errno, e.strerror, str(path)) from e
-    return target
+    return Path(path)
 
 
 def atomic_write_json(path: str | Path, obj: Any) -> Path:

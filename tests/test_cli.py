@@ -316,6 +316,9 @@ def test_scene_output_keeps_special_files(tmp_path):
     reader.join(30)
     assert res.exit_code == 0 and got == [expected] and stat.S_ISFIFO(os.lstat(fifo).st_mode)
 
+    # /dev/stdout on a pipe: a link to /proc/self/fd/1, whose target ("pipe:[N]") no path names
+    assert _dgem(*args, "/dev/stdout").stdout == expected
+
     (tmp_path / "link").symlink_to("real.toml")
     assert emit(tmp_path / "link").exit_code == 0
     assert (tmp_path / "link").is_symlink() and (tmp_path / "real.toml").read_text() == expected
