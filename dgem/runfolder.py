@@ -50,6 +50,7 @@ so a folder never mixes two runs' files.
 """
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import hashlib
@@ -151,10 +152,15 @@ class RunFolder:
             fh.close()
             raise FolderBusy(f"{self.path}: another run is writing this folder (pid {holder}); wait for it, "
                              "or give another --out") from None
-        fh.seek(0)
-        fh.truncate()
-        fh.write(f"{os.getpid()}\n")
-        fh.flush()
+        try:
+            fh.seek(0)
+            fh.truncate()
+            fh.write(f"{os.getpid()}\n")
+            fh.flush()
+        except OSError as e:  # a full disk: name the file, as every other write does
+            with contextlib.suppress(OSError):  # closing flushes the same bytes again
+                fh.close()
+            raise OSError(e.errno, e.strerror, str(self.path / self.LOCK)) from e
         self._lock = fh
         return self
 

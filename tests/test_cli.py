@@ -1,9 +1,9 @@
 """The CLI contract: the documented forms work, bad input gives one line."""
 from __future__ import annotations
 
-import re
-
+import contextlib
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -355,7 +355,13 @@ def test_a_full_disk_has_its_own_exit_status_and_names_the_file(tmp_path):
         pytest.skip("cannot mount a small tmpfs here (needs root)")
     try:
         p = _dgem("run", f, "--method", "verlet", "--out", disk / "run")
+        with contextlib.suppress(OSError), open(disk / "filler", "wb") as fh:  # no byte left: the lock's pid fails
+            while True:
+                fh.write(b"\0" * 4096)
+                fh.flush()
+        none_left = _dgem("run", f, "--method", "verlet", "--out", disk / "run2")
     finally:
         subprocess.run(["umount", str(disk)], check=True)
     assert p.returncode == 5, p.stderr
     assert p.stderr.startswith(f"error: {disk / 'run'}/") and p.stderr.endswith(": No space left on device\n")
+    assert none_left.returncode == 5 and none_left.stderr == f"error: {disk / 'run2'}/.lock: No space left on device\n"
