@@ -120,7 +120,7 @@ fix             samp all ave/time 1 {every} {every} c_fL[1] c_fL[2] c_fU[1] c_fU
 variable        py equal vcm(interior,y)*mass(interior)
 thermo          {every}
 thermo_style    custom step {cols}
-thermo_modify   norm no format float %.17g
+thermo_modify   norm no lost error format float %.17g
 """
 
 

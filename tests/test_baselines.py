@@ -384,8 +384,9 @@ def test_killing_dgem_kills_its_engine(tmp_path):
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=needs(n)) for n in ENGINES])
 def test_an_unstable_engine_run_fails_like_a_native_one(tmp_path, name):
-    """Above its stability limit an engine loses discs (LAMMPS stops with an
-    error, LIGGGHTS drops them silently) or gains energy: either way the run
+    """Above its stability limit an engine loses discs (both stop with an
+    error at the next sample step: the deck says `thermo_modify lost error`,
+    which LIGGGHTS does not default to) or gains energy: either way the run
     is 'unstable' with exit status 3, the samples before it and
     last_good_state.csv, as a native run would be, never 'completed'."""
     import subprocess
@@ -412,6 +413,23 @@ def test_an_unstable_engine_run_fails_like_a_native_one(tmp_path, name):
                         "--dt", repr(dt), "--allow-unstable-dt", "--out", str(tmp_path / "b"), "-q"],
                        capture_output=True, text=True)
     assert p.returncode == 3 and "run unstable" in p.stderr and "Traceback" not in p.stderr
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=needs(n)) for n in ENGINES])
+def test_an_engine_that_loses_a_disc_keeps_no_sample_after_it(tmp_path, name):
+    """Issue 29's escaped disc (1e4 m/s up, from the disc nearest the upper
+    row) in an engine: LIGGGHTS dropped it silently, ran on with 51 of 52
+    discs, and its 9 samples of the smaller system were kept as the run's."""
+    sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=3)
+    p = sc.particles.arrays()
+    inner = np.flatnonzero(p["wall"] == 0)
+    vy = np.array(p["vy"], float)
+    vy[inner[np.argmax(p["y"][inner])]] = 1e4
+    with pytest.raises(run.RunFailed, match=r"Lost atoms.*wrote 0 samples"):
+        engine.run(sc.replace(particles={"vy": vy}), name, tmp_path)
+    folder = RunFolder(tmp_path)
+    # stopped at the first sample step, the first after the loss
+    assert folder.meta()["status"] == "unstable" and len(folder.series()) == 0
 
 
 @needs("liggghts")
