@@ -190,15 +190,45 @@ def meta_key(meta: dict[str, Any], code: str) -> str:
         return ""
 
 
+def derived_mismatch(meta: dict[str, Any], series: pd.DataFrame) -> str:
+    """The first field of a finished run's meta.json that does not follow
+    from what its key covers (its scene, method and dt) and from its series,
+    as the run wrote it: the scene's counts, packing and area, the steps
+    requested and per sample, the steps run, the law of a native method, no
+    failure; "" when all do.  The analysis reads ``steps`` (the run's
+    duration), so a resealed edit of it must not be served."""
+    scene = scene_from_dict(meta["scene"])
+    dt = float(meta["dt"])
+    total = int(round(scene.duration / dt))
+    want = {"scene_name": scene.name, "scene_law": scene.law, "particles": int(scene.particles.n),
+            "interior": int(scene.n_interior), "boundary": int(scene.n_boundary),
+            "packing": scene.packing if scene.n_boundary else None, "region_area": scene.region_area,
+            "steps_requested": total, "steps_per_sample": max(1, int(round(scene.sample_interval / dt))),
+            "failure": None}
+    if meta["method"] in INTEGRATORS:  # an engine's law is its descriptor's (baselines), not the scene's
+        want["law"] = scene.law
+    for name, value in want.items():
+        if meta.get(name, "absent") != value:
+            return name
+    steps, last = meta.get("steps"), int(series["step"].iloc[-1]) if len(series) else 0
+    stopped_early = meta["status"] == "separated" or (meta.get("until_ci") or {}).get("stopped")
+    if not (isinstance(steps, int) and last <= steps <= total and (stopped_early or steps == total)):
+        return "steps"
+    return ""
+
+
 def served(folder: RunFolder, key: str, code: str) -> tuple[tuple[dict[str, Any], pd.DataFrame] | None, str]:
     """The finished run with this key in ``folder``, as it may be served:
     ``((meta, series), "")`` when its files match its manifest
-    (:meth:`RunFolder.check`) and its meta.json's own scene, method, dt and
-    params, with the solver code ``code``, give the key (:func:`meta_key`);
-    else ``(None, why)`` in one line ("" for an empty folder)."""
+    (:meth:`RunFolder.check`), its meta.json's own scene, method, dt and
+    params, with the solver code ``code``, give the key (:func:`meta_key`)
+    and its other fields follow from them (:func:`derived_mismatch`); else
+    ``(None, why)`` in one line ("" for an empty folder)."""
     done, why = folder.check(key)
     if done is not None and meta_key(done[0], code) != key:
         return None, "meta.json's scene, method, dt or params do not give its run key (edited)"
+    if done is not None and (field := derived_mismatch(*done)):
+        return None, f"meta.json's {field} does not follow from its scene, dt and series (edited)"
     return done, why
 
 

@@ -281,6 +281,35 @@ def test_a_resealed_meta_json_must_still_give_its_key(tmp_path, cell, field, val
     assert run.run(cell, "verlet", tmp_path, progress=False).reused  # the recomputed folder is served
 
 
+_FOLLOWING = [("steps", 7), ("steps_requested", 4000), ("steps_per_sample", 100), ("packing", 0.6),
+              ("interior", 3), ("region_area", 1.0), ("scene_law", "lammps"), ("failure", {"step": 3, "reason": "x"})]
+_ENGINE = pytest.mark.skipif(not available("lammps"), reason="LAMMPS not installed")
+
+
+@pytest.mark.parametrize("method, field, value", [
+    # the analysis reads steps as the run's duration: a resealed 7 was served, and the run's strain with it
+    *[("verlet", f, v) for f, v in _FOLLOWING], ("verlet", "law", "lammps"),
+    # an engine's law is its descriptor's, not the scene's: the rest is checked alike
+    *[pytest.param("lammps", f, v, marks=_ENGINE) for f, v in _FOLLOWING],
+])
+def test_a_resealed_field_must_follow_from_the_key(tmp_path, cell, method, field, value):
+    """The fields of meta.json the key does not hash, but which its scene,
+    dt and series fix, must be the ones they give: resealed edits of them
+    were served."""
+    from dgem.runfolder import seal
+
+    first = run_any(cell, method, tmp_path)
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    meta[field] = value
+    meta["seal"] = seal(meta)
+    (tmp_path / "meta.json").write_text(json.dumps(meta))
+    again = run_any(cell, method, tmp_path)
+    assert not again.reused and again.discarded == f"meta.json's {field} does not follow from its scene, dt and " \
+                                                   "series (edited)", again.discarded
+    pd.testing.assert_frame_equal(again.series, first.series)
+    assert run_any(cell, method, tmp_path).reused
+
+
 def test_a_manifest_must_list_every_file_of_the_run(tmp_path, cell):
     """Resealed by hand (the seal is a checksum, not a signature), a manifest
     that leaves out a file of the run is still refused."""
