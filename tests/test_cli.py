@@ -183,10 +183,12 @@ def test_bad_run_input(tmp_path):
     # the smallest float dt: an OverflowError traceback; a strain of 1e30: 1e34 steps started
     cases.append((("run", f, "--method", "verlet", "--dt", 5e-324, "--out", tmp_path / "o"),
                   "would take inf steps, above the limit of 1e+09"))
-    endless = tmp_path / "endless.toml"
-    endless.write_text(_cli("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--strain", 1e30).stdout)
+    cases.append((("scene", "paper-A", "--packing", 0.5, "--rate", 10, "--strain", 1e30),
+                  "--strain = 1e+30: takes 1e+34 steps of run.dt = 1e-05 s, above the limit of 1e+09"))
+    endless = tmp_path / "endless.toml"  # the same length in a scene file: one rule
+    endless.write_text(good.replace("\nstrain = 0.1\n", "\nstrain = 1e30\n"))
     cases.append((("run", endless, "--method", "verlet", "--out", tmp_path / "o"),
-                  "would take 1e+34 steps, above the limit of 1e+09"))
+                  "run.strain = 1e+30: takes 1e+34 steps of run.dt = 1e-05 s, above the limit of 1e+09"))
     for args, message in cases:
         p = _cli(*args)
         assert p.returncode == 2, (args, p.stderr)

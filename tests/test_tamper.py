@@ -200,4 +200,6 @@ def test_a_tampered_campaign_cache_serves_the_untouched_runs_or_redoes_them_with
                 assert o.status == "completed" and o.reason.startswith("redone: "), (what, o.status, o.reason)
             seen[o.status] += 1
         shutil.rmtree(work)
-    assert min(seen.values()) > 0, seen  # the untouched entry of each edit is served from the cache
+    # the untouched entry of each edit is served from the cache (an edit may be one that changes nothing
+    # served, a stray file: the resealed edit above is the redo every run of this test sees)
+    assert seen["cached"] > 0, seen
