@@ -4,7 +4,9 @@ Each edit is drawn from: a flipped byte, a truncation, a removed file, two
 files' contents swapped, a stray file added, a file's permissions dropped
 (as root a no-op for reading), or a meta.json field changed (a leaf anywhere
 in it, the seal left as it was) or one of the fields the run key is made of
-changed and the seal recomputed (a hand edit that knows the seal's recipe).
+changed and the seal recomputed (a hand edit that knows the seal's recipe),
+or one of the fields the key's inputs fix (the steps, the scene's counts)
+changed and resealed.
 The rerun must serve the untouched run (the same series, final state and
 meta.json as before the edit) or recompute it with a one-line note; it must
 never serve a changed result, and never fail.  A meta.json field the key
@@ -32,9 +34,13 @@ from dgem.runfolder import RunFolder, seal
 
 TAMPER_EDITS = int(os.environ.get("DGEM_TAMPER_EDITS", "100"))
 FRESH = os.environ.get("DGEM_FUZZ_FRESH") == "1"
-KINDS = ("byte", "truncate", "remove", "swap", "stray", "chmod", "field", "resealed key field")
+KINDS = ("byte", "truncate", "remove", "swap", "stray", "chmod", "field", "resealed key field",
+         "resealed derived field")
 #: the meta.json fields the run key is made of (dgem.run.meta_key)
 KEY_FIELDS = ("scene", "method", "dt", "params")
+#: fields outside the key that its scene, dt and series fix (dgem.run.derived_mismatch)
+DERIVED_FIELDS = ("steps", "steps_requested", "steps_per_sample", "packing", "interior", "boundary", "particles",
+                  "region_area", "scene_law", "scene_name")
 
 
 def _files(folder):
@@ -117,8 +123,11 @@ def tamper(folder, rng) -> str:
         _set(meta, path, _changed(_get(meta, path), rng))
         meta_path.write_text(json.dumps(meta))
         return f"field {'.'.join(map(str, path))}"
-    leaves = [p for p in _leaves(meta) if p and p[0] in KEY_FIELDS]
-    path = leaves[rng.integers(len(leaves))]
+    if kind == "resealed derived field":
+        path = (DERIVED_FIELDS[rng.integers(len(DERIVED_FIELDS))],)
+    else:
+        leaves = [p for p in _leaves(meta) if p and p[0] in KEY_FIELDS]
+        path = leaves[rng.integers(len(leaves))]
     _set(meta, path, _changed(_get(meta, path), rng))
     meta["seal"] = seal(meta)
     meta_path.write_text(json.dumps(meta))
