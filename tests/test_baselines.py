@@ -417,9 +417,9 @@ def test_an_unstable_engine_run_fails_like_a_native_one(tmp_path, name):
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=needs(n)) for n in ENGINES])
 def test_an_engine_that_loses_a_disc_keeps_no_sample_after_it(tmp_path, name):
-    """The escaped disc of the native guard's test (1e4 m/s up, from the disc nearest the upper
-    row) in an engine: LIGGGHTS dropped it silently, ran on with 51 of 52
-    discs, and its 9 samples of the smaller system were kept as the run's."""
+    """The native escape test's disc (1e4 m/s up, from the disc nearest the
+    upper row) in an engine: LIGGGHTS dropped it silently, ran on with 51 of
+    52 discs, and its 9 samples of the smaller system were kept as the run's."""
     sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=3)
     p = sc.particles.arrays()
     inner = np.flatnonzero(p["wall"] == 0)
