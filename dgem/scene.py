@@ -463,14 +463,13 @@ def validate(scene: Scene) -> None:
         e.append(f"run.trajectory_every = {r.trajectory_every!r}: must be an integer >= 1")
     if (r.strain > 0 or r.sample_strain > 0) and not (math.isfinite(b.rate) and b.rate > 0):
         e.append(f"boundary.rate = {b.rate!r}: must be > 0 when the run is given in strain")
+    length = f"run.strain = {r.strain!r}" if r.strain > 0 else f"run.duration = {r.duration!r} s"
     if not e and scene.sample_interval > scene.duration * (1.0 + 1e-12):
         # the builders' rule too (sample_strain in (0, strain]): a sample no longer than the run
         given = ("run.sample_strain", r.sample_strain) if r.sample_strain > 0 else ("run.sample_interval",
                                                                                   r.sample_interval)
-        length = f"run.strain = {r.strain!r}" if r.strain > 0 else f"run.duration = {r.duration!r} s"
         e.append(f"{given[0]} = {given[1]!r}: a sample must not be longer than the run ({length})")
     if not e and not scene.duration / r.dt <= config.MAX_STEPS:  # the run's rule too (dgem.run.resolve), at its dt
-        length = f"run.strain = {r.strain!r}" if r.strain > 0 else f"run.duration = {r.duration!r} s"
         e.append(f"{length}: takes {scene.duration / r.dt:.3g} steps of run.dt = {r.dt!r} s, above the limit "
                  f"of {config.MAX_STEPS:.0e} (config.MAX_STEPS)")
     if e:
