@@ -13,39 +13,65 @@ from numba import njit, prange
 from .contact import _contact, _released_energy, _tangent
 from .state import (S_DF, S_FXL, S_FXU, S_FYL, S_FYU, S_NC, S_NCI, S_OVL, S_PB, S_PV, S_STALE, S_U,
                     T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ,
-                    TOUCH_OPEN_AT_BUILD, chunk_count, rank_of)
+                    TOUCH_OPEN_AT_BUILD, Forces, History, Linearisation, Motion, PairOptions, Span, chunk_count,
+                    rank_of, ranks)
 
+
+
+# The two calls of the pair loop that the integrators make.  They build the
+# loop's structs in functions compiled without reference counting
+# (_nrt=False, docs/architecture.md): built in a counted function, a tuple
+# of arrays costs a count up and down per array on every force evaluation.
 
 
 @njit(cache=True, _nrt=False)
-def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
-                 pi, pj, poff, npairs, rank, hist_in, touch_in, hist_out, touch_out,
-                 fx, fy, tq, fscale, need_scale, sums, masked, mask, tan, tk, ntan, cv, chunks):
+def _state_forces(state, pairs, work, law, prm, dt, update, sums):
+    """:func:`_pair_forces` at the state's own velocities (as dashpot and
+    increment velocities), the history updated in place when ``update``, no
+    force scale, no linearisation: Verlet's force evaluation and every
+    integrator's set-up one.  ``work`` the integrator's state.Work, ``sums``
+    (N_SUMS,) the reductions."""
+    motion = Motion(state.vx, state.vy, state.w)
+    history = History(pairs.hist, pairs.touch)
+    _pair_forces(law, prm, state, pairs, motion, motion, history, history,
+                 Forces(state.fx, state.fy, state.tq, work.fscale, sums), PairOptions(dt, update, False, False),
+                 Linearisation(work.mask, work.tan, work.tk, work.ntan, 0.0), work.chunks)
+
+
+@njit(cache=True, _nrt=False)
+def _trial_forces(state, pairs, work, law, prm, dt, masked, cv, sums):
+    """:func:`_pair_forces` of an implicit step's trial: the dashpots at the
+    state's velocities, the springs advanced by the increment velocities
+    ``work.bx, by, bw`` from the committed history ``pairs.hist, touch`` into
+    ``work.hist, touch``, with the force scale, and the linearisation when
+    ``work.tan`` has rows (``masked``, ``cv`` as PairOptions.masked and
+    Linearisation.cv)."""
+    _pair_forces(law, prm, state, pairs, Motion(state.vx, state.vy, state.w), Motion(work.bx, work.by, work.bw),
+                 History(pairs.hist, pairs.touch), History(work.hist, work.touch),
+                 Forces(state.fx, state.fy, state.tq, work.fscale, sums), PairOptions(dt, True, True, masked),
+                 Linearisation(work.mask, work.tan, work.tk, work.ntan, cv), work.chunks)
+
+
+@njit(cache=True, _nrt=False)
+def _pair_forces(law, prm, state, pairs, motion, increment, start, end, out, options, linear, chunks):
     """Contact forces and torques of all pairs.
 
     Parameters
     ----------
     law : (kernel, stale_history) of a contact.Law (its ``code``); prm : (5,)
         law parameters (contact.law_params).
-    x, y, r : (N,) positions and radii (m); kind : (N,) -1/0/+1.
-    vx, vy, w : (N,) dashpot velocities; bx, by, bw : (N,) increment
-        velocities (see contact.py); dt : step (s); update : advance history.
-    pi, pj, poff, npairs : pair list, in the order of state.Pairs (sorted by
-        the smaller rank: the chunks below rely on it); rank : (N,) each
-        slot's canonical rank (State.rank), or empty when every slot holds
-        its own (state.rank_of, state.ranks).
-    hist_in, touch_in : (C, 2), (C,) history at the start of the step;
-    hist_out, touch_out : where the new history goes (may be the same arrays).
-    fx, fy, tq : (N,) outputs, overwritten.  fscale : (N,) sum of contact
-        force magnitudes per disc, filled when need_scale.
-    sums : (N_SUMS,) reductions, overwritten.
-    masked, mask : when masked, pairs with mask (C,) non-zero count as apart
-        (the Newton solver's frozen contacts).
-    tan, tk, ntan : when ``tan`` has rows, each touching contact's
-        linearisation (fields ``T_*``; contact._tangent, plus fn / d and
-        ft / d for the rotation of n, ft ld / r for the levers) goes to row c of ``tan``, its pair to
-        ``tk[c]``, and their count to ``ntan[0]``; cv (1/s) is the end
-        velocity's derivative by the increment.
+    state : State; reads its positions and radii (m), ``kind`` and ``rank``.
+    pairs : Pairs; its first ``n[0]`` pairs, in their order (sorted by the
+        smaller rank: the chunks below rely on it).
+    motion, increment : Motion, the dashpot and the increment velocities
+        (contact.py).
+    start, end : History at the start of the step and where the new one goes
+        (may hold the same arrays).
+    out : Forces, overwritten (``fscale`` only when ``options.need_scale``).
+    options : PairOptions.
+    linear : Linearisation; when ``linear.tan`` has rows each touching
+        contact's linearisation (contact._tangent, plus fn / d and ft / d for
+        the rotation of n, ft ld / r for the levers) goes to a row of it.
     chunks : the chunks' scratch (state.Chunks, state.make_chunks for N
         discs and the list's capacity).
 
@@ -60,25 +86,27 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
     order) nor on which slots hold the discs: every sum runs in an order
     of ranks.
     """
-    n = x.shape[0]
+    n = state.x.shape[0]
+    npairs = pairs.n[0]
+    fx, fy, tq, fscale, sums = out
     for q in range(n):
         fx[q] = 0.0
         fy[q] = 0.0
         tq[q] = 0.0
-    if need_scale:
+    if options.need_scale:
         for q in range(n):
             fscale[q] = 0.0
     for s in range(sums.shape[0]):
         sums[s] = 0.0
-    need_tangent = tan.shape[0] > 0
+    need_tangent = linear.tan.shape[0] > 0
     nchunk = chunk_count(n)
     if nchunk == 1:
-        nt, _ = _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, rank, 0,
-                            npairs, 0, n, hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, sums,
-                            masked, mask, need_tangent, tan, tk, 0, cv, chunks.spill, chunks.to, 0)  # no spill
+        nt, _ = _pair_range(law, prm, state, pairs, motion, increment, start, end, out, options, linear,
+                            Span(0, npairs, 0, n, 0, 0), chunks)  # one chunk: no spill
         if need_tangent:
-            ntan[0] = nt
+            linear.ntan[0] = nt
         return
+    rank = ranks(state, pairs)
     bounds = chunks.bounds
     for c in range(nchunk + 1):
         bounds[c] = c * n // nchunk
@@ -89,39 +117,36 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
         hi = npairs
         while lo < hi:
             mid = (lo + hi) // 2
-            if min(rank_of(rank, pi[mid]), rank_of(rank, pj[mid])) < bounds[c]:
+            if min(rank_of(rank, pairs.i[mid]), rank_of(rank, pairs.j[mid])) < bounds[c]:
                 lo = mid + 1
             else:
                 hi = mid
         first[c] = lo
-    chunk_sums = chunks.sums[:nchunk]
+    chunk_sums = chunks.sums
     for c in range(nchunk):
         for s in range(sums.shape[0]):
             chunk_sums[c, s] = 0.0
-    spill = chunks.spill  # a chunk's entries from its first pair's index on
-    spill_to = chunks.to
-    spilled = chunks.spilled[:nchunk]
+    spilled = chunks.spilled
     if need_tangent:
         nt = 0
         for c in range(nchunk):
-            got = _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, rank,
-                                         first[c], first[c + 1], bounds[c], bounds[c + 1], hist_in, touch_in,
-                                         hist_out, touch_out, fx, fy, tq, fscale, need_scale, chunk_sums[c],
-                                         masked, mask, True, tan, tk, nt, cv, spill, spill_to, first[c])
+            got = _pair_range(law, prm, state, pairs, motion, increment, start, end,
+                              Forces(fx, fy, tq, fscale, chunk_sums[c]), options, linear,
+                              Span(first[c], first[c + 1], bounds[c], bounds[c + 1], first[c], nt), chunks)
             nt = got[0]
             spilled[c] = got[1]
-        ntan[0] = nt
+        linear.ntan[0] = nt
     else:
-        _pair_chunks(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, rank, first, bounds,
-                     hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, chunk_sums,
-                     masked, mask, tan, tk, cv, spill, spill_to, spilled)
+        _pair_chunks(law, prm, state, pairs, motion, increment, start, end, out, options, linear, chunks)
+    spill = chunks.spill  # a chunk's entries from its first pair's index on
+    spill_to = chunks.to
     for c in range(nchunk):
         for m in range(first[c], first[c] + spilled[c]):
             q = spill_to[m]
             fx[q] += spill[m, 0]
             fy[q] += spill[m, 1]
             tq[q] += spill[m, 2]
-            if need_scale:
+            if options.need_scale:
                 fscale[q] += spill[m, 3]
         for s in range(sums.shape[0]):
             if s == S_OVL:
@@ -131,34 +156,55 @@ def _pair_forces(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update,
 
 
 @njit(cache=True, parallel=True)
-def _pair_chunks(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, rank, first, bounds,
-                    hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, chunk_sums,
-                    masked, mask, tan, tk, cv, spill, spill_to, spilled):
-    """:func:`_pair_range` of each chunk c (pairs first[c]..first[c+1]-1, discs
-    of ranks bounds[c]..bounds[c+1]-1) without linearisations, its reductions into
-    chunk_sums[c] and its spill count into spilled[c], the chunks over
-    threads (prange)."""
-    for c in prange(spilled.shape[0]):
-        got = _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, rank,
-                          first[c], first[c + 1], bounds[c], bounds[c + 1], hist_in, touch_in, hist_out, touch_out,
-                          fx, fy, tq, fscale, need_scale, chunk_sums[c], masked, mask, False, tan, tk, 0, cv,
-                          spill, spill_to, first[c])
+def _pair_chunks(law, prm, state, pairs, motion, increment, start, end, out, options, linear, chunks):
+    """:func:`_pair_range` of each chunk c (pairs chunks.first[c]..first[c+1]-1,
+    discs of ranks chunks.bounds[c]..bounds[c+1]-1) without linearisations,
+    its reductions into chunks.sums[c] and its spill count into
+    chunks.spilled[c], the chunks over threads (prange); the arguments as
+    :func:`_pair_forces`'s."""
+    # The arrays the loop writes are read out of their structs first: with
+    # ``chunks.spilled[c] = ...`` inside the prange (numba 0.68) the run's bits
+    # changed from step 2 on, and with the process's environment.
+    first = chunks.first
+    bounds = chunks.bounds
+    chunk_sums = chunks.sums
+    spilled = chunks.spilled
+    fx, fy, tq, fscale = out.fx, out.fy, out.tq, out.fscale
+    for c in prange(chunk_count(state.x.shape[0])):
+        got = _pair_range(law, prm, state, pairs, motion, increment, start, end,
+                          Forces(fx, fy, tq, fscale, chunk_sums[c]), options, linear,
+                          Span(first[c], first[c + 1], bounds[c], bounds[c + 1], first[c], 0), chunks)
         spilled[c] = got[1]
 
 
 @njit(cache=True, _nrt=False)
-def _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, pj, poff, rank, k0, k1, own0, own1,
-                hist_in, touch_in, hist_out, touch_out, fx, fy, tq, fscale, need_scale, sums, masked, mask,
-                need_tangent, tan, tk, nt, cv, spill, spill_to, spill0):
-    """The pairs k0..k1-1 of :func:`_pair_forces` (same arguments): forces on
-    the discs of ranks own0..own1-1 added at once, on any other disc written to
-    ``spill[m] = (fx, fy, tq, |f|)``, ``spill_to[m]`` = the disc, from
-    m = ``spill0`` on; reductions added to ``sums``; linearisations from row
-    ``nt`` on.  Returns (rows of ``tan`` now used, entries spilled)."""
+def _pair_range(law, prm, state, pairs, motion, increment, start, end, out, options, linear, span, chunks):
+    """The pairs of ``span`` (state.Span) of :func:`_pair_forces` (the other
+    arguments as there): forces on the discs of ranks span.own0..own1-1
+    added at once, on any other disc written to ``chunks.spill[m] = (fx, fy,
+    tq, |f|)``, ``chunks.to[m]`` = the disc, from m = span.spill0 on;
+    reductions added to ``out.sums``; linearisations from row span.row0 on.
+    Returns (rows of ``linear.tan`` now used, entries spilled)."""
     kernel = law[0]
     stale = law[1] != 0
-    m = spill0
-    for k in range(k0, k1):
+    # loose names for the arrays of the hot loop (the structs' fields, unchanged)
+    x, y, r, kind = state.x, state.y, state.r, state.kind
+    rank = ranks(state, pairs)
+    pi, pj, poff = pairs.i, pairs.j, pairs.off
+    vx, vy, w = motion
+    bx, by, bw = increment
+    hist_in, touch_in = start
+    hist_out, touch_out = end
+    fx, fy, tq, fscale, sums = out
+    dt, update, need_scale, masked = options
+    mask, tan, tk = linear.mask, linear.tan, linear.tk
+    cv = linear.cv
+    need_tangent = tan.shape[0] > 0
+    spill, spill_to = chunks.spill, chunks.to
+    own0, own1 = span.own0, span.own1
+    nt = span.row0
+    m = span.spill0
+    for k in range(span.k0, span.k1):
         i = pi[k]
         j = pj[k]
         dx = x[i] - (x[j] + poff[k])
@@ -262,7 +308,7 @@ def _pair_range(law, prm, x, y, r, kind, vx, vy, w, bx, by, bw, dt, update, pi, 
             _row_force(sums, kj, fxk, fyk, vx[j], vy[j])
         else:
             _row_force(sums, ki, -fxk, -fyk, vx[i], vy[i])
-    return nt, m - spill0
+    return nt, m - span.spill0
 
 
 @njit(cache=True, _nrt=False)

@@ -145,6 +145,82 @@ class Chunks(NamedTuple):
     discs: np.ndarray
 
 
+class Motion(NamedTuple):
+    """Per-disc velocities, (N,) each: ``vx, vy`` (m/s), ``w`` (rad/s).  The
+    pair loop takes two: the dashpot velocities and the increment velocities
+    (contact.py); Verlet passes the same one twice."""
+
+    vx: np.ndarray
+    vy: np.ndarray
+    w: np.ndarray
+
+
+class History(NamedTuple):
+    """Contact history of a pair list: ``hist`` (C, 2) the law's tangential
+    spring, ``touch`` (C,) as Pairs.touch.  The pair loop reads one and writes
+    another (which may hold the same arrays)."""
+
+    hist: np.ndarray
+    touch: np.ndarray
+
+
+class Forces(NamedTuple):
+    """What one pass of the pair loop writes: ``fx, fy`` (N,) force (N),
+    ``tq`` (N,) torque (N m), ``fscale`` (N,) the sum of contact force
+    magnitudes per disc (N, filled when PairOptions.need_scale), ``sums``
+    (N_SUMS,) the reductions (``S_*``)."""
+
+    fx: np.ndarray
+    fy: np.ndarray
+    tq: np.ndarray
+    fscale: np.ndarray
+    sums: np.ndarray
+
+
+class PairOptions(NamedTuple):
+    """How the pair loop evaluates: ``dt`` the step (s); ``update`` advance
+    the contact history (False at set-up); ``need_scale`` fill
+    Forces.fscale; ``masked`` count the pairs Linearisation.mask marks as
+    apart (the Newton solver's frozen contacts).
+
+    Passed as a struct, not as loose flags, also because numba compiles a
+    callee anew for every combination of literal constants a caller passes."""
+
+    dt: float
+    update: bool
+    need_scale: bool
+    masked: bool
+
+
+class Linearisation(NamedTuple):
+    """The Newton solver's view of the contacts (forces._pair_forces):
+    ``mask`` (C,) frozen contacts; when ``tan`` (C, N_TAN) has rows, each
+    touching contact's linearisation (fields ``T_*``) goes to a row of it, its
+    pair to ``tk`` (C,) and their count to ``ntan`` (1,); ``cv`` (1/s) the end
+    velocity's derivative by the increment."""
+
+    mask: np.ndarray
+    tan: np.ndarray
+    tk: np.ndarray
+    ntan: np.ndarray
+    cv: float
+
+
+class Span(NamedTuple):
+    """One chunk's part of a pass of the pair loop (forces._pair_range): the
+    pairs ``k0..k1-1``; the discs of ranks ``own0..own1-1``, whose forces it
+    adds at once (any other disc's go to the spill list from entry
+    ``spill0`` on); its linearisations from row ``row0`` of
+    Linearisation.tan on."""
+
+    k0: int
+    k1: int
+    own0: int
+    own1: int
+    spill0: int
+    row0: int
+
+
 @njit(cache=True, inline="always")
 def chunk_count(n: int) -> int:
     """Chunks of the neighbour build and pair loop for ``n`` discs

@@ -18,15 +18,17 @@ from dgem.integrators import dgem as dgem_int
 from dgem.integrators import verlet
 from dgem.scene import Material
 from dgem.run import make_state
-from dgem.state import N_DISC_SUMS, N_SUMS, N_TAN, chunk_count, make_chunks, make_pairs, make_work
+from dgem.state import (N_DISC_SUMS, N_SUMS, N_TAN, Forces, History, Linearisation, Motion, PairOptions, Span, State,
+                        chunk_count, make_chunks, make_pairs, make_work)
 
 from . import reference as ref
 
 LAWS = ("kishino", "lammps", "liggghts")
 PRM = contact.law_params(Material())
-#: the pair loop's Newton-only arguments, off: no frozen contacts, no linearisation
-NO_NEWTON = (False, np.zeros(0, np.uint8), np.zeros((0, N_TAN)), np.zeros(0, np.int64),
-             np.zeros(1, np.int64), 0.0, make_chunks(1, 0))  # and the scratch of one chunk
+#: the pair loop's Newton-only argument, off: no frozen contacts, no linearisation
+NO_LINEARISATION = Linearisation(np.zeros(0, np.uint8), np.zeros((0, N_TAN)), np.zeros(0, np.int64),
+                                 np.zeros(1, np.int64), 0.0)
+ONE_CHUNK = make_chunks(1, 0)  # the scratch of a cell of one chunk
 
 
 def _cloud(rng, n, L, nwall=0):
@@ -260,9 +262,10 @@ def test_pair_forces_match_reference(law):
     sums = np.zeros(N_SUMS)
     hist_out = np.zeros_like(nb.hist)
     touch_out = np.zeros_like(nb.touch)
-    forces._pair_forces(contact.LAWS[law].code, PRM, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w,
-                        b[:, 0].copy(), b[:, 1].copy(), bw, 1e-5, True, nb.i, nb.j, nb.off, k, st.rank, nb.hist, nb.touch,
-                        hist_out, touch_out, st.fx, st.fy, st.tq, wk.fscale, True, sums, *NO_NEWTON)
+    forces._pair_forces(contact.LAWS[law].code, PRM, st, nb, Motion(st.vx, st.vy, st.w),
+                        Motion(b[:, 0].copy(), b[:, 1].copy(), bw), History(nb.hist, nb.touch),
+                        History(hist_out, touch_out), Forces(st.fx, st.fy, st.tq, wk.fscale, sums),
+                        PairOptions(1e-5, True, True, False), NO_LINEARISATION, ONE_CHUNK)
     assert tot["nc"] > 20
     fs = np.abs(F).max()
     np.testing.assert_allclose(np.stack([st.fx, st.fy], 1), F, atol=1e-12 * fs)
@@ -304,19 +307,16 @@ def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
         out = dict(hist=np.zeros_like(nb.hist), touch=np.zeros_like(nb.touch), fx=np.zeros(n), fy=np.zeros(n),
                    tq=np.zeros(n), fs=np.zeros(n), sums=np.zeros(N_SUMS), tan=np.zeros((k if tangents else 0, N_TAN)),
                    tk=np.zeros(k, np.int64), ntan=np.zeros(1, np.int64))
-        args = (lid, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, st.vx, st.vy, st.w, 1e-5, True,
-                nb.i, nb.j, nb.off)
+        motion = Motion(st.vx, st.vy, st.w)
+        args = (lid, prm, st, nb, motion, motion, History(nb.hist, nb.touch), History(out["hist"], out["touch"]),
+                Forces(out["fx"], out["fy"], out["tq"], out["fs"], out["sums"]), PairOptions(1e-5, True, True, False),
+                Linearisation(np.zeros(0, np.uint8), out["tan"], out["tk"], out["ntan"], 0.0))
         if one_pass:
-            nt, spilled = forces._pair_range(*args, st.rank, 0, k, 0, n, nb.hist, nb.touch, out["hist"], out["touch"],
-                                             out["fx"], out["fy"], out["tq"], out["fs"], True, out["sums"], False,
-                                             np.zeros(0, np.uint8), tangents, out["tan"], out["tk"], 0, 0.0,
-                                             np.zeros((0, 4)), np.zeros(0, np.int64), 0)
+            nt, spilled = forces._pair_range(*args, Span(0, k, 0, n, 0, 0), ONE_CHUNK)
             assert spilled == 0
             out["ntan"][0] = nt
         else:
-            forces._pair_forces(*args, k, st.rank, nb.hist, nb.touch, out["hist"], out["touch"], out["fx"], out["fy"],
-                                out["tq"], out["fs"], True, out["sums"], False, np.zeros(0, np.uint8), out["tan"],
-                                out["tk"], out["ntan"], 0.0, make_chunks(n, nb.i.shape[0]))
+            forces._pair_forces(*args, make_chunks(n, nb.i.shape[0]))
         return out
 
     one = evaluate(True)
@@ -627,7 +627,12 @@ def test_stale_shear_history_resumes_only_in_the_liggghts_law():
     r = np.full(2, 0.005)
     kind = np.zeros(2, np.int64)
     z = np.zeros(2)
-    pi, pj, off = np.array([0]), np.array([1]), np.zeros(1)
+    st = State(*(np.zeros(2) for _ in State._fields))._replace(
+        x=x, y=y, r=r, kind=kind, img=np.zeros(2, np.int64), sid=np.arange(2), rank=np.arange(2))
+    nb = make_pairs(2)
+    nb.j[0] = 1  # the one pair (0, 1), no periodic shift
+    nb.n[0] = 1
+    nb.ordered[0] = 1
     tang = {}
     for law in LAWS:
         hist = np.array([[0.0, 3e-6 * (5e4 if law == "kishino" else 1.0)]])
@@ -636,8 +641,10 @@ def test_stale_shear_history_resumes_only_in_the_liggghts_law():
         sums = np.zeros(N_SUMS)
         if law == "kishino":
             hist[0] = [hist[0, 1], 0.0]
-        forces._pair_forces(contact.LAWS[law].code, PRM, x, y, r, kind, z, z, z, z, z, z, 1e-5, True, pi, pj, off, 1,
-                            np.arange(2), hist, touch, hist, touch, fx, fy, tq, fs, False, sums, *NO_NEWTON)
+        rest = Motion(z, z, z)
+        forces._pair_forces(contact.LAWS[law].code, PRM, st, nb, rest, rest, History(hist, touch), History(hist, touch),
+                            Forces(fx, fy, tq, fs, sums), PairOptions(1e-5, True, False, False), NO_LINEARISATION,
+                            ONE_CHUNK)
         tang[law] = fy[0]
     assert tang["kishino"] == 0.0 and tang["lammps"] == 0.0
     assert tang["liggghts"] != 0.0

@@ -15,7 +15,7 @@ from dgem.integrators import newton
 from dgem.run import run
 from dgem.runfolder import RunFolder
 from dgem.scene import Material
-from dgem.state import N_SUMS, make_pairs, make_work
+from dgem.state import N_SUMS, Forces, History, Linearisation, Motion, PairOptions, make_pairs, make_work
 
 from . import reference as ref
 from .test_kernels import _cell
@@ -56,14 +56,13 @@ def _evaluate(st, nb, wk, law, prm, x, y, ux, uy, uth):
     of a step increment (ux, uy, uth) (the Newton step's evaluation, about
     the state's velocities); returns (fx, fy, tq) and leaves the
     linearisation in ``wk``."""
-    k = int(nb.n[0])
     vx, vy, w = st.vx + CV * ux, st.vy + CV * uy, st.w + CV * uth
     sums = np.zeros(N_SUMS)
     fx, fy, tq, fs = (np.zeros(len(x)) for _ in range(4))
-    forces._pair_forces(contact.LAWS[law].code, prm, x + ux, y + uy, st.r, st.kind, vx, vy, w,
-                        (st.vx * DT + ux) / DT, (st.vy * DT + uy) / DT, (st.w * DT + uth) / DT, DT, True,
-                        nb.i, nb.j, nb.off, k, st.rank, nb.hist, nb.touch, wk.hist, wk.touch, fx, fy, tq, fs, True, sums,
-                        False, wk.mask, wk.tan, wk.tk, wk.ntan, CV, wk.chunks)
+    forces._pair_forces(contact.LAWS[law].code, prm, st._replace(x=x + ux, y=y + uy), nb, Motion(vx, vy, w),
+                        Motion((st.vx * DT + ux) / DT, (st.vy * DT + uy) / DT, (st.w * DT + uth) / DT),
+                        History(nb.hist, nb.touch), History(wk.hist, wk.touch), Forces(fx, fy, tq, fs, sums),
+                        PairOptions(DT, True, True, False), Linearisation(wk.mask, wk.tan, wk.tk, wk.ntan, CV), wk.chunks)
     return fx, fy, tq
 
 

@@ -28,9 +28,9 @@ from __future__ import annotations
 
 from numba import njit
 
-from ..forces import _pair_forces
+from ..forces import _state_forces, _trial_forces
 from ..neighbours import _rebuild
-from ..state import Pairs, State, Work, ranks
+from ..state import Pairs, State, Work
 from ..config import DGEM_ROUNDOFF
 from .status import OK, OVERFLOW
 
@@ -42,9 +42,7 @@ def _init(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, sums):
     npairs = _rebuild(st, nb, L, skin)
     if npairs > nb.i.shape[0]:
         return OVERFLOW
-    _pair_forces(law, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, st.vx, st.vy, st.w, dt, False,
-                 nb.i, nb.j, nb.off, nb.n[0], ranks(st, nb), nb.hist, nb.touch, nb.hist, nb.touch,
-                 st.fx, st.fy, st.tq, wk.fscale, False, sums, False, wk.mask, wk.tan, wk.tk, wk.ntan, 0.0, wk.chunks)
+    _state_forces(st, nb, wk, law, prm, dt, False, sums)
     for q in range(st.x.shape[0]):
         if st.kind[q] == 0:
             st.ax[q] = st.fx[q] / st.m[q]
@@ -139,9 +137,7 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
                 wk.bx[q] = wk.dx[q] / dt
                 wk.by[q] = wk.dy[q] / dt
                 wk.bw[q] = wk.dth[q] / dt
-        _pair_forces(law, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, wk.bx, wk.by, wk.bw, dt, True,
-                     nb.i, nb.j, nb.off, npairs, ranks(st, nb), nb.hist, nb.touch, wk.hist, wk.touch,
-                     st.fx, st.fy, st.tq, wk.fscale, True, sums, False, wk.mask, wk.tan, wk.tk, wk.ntan, 0.0, wk.chunks)
+        _trial_forces(st, nb, wk, law, prm, dt, False, 0.0, sums)
         rmax = 0.0
         smax = 0.0
         kmax = 0.0

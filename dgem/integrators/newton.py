@@ -56,9 +56,9 @@ import math
 from numba import njit
 
 from ..config import DGEM_ROUNDOFF, NEWTON_BACKTRACKS
-from ..forces import _pair_forces
+from ..forces import _trial_forces
 from ..state import (T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ, Pairs,
-                     State, Work, ranks)
+                     State, Work)
 from .dgem import _begin
 from .status import NO_SOLVER_ARRAYS, OK, OVERFLOW
 
@@ -517,9 +517,7 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
                 wk.bx[q] = wk.dx[q] / dt
                 wk.by[q] = wk.dy[q] / dt
                 wk.bw[q] = wk.dth[q] / dt
-        _pair_forces(law, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, wk.bx, wk.by, wk.bw, dt, True,
-                     nb.i, nb.j, nb.off, npairs, ranks(st, nb), nb.hist, nb.touch, wk.hist, wk.touch,
-                     st.fx, st.fy, st.tq, wk.fscale, True, sums, masked, wk.mask, wk.tan, wk.tk, wk.ntan, cv, wk.chunks)
+        _trial_forces(st, nb, wk, law, prm, dt, masked, cv, sums)
         # residual (N per row) and the stopping tests
         _disc_stiffness(st, nb, wk)
         rmax = 0.0

@@ -15,20 +15,13 @@ from __future__ import annotations
 from numba import njit, prange
 
 from ..boundary import _move_rows
-from ..forces import _pair_forces
+from ..forces import _state_forces
 from ..neighbours import _needs_rebuild, _rebuild
-from ..state import Pairs, State, Work, chunk_count, ranks
+from ..state import Pairs, State, Work, chunk_count
 from .status import OK, OVERFLOW
 
 #: sphere inertia factor I / (m r^2) (eq. 25), as fix nve/sphere's default
 INERTIA_FACTOR = 0.4
-
-
-@njit(cache=True, inline="always")
-def _forces(st: State, nb: Pairs, wk: Work, law, prm, dt, update, sums):
-    _pair_forces(law, prm, st.x, st.y, st.r, st.kind, st.vx, st.vy, st.w, st.vx, st.vy, st.w, dt, update,
-                 nb.i, nb.j, nb.off, nb.n[0], ranks(st, nb), nb.hist, nb.touch, nb.hist, nb.touch,
-                 st.fx, st.fy, st.tq, wk.fscale, False, sums, False, wk.mask, wk.tan, wk.tk, wk.ntan, 0.0, wk.chunks)
 
 
 @njit(cache=True)
@@ -38,7 +31,7 @@ def _init(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, sums):
     npairs = _rebuild(st, nb, L, skin)
     if npairs > nb.i.shape[0]:
         return OVERFLOW
-    _forces(st, nb, wk, law, prm, dt, False, sums)
+    _state_forces(st, nb, wk, law, prm, dt, False, sums)
     return OK
 
 
@@ -59,7 +52,7 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, sums):
     if _needs_rebuild(st.x, st.y, nb.xref, nb.yref, skin):
         if _rebuild(st, nb, L, skin) > nb.i.shape[0]:
             return OVERFLOW
-    _forces(st, nb, wk, law, prm, dt, True, sums)
+    _state_forces(st, nb, wk, law, prm, dt, True, sums)
     if threaded:
         _kicks_parallel(st.x, st.y, st.vx, st.vy, st.w, st.fx, st.fy, st.tq, st.m, st.r, st.kind, dtf, 0.0, dtfrot,
                         spin, False)
