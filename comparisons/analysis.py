@@ -93,11 +93,11 @@ def reference_contrast(model: str, packing: float, bins: int = PROFILE_BINS) -> 
     averaged over REFERENCE_SEEDS seeds (the walls' own profile)."""
     phis = []
     for seed in range(1, REFERENCE_SEEDS + 1):
-        sc = paper_cell(model, packing, 1.0, strain=1.0, seed=seed)
-        p = sc.particles.arrays()
+        scene = paper_cell(model, packing, 1.0, strain=1.0, seed=seed)
+        p = scene.particles.arrays()
         inner = p["wall"] == 0
-        half = 0.5 * (sc.boundary.height - float(p["d"][~inner].max()))
-        phis.append(_phi_profile(p["y"][inner][None, :], 0.5 * p["d"][inner], half, sc.domain.length, bins)[1])
+        half = 0.5 * (scene.boundary.height - float(p["d"][~inner].max()))
+        phis.append(_phi_profile(p["y"][inner][None, :], 0.5 * p["d"][inner], half, scene.domain.length, bins)[1])
     return _contrast(np.mean(phis, axis=0))[0]
 
 
@@ -108,11 +108,11 @@ class RunCell:
     def __init__(self, folder: Path):
         run = RunFolder(folder)
         meta = run.meta()
-        sc = meta["scene"]
-        p = sc["particles"]
-        self.rate = float(sc["boundary"]["rate"])
-        self.height = float(sc["boundary"]["height"])
-        self.length = float(sc["domain"]["length"])
+        scene = meta["scene"]
+        p = scene["particles"]
+        self.rate = float(scene["boundary"]["rate"])
+        self.height = float(scene["boundary"]["height"])
+        self.length = float(scene["domain"]["length"])
         self.inner = np.array(p["wall"]) == 0
         d = np.array(p["d"])
         self.radius = 0.5 * d[self.inner]
@@ -120,7 +120,7 @@ class RunCell:
         self.duration = float(meta["steps"]) * float(meta["dt"])
         self.steady_from = steady_from(meta)
         self.traj = run.trajectory()
-        self.build = dict(sc["scene"].get("build", {}))
+        self.build = dict(scene["scene"].get("build", {}))
 
     def contrast_ref(self, bins: int) -> float:
         """The unsheared packings' contrast of this cell (1 for a cell no builder made)."""
@@ -168,10 +168,10 @@ def contact_time(model: str, packing: float) -> float:
     ``w = sqrt(kn / m_eff)``, ``z = cn / (2 sqrt(kn m_eff))``, m_eff = m / 2
     (docs/physics.md): ``gammadot t_contact << 1`` is the condition under
     which the dynamics in strain units do not depend on the rate."""
-    sc = paper_cell(model, packing, 1.0, strain=1.0, seed=1)
-    inner = sc.particles.arrays()["wall"] == 0
-    m_eff = 0.5 * float(particle_params(sc)["m"][inner].mean())
-    kn, cn = sc.material.kn, sc.material.cn
+    scene = paper_cell(model, packing, 1.0, strain=1.0, seed=1)
+    inner = scene.particles.arrays()["wall"] == 0
+    m_eff = 0.5 * float(particle_params(scene)["m"][inner].mean())
+    kn, cn = scene.material.kn, scene.material.cn
     z = cn / (2.0 * math.sqrt(kn * m_eff))
     return math.pi / (math.sqrt(kn / m_eff) * math.sqrt(1.0 - z * z))
 

@@ -183,14 +183,14 @@ def two_disc(plan: Plan, work: Path, registry) -> pd.DataFrame:
 
 
 def _cell_scene(cell: Cell, horizon: float, law: str):
-    sc = paper_cell(cell.model, cell.packing, cell.rate, strain=1.0, seed=2, law=law)
-    return sc.replace(run={"strain": 0.0, "duration": horizon, "sample_strain": 0.0,
+    scene = paper_cell(cell.model, cell.packing, cell.rate, strain=1.0, seed=2, law=law)
+    return scene.replace(run={"strain": 0.0, "duration": horizon, "sample_strain": 0.0,
                            "sample_interval": horizon}, observables=("stress", "kinetic"))
 
 
-def _final(sc, backend: Backend, dt, folder: Path):
+def _final(scene, backend: Backend, dt, folder: Path):
     """Final positions (x, y) of a run and its wall time per simulated second."""
-    res, fail = run_method(sc, backend, folder, dt=dt)
+    res, fail = run_method(scene, backend, folder, dt=dt)
     if res is None:
         raise RuntimeError(fail)
     f = RunFolder(folder).state("final")
@@ -201,11 +201,11 @@ def _wall_per_sim_s(res, dt: float) -> float:
     return float(res.meta["wall_s"]) / (float(res.meta["steps"]) * dt)
 
 
-def _disp_error(sc, x, y, xr, yr) -> tuple[float, float]:
+def _disp_error(scene, x, y, xr, yr) -> tuple[float, float]:
     """Largest and median disc displacement error, in smallest diameters."""
-    L = sc.domain.length
+    L = scene.domain.length
     dx = (x - xr + L / 2) % L - L / 2 if L > 0 else x - xr
-    e = np.hypot(dx, y - yr) / min(sc.particles.d)
+    e = np.hypot(dx, y - yr) / min(scene.particles.d)
     return float(np.max(e)), float(np.median(e))
 
 
@@ -214,19 +214,19 @@ def divergence_time(cell: Cell, horizon: float, work: Path, reference: str) -> d
     (the reference integrator at dt/REF_DIVISOR, the paper's law), sampled every 1/16 horizon."""
     base = _cell_scene(cell, horizon, config.DEFAULT_LAW)
     span = 20 * horizon
-    sc = base.replace(run={"duration": span, "sample_interval": horizon / 16, "sample_strain": 0.0},
+    scene = base.replace(run={"duration": span, "sample_interval": horizon / 16, "sample_strain": 0.0},
                       observables=("stress", "trajectory"))
-    p = sc.particles.arrays()
+    p = scene.particles.arrays()
     k = int(np.flatnonzero(p["wall"] == 0)[0])
-    p["x"][k] += DIVERGENCE_EPS * min(sc.particles.d)
-    pert = sc.replace(particles=Particles.from_arrays(**p))
+    p["x"][k] += DIVERGENCE_EPS * min(scene.particles.d)
+    pert = scene.replace(particles=Particles.from_arrays(**p))
     dt = config.DT / REF_DIVISOR
-    run(sc, reference, work / "div-a", dt=dt, progress=False, force=True)
+    run(scene, reference, work / "div-a", dt=dt, progress=False, force=True)
     run(pert, reference, work / "div-b", dt=dt, progress=False, force=True)
     a, b = RunFolder(work / "div-a").trajectory(), RunFolder(work / "div-b").trajectory()
-    L = sc.domain.length
+    L = scene.domain.length
     dx = (a.x - b.x + L / 2) % L - L / 2
-    e = np.max(np.hypot(dx, a.y - b.y), axis=1) / min(sc.particles.d)
+    e = np.max(np.hypot(dx, a.y - b.y), axis=1) / min(scene.particles.d)
     hit = np.flatnonzero(e >= DIVERGENCE_AT)
     t = float(a.t[hit[0]]) if hit.size else math.inf
     growth = np.flatnonzero((e > 10 * DIVERGENCE_EPS) & (e < DIVERGENCE_AT))
@@ -252,16 +252,16 @@ def short_horizon(plan: Plan, work: Path, registry) -> pd.DataFrame:
         refs = {}
         for backend in _chosen(plan.methods, registry):
             label, law = backend.name, backend.contact_law
-            sc = _cell_scene(cell, plan.horizon, law)
+            scene = _cell_scene(cell, plan.horizon, law)
             if law not in refs:
-                refs[law] = _final(sc, plan.reference_for(law), min(plan.cell_dts) / REF_DIVISOR,
+                refs[law] = _final(scene, plan.reference_for(law), min(plan.cell_dts) / REF_DIVISOR,
                                    work / f"ref-{cell.slug}-{law}")[:2]
             xr, yr = refs[law]
-            limit = backend.dt_limit(sc)
+            limit = backend.dt_limit(scene)
             for dt in plan.cell_dts:
                 try:
-                    x, y, wps = _final(sc, backend, dt, work / f"{cell.slug}-{label}-{dt:.6g}")
-                    err, med = _disp_error(sc, x, y, xr, yr)
+                    x, y, wps = _final(scene, backend, dt, work / f"{cell.slug}-{label}-{dt:.6g}")
+                    err, med = _disp_error(scene, x, y, xr, yr)
                     ok = math.isfinite(err)
                     fail = ""
                 except Exception as e:
@@ -276,18 +276,18 @@ def short_horizon(plan: Plan, work: Path, registry) -> pd.DataFrame:
 
 
 def _long_scene(cell: Cell, seed: int, law: str, sample_strain: float):
-    sc = paper_cell(cell.model, cell.packing, cell.rate, strain=cell.strain, seed=seed, law=law,
+    scene = paper_cell(cell.model, cell.packing, cell.rate, strain=cell.strain, seed=seed, law=law,
                     sample_strain=sample_strain)
-    return sc.replace(observables=("stress", "kinetic"))
+    return scene.replace(observables=("stress", "kinetic"))
 
 
-def _long_point(sc, backend: Backend, dt: float, folder: Path) -> tuple[dict | None, str]:
+def _long_point(scene, backend: Backend, dt: float, folder: Path) -> tuple[dict | None, str]:
     """Steady mean tau (block CI), ledger residual per unit work and cost of
     one long run (kept in ``folder``, reused when finished with the same key)."""
-    res, fail = run_method(sc, backend, folder, dt=dt, force=False)
+    res, fail = run_method(scene, backend, folder, dt=dt, force=False)
     if res is None:
         return None, fail
-    ok, why = judge(res, sc)
+    ok, why = judge(res, scene)
     if not ok:
         return None, why
     s = res.series
@@ -317,8 +317,9 @@ def long_run(plan: Plan, runs: Path, registry) -> tuple[pd.DataFrame, pd.DataFra
             scenes = [_long_scene(cell, seed, law, plan.long_sample_strain) for seed in range(1, cell.seeds + 1)]
             if law not in refs:
                 refs[law] = []
-                for seed, sc in enumerate(scenes, 1):
-                    p, fail = _long_point(sc, plan.reference_for(law), ref_dt, runs / f"{cell.slug}-s{seed}-ref-{law}")
+                for seed, scene in enumerate(scenes, 1):
+                    p, fail = _long_point(scene, plan.reference_for(law), ref_dt,
+                                          runs / f"{cell.slug}-s{seed}-ref-{law}")
                     if p is None:
                         raise RuntimeError(f"long-run reference {cell.name} seed {seed} ({law}) failed: {fail}")
                     refs[law].append(p)
@@ -328,8 +329,8 @@ def long_run(plan: Plan, runs: Path, registry) -> tuple[pd.DataFrame, pd.DataFra
             limit = backend.dt_limit(scenes[0])
             for dt in plan.long_dts:
                 pts, fail = [], ""
-                for seed, sc in enumerate(scenes, 1):
-                    p, fail = _long_point(sc, backend, dt, runs / f"{cell.slug}-s{seed}-{label}-{dt:.6g}")
+                for seed, scene in enumerate(scenes, 1):
+                    p, fail = _long_point(scene, backend, dt, runs / f"{cell.slug}-s{seed}-{label}-{dt:.6g}")
                     if p is None:
                         break
                     pts.append(p)
@@ -368,10 +369,10 @@ def throughput(plan: Plan, work: Path, registry) -> pd.DataFrame:
     rows = []
     cores = max_threads()
     before = kernel_threads()
-    for name, sc, methods in cells:
-        n = sc.particles.n
+    for name, scene, methods in cells:
+        n = scene.particles.n
         steps = max(50, int(plan.particle_steps / n))
-        sc = sc.replace(run={"strain": 0.0, "duration": steps * config.DT, "sample_strain": 0.0,
+        scene = scene.replace(run={"strain": 0.0, "duration": steps * config.DT, "sample_strain": 0.0,
                              "sample_interval": steps * config.DT}, observables=("stress",))
         timed = [(b, 1) for b in _chosen(methods, registry)]
         if name.startswith("scaled") and cores > 1:
@@ -382,7 +383,7 @@ def throughput(plan: Plan, work: Path, registry) -> pd.DataFrame:
             folder = work / f"tp-{name.replace(' ', '')}-{label.replace(' ', '')}"
             set_threads(threads)
             try:
-                res = backend.run(sc, folder, force=True)
+                res = backend.run(scene, folder, force=True)
             finally:
                 set_threads(before)
             wall = float(res.meta["wall_s"])
@@ -397,7 +398,7 @@ def throughput(plan: Plan, work: Path, registry) -> pd.DataFrame:
             shutil.rmtree(folder, ignore_errors=True)
             if not backend.native:
                 # the same engine without the harness's per-step reductions: its own speed
-                bare = engine.loop_time(sc, backend.solver, folder)
+                bare = engine.loop_time(scene, backend.solver, folder)
                 rows.append({"cell": name, "particles": n, "method": f"{label} {BARE}", "steps": bare["steps"],
                              "wall_s": bare["wall_s"], "particle_steps_per_s": n * bare["steps"] / bare["wall_s"],
                              "ns_per_particle_step": 1e9 * bare["wall_s"] / (n * bare["steps"])})
@@ -429,19 +430,19 @@ def specialised(plan: Plan, registry) -> pd.DataFrame:
     try:
         for spec in SPECIALISATIONS.values():
             for cell in plan.cells:
-                sc = paper_cell(cell.model, cell.packing, cell.rate, strain=1.0, seed=1)
-                sc = sc.replace(material=spec.example(sc.material))
+                scene = paper_cell(cell.model, cell.packing, cell.rate, strain=1.0, seed=1)
+                scene = scene.replace(material=spec.example(scene.material))
                 for method in methods:
-                    probe, _ = loop_seconds(sc, method, 50)
+                    probe, _ = loop_seconds(scene, method, 50)
                     steps = max(50, int(50 * plan.special_seconds / max(probe, 1e-9)))
                     us = {False: [], True: []}
                     kernels = {}
                     for _ in range(plan.special_repeats):
                         for special in us:
-                            wall, kernels[special] = loop_seconds(sc, method, steps, specialise=special)
+                            wall, kernels[special] = loop_seconds(scene, method, steps, specialise=special)
                             us[special].append(1e6 * wall / steps)
-                    rows.append({"specialisation": spec.name, "cell": cell.name, "law": sc.law, "method": method,
-                                 "particles": sc.particles.n, "steps": steps, "repeats": plan.special_repeats,
+                    rows.append({"specialisation": spec.name, "cell": cell.name, "law": scene.law, "method": method,
+                                 "particles": scene.particles.n, "steps": steps, "repeats": plan.special_repeats,
                                  "kernel": kernels[True],
                                  **_medians_and_bests("general", us[False], "specialised", us[True], "us")})
     finally:
@@ -476,14 +477,14 @@ def thread_scaling(plan: Plan) -> pd.DataFrame:
     before = kernel_threads()
     try:
         for n in plan.sizes if cores > 1 else ():
-            sc = scaled_cell(n, 0.6, 10.0, strain=1.0, seed=1).replace(observables=("stress",))
-            steps = max(50, int(plan.particle_steps / sc.particles.n))
+            scene = scaled_cell(n, 0.6, 10.0, strain=1.0, seed=1).replace(observables=("stress",))
+            steps = max(50, int(plan.particle_steps / scene.particles.n))
             ms = {1: [], cores: []}
             for _ in range(plan.thread_repeats):
                 for threads in ms:
                     set_threads(threads)
-                    ms[threads].append(1e3 * loop_seconds(sc, plan.reference, steps)[0] / steps)
-            rows.append({"cell": f"scaled {n}", "particles": sc.particles.n, "method": plan.reference,
+                    ms[threads].append(1e3 * loop_seconds(scene, plan.reference, steps)[0] / steps)
+            rows.append({"cell": f"scaled {n}", "particles": scene.particles.n, "method": plan.reference,
                          "threads": cores, "steps": steps, "repeats": plan.thread_repeats,
                          **_medians_and_bests("one_thread", ms[1], "threads", ms[cores], "ms")})
     finally:

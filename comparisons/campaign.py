@@ -92,9 +92,9 @@ class RunSpec:
 
     def scene(self) -> Scene:
         mat = None if self.friction_deg is None else dataclasses.replace(Material(), friction_deg=self.friction_deg)
-        sc = paper_cell(self.model, self.packing, self.rate, strain=self.strain, seed=self.seed,
+        scene = paper_cell(self.model, self.packing, self.rate, strain=self.strain, seed=self.seed,
                         law=self.backend.contact_law, dt=self.dt, material=mat)
-        return sc.replace(observables=OBSERVABLES, run={"trajectory_every": TRAJECTORY_EVERY,
+        return scene.replace(observables=OBSERVABLES, run={"trajectory_every": TRAJECTORY_EVERY,
                                                         "until_ci": self.until_ci})
 
     def key(self, scene: Scene | None = None) -> str:

@@ -136,10 +136,10 @@ def run_one(spec: RunSpec, cache: str, threads: int | None = None) -> Outcome:
 def _warm_up() -> None:
     """Compile the native kernels once before workers start (numba's on-disk
     cache is then shared instead of being built by every worker at once)."""
-    sc = two_discs(0.006, 0.006, 1.0, 30.0)
+    scene = two_discs(0.006, 0.006, 1.0, 30.0)
     with tempfile.TemporaryDirectory() as tmp:
         for name in INTEGRATORS:
-            run_native(sc, name, Path(tmp) / name, progress=False)
+            run_native(scene, name, Path(tmp) / name, progress=False)
         paper_cell("paper-A", 0.5, 10.0, strain=0.05)
 
 

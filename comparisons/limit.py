@@ -163,7 +163,7 @@ def pathwise(model: str, packing: float, rate: float, *, seed: int, strain0: flo
             code, _ = R.advance(int(round(horizon / dt)))
             if code != 0:
                 raise LimitError(f"pathwise: {m} at dt0 x {k:g} stopped with status {code}")
-            tau = h / (2 * V) * (R.acc[A_FXU] - R.acc[A_FXL]) / R.acc[A_N]
+            tau = h / (2 * V) * (R.accumulator[A_FXU] - R.accumulator[A_FXL]) / R.accumulator[A_N]
             ends.append((R.scene_state(), tau))
         (a, ta), (b, tb) = ends
         dx = a.x - b.x

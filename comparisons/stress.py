@@ -91,30 +91,30 @@ def scene(name: str):
              "A 200/s": ("paper-A", 0.55, 200.0, None),
              "A sizes 1:5": ("paper-A", 0.60, 10.0, ((20, 0.003), (8, 0.015)))}
     model, packing, rate, interior = table[name]
-    sc = paper_cell(model, packing, rate, strain=1.0, seed=3, interior=interior)
-    return sc
+    scene = paper_cell(model, packing, rate, strain=1.0, seed=3, interior=interior)
+    return scene
 
 
-def _with_horizon(sc):
+def _with_horizon(scene):
     h = HORIZON_STEPS * config.DT
-    if sc.run.stop_at_separation:
-        return sc
-    return sc.replace(run={"strain": 0.0, "duration": h, "sample_strain": 0.0, "sample_interval": h / 10},
+    if scene.run.stop_at_separation:
+        return scene
+    return scene.replace(run={"strain": 0.0, "duration": h, "sample_strain": 0.0, "sample_interval": h / 10},
                       observables=("stress", "kinetic"))
 
 
-def is_stable(sc, backend: Backend, dt: float, work: Path, network: dict | None = None) -> tuple[bool, str]:
+def is_stable(scene, backend: Backend, dt: float, work: Path, network: dict | None = None) -> tuple[bool, str]:
     """Apply the stability criterion (``trials.judge``) to one run.  With
     ``network`` (a dict), a stable run's final state also gives the contact
     network's highest mode: ``network["omega"]`` (rad/s, NaN without contacts)."""
     folder = work / f"{backend.name}-{dt:.6g}"
     try:
-        res, fail = run_method(sc, backend, folder, dt=dt)
-        ok, why = (False, fail) if res is None else judge(res, sc)
+        res, fail = run_method(scene, backend, folder, dt=dt)
+        ok, why = (False, fail) if res is None else judge(res, scene)
         if ok and network is not None:
             final = RunFolder(folder).state("final")
             # NaN when no contact is left (a two-disc run ends apart)
-            network["omega"] = network_omega_max(sc, final.x.to_numpy(), final.y.to_numpy()) or math.nan
+            network["omega"] = network_omega_max(scene, final.x.to_numpy(), final.y.to_numpy()) or math.nan
         return ok, why
     finally:
         shutil.rmtree(folder, ignore_errors=True)
@@ -122,15 +122,15 @@ def is_stable(sc, backend: Backend, dt: float, work: Path, network: dict | None 
 
 def largest_stable(name: str, backend: Backend, bisections: int, work: Path,
                    bracket: tuple[float, float] = (0.25, 8.0)) -> dict:
-    sc = backend.with_law(_with_horizon(scene(name)))
-    w = omega_max(sc)
+    cell = backend.with_law(_with_horizon(scene(name)))
+    w = omega_max(cell)
     lo, hi = bracket
     network = {"omega": math.nan}
-    ok_lo, why_lo = is_stable(sc, backend, lo / w, work, network)
-    ok_hi, why_hi = is_stable(sc, backend, hi / w, work)
+    ok_lo, why_lo = is_stable(cell, backend, lo / w, work, network)
+    ok_hi, why_hi = is_stable(cell, backend, hi / w, work)
     row = {"scene": name, "method": backend.name, "omega_max": w, "theory_w_dt": backend.stability_factor,
            # the estimate with the dashpots (the limiting mode's bound), in units of 1 / omega_max
-           "theory_w_dt_damped": backend.dt_limit(sc) * w, "paper_dt_w_dt": config.DT * w,
+           "theory_w_dt_damped": backend.dt_limit(cell) * w, "paper_dt_w_dt": config.DT * w,
            # the packing's own highest mode after the horizon at the smallest dt (dgem.stiffness)
            "omega_network": network["omega"]}
     if not ok_lo:
@@ -141,7 +141,7 @@ def largest_stable(name: str, backend: Backend, bisections: int, work: Path,
         why = why_hi
         for _ in range(bisections):
             mid = math.sqrt(lo * hi)
-            ok, reason = is_stable(sc, backend, mid / w, work)
+            ok, reason = is_stable(cell, backend, mid / w, work)
             if ok:
                 lo = mid
             else:
@@ -161,12 +161,12 @@ def largest_stable(name: str, backend: Backend, bisections: int, work: Path,
 def grazing(angle: float, spin: float, backend: Backend, dt: float, work: Path) -> dict:
     """Kinetic energy (translation + rotation) of a frictional grazing impact
     must never exceed its value before contact."""
-    sc = two_discs(0.006, 0.010, 1.0, angle, spin1=spin, law=backend.contact_law, dt=dt)
+    scene = two_discs(0.006, 0.010, 1.0, angle, spin1=spin, law=backend.contact_law, dt=dt)
     if not backend.native:
         # engines run their whole duration (no stop at separation): keep it to a contact and a half
-        sc = sc.replace(run={"duration": sc.duration / 10.0})
+        scene = scene.replace(run={"duration": scene.duration / 10.0})
     folder = work / f"graze-{backend.name}-{angle}-{spin}-{dt:.3g}"
-    backend.run(sc, folder, force=True)
+    backend.run(scene, folder, force=True)
     run = RunFolder(folder)
     z = run.trajectory()
     ini = run.state("initial")
@@ -180,8 +180,8 @@ def grazing(angle: float, spin: float, backend: Backend, dt: float, work: Path) 
 
 def drift(backend: Backend, strain: float, work: Path) -> dict:
     """Energy-ledger drift over a long run (native backends: they keep the ledger)."""
-    sc = paper_cell("paper-A", 0.55, 10.0, strain=strain, seed=4, sample_strain=min(0.05, strain / 20))
-    s = backend.run(sc, work / f"drift-{backend.name}", force=True).series
+    scene = paper_cell("paper-A", 0.55, 10.0, strain=strain, seed=4, sample_strain=min(0.05, strain / 20))
+    s = backend.run(scene, work / f"drift-{backend.name}", force=True).series
     rel = (s.energy_residual.abs() / s.work.where(s.work > 0)).to_numpy()
     half = float(rel[len(rel) // 2 - 1])
     end = float(rel[-1])

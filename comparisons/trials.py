@@ -28,33 +28,33 @@ from dgem.scene import particle_params
 UNCONVERGED_MAX = 0.01
 
 
-def run_method(sc, backend: Backend, folder: Path, *, dt: float | None = None, force: bool = True):
+def run_method(scene, backend: Backend, folder: Path, *, dt: float | None = None, force: bool = True):
     """Run any backend at any dt (stability estimate not enforced): the
     result, or None and why it failed (the run guards or the engine)."""
     try:
-        return backend.run(sc, folder, dt=dt, allow_unstable_dt=True, force=force), ""
+        return backend.run(scene, folder, dt=dt, allow_unstable_dt=True, force=force), ""
     except RunFailed as e:
         return None, e.reason
     except EngineError as e:  # the folder is named in the message: keep the reason only
         return None, re.sub(r"\s*\(log kept in [^)]*\)|; log kept in [^)]*", "", str(e))[:100]
 
 
-def kinetic0(sc) -> float:
+def kinetic0(scene) -> float:
     """Kinetic energy (J) of the scene's interior discs at the start."""
-    p, pp = sc.particles.arrays(), particle_params(sc)
+    p, pp = scene.particles.arrays(), particle_params(scene)
     inner = p["wall"] == 0
     return float(np.sum(0.5 * pp["m"][inner] * (p["vx"][inner] ** 2 + p["vy"][inner] ** 2)
                         + 0.5 * pp["inertia"][inner] * p["omega"][inner] ** 2))
 
 
-def judge(res, sc) -> tuple[bool, str]:
+def judge(res, scene) -> tuple[bool, str]:
     """The stability criterion applied to a finished run's samples (the
     part of it that the run guards do not already apply)."""
     s = res.series
     finite = np.isfinite(s[["tau", "ke_trans", "ke_rot"]].to_numpy(dtype=float)).all()
     if not finite:
         return False, "non-finite samples"
-    k0 = float(res.meta.get("ke0") or kinetic0(sc))
+    k0 = float(res.meta.get("ke0") or kinetic0(scene))
     ke = (s.ke_trans + s.ke_rot).to_numpy(dtype=float)
     bound = config.ENERGY_GROWTH_FACTOR * (k0 + np.maximum(s.work.to_numpy(dtype=float), 0.0))
     if np.any(ke > bound):

@@ -95,13 +95,13 @@ def phase_errors(backend: Backend, dt: float, out: str | Path, *, material=None,
     de, dtc, wall, sim = [], [], 0.0, 0.0
     for k in range(phases):
         gap = 1e-3 + (k + 0.5) / phases * speed * dt / d
-        sc = two_discs(d, d, speed, 0.0, dt=dt, material=material, gap=gap, law=backend.contact_law)
+        scene = two_discs(d, d, speed, 0.0, dt=dt, material=material, gap=gap, law=backend.contact_law)
         if not backend.native:
             # engines run their whole duration (no stop at separation): keep it to a contact and a half
-            sc = sc.replace(run={"duration": sc.duration / 10.0})
+            scene = scene.replace(run={"duration": scene.duration / 10.0})
         folder = out / f"{backend.name}-{dt:.6g}-{k}"
-        res = backend.run(sc, folder, allow_unstable_dt=allow_unstable_dt)
-        got, want = measure(folder), analytic(sc)
+        res = backend.run(scene, folder, allow_unstable_dt=allow_unstable_dt)
+        got, want = measure(folder), analytic(scene)
         de.append(got.restitution / want.restitution - 1)
         dtc.append(got.contact_time / want.contact_time - 1)
         wall += float(res.meta["wall_s"])

@@ -13,22 +13,22 @@ from .state import State
 
 
 @njit(cache=True, _nrt=False)
-def _wrap(st: State, L: float) -> None:
+def _wrap(state: State, L: float) -> None:
     """Wrap x into [0, L), counting each disc's whole periods in ``img``."""
     if L <= 0.0:
         return
-    for i in range(st.x.shape[0]):
-        while st.x[i] >= L:
-            st.x[i] -= L
-            st.img[i] += 1
-        while st.x[i] < 0.0:
-            st.x[i] += L
-            st.img[i] -= 1
+    for i in range(state.x.shape[0]):
+        while state.x[i] >= L:
+            state.x[i] -= L
+            state.img[i] += 1
+        while state.x[i] < 0.0:
+            state.x[i] += L
+            state.img[i] -= 1
 
 
 @njit(cache=True, _nrt=False)
-def _move_rows(st: State, t: float, L: float) -> None:
+def _move_rows(state: State, t: float, L: float) -> None:
     """Place every boundary disc at its prescribed position at time ``t`` (s)."""
-    for i in range(st.x.shape[0]):
-        if st.kind[i] != 0:
-            st.x[i] = st.xw0[i] + st.vwall[i] * t - st.img[i] * L
+    for i in range(state.x.shape[0]):
+        if state.kind[i] != 0:
+            state.x[i] = state.xw0[i] + state.vwall[i] * t - state.img[i] * L

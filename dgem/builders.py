@@ -303,10 +303,11 @@ def scaled_cell(n_interior: int, packing: float, rate: float, **kw) -> Scene:
     total = sum(c for c, _ in base["interior"])
     k = n_interior / total
     comp = tuple((max(1, int(round(c * k))), dd) for c, dd in base["interior"])
-    sc = paper_cell("paper-B", packing, rate, interior=comp, per_row=max(3, int(round(base["per_row"] * math.sqrt(k)))),
+    scene = paper_cell("paper-B", packing, rate, interior=comp, per_row=max(3,
+                                                                            int(round(base["per_row"] * math.sqrt(k)))),
                     **kw)
-    build = dict(sc.build) | {"builder": "paper-B-scaled", "n_interior": int(sum(c for c, _ in comp))}
-    return dataclasses.replace(sc, name=f"paper-B x{k:.3g} packing={packing:g} rate={rate:g}",
+    build = dict(scene.build) | {"builder": "paper-B-scaled", "n_interior": int(sum(c for c, _ in comp))}
+    return dataclasses.replace(scene, name=f"paper-B x{k:.3g} packing={packing:g} rate={rate:g}",
                                build=tuple(sorted(build.items())))
 
 

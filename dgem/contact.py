@@ -154,12 +154,12 @@ LAWS = Registry("scene.law", [
 
 
 @njit(cache=True)
-def _kishino(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
-    kn = prm[P_KN]
-    kt = prm[P_KT]
-    cn = prm[P_CN]
-    ct = prm[P_CT]
-    mu = prm[P_MU]
+def _kishino(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
+    kn = law_params[P_KN]
+    kt = law_params[P_KT]
+    cn = law_params[P_CN]
+    ct = law_params[P_CT]
+    mu = law_params[P_MU]
     tx = -ny
     ty = nx
     vn = vrx * nx + vry * ny  # < 0 while approaching
@@ -184,12 +184,12 @@ def _kishino(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, br
 
 
 @njit(cache=True)
-def _lammps(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
-    kn = prm[P_KN]
-    kt = prm[P_KT]
-    cn = prm[P_CN]
-    ct = prm[P_CT]
-    mu = prm[P_MU]
+def _lammps(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
+    kn = law_params[P_KN]
+    kt = law_params[P_KT]
+    cn = law_params[P_CN]
+    ct = law_params[P_CT]
+    mu = law_params[P_MU]
     vn = vrx * nx + vry * ny
     fn = kn * delta - cn * vn  # hooke + damping velocity, no clamp
     fscrit = mu * abs(fn)
@@ -228,9 +228,9 @@ def _lammps(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry
     if magfs > fscrit:
         shrmag = math.sqrt(hx * hx + hy * hy)
         if shrmag != 0.0:
-            sc = fscrit * (1.0 / magfs)  # the 22 Jul 2025 release's rounding
-            fsx *= sc
-            fsy *= sc
+            scene = fscrit * (1.0 / magfs)  # the 22 Jul 2025 release's rounding
+            fsx *= scene
+            fsy *= scene
             nhx = (fsx - fdx) * (-1.0 / kt)
             nhy = (fsy - fdy) * (-1.0 / kt)
             ddf = 0.5 * kt * ((hpx + nhx) * (hx - nhx) + (hpy + nhy) * (hy - nhy))
@@ -249,12 +249,13 @@ def _lammps(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry
 
 
 @njit(cache=True)
-def _liggghts(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
-    kn = prm[P_KN]
-    kt = prm[P_KT]
-    cn = prm[P_CN]
-    ct = prm[P_CT]
-    mu = prm[P_MU]
+def _liggghts(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1,
+              update):
+    kn = law_params[P_KN]
+    kt = law_params[P_KT]
+    cn = law_params[P_CN]
+    ct = law_params[P_CT]
+    mu = law_params[P_MU]
     ci = ri - 0.5 * delta
     cj = rj - 0.5 * delta
     vn = vrx * nx + vry * ny
@@ -279,9 +280,9 @@ def _liggghts(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, b
     mag = kt * math.sqrt(sx * sx + sy * sy)  # LIGGGHTS' own rounding of |F_t,shear|
     ddf = 0.0
     if mag > ftmax:
-        sc = ftmax / mag
-        ftx = ftsx * sc
-        fty = ftsy * sc
+        scene = ftmax / mag
+        ftx = ftsx * scene
+        fty = ftsy * scene
         nsx = -ftx / kt
         nsy = -fty / kt
         ddf = 0.5 * kt * ((h0 + nsx) * (sx - nsx) + (h1 + nsy) * (sy - nsy))
@@ -298,39 +299,43 @@ def _liggghts(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, b
 
 
 @njit(cache=True)
-def _normal(prm, nx, ny, delta, vrx, vry):
+def _normal(law_params, nx, ny, delta, vrx, vry):
     """The frictionless kernel: the normal spring and dashpot that every law
     shares (``kn delta - cn v_n``), nothing tangential.  Returns the same
     tuple as the laws, with zero tangential force, torques and history."""
-    kn = prm[P_KN]
-    cn = prm[P_CN]
+    kn = law_params[P_KN]
+    cn = law_params[P_CN]
     vn = vrx * nx + vry * ny
     fn = kn * delta - cn * vn
     return fn, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5 * kn * delta * delta, cn * vn * vn, 0.0
 
 
 @njit(cache=True)
-def _contact(kernel, prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
+def _contact(kernel, law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1,
+             update):
     """Dispatch to one force kernel; returns (fn, ftx, fty, ti, tj, h0, h1, U, Pv, dDf).
 
-    Arguments as the kernels': prm (5,) law parameters; n (unit normal j->i),
+    Arguments as the kernels': law_params (5,) law parameters; n (unit normal j->i),
     separation (m), 1/|separation|, overlap (m), radii (m); dashpot relative
     velocity (m/s) and spins (rad/s); increment velocities (m/s, rad/s);
     dt (s); history (h0, h1); update: advance the history."""
     if kernel == NORMAL:
-        return _normal(prm, nx, ny, delta, vrx, vry)
+        return _normal(law_params, nx, ny, delta, vrx, vry)
     if kernel == KISHINO:
-        return _kishino(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
+        return _kishino(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0,
+                        h1, update)
     elif kernel == LAMMPS:
-        return _lammps(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
-    return _liggghts(prm, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update)
+        return _lammps(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0,
+                       h1, update)
+    return _liggghts(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1,
+                     update)
 
 
 @njit(cache=True)
-def _released_energy(kernel, prm, h0, h1):
+def _released_energy(kernel, law_params, h0, h1):
     """Spring energy a contact held when it opened (counted as frictional
     dissipation: as the normal force vanishes the Coulomb cap bleeds it)."""
-    kt = prm[P_KT]
+    kt = law_params[P_KT]
     if kernel == KISHINO:
         return 0.5 * h0 * h0 / kt
     return 0.5 * kt * (h0 * h0 + h1 * h1)
@@ -343,7 +348,7 @@ SLIP_ROUNDING = 1e-12
 
 
 @njit(cache=True)
-def _tangent(kernel, prm, delta, ri, rj, fn, ft, h0, h1, cv):
+def _tangent(kernel, law_params, delta, ri, rj, fn, ft, h0, h1, cv):
     """Linearisation of one touching contact's force for a Newton step
     (docs/dgem-step.md, the Newton solver).
 
@@ -365,11 +370,11 @@ def _tangent(kernel, prm, delta, ri, rj, fn, ft, h0, h1, cv):
     Left out, as small as |v| dt / d or c |v| / (k d) against the terms
     kept: the turn of the dashpots' and the history's directions with n.
     """
-    kn = prm[P_KN]
-    kt = prm[P_KT]
-    cn = prm[P_CN]
-    ct = prm[P_CT]
-    mu = prm[P_MU]
+    kn = law_params[P_KN]
+    kt = law_params[P_KT]
+    cn = law_params[P_CN]
+    ct = law_params[P_CT]
+    mu = law_params[P_MU]
     knn = kn + cn * cv
     if kernel == NORMAL:
         return knn, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0

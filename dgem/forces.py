@@ -25,7 +25,7 @@ from .state import (S_DF, S_FXL, S_FXU, S_FYL, S_FYU, S_NC, S_NCI, S_OVL, S_PB, 
 
 
 @njit(cache=True, _nrt=False)
-def _state_forces(state, pairs, work, law, prm, dt, update, sums):
+def _state_forces(state, pairs, work, law, law_params, dt, update, sums):
     """:func:`_pair_forces` at the state's own velocities (as dashpot and
     increment velocities), the history updated in place when ``update``, no
     force scale, no linearisation: Verlet's force evaluation and every
@@ -33,32 +33,32 @@ def _state_forces(state, pairs, work, law, prm, dt, update, sums):
     (N_SUMS,) the reductions."""
     motion = Motion(state.vx, state.vy, state.w)
     history = History(pairs.hist, pairs.touch)
-    _pair_forces(law, prm, state, pairs, motion, motion, history, history,
+    _pair_forces(law, law_params, state, pairs, motion, motion, history, history,
                  Forces(state.fx, state.fy, state.tq, work.fscale, sums), PairOptions(dt, update, False, False),
                  Linearisation(work.mask, work.tan, work.tk, work.ntan, 0.0), work.chunks)
 
 
 @njit(cache=True, _nrt=False)
-def _trial_forces(state, pairs, work, law, prm, dt, masked, cv, sums):
+def _trial_forces(state, pairs, work, law, law_params, dt, masked, cv, sums):
     """:func:`_pair_forces` of an implicit step's trial: the dashpots at the
     state's velocities, the springs advanced by the increment velocities
     ``work.bx, by, bw`` from the committed history ``pairs.hist, touch`` into
     ``work.hist, touch``, with the force scale, and the linearisation when
     ``work.tan`` has rows (``masked``, ``cv`` as PairOptions.masked and
     Linearisation.cv)."""
-    _pair_forces(law, prm, state, pairs, Motion(state.vx, state.vy, state.w), Motion(work.bx, work.by, work.bw),
+    _pair_forces(law, law_params, state, pairs, Motion(state.vx, state.vy, state.w), Motion(work.bx, work.by, work.bw),
                  History(pairs.hist, pairs.touch), History(work.hist, work.touch),
                  Forces(state.fx, state.fy, state.tq, work.fscale, sums), PairOptions(dt, True, True, masked),
                  Linearisation(work.mask, work.tan, work.tk, work.ntan, cv), work.chunks)
 
 
 @njit(cache=True, _nrt=False)
-def _pair_forces(law, prm, state, pairs, motion, increment, start, end, out, options, linear, chunks):
+def _pair_forces(law, law_params, state, pairs, motion, increment, start, end, out, options, linear, chunks):
     """Contact forces and torques of all pairs.
 
     Parameters
     ----------
-    law : (kernel, stale_history) of a contact.Law (its ``code``); prm : (5,)
+    law : (kernel, stale_history) of a contact.Law (its ``code``); law_params : (5,)
         law parameters (contact.law_params).
     state : State; reads its positions and radii (m), ``kind`` and ``rank``.
     pairs : Pairs; its first ``n[0]`` pairs, in their order (sorted by the
@@ -101,7 +101,7 @@ def _pair_forces(law, prm, state, pairs, motion, increment, start, end, out, opt
     need_tangent = linear.tan.shape[0] > 0
     nchunk = chunk_count(n)
     if nchunk == 1:
-        nt, _ = _pair_range(law, prm, state, pairs, motion, increment, start, end, out, options, linear,
+        nt, _ = _pair_range(law, law_params, state, pairs, motion, increment, start, end, out, options, linear,
                             Span(0, npairs, 0, n, 0, 0), chunks)  # one chunk: no spill
         if need_tangent:
             linear.ntan[0] = nt
@@ -130,14 +130,14 @@ def _pair_forces(law, prm, state, pairs, motion, increment, start, end, out, opt
     if need_tangent:
         nt = 0
         for c in range(nchunk):
-            got = _pair_range(law, prm, state, pairs, motion, increment, start, end,
+            got = _pair_range(law, law_params, state, pairs, motion, increment, start, end,
                               Forces(fx, fy, tq, fscale, chunk_sums[c]), options, linear,
                               Span(first[c], first[c + 1], bounds[c], bounds[c + 1], first[c], nt), chunks)
             nt = got[0]
             spilled[c] = got[1]
         linear.ntan[0] = nt
     else:
-        _pair_chunks(law, prm, state, pairs, motion, increment, start, end, out, options, linear, chunks)
+        _pair_chunks(law, law_params, state, pairs, motion, increment, start, end, out, options, linear, chunks)
     spill = chunks.spill  # a chunk's entries from its first pair's index on
     spill_to = chunks.to
     for c in range(nchunk):
@@ -156,7 +156,7 @@ def _pair_forces(law, prm, state, pairs, motion, increment, start, end, out, opt
 
 
 @njit(cache=True, parallel=True)
-def _pair_chunks(law, prm, state, pairs, motion, increment, start, end, out, options, linear, chunks):
+def _pair_chunks(law, law_params, state, pairs, motion, increment, start, end, out, options, linear, chunks):
     """:func:`_pair_range` of each chunk c (pairs chunks.first[c]..first[c+1]-1,
     discs of ranks chunks.bounds[c]..bounds[c+1]-1) without linearisations,
     its reductions into chunks.sums[c] and its spill count into
@@ -171,14 +171,14 @@ def _pair_chunks(law, prm, state, pairs, motion, increment, start, end, out, opt
     spilled = chunks.spilled
     fx, fy, tq, fscale = out.fx, out.fy, out.tq, out.fscale
     for c in prange(chunk_count(state.x.shape[0])):
-        got = _pair_range(law, prm, state, pairs, motion, increment, start, end,
+        got = _pair_range(law, law_params, state, pairs, motion, increment, start, end,
                           Forces(fx, fy, tq, fscale, chunk_sums[c]), options, linear,
                           Span(first[c], first[c + 1], bounds[c], bounds[c + 1], first[c], 0), chunks)
         spilled[c] = got[1]
 
 
 @njit(cache=True, _nrt=False)
-def _pair_range(law, prm, state, pairs, motion, increment, start, end, out, options, linear, span, chunks):
+def _pair_range(law, law_params, state, pairs, motion, increment, start, end, out, options, linear, span, chunks):
     """The pairs of ``span`` (state.Span) of :func:`_pair_forces` (the other
     arguments as there): forces on the discs of ranks span.own0..own1-1
     added at once, on any other disc written to ``chunks.spill[m] = (fx, fy,
@@ -215,7 +215,7 @@ def _pair_range(law, prm, state, pairs, motion, increment, start, end, out, opti
             touched = touch_in[k]  # read before touch_out, which may be the same array
             if touched != 0 and update:
                 # a contact that just opened
-                sums[S_DF] += _released_energy(kernel, prm, hist_in[k, 0], hist_in[k, 1])
+                sums[S_DF] += _released_energy(kernel, law_params, hist_in[k, 0], hist_in[k, 1])
             touch_out[k] = 0
             if stale and touched != TOUCH_OPEN_AT_BUILD:
                 hist_out[k, 0] = hist_in[k, 0]
@@ -239,7 +239,7 @@ def _pair_range(law, prm, state, pairs, motion, increment, start, end, out, opti
             elif h0 != 0.0 or h1 != 0.0:
                 sums[S_STALE] += 1.0
         fn, ftx, fty, ti, tj, nh0, nh1, u, pv, ddf = _contact(
-            kernel, prm, nx, ny, dx, dy, rinv, delta, r[i], r[j],
+            kernel, law_params, nx, ny, dx, dy, rinv, delta, r[i], r[j],
             vx[i] - vx[j], vy[i] - vy[j], w[i], w[j],
             bx[i] - bx[j], by[i] - by[j], bw[i], bw[j], dt, h0, h1, update)
         hist_out[k, 0] = nh0
@@ -247,7 +247,7 @@ def _pair_range(law, prm, state, pairs, motion, increment, start, end, out, opti
         touch_out[k] = 1
         if need_tangent:
             ft = nx * fty - ny * ftx  # along t = (-n_y, n_x)
-            knn, ktt, ktn, si, sj, ti_, tj_, ld = _tangent(kernel, prm, delta, r[i], r[j], fn, ft, nh0, nh1, cv)
+            knn, ktt, ktn, si, sj, ti_, tj_, ld = _tangent(kernel, law_params, delta, r[i], r[j], fn, ft, nh0, nh1, cv)
             tk[nt] = k
             tan[nt, T_NX] = nx
             tan[nt, T_NY] = ny

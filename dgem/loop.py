@@ -36,42 +36,42 @@ STATUS_TEXT = {
 
 
 @njit(cache=True, _nrt=False)
-def _escaped(st: State, dt, L) -> bool:
+def _escaped(state: State, dt, L) -> bool:
     """True when a disc has left the cell: an interior disc whose centre
     lies below the lower row's lowest disc or above the upper row's highest
     (a band only where both rows are: an impact on one row disc has none), or any disc whose speed carries it more than half the
     period ``L`` (m; 0, none) in one step ``dt`` (s), where the minimum
     image no longer finds its contacts.  Non-finite values are left to the
     NONFINITE guard."""
-    n = st.x.shape[0]
+    n = state.x.shape[0]
     lo = math.inf
     hi = -math.inf
     for i in range(n):
-        if st.kind[i] < 0:
-            lo = min(lo, st.y[i])
-        elif st.kind[i] > 0:
-            hi = max(hi, st.y[i])
+        if state.kind[i] < 0:
+            lo = min(lo, state.y[i])
+        elif state.kind[i] > 0:
+            hi = max(hi, state.y[i])
     reach = (0.5 * L / dt) ** 2 if L > 0.0 else math.inf
     for i in range(n):
-        if st.kind[i] == 0 and (st.y[i] < lo or st.y[i] > hi) and lo <= hi:
+        if state.kind[i] == 0 and (state.y[i] < lo or state.y[i] > hi) and lo <= hi:
             return True
-        if st.vx[i] * st.vx[i] + st.vy[i] * st.vy[i] > reach:
+        if state.vx[i] * state.vx[i] + state.vy[i] * state.vy[i] > reach:
             return True
     return False
 
 
 @njit(cache=True)
-def _advance(kernel, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, iprm,
+def _advance(kernel, state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, iprm,
              step0, nsteps, rate, reynolds, stop_at_separation, max_overlap, growth, fill,
-             sums, acc, led):
+             sums, accumulator, ledger):
     """Advance ``nsteps`` steps from step ``step0`` with integrator ``kernel``.
 
-    ``law``, ``prm``: the contact law's code and parameters; ``iprm``: the
+    ``law``, ``law_params``: the contact law's code and parameters; ``iprm``: the
     integrator's parameter vector (integrators.Integrator.vector); dt (s);
     L period (m, 0 free); skin (m); rate shear rate (1/s); ``reynolds``:
     accumulate the Reynolds pass; the guards: ``max_overlap`` (fraction of a
     radius), ``growth`` (energy factor), ``fill`` (pair-list fill that asks
-    for growth).  ``sums``, ``acc``, ``led``: reductions, sample
+    for growth).  ``sums``, ``accumulator``, ``ledger``: reductions, sample
     accumulators and ledger (observables.py), updated in place.
 
     Returns ``(status, steps_done)``: status 0 when all steps were done,
@@ -83,31 +83,34 @@ def _advance(kernel, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, iprm
     rebuild, so one that leaves the cell is caught within skin / 2 of its
     border, at O(N) per rebuild, not per step.
     """
-    cap = nb.i.shape[0]
-    if step0 == 0 and _escaped(st, dt, L):
+    cap = pairs.i.shape[0]
+    if step0 == 0 and _escaped(state, dt, L):
         return ESCAPED, 0
-    built = nb.nbuild[0]
+    built = pairs.nbuild[0]
     for s in range(nsteps):
         step = step0 + s + 1
-        code, its, conv, ratio, matvecs, frozen = _step(kernel, st, nb, wk, law, prm, dt, L, skin, step, iprm, sums)
+        code, its, conv, ratio, matvecs, frozen = _step(kernel, state, pairs, work, law, law_params, dt, L, skin, step,
+                                                        iprm, sums)
         if code != OK:
             return code, s
-        if nb.nbuild[0] != built:
-            built = nb.nbuild[0]
-            if _escaped(st, dt, L):
+        if pairs.nbuild[0] != built:
+            built = pairs.nbuild[0]
+            if _escaped(state, dt, L):
                 return ESCAPED, s
-        _accumulate(st, nb.slot, sums, dt, rate, reynolds, its, conv, ratio, matvecs, frozen, acc, led, wk.chunks.discs)
-        energy = led[L_K] + led[L_U]
+        _accumulate(state, pairs.slot, sums, dt, rate, reynolds, its, conv, ratio, matvecs, frozen, accumulator,
+                    ledger, work.chunks.discs)
+        energy = ledger[L_K] + ledger[L_U]
         if not math.isfinite(energy):
             return NONFINITE, s
         if sums[S_OVL] > max_overlap:
             return OVERLAP, s
         # the energy now plus what the ledger says went out: more than growth
         # times what came in means the integrator made energy (docs/physics.md)
-        if energy + led[L_DV] + led[L_DF] > growth * (led[L_K0] + led[L_U0] + max(led[L_W], 0.0)) + 1e-300:
+        if energy + ledger[L_DV] + ledger[L_DF] > growth * (ledger[L_K0] + ledger[L_U0] + max(ledger[L_W],
+                                                                                              0.0)) + 1e-300:
             return ENERGY, s
-        if stop_at_separation and led[L_TOUCHED] > 0 and sums[S_NC] == 0:
+        if stop_at_separation and ledger[L_TOUCHED] > 0 and sums[S_NC] == 0:
             return SEPARATED, s + 1
-        if nb.n[0] > fill * cap:
+        if pairs.n[0] > fill * cap:
             return GROW, s + 1
     return OK, nsteps

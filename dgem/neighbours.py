@@ -292,7 +292,7 @@ def _cell_walk(begin, end, x, y, r, kind, sid, rank, slot, L, periodic, skin, nc
 
 
 @njit(cache=True)
-def _transfer(nb: Pairs, nold: int, nnew: int, x: np.ndarray, y: np.ndarray, r: np.ndarray,
+def _transfer(pairs: Pairs, nold: int, nnew: int, x: np.ndarray, y: np.ndarray, r: np.ndarray,
               rank: np.ndarray) -> None:
     """Carry contact history from the old list to the new (both sorted), by
     the engines' rule (docs/engines.md).
@@ -307,8 +307,8 @@ def _transfer(nb: Pairs, nold: int, nnew: int, x: np.ndarray, y: np.ndarray, r: 
     it after opening) keeps it only if it touches again at these positions.
     Every other pair starts from zero.
     """
-    _transfer_arrays(nb.i, nb.j, nb.off, nb.hist, nb.touch, nb.i_old, nb.j_old, nb.hist_old, nb.touch_old,
-                     nold, nnew, x, y, r, rank)
+    _transfer_arrays(pairs.i, pairs.j, pairs.off, pairs.hist, pairs.touch, pairs.i_old, pairs.j_old, pairs.hist_old,
+                     pairs.touch_old, nold, nnew, x, y, r, rank)
 
 
 @njit(cache=True)
@@ -395,34 +395,36 @@ def _transfer_range(pi, pj, poff, hist, touch, i_old, j_old, hist_old, touch_old
 
 
 @njit(cache=True)
-def _rebuild(st: State, nb: Pairs, L: float, skin: float) -> int:
+def _rebuild(state: State, pairs: Pairs, L: float, skin: float) -> int:
     """Wrap, rebuild the list at the current positions and transfer history.
 
     Returns the number of pairs; a value above the capacity means the list
     overflowed and is unusable.
     """
-    nold = nb.n[0]
-    threaded = chunk_count(st.x.shape[0]) > 1
+    nold = pairs.n[0]
+    threaded = chunk_count(state.x.shape[0]) > 1
     if threaded:
-        _keep_old_parallel(nb.i, nb.j, nb.hist, nb.touch, nb.i_old, nb.j_old, nb.hist_old, nb.touch_old, nold)
+        _keep_old_parallel(pairs.i, pairs.j, pairs.hist, pairs.touch, pairs.i_old, pairs.j_old, pairs.hist_old,
+                           pairs.touch_old, nold)
     else:
-        _keep_old(nb.i, nb.j, nb.hist, nb.touch, nb.i_old, nb.j_old, nb.hist_old, nb.touch_old, nold)
-    _wrap(st, L)
-    _set_slots(st.rank, nb.slot, nb.ordered)
-    keys = ranks(st, nb)
-    npairs = _build(st.x, st.y, st.r, st.kind, st.sid, keys, L, skin, nb.i, nb.j, nb.off)
-    if npairs > nb.i.shape[0]:
+        _keep_old(pairs.i, pairs.j, pairs.hist, pairs.touch, pairs.i_old, pairs.j_old, pairs.hist_old, pairs.touch_old,
+                  nold)
+    _wrap(state, L)
+    _set_slots(state.rank, pairs.slot, pairs.ordered)
+    keys = ranks(state, pairs)
+    npairs = _build(state.x, state.y, state.r, state.kind, state.sid, keys, L, skin, pairs.i, pairs.j, pairs.off)
+    if npairs > pairs.i.shape[0]:
         # overflow: the list is now unusable; the caller stops the run (a
         # jump past the capacity between two rebuilds only happens in a
         # blow-up, since lists are grown early at NEIGHBOUR_FILL)
         return npairs
-    _transfer(nb, nold, npairs, st.x, st.y, st.r, keys)
-    nb.n[0] = npairs
+    _transfer(pairs, nold, npairs, state.x, state.y, state.r, keys)
+    pairs.n[0] = npairs
     if threaded:
-        _mark_parallel(st.x, st.y, nb.xref, nb.yref)
+        _mark_parallel(state.x, state.y, pairs.xref, pairs.yref)
     else:
-        _mark(st.x, st.y, nb.xref, nb.yref)
-    nb.nbuild[0] += 1
+        _mark(state.x, state.y, pairs.xref, pairs.yref)
+    pairs.nbuild[0] += 1
     return npairs
 
 

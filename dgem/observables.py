@@ -1,10 +1,10 @@
 """Observables (docs/physics.md): per-step accumulation, per-sample values.
 
-Every step adds to an accumulator ``acc`` (indices ``A_*``) over the current
+Every step adds to an accumulator ``accumulator`` (indices ``A_*``) over the current
 sample interval; :func:`native_raw` reads it out as the per-sample raw
 quantities that every backend provides, and :func:`series_row` turns those
 into the sample's row (the one place where the stresses are evaluated).
-The energy ledger ``led`` (indices ``L_*``) is cumulative from t = 0.
+The energy ledger ``ledger`` (indices ``L_*``) is cumulative from t = 0.
 
 Sample quantities (all means over the sample's steps unless noted):
 
@@ -104,7 +104,7 @@ def _disc_parts(m, inertia, vx, vy, w, y, kind, slot, rate, reynolds, parts, out
 
 
 @njit(cache=True, _nrt=False)
-def _disc_sums(st: State, slot, rate, reynolds, out):
+def _disc_sums(state: State, slot, rate, reynolds, out):
     """The sums of :func:`_disc_range` over every interior disc, returned as
     ``(kt, kr, rs, rst)``; ``out`` (K, N_DISC_SUMS) scratch (Chunks.discs).
 
@@ -112,12 +112,14 @@ def _disc_sums(st: State, slot, rate, reynolds, out):
     (state.chunk_count) sums each chunk's ranks on its own thread and adds
     the chunks' sums in chunk order: the same bits on any thread count and
     in any slots (docs/architecture.md, "Threads")."""
-    n = st.x.shape[0]
+    n = state.x.shape[0]
     parts = chunk_count(n)
     if parts == 1:
-        _disc_range(st.m, st.inertia, st.vx, st.vy, st.w, st.y, st.kind, slot, rate, reynolds, 0, n, out, 0)
+        _disc_range(state.m, state.inertia, state.vx, state.vy, state.w, state.y, state.kind, slot, rate, reynolds, 0,
+                    n, out, 0)
     else:
-        _disc_parts(st.m, st.inertia, st.vx, st.vy, st.w, st.y, st.kind, slot, rate, reynolds, parts, out)
+        _disc_parts(state.m, state.inertia, state.vx, state.vy, state.w, state.y, state.kind, slot, rate, reynolds,
+                    parts, out)
     kt = out[0, D_KT]
     kr = out[0, D_KR]
     rs = out[0, D_RS]
@@ -131,64 +133,65 @@ def _disc_sums(st: State, slot, rate, reynolds, out):
 
 
 @njit(cache=True, _nrt=False)
-def _ledger_start(st: State, slot, sums, led, discs):
+def _ledger_start(state: State, slot, sums, ledger, discs):
     """Initialise the ledger from the set-up force evaluation (``slot``,
     ``discs`` as in :func:`_disc_sums`)."""
-    for s in range(led.shape[0]):
-        led[s] = 0.0
-    kt, kr, _, _ = _disc_sums(st, slot, 0.0, False, discs)
-    led[L_K0] = kt + kr
-    led[L_U0] = sums[S_U]
-    led[L_K] = kt + kr
-    led[L_U] = sums[S_U]
-    led[L_PB] = sums[S_PB]
-    led[L_PV] = sums[S_PV]
-    led[L_FBX] = sums[S_FXU] + sums[S_FXL]
-    led[L_FBY] = sums[S_FYU] + sums[S_FYL]
+    for s in range(ledger.shape[0]):
+        ledger[s] = 0.0
+    kt, kr, _, _ = _disc_sums(state, slot, 0.0, False, discs)
+    ledger[L_K0] = kt + kr
+    ledger[L_U0] = sums[S_U]
+    ledger[L_K] = kt + kr
+    ledger[L_U] = sums[S_U]
+    ledger[L_PB] = sums[S_PB]
+    ledger[L_PV] = sums[S_PV]
+    ledger[L_FBX] = sums[S_FXU] + sums[S_FXL]
+    ledger[L_FBY] = sums[S_FYU] + sums[S_FYL]
 
 
 @njit(cache=True, _nrt=False)
-def _accumulate(st: State, slot, sums, dt, rate, reynolds, its, converged, ratio, matvecs, frozen, acc, led, discs):
+def _accumulate(state: State, slot, sums, dt, rate, reynolds, its, converged, ratio, matvecs, frozen, accumulator,
+                ledger, discs):
     """Add one committed step to the sample accumulator and the ledger
     (the sums over discs by :func:`_disc_sums`, ``slot`` and ``discs`` as there)."""
     fbx = sums[S_FXU] + sums[S_FXL]
     fby = sums[S_FYU] + sums[S_FYL]
     half = 0.5 * dt
-    led[L_W] += half * (led[L_PB] + sums[S_PB])
-    led[L_DV] += half * (led[L_PV] + sums[S_PV])
-    led[L_DF] += sums[S_DF]
-    led[L_JX] += half * (led[L_FBX] + fbx)
-    led[L_JY] += half * (led[L_FBY] + fby)
-    led[L_PB] = sums[S_PB]
-    led[L_PV] = sums[S_PV]
-    led[L_FBX] = fbx
-    led[L_FBY] = fby
+    ledger[L_W] += half * (ledger[L_PB] + sums[S_PB])
+    ledger[L_DV] += half * (ledger[L_PV] + sums[S_PV])
+    ledger[L_DF] += sums[S_DF]
+    ledger[L_JX] += half * (ledger[L_FBX] + fbx)
+    ledger[L_JY] += half * (ledger[L_FBY] + fby)
+    ledger[L_PB] = sums[S_PB]
+    ledger[L_PV] = sums[S_PV]
+    ledger[L_FBX] = fbx
+    ledger[L_FBY] = fby
     if sums[S_NC] > 0:
-        led[L_TOUCHED] = 1.0
-    acc[A_N] += 1.0
-    acc[A_FXU] += sums[S_FXU]
-    acc[A_FXL] += sums[S_FXL]
-    acc[A_FYU] += sums[S_FYU]
-    acc[A_FYL] += sums[S_FYL]
-    acc[A_NC] += sums[S_NC]
-    acc[A_NCI] += sums[S_NCI]
-    acc[A_OVL] = max(acc[A_OVL], sums[S_OVL])
-    acc[A_IT] += its
-    acc[A_ITMAX] = max(acc[A_ITMAX], its)
+        ledger[L_TOUCHED] = 1.0
+    accumulator[A_N] += 1.0
+    accumulator[A_FXU] += sums[S_FXU]
+    accumulator[A_FXL] += sums[S_FXL]
+    accumulator[A_FYU] += sums[S_FYU]
+    accumulator[A_FYL] += sums[S_FYL]
+    accumulator[A_NC] += sums[S_NC]
+    accumulator[A_NCI] += sums[S_NCI]
+    accumulator[A_OVL] = max(accumulator[A_OVL], sums[S_OVL])
+    accumulator[A_IT] += its
+    accumulator[A_ITMAX] = max(accumulator[A_ITMAX], its)
     if not converged:
-        acc[A_UNCONV] += 1.0
-    acc[A_RES] = max(acc[A_RES], ratio)
-    acc[A_MV] += matvecs
-    acc[A_FROZEN] += frozen
-    acc[A_STALE] += sums[S_STALE]
-    kt, kr, rs, rst = _disc_sums(st, slot, rate, reynolds, discs)
+        accumulator[A_UNCONV] += 1.0
+    accumulator[A_RES] = max(accumulator[A_RES], ratio)
+    accumulator[A_MV] += matvecs
+    accumulator[A_FROZEN] += frozen
+    accumulator[A_STALE] += sums[S_STALE]
+    kt, kr, rs, rst = _disc_sums(state, slot, rate, reynolds, discs)
     if reynolds:
-        acc[A_RS] += rs
-        acc[A_RST] += rst
-    acc[A_KT] += kt
-    acc[A_KR] += kr
-    led[L_K] = kt + kr
-    led[L_U] = sums[S_U]
+        accumulator[A_RS] += rs
+        accumulator[A_RST] += rst
+    accumulator[A_KT] += kt
+    accumulator[A_KR] += kr
+    ledger[L_K] = kt + kr
+    ledger[L_U] = sums[S_U]
 
 
 SERIES_COLUMNS = (
@@ -220,22 +223,24 @@ RAW_FIELDS = (
 )
 
 
-def native_raw(acc: np.ndarray, led: np.ndarray, st: State) -> dict[str, float]:
+def native_raw(accumulator: np.ndarray, ledger: np.ndarray, state: State) -> dict[str, float]:
     """Raw sample quantities of a native run from its accumulator, ledger and
     state, its discs in the order of their ranks (the end values are sums
     over them: _Runner.ranked_state)."""
-    inner = st.kind == 0
+    inner = state.kind == 0
     return {
-        "steps": acc[A_N], "fxu": acc[A_FXU], "fxl": acc[A_FXL], "fyu": acc[A_FYU], "fyl": acc[A_FYL],
-        "rs": acc[A_RS], "rst": acc[A_RST], "kt_sum": acc[A_KT], "kr_sum": acc[A_KR],
-        "contact_ends": acc[A_NC] + acc[A_NCI],  # 2 per disc-disc contact, 1 per disc-row contact
-        "ke_trans": float(0.5 * np.sum(st.m[inner] * (st.vx[inner] ** 2 + st.vy[inner] ** 2))),
-        "ke_rot": float(0.5 * np.sum(st.inertia[inner] * st.w[inner] ** 2)),
-        "px": float(np.sum(st.m[inner] * st.vx[inner])), "py": float(np.sum(st.m[inner] * st.vy[inner])),
-        "work": led[L_W], "elastic": led[L_U], "diss_viscous": led[L_DV], "diss_friction": led[L_DF],
-        "ke0": led[L_K0], "elastic0": led[L_U0], "impulse_x": led[L_JX], "impulse_y": led[L_JY],
-        "overlap_max": acc[A_OVL], "its": acc[A_IT], "itmax": acc[A_ITMAX], "unconv": acc[A_UNCONV],
-        "resmax": acc[A_RES], "stale": acc[A_STALE], "matvecs": acc[A_MV], "frozen": acc[A_FROZEN],
+        "steps": accumulator[A_N], "fxu": accumulator[A_FXU], "fxl": accumulator[A_FXL],
+        "fyu": accumulator[A_FYU], "fyl": accumulator[A_FYL],
+        "rs": accumulator[A_RS], "rst": accumulator[A_RST], "kt_sum": accumulator[A_KT], "kr_sum": accumulator[A_KR],
+        "contact_ends": accumulator[A_NC] + accumulator[A_NCI],  # 2 per disc-disc contact, 1 per disc-row contact
+        "ke_trans": float(0.5 * np.sum(state.m[inner] * (state.vx[inner] ** 2 + state.vy[inner] ** 2))),
+        "ke_rot": float(0.5 * np.sum(state.inertia[inner] * state.w[inner] ** 2)),
+        "px": float(np.sum(state.m[inner] * state.vx[inner])), "py": float(np.sum(state.m[inner] * state.vy[inner])),
+        "work": ledger[L_W], "elastic": ledger[L_U], "diss_viscous": ledger[L_DV], "diss_friction": ledger[L_DF],
+        "ke0": ledger[L_K0], "elastic0": ledger[L_U0], "impulse_x": ledger[L_JX], "impulse_y": ledger[L_JY],
+        "overlap_max": accumulator[A_OVL], "its": accumulator[A_IT], "itmax": accumulator[A_ITMAX],
+        "unconv": accumulator[A_UNCONV], "resmax": accumulator[A_RES], "stale": accumulator[A_STALE],
+        "matvecs": accumulator[A_MV], "frozen": accumulator[A_FROZEN],
     }
 
 

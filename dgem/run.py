@@ -351,24 +351,26 @@ def versions() -> dict[str, str]:
             "numba": numba.__version__, "pandas": pd.__version__}
 
 
-def state_frame(scene: Scene, st: State) -> pd.DataFrame:
+def state_frame(scene: Scene, state: State) -> pd.DataFrame:
     """One row per disc: id, x (wrapped into [0, L)), y, vx, vy, omega, d, m, boundary, wall."""
     L = scene.domain.length
-    x = np.mod(st.x, L) if L > 0 else st.x.copy()
-    return pd.DataFrame({"id": np.arange(len(x)), "x": x, "y": st.y, "vx": st.vx, "vy": st.vy, "omega": st.w,
-                         "d": 2.0 * st.r, "m": st.m, "boundary": (st.kind != 0).astype(int), "wall": st.kind})
+    x = np.mod(state.x, L) if L > 0 else state.x.copy()
+    return pd.DataFrame({"id": np.arange(len(x)), "x": x, "y": state.y, "vx": state.vx, "vy": state.vy,
+                         "omega": state.w,
+                         "d": 2.0 * state.r, "m": state.m, "boundary": (state.kind != 0).astype(int),
+                         "wall": state.kind})
 
 
-def _permuted(st: State, order: np.ndarray) -> State:
-    """A copy of ``st`` with disc q taken from ``order[q]``."""
-    return State(*(np.ascontiguousarray(a[order]) for a in st))
+def _permuted(state: State, order: np.ndarray) -> State:
+    """A copy of ``state`` with disc q taken from ``order[q]``."""
+    return State(*(np.ascontiguousarray(a[order]) for a in state))
 
 
-def _in_scene_order(st: State) -> State:
-    """A copy of the memory-ordered ``st`` in the scene's disc order (``st.sid``)."""
-    out = State(*(np.empty_like(a) for a in st))
-    for a, b in zip(st, out):
-        b[st.sid] = a
+def _in_scene_order(state: State) -> State:
+    """A copy of the memory-ordered ``state`` in the scene's disc order (``state.sid``)."""
+    out = State(*(np.empty_like(a) for a in state))
+    for a, b in zip(state, out):
+        b[state.sid] = a
     return out
 
 
@@ -397,19 +399,19 @@ class _Runner:
         self.iprm = integrator.vector(rc.param_dict)
         law = LAWS[scene.law]
         self.law, self.force_kernel = law.compiled(scene.material, specialise)
-        self.prm = law.params(scene.material)
+        self.law_params = law.params(scene.material)
         n = scene.particles.n
         start = make_state(scene)
         self.L = float(scene.domain.length)
         canonical = memory_order(start.x, start.y, start.r, self.L)
         start.rank[canonical] = np.arange(n)
         self.order = canonical if order is None else np.asarray(order, dtype=np.int64)
-        self.st = _permuted(start, self.order)
-        self.nb = make_pairs(n)
-        self.wk = make_work(n, self.nb.i.shape[0], self.krylov)
+        self.state = _permuted(start, self.order)
+        self.pairs = make_pairs(n)
+        self.work = make_work(n, self.pairs.i.shape[0], self.krylov)
         self.sums = np.zeros(N_SUMS)
-        self.acc = np.zeros(N_ACC)
-        self.led = np.zeros(N_LED)
+        self.accumulator = np.zeros(N_ACC)
+        self.ledger = np.zeros(N_LED)
         pp = particle_params(scene)
         self.skin = config.SKIN_FRACTION * float(2.0 * pp["r"].min())
         self.reynolds = "reynolds" in scene.observables
@@ -417,12 +419,12 @@ class _Runner:
 
     def scene_state(self) -> State:
         """A copy of the state with the discs in the scene's order."""
-        return _in_scene_order(self.st)
+        return _in_scene_order(self.state)
 
     def ranked_state(self) -> State:
         """A copy of the state with the discs in the order of their ranks
         (what the sums over discs outside the compiled loop run over)."""
-        return _permuted(self.st, self.nb.slot)
+        return _permuted(self.state, self.pairs.slot)
 
     def renumber(self, order: np.ndarray) -> None:
         """Move the discs to other slots between two steps: slot q takes the
@@ -432,55 +434,55 @@ class _Runner:
         the discs.  The old list (``*_old``) is not moved: the next rebuild
         overwrites it before reading it."""
         order = np.asarray(order, dtype=np.int64)
-        n = len(self.st.x)
+        n = len(self.state.x)
         if not np.array_equal(np.sort(order), np.arange(n)):
             raise ValueError(f"order: must be a permutation of the {n} slots")
         renamed = np.empty(n, np.int64)
         renamed[order] = np.arange(n)
-        self.st = _permuted(self.st, order)
-        k = int(self.nb.n[0])
-        self.nb.i[:k] = renamed[self.nb.i[:k]]
-        self.nb.j[:k] = renamed[self.nb.j[:k]]
-        self.nb.xref[:] = self.nb.xref[order]
-        self.nb.yref[:] = self.nb.yref[order]
-        _set_slots(self.st.rank, self.nb.slot, self.nb.ordered)
+        self.state = _permuted(self.state, order)
+        k = int(self.pairs.n[0])
+        self.pairs.i[:k] = renamed[self.pairs.i[:k]]
+        self.pairs.j[:k] = renamed[self.pairs.j[:k]]
+        self.pairs.xref[:] = self.pairs.xref[order]
+        self.pairs.yref[:] = self.pairs.yref[order]
+        _set_slots(self.state.rank, self.pairs.slot, self.pairs.ordered)
         self.order = self.order[order]
 
     def grow(self, capacity: int) -> None:
-        self.nb = grow_pairs(self.nb, capacity)
-        self.wk = make_work(len(self.st.x), capacity, self.krylov)
+        self.pairs = grow_pairs(self.pairs, capacity)
+        self.work = make_work(len(self.state.x), capacity, self.krylov)
 
     def init(self) -> None:
         while True:
-            code = _init(self.kernel, self.st, self.nb, self.wk, self.law, self.prm, self.rc.dt, self.L,
+            code = _init(self.kernel, self.state, self.pairs, self.work, self.law, self.law_params, self.rc.dt, self.L,
                          self.skin, self.sums)
             if code == 0:
                 break
-            self.nb = make_pairs(len(self.st.x), int(config.NEIGHBOUR_GROWTH * self.nb.i.shape[0]))
-            self.wk = make_work(len(self.st.x), self.nb.i.shape[0], self.krylov)
-        if self.nb.n[0] > config.NEIGHBOUR_FILL * self.nb.i.shape[0]:
-            self.grow(int(config.NEIGHBOUR_GROWTH * self.nb.i.shape[0]))
-        _ledger_start(self.st, self.nb.slot, self.sums, self.led, self.wk.chunks.discs)
+            self.pairs = make_pairs(len(self.state.x), int(config.NEIGHBOUR_GROWTH * self.pairs.i.shape[0]))
+            self.work = make_work(len(self.state.x), self.pairs.i.shape[0], self.krylov)
+        if self.pairs.n[0] > config.NEIGHBOUR_FILL * self.pairs.i.shape[0]:
+            self.grow(int(config.NEIGHBOUR_GROWTH * self.pairs.i.shape[0]))
+        _ledger_start(self.state, self.pairs.slot, self.sums, self.ledger, self.work.chunks.discs)
 
     def advance(self, nsteps: int) -> tuple[int, int]:
         rc = self.rc
-        return _advance(self.kernel, self.st, self.nb, self.wk, self.law, self.prm, rc.dt, self.L, self.skin,
-                        self.iprm, self.step, nsteps, float(self.scene.boundary.rate), self.reynolds,
+        return _advance(self.kernel, self.state, self.pairs, self.work, self.law, self.law_params, rc.dt, self.L,
+                        self.skin, self.iprm, self.step, nsteps, float(self.scene.boundary.rate), self.reynolds,
                         bool(self.scene.run.stop_at_separation), config.MAX_OVERLAP_FRACTION,
-                        config.ENERGY_GROWTH_FACTOR, config.NEIGHBOUR_FILL, self.sums, self.acc, self.led)
+                        config.ENERGY_GROWTH_FACTOR, config.NEIGHBOUR_FILL, self.sums, self.accumulator, self.ledger)
 
     # ---- checkpoint --------------------------------------------------------
     def save(self, folder: RunFolder, key: str, rows: list, traj: list, traj_t: list, wall_s: float,
              in_sample: int = 0) -> None:
         """Checkpoint everything the loop carries; ``in_sample``: steps already
-        accumulated into the current sample (``acc``), 0 at a sample boundary."""
-        k = int(self.nb.n[0])
-        arrays = {f"st_{f}": getattr(self.st, f) for f in State._fields}
-        arrays.update({f"nb_{f}": getattr(self.nb, f)[:k] for f in ("i", "j", "off", "hist", "touch")})
-        arrays.update(nb_xref=self.nb.xref, nb_yref=self.nb.yref, nb_nbuild=self.nb.nbuild,
-                      nb_cap=np.array([self.nb.i.shape[0]]), led=self.led, sums=self.sums,
+        accumulated into the current sample (``accumulator``), 0 at a sample boundary."""
+        k = int(self.pairs.n[0])
+        arrays = {f"st_{f}": getattr(self.state, f) for f in State._fields}
+        arrays.update({f"nb_{f}": getattr(self.pairs, f)[:k] for f in ("i", "j", "off", "hist", "touch")})
+        arrays.update(nb_xref=self.pairs.xref, nb_yref=self.pairs.yref, nb_nbuild=self.pairs.nbuild,
+                      nb_cap=np.array([self.pairs.i.shape[0]]), led=self.ledger, sums=self.sums,
                       step=np.array([self.step]), rows=np.array(rows, dtype=np.float64).reshape(-1, len(SERIES_COLUMNS)),
-                      wall_s=np.array([wall_s]), key=np.array([key]), acc=self.acc, order=self.order,
+                      wall_s=np.array([wall_s]), key=np.array([key]), acc=self.accumulator, order=self.order,
                       in_sample=np.array([in_sample]))
         if traj:
             arrays["traj"] = np.stack(traj)
@@ -502,18 +504,19 @@ class _Runner:
                 return f"{RunFolder.CHECKPOINT} belongs to another run"
             if not np.array_equal(z["order"], self.order):
                 return f"{RunFolder.CHECKPOINT} holds the discs in another order"
-            st = State(*(z[f"st_{f}"].copy() for f in State._fields))
-            nb = make_pairs(len(st.x), int(z["nb_cap"][0]))
+            state = State(*(z[f"st_{f}"].copy() for f in State._fields))
+            pairs = make_pairs(len(state.x), int(z["nb_cap"][0]))
             k = len(z["nb_i"])
             for f in ("i", "j", "off", "hist", "touch"):
-                getattr(nb, f)[:k] = z[f"nb_{f}"]
-            nb.n[0] = k
-            nb.xref[:] = z["nb_xref"]
-            nb.yref[:] = z["nb_yref"]
-            nb.nbuild[:] = z["nb_nbuild"]
-            _set_slots(st.rank, nb.slot, nb.ordered)
-            led, sums, acc = (np.array(z[n], dtype=float) for n in ("led", "sums", "acc"))
-            if led.shape != self.led.shape or sums.shape != self.sums.shape or acc.shape != self.acc.shape:
+                getattr(pairs, f)[:k] = z[f"nb_{f}"]
+            pairs.n[0] = k
+            pairs.xref[:] = z["nb_xref"]
+            pairs.yref[:] = z["nb_yref"]
+            pairs.nbuild[:] = z["nb_nbuild"]
+            _set_slots(state.rank, pairs.slot, pairs.ordered)
+            ledger, sums, accumulator = (np.array(z[n], dtype=float) for n in ("led", "sums", "acc"))
+            if (ledger.shape != self.ledger.shape or sums.shape != self.sums.shape
+                    or accumulator.shape != self.accumulator.shape):
                 raise ValueError("reduction arrays of another shape")
             step = int(z["step"][0])
             rows = [list(r) for r in z["rows"]]
@@ -522,9 +525,9 @@ class _Runner:
             got = rows, traj, traj_t, float(z["wall_s"][0]), int(z["in_sample"][0])
         except (KeyError, ValueError, IndexError, TypeError) as e:
             return f"{RunFolder.CHECKPOINT} is damaged ({type(e).__name__})"
-        self.st, self.nb = st, nb
-        self.wk = make_work(len(st.x), nb.i.shape[0], self.krylov)
-        self.led[:], self.sums[:], self.acc[:] = led, sums, acc
+        self.state, self.pairs = state, pairs
+        self.work = make_work(len(state.x), pairs.i.shape[0], self.krylov)
+        self.ledger[:], self.sums[:], self.accumulator[:] = ledger, sums, accumulator
         self.step = step
         return got
 
@@ -559,15 +562,15 @@ def branch(source: _Runner, method: str, dt: float, *, allow_unstable_dt: bool =
     steps = int(round(t / dt))
     if abs(steps * dt - t) > 1e-9 * max(t, dt):
         raise RunError(f"dt = {dt!r}: the source's time {t!r} s is not a whole number of such steps")
-    runner.st = State(*(a.copy() for a in source.st))
-    runner.nb = type(source.nb)(*(a.copy() for a in source.nb))
-    runner.wk = make_work(len(runner.st.x), runner.nb.i.shape[0], runner.krylov)
+    runner.state = State(*(a.copy() for a in source.state))
+    runner.pairs = type(source.pairs)(*(a.copy() for a in source.pairs))
+    runner.work = make_work(len(runner.state.x), runner.pairs.i.shape[0], runner.krylov)
     runner.step = steps
-    code = _init(runner.kernel, runner.st, runner.nb, runner.wk, runner.law, runner.prm, rc.dt, runner.L,
+    code = _init(runner.kernel, runner.state, runner.pairs, runner.work, runner.law, runner.law_params, rc.dt, runner.L,
                  runner.skin, runner.sums)
     if code != 0:
         raise RunError(f"branch: the set-up evaluation failed ({STATUS_TEXT.get(code, code)})")
-    _ledger_start(runner.st, runner.nb.slot, runner.sums, runner.led, runner.wk.chunks.discs)
+    _ledger_start(runner.state, runner.pairs.slot, runner.sums, runner.ledger, runner.work.chunks.discs)
     return runner
 
 
@@ -591,10 +594,10 @@ def loop_seconds(scene: Scene, method: str, steps: int, *, specialise: bool = Tr
     return wall, runner.force_kernel
 
 
-def _snapshot(scene: Scene, st: State) -> np.ndarray:
+def _snapshot(scene: Scene, state: State) -> np.ndarray:
     L = scene.domain.length
-    x = np.mod(st.x, L) if L > 0 else st.x
-    return np.stack([x, st.y, st.vx, st.vy, st.w])
+    x = np.mod(state.x, L) if L > 0 else state.x
+    return np.stack([x, state.y, state.vx, state.vy, state.w])
 
 
 def run(scene: Scene, method: str, out: str | Path, *, dt: float | None = None, allow_unstable_dt: bool = False,
@@ -730,10 +733,10 @@ class _NativeRun:
         R, rc = self.runner, self.rc
         n = min(self.per_sample, self.total - (R.step - self.partial))
         if self.partial == 0:
-            R.acc[:] = 0.0
+            R.accumulator[:] = 0.0
         done, self.partial = self.partial, 0
         self.at_boundary = False
-        chunk = max(1, config.ADVANCE_PARTICLE_STEPS // max(len(R.st.x), 1))
+        chunk = max(1, config.ADVANCE_PARTICLE_STEPS // max(len(R.state.x), 1))
         while done < n:
             t0 = time.perf_counter()
             code, k = R.advance(min(n - done, chunk))
@@ -741,7 +744,7 @@ class _NativeRun:
             R.step += k
             done += k
             if code == GROW:
-                R.grow(int(config.NEIGHBOUR_GROWTH * R.nb.i.shape[0]))
+                R.grow(int(config.NEIGHBOUR_GROWTH * R.pairs.i.shape[0]))
             elif code == SEPARATED:
                 self.status = "separated"
                 break
@@ -757,7 +760,7 @@ class _NativeRun:
         """The sample's row of eq. 48's series, the stop rule, a trajectory
         frame, and the state as the last good one."""
         R, scene = self.runner, self.scene
-        row = series_row(native_raw(R.acc, R.led, R.ranked_state()), step=R.step, dt=self.rc.dt,
+        row = series_row(native_raw(R.accumulator, R.ledger, R.ranked_state()), step=R.step, dt=self.rc.dt,
                          rate=scene.boundary.rate, height=scene.boundary.height, area=scene.region_area,
                          n_interior=scene.n_interior)
         self.rows.append([row[c] for c in SERIES_COLUMNS])
@@ -786,7 +789,7 @@ class _NativeRun:
             "steps": int(R.step), "steps_requested": self.total, "steps_per_sample": self.per_sample,
             "samples": len(series), "wall_s": self.wall_s, "setup_s": self.setup_s, "resumed": self.resumed,
             "threads": kernel_threads(), "force_kernel": R.force_kernel,
-            "neighbour_rebuilds": int(R.nb.nbuild[0]), "pair_capacity": int(R.nb.i.shape[0]),
+            "neighbour_rebuilds": int(R.pairs.nbuild[0]), "pair_capacity": int(R.pairs.i.shape[0]),
             "unconverged_steps": int(series["unconverged"].sum()) if len(series) else 0,
             "iterations_mean": float((series["iterations_mean"] * 1.0).mean()) if len(series) else None,
             "status": status, "failure": self.failure,

@@ -322,8 +322,8 @@ class RunFolder:
         meta = self.path / self.META
         stamps = {}
         for name in json.loads(meta.read_text())["files"]:
-            st = (self.path / name).stat()
-            stamps[name] = [st.st_size, st.st_ino, st.st_mtime_ns, st.st_ctime_ns]
+            state = (self.path / name).stat()
+            stamps[name] = [state.st_size, state.st_ino, state.st_mtime_ns, state.st_ctime_ns]
         return {"meta_sha256": sha256_file(meta), "files": stamps}
 
     def manifest(self) -> dict[str, list]:

@@ -240,10 +240,10 @@ def rank_of(rank, q):
 
 
 @njit(cache=True, inline="always")
-def ranks(st, nb):
-    """``st.rank``, or an empty view of it when every slot holds its own rank
-    (``nb.ordered``): what the kernels that order by rank take (:func:`rank_of`)."""
-    return st.rank[:0] if nb.ordered[0] != 0 else st.rank
+def ranks(state, pairs):
+    """``state.rank``, or an empty view of it when every slot holds its own rank
+    (``pairs.ordered``): what the kernels that order by rank take (:func:`rank_of`)."""
+    return state.rank[:0] if pairs.ordered[0] != 0 else state.rank
 
 
 def make_chunks(n: int, capacity: int) -> Chunks:
@@ -344,16 +344,17 @@ def make_work(n: int, capacity: int, krylov: int = 0) -> Work:
                 chunks=make_chunks(n, capacity))
 
 
-def grow_pairs(nb: Pairs, capacity: int) -> Pairs:
+def grow_pairs(pairs: Pairs, capacity: int) -> Pairs:
     """A larger pair list holding the same pairs and history."""
-    new = make_pairs(len(nb.xref), capacity)
-    k = int(nb.n[0])
-    for a, b in ((nb.i, new.i), (nb.j, new.j), (nb.off, new.off), (nb.hist, new.hist), (nb.touch, new.touch)):
+    new = make_pairs(len(pairs.xref), capacity)
+    k = int(pairs.n[0])
+    for a, b in ((pairs.i, new.i), (pairs.j, new.j), (pairs.off, new.off), (pairs.hist, new.hist), (pairs.touch,
+                                                                                                    new.touch)):
         b[:k] = a[:k]
     new.n[0] = k
-    new.xref[:] = nb.xref
-    new.yref[:] = nb.yref
-    new.nbuild[0] = nb.nbuild[0]
-    new.slot[:] = nb.slot
-    new.ordered[0] = nb.ordered[0]
+    new.xref[:] = pairs.xref
+    new.yref[:] = pairs.yref
+    new.nbuild[0] = pairs.nbuild[0]
+    new.slot[:] = pairs.slot
+    new.ordered[0] = pairs.ordered[0]
     return new

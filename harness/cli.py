@@ -119,12 +119,12 @@ _output = click.option("-o", "--output", type=click.Path(dir_okay=False, path_ty
 _dt = click.option("--dt", type=float, default=config.DT, show_default=True, help="time step stored in the scene (s)")
 
 
-def _emit(sc, output: Path | None) -> None:
+def _emit(scene, output: Path | None) -> None:
     if output is None:
-        click.echo(sc.to_toml(), nl=False)
+        click.echo(scene.to_toml(), nl=False)
         return
     try:
-        write_named_file(output, sc.to_toml())
+        write_named_file(output, scene.to_toml())
     except ValueError as e:
         _fail(f"--output {e}")
 
@@ -258,12 +258,12 @@ def run_cmd(scene_file, method, dt, out, allow_unstable_dt, force, no_resume, un
 
     The engines use their own contact law (meta.json records it beside the
     scene's) and write their deck, log and dumps to OUT/engine."""
-    sc = load(scene_file)
+    scene = load(scene_file)
     if until_ci is not None:
-        sc = sc.replace(run={"until_ci": until_ci})
-    method, params = _backend_solver(method, sc, params)
+        scene = scene.replace(run={"until_ci": until_ci})
+    method, params = _backend_solver(method, scene, params)
     try:
-        res = run_solver(sc, method, out, dt=dt, allow_unstable_dt=allow_unstable_dt, progress=not quiet,
+        res = run_solver(scene, method, out, dt=dt, allow_unstable_dt=allow_unstable_dt, progress=not quiet,
                          resume=not no_resume, force=force, **params)
     except RunInterrupted:
         raise  # a native run's checkpoint, said by the group

@@ -213,10 +213,10 @@ def cells(draw, law: str) -> Scene:
 @st.composite
 def papers(draw, law: str) -> Scene:
     packing = draw(st.sampled_from([0.5, 0.55, 0.6, 0.64]))
-    sc = builders.paper_cell("paper-A", packing, draw(_fraction(1.0, 50.0)), strain=1.0,
+    cell = builders.paper_cell("paper-A", packing, draw(_fraction(1.0, 50.0)), strain=1.0,
                              seed=draw(st.integers(1, 5)))
-    material, dt = _material_and_dt(law, list(sc.particles.d), list(sc.particles.wall), draw(materials()))
-    scene = _scene("differential paper-A", law, sc.particles, sc.domain, sc.boundary, material, dt)
+    material, dt = _material_and_dt(law, list(cell.particles.d), list(cell.particles.wall), draw(materials()))
+    scene = _scene("differential paper-A", law, cell.particles, cell.domain, cell.boundary, material, dt)
     assume(scene is not None)
     return scene
 

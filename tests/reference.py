@@ -50,9 +50,9 @@ def pairs_bruteforce_np(x, y, r, kind, L, skin):
     return out
 
 
-def law_ref(name, prm, n2, delta, ri, rj, vr2, wi, wj, br2, bwi, bwj, dt, h, update=True, d2=None):
+def law_ref(name, law_params, n2, delta, ri, rj, vr2, wi, wj, br2, bwi, bwj, dt, h, update=True, d2=None):
     """One contact, returns dict with force on i (3-vector), torques, history, energies."""
-    kn, kt, cn, ct, mu = prm
+    kn, kt, cn, ct, mu = law_params
     n = _v3(*n2)
     vr = _v3(*vr2)
     br = _v3(*br2)
@@ -143,7 +143,7 @@ def law_ref(name, prm, n2, delta, ri, rj, vr2, wi, wj, br2, bwi, bwj, dt, h, upd
     raise ValueError(name)
 
 
-def pair_forces_ref(name, prm, x, y, r, kind, v, w, b, bw, dt, pairs, hist, touch, update=True):
+def pair_forces_ref(name, law_params, x, y, r, kind, v, w, b, bw, dt, pairs, hist, touch, update=True):
     """Forces (N, 2), torques (N,), new history {pair: h}, touch, and sums."""
     n = len(x)
     F = np.zeros((n, 2))
@@ -156,13 +156,13 @@ def pair_forces_ref(name, prm, x, y, r, kind, v, w, b, bw, dt, pairs, hist, touc
         if dist >= r[i] + r[j]:
             if touch[k] and update:
                 h = hist[k]
-                tot["dDf"] += 0.5 * h[0] ** 2 / prm[1] if name == "kishino" else 0.5 * prm[1] * h @ h
+                tot["dDf"] += 0.5 * h[0] ** 2 / law_params[1] if name == "kishino" else 0.5 * law_params[1] * h @ h
             newt[k] = 0
             # liggghts keeps a stale history, unless the last rebuild found the pair apart
             newh[k] = hist[k].copy() if name == "liggghts" and touch[k] != 2 else np.zeros(2)
             continue
         h = hist[k] if (touch[k] or name == "liggghts") else np.zeros(2)
-        c = law_ref(name, prm, d / dist, r[i] + r[j] - dist, r[i], r[j], v[i] - v[j], w[i], w[j],
+        c = law_ref(name, law_params, d / dist, r[i] + r[j] - dist, r[i], r[j], v[i] - v[j], w[i], w[j],
                     b[i] - b[j], bw[i], bw[j], dt, h, update, d2=d)
         F[i] += c["F"][:2]
         F[j] -= c["F"][:2]

@@ -163,16 +163,17 @@ def test_registry_lookups_fail_with_the_allowed_names():
 
 
 def test_the_run_key_holds_every_parameter_of_the_integrator():
-    sc = builders.two_discs(0.006, 0.006, 1.0, 30.0)
+    scene = builders.two_discs(0.006, 0.006, 1.0, 30.0)
     dgem = INTEGRATORS["dgem-picard"]
-    keys = {run_key(sc, resolve(sc, dgem, params=p)) for p in
+    keys = {run_key(scene, resolve(scene, dgem, params=p)) for p in
             ({}, {"tol": 1e-6}, {"max_iter": 50}, {"tol": 1e-6, "max_iter": 50})}
     assert len(keys) == 4
-    assert run_key(sc, resolve(sc, dgem, params={"tol": 1e-8})) == run_key(sc, resolve(sc, dgem))  # the default
+    assert run_key(scene, resolve(scene, dgem, params={"tol": 1e-8})) == run_key(scene, resolve(scene,
+                                                                                                dgem))  # the default
     with pytest.raises(RunError, match=r"tol: not a parameter of verlet \(its parameters: none\)"):
-        resolve(sc, INTEGRATORS["verlet"], params={"tol": 1e-6})
+        resolve(scene, INTEGRATORS["verlet"], params={"tol": 1e-6})
     with pytest.raises(RunError, match=r"max_iter = 2.5: must be an integer in \[1, 2147483647\]"):
-        resolve(sc, dgem, params={"max_iter": 2.5})
+        resolve(scene, dgem, params={"max_iter": 2.5})
 
 
 def test_a_throwaway_backend_goes_through_run_key_campaign_and_figures(tmp_path):

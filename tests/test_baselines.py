@@ -57,12 +57,12 @@ def _tiny_cell(law="lammps") -> Scene:
     d = [db] * 8 + [0.01, 0.014, 0.006]
     wall = [-1] * 4 + [1] * 4 + [0, 0, 0]
     vx = [-0.25] * 4 + [0.25] * 4 + [-0.06, 0.04, 0.12]
-    sc = Scene(name="tiny cell", law=law, domain=Domain(length=0.04), boundary=Boundary(rate=10.0, height=h),
+    scene = Scene(name="tiny cell", law=law, domain=Domain(length=0.04), boundary=Boundary(rate=10.0, height=h),
                run=Run(strain=0.01, sample_strain=0.001),
                particles=Particles.from_arrays(x=x, y=y, d=d, vx=vx, vy=[0.0] * 11, omega=[0.0] * 8 + [1.0, -2.0, 3.0],
                                                wall=wall))
-    validate(sc)
-    return sc
+    validate(scene)
+    return scene
 
 
 @pytest.mark.parametrize("name", ENGINES)
@@ -70,9 +70,9 @@ def _tiny_cell(law="lammps") -> Scene:
 def test_golden_decks(name, scene_name):
     """The generated decks are exactly the reviewed ones (set DGEM_UPDATE_GOLDEN=1
     to rewrite them after an intended change, then review the diff)."""
-    sc = _tiny_cell(name) if scene_name == "tiny-cell" else builders.two_discs(0.006, 0.01, 1.0, 30.0, spin1=5.0)
+    scene = _tiny_cell(name) if scene_name == "tiny-cell" else builders.two_discs(0.006, 0.01, 1.0, 30.0, spin1=5.0)
     d = DECKS[name]
-    texts = {"data": d.data_file(sc), "in": d.input_script(sc, dt=1e-5, steps=1000, every=100, skin=0.0012,
+    texts = {"data": d.data_file(scene), "in": d.input_script(scene, dt=1e-5, steps=1000, every=100, skin=0.0012,
                                                               dump_every=100 if scene_name == "two-discs" else 0)}
     for kind, text in texts.items():
         path = GOLDEN / f"{name}-{scene_name}.{kind}"
@@ -91,12 +91,12 @@ def test_engine_two_disc_restitution(tmp_path, name):
     dt, and holds exactly the native Verlet result of its law (this is where
     mass, inertia and damping semantics are caught)."""
     dt = 1e-7
-    sc = builders.two_discs(0.006, 0.006, 1.0, 0.0, dt=dt, law=name)
-    sc = sc.replace(run={"duration": 1.6e-4})  # the engines run to the end; one contact time is 1.06e-4 s
-    e = engine.run(sc, name, tmp_path / "e")
+    scene = builders.two_discs(0.006, 0.006, 1.0, 0.0, dt=dt, law=name)
+    scene = scene.replace(run={"duration": 1.6e-4})  # the engines run to the end; one contact time is 1.06e-4 s
+    e = engine.run(scene, name, tmp_path / "e")
     assert e.status == "separated" and e.meta["law"] == name
-    run.run(sc, "verlet", tmp_path / "n", progress=False)
-    got, nat, want = two_body.measure(tmp_path / "e"), two_body.measure(tmp_path / "n"), two_body.analytic(sc)
+    run.run(scene, "verlet", tmp_path / "n", progress=False)
+    got, nat, want = two_body.measure(tmp_path / "e"), two_body.measure(tmp_path / "n"), two_body.analytic(scene)
     # max error of a single contact at this dt: the dashpot jump cn dt / m_eff ~ 1e-3
     assert got.restitution == pytest.approx(want.restitution, rel=2e-3)
     assert got.contact_time == pytest.approx(want.contact_time, rel=1e-3)
@@ -111,9 +111,9 @@ def test_engine_two_disc_restitution(tmp_path, name):
 @pytest.mark.parametrize("angle,spin", [(30.0, 50.0), (70.0, -200.0)])
 def test_oblique_impact_is_bit_identical(tmp_path, name, angle, spin):
     """Sliding, rotation, lever arms and history rotation: every step equal."""
-    sc = builders.two_discs(0.006, 0.010, 1.0, angle, spin1=spin, law=name, dt=2e-6).replace(run={"duration": 3e-4})
-    run.run(sc, "verlet", tmp_path / "n", progress=False)
-    engine.run(sc, name, tmp_path / "e")
+    scene = builders.two_discs(0.006, 0.010, 1.0, angle, spin1=spin, law=name, dt=2e-6).replace(run={"duration": 3e-4})
+    run.run(scene, "verlet", tmp_path / "n", progress=False)
+    engine.run(scene, name, tmp_path / "e")
     a, b = vars(RunFolder(tmp_path / "n").trajectory()), vars(RunFolder(tmp_path / "e").trajectory())
     assert len(a["t"]) == len(b["t"]) > 50
     for c in ("x", "y", "vx", "vy", "omega"):
@@ -123,15 +123,15 @@ def test_oblique_impact_is_bit_identical(tmp_path, name, angle, spin):
 def _sheared_36(law: str, steps: int = 400, seed: int = 5) -> Scene:
     """36 discs (18 interior, 2 x 9 row discs), random velocities and spins so
     that contacts slide from the first steps."""
-    sc = builders.paper_cell("paper-A", 0.65, 20.0, strain=1.0, seed=seed, law=law,
+    scene = builders.paper_cell("paper-A", 0.65, 20.0, strain=1.0, seed=seed, law=law,
                              interior=((8, 0.010), (6, 0.014), (4, 0.006)))
-    p = sc.particles.arrays()
+    p = scene.particles.arrays()
     rng = np.random.default_rng(seed)
     inner = p["wall"] == 0
     p["vx"][inner] += rng.normal(0, 0.5, inner.sum())
     p["vy"][inner] = rng.normal(0, 0.5, inner.sum())
     p["omega"][inner] = rng.normal(0, 100, inner.sum())
-    return sc.replace(particles=Particles.from_arrays(**p), run={"strain": 0.0, "duration": steps * 1e-5,
+    return scene.replace(particles=Particles.from_arrays(**p), run={"strain": 0.0, "duration": steps * 1e-5,
                                                                   "sample_strain": 0.0},
                       observables=("stress", "kinetic", "coordination", "trajectory"))
 
@@ -140,24 +140,24 @@ def _sheared_36(law: str, steps: int = 400, seed: int = 5) -> Scene:
 @needs("liggghts")
 @pytest.mark.parametrize("name", ENGINES)
 def test_step_by_step_in_a_sheared_cell(tmp_path, name):
-    sc = _sheared_36(name)
-    nat = run.run(sc, "verlet", tmp_path / "n", progress=False)
-    engine.run(sc, name, tmp_path / "e")
+    scene = _sheared_36(name)
+    nat = run.run(scene, "verlet", tmp_path / "n", progress=False)
+    engine.run(scene, name, tmp_path / "e")
     assert nat.series["diss_friction"].iloc[-1] > 0, "no sliding contacts: the test would not test friction"
     assert nat.series["coordination"].mean() > 0.3
     a, b = vars(RunFolder(tmp_path / "n").trajectory()), vars(RunFolder(tmp_path / "e").trajectory())
     cols = ("x", "y", "vx", "vy", "omega")
-    p = sc.particles.arrays()
+    p = scene.particles.arrays()
     # the first difference sits on a disc with three or more contacts
     first = next(k for k in range(len(a["t"])) if any(np.any(a[c][k] != b[c][k]) for c in cols))
     assert first > 5
-    pi, pj, off = pairs_within(a["x"][first], a["y"][first], 0.5 * p["d"], p["wall"], sc.domain.length, 0.0)
+    pi, pj, off = pairs_within(a["x"][first], a["y"][first], 0.5 * p["d"], p["wall"], scene.domain.length, 0.0)
     contacts = np.bincount(np.concatenate([pi, pj]), minlength=len(p["d"]))
     across = np.bincount(np.concatenate([pi, pj]), weights=np.tile(off != 0, 2), minlength=len(p["d"])) > 0
     differing = np.flatnonzero(np.any([a[c][first] != b[c][first] for c in ("vx", "vy", "omega")], axis=0))
     explained = (contacts[differing] >= 3) | (across[differing] & TWO_SIDED_IMAGES[name])
     assert np.all(explained), (first, differing, contacts[differing], across[differing])
-    L = sc.domain.length
+    L = scene.domain.length
     dx = np.abs((a["x"] - b["x"] + L / 2) % L - L / 2)
     assert dx.max() <= 1e-11 * 0.006
     assert np.abs(a["y"] - b["y"]).max() <= 1e-11 * 0.006
@@ -172,9 +172,9 @@ def test_the_bare_deck_runs_the_same_physics_without_the_reductions(tmp_path, na
     """make bench times the engines' bare decks: they must integrate the
     very same run (final state bit for bit) and differ from the production
     deck only by the sample block and guard."""
-    sc = _sheared_36(name, steps=300).replace(observables=("stress",))
-    full = engine.run(sc, name, tmp_path / "full")
-    bare = engine.loop_time(sc, name, tmp_path / "bare")
+    scene = _sheared_36(name, steps=300).replace(observables=("stress",))
+    full = engine.run(scene, name, tmp_path / "full")
+    bare = engine.loop_time(scene, name, tmp_path / "bare")
     assert bare["steps"] == 300 and bare["wall_s"] > 0
     kept = RunFolder(tmp_path / "full").state("final")
     assert list(bare["final"].columns) == list(kept.columns)
@@ -188,12 +188,12 @@ def test_the_bare_deck_runs_the_same_physics_without_the_reductions(tmp_path, na
 def test_stale_shear_history_is_what_makes_liggghts_agree(tmp_path):
     """Reproducing LIGGGHTS needs its stale history: the same law with the
     history reset at opening drifts away as soon as a stale contact resumes."""
-    sc = _sheared_36("liggghts", steps=600)
-    engine.run(sc, "liggghts", tmp_path / "e")
+    scene = _sheared_36("liggghts", steps=600)
+    engine.run(scene, "liggghts", tmp_path / "e")
     b = vars(RunFolder(tmp_path / "e").trajectory())
     dev = {}
     for law in ("liggghts", "liggghts-fresh"):
-        r = run.run(sc.replace(law=law), "verlet", tmp_path / law, progress=False)
+        r = run.run(scene.replace(law=law), "verlet", tmp_path / law, progress=False)
         a = vars(RunFolder(tmp_path / law).trajectory())
         dev[law] = np.abs(a["vx"] - b["vx"]).max()
         if law == "liggghts":
@@ -208,9 +208,9 @@ def test_steady_tau_agrees_with_native_verlet(tmp_path):
     mean tau of LAMMPS and of native Verlet with the lammps law agree within
     their combined 95% confidence interval (block means of the second half).
     The trajectories are chaotic, so this is a statistical comparison."""
-    sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=20.0, seed=1, law="lammps")
-    e = engine.run(sc, "lammps", tmp_path / "e")
-    n = run.run(sc, "verlet", tmp_path / "n", progress=False)
+    scene = builders.paper_cell("paper-A", 0.5, 10.0, strain=20.0, seed=1, law="lammps")
+    e = engine.run(scene, "lammps", tmp_path / "e")
+    n = run.run(scene, "verlet", tmp_path / "n", progress=False)
     for col in ("tau", "sigma_yy", "tau_R"):
         a, b = block_mean(steady(e.series[col])), block_mean(steady(n.series[col]))
         assert a.mean > 0 and b.mean > 0
@@ -231,20 +231,20 @@ def test_engine_missing_is_reported(tmp_path, monkeypatch):
 def test_scene_an_engine_cannot_express(tmp_path):
     import dataclasses
 
-    sc = _tiny_cell().replace(material=dataclasses.replace(Material(), cn=0.0))
+    scene = _tiny_cell().replace(material=dataclasses.replace(Material(), cn=0.0))
     with pytest.raises(CannotExpress, match=r"lammps: material.ct = 0.35 with material.cn = 0"):
-        engine.run(sc, "lammps", tmp_path)
+        engine.run(scene, "lammps", tmp_path)
 
 
 @pytest.mark.parametrize("name", ENGINES)
 def test_an_engine_refuses_an_adaptive_length_before_writing(tmp_path, name):
     """A deck runs its whole length: run.until_ci is refused, naming the
     field, before anything is written (installed or not)."""
-    sc = _tiny_cell().replace(run={"until_ci": 0.02})
+    scene = _tiny_cell().replace(run={"until_ci": 0.02})
     with pytest.raises(CannotExpress, match=rf"{name}: run.until_ci = 0.02: an engine runs the whole length"):
-        engine.run(sc, name, tmp_path / "out")
+        engine.run(scene, name, tmp_path / "out")
     with pytest.raises(CannotExpress, match="run.until_ci"):
-        engine.loop_time(sc, name, tmp_path / "work")
+        engine.loop_time(scene, name, tmp_path / "work")
     assert not (tmp_path / "out").exists() and not (tmp_path / "work").exists()
 
 
@@ -345,8 +345,8 @@ def test_killing_dgem_kills_its_engine(tmp_path):
 
     from dgem import scene as scene_mod
 
-    sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=5000.0, seed=1)  # minutes of engine time
-    scene_mod.save(sc, tmp_path / "a.toml")
+    scene = builders.paper_cell("paper-A", 0.5, 10.0, strain=5000.0, seed=1)  # minutes of engine time
+    scene_mod.save(scene, tmp_path / "a.toml")
     p = subprocess.Popen([sys.executable, "-m", "harness", "run", str(tmp_path / "a.toml"), "--method", "lammps",
                           "--out", str(tmp_path / "o"), "-q"], stderr=subprocess.DEVNULL)
     work = (tmp_path / "o" / "engine").resolve()
@@ -396,10 +396,10 @@ def test_an_unstable_engine_run_fails_like_a_native_one(tmp_path, name):
     from dgem.stability import dt_limit
     from baselines.backend import solver
 
-    sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=1)
-    dt = 3.0 * dt_limit(sc, solver(name).stability_factor)
+    scene = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=1)
+    dt = 3.0 * dt_limit(scene, solver(name).stability_factor)
     with pytest.raises(run.RunFailed, match="run unstable at step") as e:
-        engine.run(sc, name, tmp_path / "a", dt=dt, allow_unstable_dt=True)
+        engine.run(scene, name, tmp_path / "a", dt=dt, allow_unstable_dt=True)
     folder = RunFolder(tmp_path / "a")
     assert folder.meta()["status"] == "unstable" and folder.meta()["failure"]["step"] > 0
     # the message says which state last_good_state.csv holds (it said "t = 0 s" after 9 samples)
@@ -408,7 +408,7 @@ def test_an_unstable_engine_run_fails_like_a_native_one(tmp_path, name):
             "last_good_state.csv (the initial state: no frame was dumped before the failure)") in str(e.value)
     assert folder.has("last_good_state.csv") and not folder.has("final_state.csv")
     assert folder.finished(folder.meta()["key"]) is None
-    scene_mod.save(sc, tmp_path / "a.toml")
+    scene_mod.save(scene, tmp_path / "a.toml")
     p = subprocess.run([sys.executable, "-m", "harness", "run", str(tmp_path / "a.toml"), "--method", name,
                         "--dt", repr(dt), "--allow-unstable-dt", "--out", str(tmp_path / "b"), "-q"],
                        capture_output=True, text=True)
@@ -420,13 +420,13 @@ def test_an_engine_that_loses_a_disc_keeps_no_sample_after_it(tmp_path, name):
     """The native escape test's disc (1e4 m/s up, from the disc nearest the
     upper row) in an engine: LIGGGHTS dropped it silently, ran on with 51 of
     52 discs, and its 9 samples of the smaller system were kept as the run's."""
-    sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=3)
-    p = sc.particles.arrays()
+    scene = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=3)
+    p = scene.particles.arrays()
     inner = np.flatnonzero(p["wall"] == 0)
     vy = np.array(p["vy"], float)
     vy[inner[np.argmax(p["y"][inner])]] = 1e4
     with pytest.raises(run.RunFailed, match=r"Lost atoms.*wrote 0 samples"):
-        engine.run(sc.replace(particles={"vy": vy}), name, tmp_path)
+        engine.run(scene.replace(particles={"vy": vy}), name, tmp_path)
     folder = RunFolder(tmp_path)
     # stopped at the first sample step, the first after the loss
     assert folder.meta()["status"] == "unstable" and len(folder.series()) == 0
@@ -442,14 +442,14 @@ def test_a_contact_apart_at_a_rebuild_loses_its_history_as_in_liggghts(tmp_path)
     (keep it until the next rebuild) put a disc 2e-5 m off LIGGGHTS by step
     600; now native Verlet of the liggghts law stays within round-off
     (measured 2.3e-15 m)."""
-    sc = builders.paper_cell("paper-A", 0.64, 30.0, strain=1.0, seed=1)
+    scene = builders.paper_cell("paper-A", 0.64, 30.0, strain=1.0, seed=1)
     dt, steps = 5.2e-5, 600
-    sc = dataclasses.replace(
-        sc, law="liggghts",
-        material=dataclasses.replace(sc.material, kn=1545.0, kt=1236.0, cn=0.3, ct=0.2, friction_deg=39.8),
-        run=dataclasses.replace(sc.run, dt=dt, strain=steps * dt * 30.0, sample_strain=10 * dt * 30.0))
-    run.run(sc, "verlet", tmp_path / "n", allow_unstable_dt=True)
-    engine.run(sc, "liggghts", tmp_path / "e", allow_unstable_dt=True)
+    scene = dataclasses.replace(
+        scene, law="liggghts",
+        material=dataclasses.replace(scene.material, kn=1545.0, kt=1236.0, cn=0.3, ct=0.2, friction_deg=39.8),
+        run=dataclasses.replace(scene.run, dt=dt, strain=steps * dt * 30.0, sample_strain=10 * dt * 30.0))
+    run.run(scene, "verlet", tmp_path / "n", allow_unstable_dt=True)
+    engine.run(scene, "liggghts", tmp_path / "e", allow_unstable_dt=True)
     nat, eng = (RunFolder(tmp_path / k).state("final") for k in ("n", "e"))
     for col in ("x", "y"):
         assert np.abs(nat[col] - eng[col]).max() < 1e-12, col  # round-off grown over 600 steps
@@ -468,10 +468,10 @@ def test_a_stale_history_touching_again_at_a_rebuild_resumes_as_in_liggghts(tmp_
 
     from .differential import compare
 
-    sc = scene_mod.load(Path(__file__).parent / "regression" / "liggghts-retouch-at-rebuild.toml")
-    run.run(sc, "verlet", tmp_path / "n", progress=False)
-    engine.run(sc, "liggghts", tmp_path / "e")
-    verdict = compare(sc, RunFolder(tmp_path / "n").trajectory(), RunFolder(tmp_path / "e").trajectory())
+    scene = scene_mod.load(Path(__file__).parent / "regression" / "liggghts-retouch-at-rebuild.toml")
+    run.run(scene, "verlet", tmp_path / "n", progress=False)
+    engine.run(scene, "liggghts", tmp_path / "e")
+    verdict = compare(scene, RunFolder(tmp_path / "n").trajectory(), RunFolder(tmp_path / "e").trajectory())
     assert verdict.ok, verdict.why
 
 
@@ -493,20 +493,20 @@ def test_strong_dashpots_inside_the_damped_limit_trip_no_guard(tmp_path):
     from .differential import compare
 
     mat = Material(kn=1953.29, kt=1780.98, cn=0.97055, ct=0.71262, friction_deg=26.65)
-    sc = builders.two_discs(0.003422, 0.0133, 0.0318, 9.001, material=mat, law="lammps", dt=7.864e-5)
+    scene = builders.two_discs(0.003422, 0.0133, 0.0318, 9.001, material=mat, law="lammps", dt=7.864e-5)
     verlet = INTEGRATORS["verlet"]
-    dt = 0.9 * dt_limit(sc, verlet.stability_factor, verlet.damped_limit)
-    sc = sc.replace(run={"dt": dt, "sample_interval": dt, "stop_at_separation": False,
-                         "duration": min(sc.run.duration, 400 * dt)})
-    native = run.run(sc, "verlet", tmp_path / "n", progress=False)
+    dt = 0.9 * dt_limit(scene, verlet.stability_factor, verlet.damped_limit)
+    scene = scene.replace(run={"dt": dt, "sample_interval": dt, "stop_at_separation": False,
+                         "duration": min(scene.run.duration, 400 * dt)})
+    native = run.run(scene, "verlet", tmp_path / "n", progress=False)
     assert native.status == "completed"
     s = native.series
-    energy = (s.ke_trans + s.ke_rot + s.elastic).to_numpy() / engine._kinetic0(sc)
+    energy = (s.ke_trans + s.ke_rot + s.elastic).to_numpy() / engine._kinetic0(scene)
     # passive (no rows): K + U never rises above its start (measured: 1.0, then down to 0.017); the guard allows 2
     assert energy.max() <= 1.0 + 1e-6 and energy[-1] < 0.1
-    eng = engine.run(sc, "lammps", tmp_path / "e")
+    eng = engine.run(scene, "lammps", tmp_path / "e")
     assert eng.status == "completed"
-    verdict = compare(sc, RunFolder(tmp_path / "n").trajectory(), RunFolder(tmp_path / "e").trajectory())
+    verdict = compare(scene, RunFolder(tmp_path / "n").trajectory(), RunFolder(tmp_path / "e").trajectory())
     assert verdict.ok, verdict.why
 
 
@@ -532,10 +532,10 @@ def _fast_disc_cell() -> Scene:
     """The paper-A cell with one interior disc launched at 100 m/s: its
     contacts are far too soft to stop it (stopping distance v sqrt(m / kn) of
     about 0.3 m), so it runs through its neighbours between any two samples."""
-    sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=1)
-    p = sc.particles.arrays()
+    scene = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=1)
+    p = scene.particles.arrays()
     p["vx"][np.flatnonzero(p["wall"] == 0)[0]] = 100.0
-    return dataclasses.replace(sc, particles=Particles.from_arrays(**p))
+    return dataclasses.replace(scene, particles=Particles.from_arrays(**p))
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=needs(n)) for n in ENGINES])
@@ -546,11 +546,11 @@ def test_a_disc_run_through_its_neighbours_fails_in_the_engines_at_the_native_st
     path the engine's reduction takes (LAMMPS: a sure distance bound, then
     the exact replay of that sample; LIGGGHTS: the replay of a sample its
     overlap bound could not decide)."""
-    sc = dataclasses.replace(_fast_disc_cell(), law=engine.ENGINES[name].law)
+    scene = dataclasses.replace(_fast_disc_cell(), law=engine.ENGINES[name].law)
     with pytest.raises(run.RunFailed) as native:
-        run.run(sc, "verlet", tmp_path / "native")
+        run.run(scene, "verlet", tmp_path / "native")
     with pytest.raises(run.RunFailed, match="run unstable at step") as got:
-        engine.run(sc, name, tmp_path / "e")
+        engine.run(scene, name, tmp_path / "e")
     assert got.value.step == native.value.step and "overlap" in got.value.reason
     meta = RunFolder(tmp_path / "e").meta()
     assert meta["status"] == "unstable" and meta["failure"]["step"] == native.value.step
@@ -564,7 +564,7 @@ def test_the_per_step_guard_decides_from_the_sample_extremes():
     one (and that one), and a quiet run asks for nothing."""
     from baselines.engine import _per_step_guard
 
-    sc = _tiny_cell()  # radii 0.003 ... 0.007 m: f r_min = 0.0015, f r_max = 0.0035 (f = 0.5)
+    scene = _tiny_cell()  # radii 0.003 ... 0.007 m: f r_min = 0.0015, f r_max = 0.0035 (f = 0.5)
     steps, every = np.array([100, 200, 300, 400]), 100
     asked = []
 
@@ -573,22 +573,22 @@ def test_the_per_step_guard_decides_from_the_sample_extremes():
         return found
 
     lig, lmp = engine.ENGINES["liggghts"], engine.ENGINES["lammps"]
-    assert _per_step_guard(sc, lig, steps, np.array([1e-4, 1e-3, 1e-3, -1e20]), every, 1e-5, replay, None) is None
+    assert _per_step_guard(scene, lig, steps, np.array([1e-4, 1e-3, 1e-3, -1e20]), every, 1e-5, replay, None) is None
     assert asked == []
-    got = _per_step_guard(sc, lig, steps, np.array([1e-4, 0.002, 0.004, 0.002]), every, 1e-5, replay, None)
+    got = _per_step_guard(scene, lig, steps, np.array([1e-4, 0.002, 0.004, 0.002]), every, 1e-5, replay, None)
     assert asked[-1] == [(101, 200), (201, 300)] and got["step"] == 300 and "per-step overlap" in got["reason"]
-    got = _per_step_guard(sc, lig, steps, np.array([0.002, 0.0, 0.0, 0.0]), every, 1e-5,
+    got = _per_step_guard(scene, lig, steps, np.array([0.002, 0.0, 0.0, 0.0]), every, 1e-5,
                           lambda w: replay(w, found=57), None)
     assert asked[-1] == [(1, 100)] and got["step"] == 57 and "replaying" in got["reason"]
-    assert _per_step_guard(sc, lig, steps, np.array([0.002, 0.0, 0.0, 0.0]), every, 1e-5, replay, None) is None
+    assert _per_step_guard(scene, lig, steps, np.array([0.002, 0.0, 0.0, 0.0]), every, 1e-5, replay, None) is None
     # a failure found earlier by the sample-end guards (at step 200) bounds what is replayed
     n = len(asked)
-    assert _per_step_guard(sc, lig, steps, np.array([1e-4, 0.002, 0.004, 0.0]), every, 1e-5, replay, 200) is None
+    assert _per_step_guard(scene, lig, steps, np.array([1e-4, 0.002, 0.004, 0.0]), every, 1e-5, replay, 200) is None
     assert len(asked) == n
     # distances: below (2 - f) r_min = 0.0045 m is sure; valid unequal contacts (0.01 m) are not even undecided
-    assert _per_step_guard(sc, lmp, steps, np.array([0.01, 0.008, 0.0101, 1e20]), every, 1e-5, replay, None) is None
+    assert _per_step_guard(scene, lmp, steps, np.array([0.01, 0.008, 0.0101, 1e20]), every, 1e-5, replay, None) is None
     assert len(asked) == n
-    got = _per_step_guard(sc, lmp, steps, np.array([0.01, 0.004, 0.01, 0.01]), every, 1e-5, replay, None)
+    got = _per_step_guard(scene, lmp, steps, np.array([0.01, 0.004, 0.01, 0.01]), every, 1e-5, replay, None)
     assert asked[-1] == [(101, 200)] and got["step"] == 200 and got["t"] == pytest.approx(2e-3)
 
 
@@ -598,8 +598,8 @@ def test_free_discs_are_never_lost_by_the_engine_box(tmp_path, name):
     run ends (the engines run on past the separation that ends the native
     run).  The box follows free discs, so the run completes as native does
     instead of losing a disc (it once ended in 'Lost atoms')."""
-    sc = builders.two_discs(0.006, 0.01, 20.0, 80.0)
-    res = engine.run(sc, name, tmp_path / "e")
-    native = run.run(sc.replace(law=name), "verlet", tmp_path / "n", progress=False)
+    scene = builders.two_discs(0.006, 0.01, 20.0, 80.0)
+    res = engine.run(scene, name, tmp_path / "e")
+    native = run.run(scene.replace(law=name), "verlet", tmp_path / "n", progress=False)
     assert res.status == native.status == "separated"
     assert len(res.series) == len(native.series)

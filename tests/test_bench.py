@@ -26,8 +26,7 @@ def test_outputs(results):
     for name in ("two_disc.csv", "short_horizon.csv", "long_run.csv", "long_reference.csv", "summary.csv",
                  "divergence.json", "two_disc_restitution.png", "two_disc_contact_time.png",
                  f"short_horizon_{cell}.png", f"short_horizon_median_{cell}.png", f"long_tau_bias_{cell}.png",
-                 f"long_ledger_{cell}.png",
-                 "throughput.csv", "throughput.png", "specialised.csv", "threads.csv"):
+                 f"long_ledger_{cell}.png", "throughput.csv", "throughput.png", "specialised.csv", "threads.csv"):
         assert (results / name).exists(), name
     summary = pd.read_csv(results / "summary.csv")
     methods = set(tagged(BACKENDS, PLANS["quick"].methods))
@@ -85,8 +84,8 @@ def test_long_run_statistics(results):
     v = lr[lr.method == "verlet"].sort_values("dt").ledger_residual_per_work.to_numpy()
     assert v[1] > 1.3 * v[0] > ref[ref.law == "kishino"].ledger.max()
     summary = pd.read_csv(results / "summary.csv")
-    led = summary[(summary.problem == "long_run") & (summary.quantity == "ledger_residual_per_work")]
-    assert (led[led.method == "lammps"].note == "not measured for this method").all()
+    ledger = summary[(summary.problem == "long_run") & (summary.quantity == "ledger_residual_per_work")]
+    assert (ledger[ledger.method == "lammps"].note == "not measured for this method").all()
 
 
 def test_cheapest_notes():

@@ -59,8 +59,8 @@ def _cli(*args):
 def test_scene_paper_and_run(tmp_path):
     p = _dgem("scene", "paper-A", "--packing", 0.55, "--rate", 5, "--strain", 0.2, "--seed", 2, "--law", "lammps")
     assert p.returncode == 0, p.stderr
-    sc = scene.loads(p.stdout)
-    assert sc.law == "lammps" and dict(sc.build)["seed"] == 2 and abs(sc.packing - 0.55) < 1e-12
+    cell = scene.loads(p.stdout)
+    assert cell.law == "lammps" and dict(cell.build)["seed"] == 2 and abs(cell.packing - 0.55) < 1e-12
     f = tmp_path / "a.toml"
     f.write_text(p.stdout)
     r = _dgem("run", f, "--method", "verlet", "--dt", 5e-6, "--out", tmp_path / "out")
@@ -96,8 +96,8 @@ def test_scene_paper_b_and_two_discs():
     p = _dgem("scene", "two-discs", "--d1", 0.006, "--d2", 0.01, "--speed", 1, "--angle", 30, "--spin1", 5,
               "--spin2", -3, "--friction-deg", 20, "--law", "liggghts")
     assert p.returncode == 0, p.stderr
-    sc = scene.loads(p.stdout)
-    assert sc.particles.omega == (5.0, -3.0) and sc.material.friction_deg == 20.0 and sc.run.stop_at_separation
+    cell = scene.loads(p.stdout)
+    assert cell.particles.omega == (5.0, -3.0) and cell.material.friction_deg == 20.0 and cell.run.stop_at_separation
 
 
 def test_scene_scaled():
@@ -105,9 +105,9 @@ def test_scene_scaled():
     sizes in its proportions (48:40:72:47 of 207) at the requested packing."""
     p = _dgem("scene", "scaled", "--n", 414, "--packing", 0.6, "--rate", 10, "--strain", 0.1, "--seed", 3)
     assert p.returncode == 0, p.stderr
-    sc = scene.loads(p.stdout)
-    inner = [d for d, w in zip(sc.particles.d, sc.particles.wall) if w == 0]
-    assert len(inner) == 414 and abs(sc.packing - 0.6) < 1e-12
+    cell = scene.loads(p.stdout)
+    inner = [d for d, w in zip(cell.particles.d, cell.particles.wall) if w == 0]
+    assert len(inner) == 414 and abs(cell.packing - 0.6) < 1e-12
     assert sorted({d: inner.count(d) for d in inner}.items()) == [(0.006, 96), (0.008, 80), (0.01, 144),
                                                                   (0.014, 94)]
     p = _dgem("scene", "scaled", "--n", 5, "--packing", 0.6, "--rate", 10)

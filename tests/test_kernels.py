@@ -226,50 +226,50 @@ def test_a_specialisation_applies_only_where_its_terms_vanish():
 
 
 def _cell(law="kishino", seed=3, packing=0.6):
-    sc = builders.paper_cell("paper-A", packing, 10.0, strain=1.0, seed=seed, law=law)
-    st = make_state(sc)
+    scene = builders.paper_cell("paper-A", packing, 10.0, strain=1.0, seed=seed, law=law)
+    state = make_state(scene)
     rng = np.random.default_rng(seed)
     # push the discs into overlap so that every branch is exercised
-    inner = st.kind == 0
-    st.x[inner] += rng.normal(0, 4e-4, inner.sum())
-    st.y[inner] += rng.normal(0, 4e-4, inner.sum())
-    st.vx[inner] += rng.normal(0, 0.3, inner.sum())
-    st.vy[inner] += rng.normal(0, 0.3, inner.sum())
-    st.w[inner] = rng.normal(0, 30, inner.sum())
-    return sc, st
+    inner = state.kind == 0
+    state.x[inner] += rng.normal(0, 4e-4, inner.sum())
+    state.y[inner] += rng.normal(0, 4e-4, inner.sum())
+    state.vx[inner] += rng.normal(0, 0.3, inner.sum())
+    state.vy[inner] += rng.normal(0, 0.3, inner.sum())
+    state.w[inner] = rng.normal(0, 30, inner.sum())
+    return scene, state
 
 
 @pytest.mark.parametrize("law", [*LAWS, "liggghts-fresh"])
 def test_pair_forces_match_reference(law):
-    sc, st = _cell(law)
-    L = sc.domain.length
-    nb = make_pairs(len(st.x))
-    assert neighbours._rebuild(st, nb, L, 0.001) <= nb.i.shape[0]
-    k = int(nb.n[0])
+    scene, state = _cell(law)
+    L = scene.domain.length
+    pairs = make_pairs(len(state.x))
+    assert neighbours._rebuild(state, pairs, L, 0.001) <= pairs.i.shape[0]
+    k = int(pairs.n[0])
     rng = np.random.default_rng(5)
-    nb.hist[:k] = rng.normal(0, 2e-5, (k, 2)) * (5e4 if law == "kishino" else 1.0)
+    pairs.hist[:k] = rng.normal(0, 2e-5, (k, 2)) * (5e4 if law == "kishino" else 1.0)
     if law == "kishino":
-        nb.hist[:k, 1] = 0
-    nb.touch[:k] = rng.integers(0, 3, k)  # 2: TOUCH_OPEN_AT_BUILD
-    hist0, touch0 = nb.hist[:k].copy(), nb.touch[:k].copy()
-    pairs = list(zip(nb.i[:k], nb.j[:k], nb.off[:k]))
-    v = np.stack([st.vx, st.vy], 1)
+        pairs.hist[:k, 1] = 0
+    pairs.touch[:k] = rng.integers(0, 3, k)  # 2: TOUCH_OPEN_AT_BUILD
+    hist0, touch0 = pairs.hist[:k].copy(), pairs.touch[:k].copy()
+    reference_pairs = list(zip(pairs.i[:k], pairs.j[:k], pairs.off[:k]))
+    v = np.stack([state.vx, state.vy], 1)
     b = v * 0.9
-    bw = st.w * 1.1
-    F, T, newh, newt, tot = ref.pair_forces_ref(law, PRM, st.x, st.y, st.r, st.kind, v, st.w, b, bw, 1e-5, pairs,
-                                                hist0, touch0)
-    wk = make_work(len(st.x), nb.i.shape[0])
+    bw = state.w * 1.1
+    F, T, newh, newt, tot = ref.pair_forces_ref(law, PRM, state.x, state.y, state.r, state.kind, v, state.w, b, bw,
+                                                1e-5, reference_pairs, hist0, touch0)
+    work = make_work(len(state.x), pairs.i.shape[0])
     sums = np.zeros(N_SUMS)
-    hist_out = np.zeros_like(nb.hist)
-    touch_out = np.zeros_like(nb.touch)
-    forces._pair_forces(contact.LAWS[law].code, PRM, st, nb, Motion(st.vx, st.vy, st.w),
-                        Motion(b[:, 0].copy(), b[:, 1].copy(), bw), History(nb.hist, nb.touch),
-                        History(hist_out, touch_out), Forces(st.fx, st.fy, st.tq, wk.fscale, sums),
+    hist_out = np.zeros_like(pairs.hist)
+    touch_out = np.zeros_like(pairs.touch)
+    forces._pair_forces(contact.LAWS[law].code, PRM, state, pairs, Motion(state.vx, state.vy, state.w),
+                        Motion(b[:, 0].copy(), b[:, 1].copy(), bw), History(pairs.hist, pairs.touch),
+                        History(hist_out, touch_out), Forces(state.fx, state.fy, state.tq, work.fscale, sums),
                         PairOptions(1e-5, True, True, False), NO_LINEARISATION, ONE_CHUNK)
     assert tot["nc"] > 20
     fs = np.abs(F).max()
-    np.testing.assert_allclose(np.stack([st.fx, st.fy], 1), F, atol=1e-12 * fs)
-    np.testing.assert_allclose(st.tq, T, atol=1e-12 * fs * 0.01)
+    np.testing.assert_allclose(np.stack([state.fx, state.fy], 1), F, atol=1e-12 * fs)
+    np.testing.assert_allclose(state.tq, T, atol=1e-12 * fs * 0.01)
     np.testing.assert_allclose(hist_out[:k], np.array([newh[q] for q in range(k)]), atol=1e-16)
     np.testing.assert_array_equal(touch_out[:k], [newt[q] for q in range(k)])
     np.testing.assert_allclose([sums[forces.S_U], sums[forces.S_PV], sums[forces.S_DF], sums[forces.S_NC]],
@@ -292,23 +292,24 @@ def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
     from dgem import run as run_mod
     from dgem.integrators import INTEGRATORS
 
-    sc = builders.scaled_cell(5000, 0.6, 10.0, strain=1.0, seed=3, law="lammps")
-    R = run_mod._Runner(sc, run_mod.resolve(sc, INTEGRATORS["verlet"]))
+    scene = builders.scaled_cell(5000, 0.6, 10.0, strain=1.0, seed=3, law="lammps")
+    R = run_mod._Runner(scene, run_mod.resolve(scene, INTEGRATORS["verlet"]))
     R.init()
     assert R.advance(30)[0] == 0
-    st, nb = R.st, R.nb
-    k = int(nb.n[0])
+    state, pairs = R.state, R.pairs
+    k = int(pairs.n[0])
     lid = contact.LAWS["lammps"].code
-    prm = contact.LAWS["lammps"].params(sc.material)
-    n = len(st.x)
+    law_params = contact.LAWS["lammps"].params(scene.material)
+    n = len(state.x)
     assert n >= 2 * config.BUILD_CHUNK_DISCS, "one chunk: the chunked loop is not exercised"
 
     def evaluate(one_pass):
-        out = dict(hist=np.zeros_like(nb.hist), touch=np.zeros_like(nb.touch), fx=np.zeros(n), fy=np.zeros(n),
+        out = dict(hist=np.zeros_like(pairs.hist), touch=np.zeros_like(pairs.touch), fx=np.zeros(n), fy=np.zeros(n),
                    tq=np.zeros(n), fs=np.zeros(n), sums=np.zeros(N_SUMS), tan=np.zeros((k if tangents else 0, N_TAN)),
                    tk=np.zeros(k, np.int64), ntan=np.zeros(1, np.int64))
-        motion = Motion(st.vx, st.vy, st.w)
-        args = (lid, prm, st, nb, motion, motion, History(nb.hist, nb.touch), History(out["hist"], out["touch"]),
+        motion = Motion(state.vx, state.vy, state.w)
+        args = (lid, law_params, state, pairs, motion, motion, History(pairs.hist, pairs.touch), History(out["hist"],
+                                                                                                         out["touch"]),
                 Forces(out["fx"], out["fy"], out["tq"], out["fs"], out["sums"]), PairOptions(1e-5, True, True, False),
                 Linearisation(np.zeros(0, np.uint8), out["tan"], out["tk"], out["ntan"], 0.0))
         if one_pass:
@@ -316,7 +317,7 @@ def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
             assert spilled == 0
             out["ntan"][0] = nt
         else:
-            forces._pair_forces(*args, make_chunks(n, nb.i.shape[0]))
+            forces._pair_forces(*args, make_chunks(n, pairs.i.shape[0]))
         return out
 
     one = evaluate(True)
@@ -334,7 +335,7 @@ def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
     scale = np.abs(one["fx"]).max()
     for f in ("fx", "fy", "fs"):
         np.testing.assert_allclose(got[f], one[f], rtol=0, atol=1e-13 * scale)
-    np.testing.assert_allclose(got["tq"], one["tq"], rtol=0, atol=1e-13 * scale * st.r.max())
+    np.testing.assert_allclose(got["tq"], one["tq"], rtol=0, atol=1e-13 * scale * state.r.max())
     np.testing.assert_allclose(got["sums"], one["sums"], rtol=1e-12, atol=1e-13 * scale)
     for other in chunked[1:]:
         for f in other:
@@ -353,57 +354,58 @@ def test_the_threaded_upkeep_of_a_large_cell_is_the_serial_one():
     from dgem import run as run_mod
     from dgem.integrators import INTEGRATORS
 
-    sc = builders.scaled_cell(5000, 0.6, 10.0, strain=1.0, seed=3, law="lammps")
-    R = run_mod._Runner(sc, run_mod.resolve(sc, INTEGRATORS["verlet"]))
+    scene = builders.scaled_cell(5000, 0.6, 10.0, strain=1.0, seed=3, law="lammps")
+    R = run_mod._Runner(scene, run_mod.resolve(scene, INTEGRATORS["verlet"]))
     R.init()
     assert R.advance(30)[0] == 0
-    st, nb = R.st, R.nb
-    n, k = len(st.x), int(nb.n[0])
-    assert n >= 2 * config.BUILD_CHUNK_DISCS and nb.nbuild[0] > 1 and (nb.touch[:k] == 1).sum() > 1000
+    state, pairs = R.state, R.pairs
+    n, k = len(state.x), int(pairs.n[0])
+    assert n >= 2 * config.BUILD_CHUNK_DISCS and pairs.nbuild[0] > 1 and (pairs.touch[:k] == 1).sum() > 1000
     rng = np.random.default_rng(5)
     dtf, dt, dtfrot = 1.25e-6, 2.5e-6, 1.25e-6 / verlet.INERTIA_FACTOR
-    inner = st.kind == 0
+    inner = state.kind == 0
     for threads in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
         numba.set_num_threads(threads)
         try:
             for drift in (True, False):
-                arrays = [a.copy() for a in (st.x, st.y, st.vx, st.vy, st.w)]
+                arrays = [a.copy() for a in (state.x, state.y, state.vx, state.vy, state.w)]
                 x, y, vx, vy, w = (a.copy() for a in arrays)
-                dtfm = dtf / st.m[inner]
-                vx[inner] += dtfm * st.fx[inner]
-                vy[inner] += dtfm * st.fy[inner]
+                dtfm = dtf / state.m[inner]
+                vx[inner] += dtfm * state.fx[inner]
+                vy[inner] += dtfm * state.fy[inner]
                 if drift:
                     x[inner] += dt * vx[inner]
                     y[inner] += dt * vy[inner]
-                w[inner] += dtfrot / (st.r[inner] * st.r[inner] * st.m[inner]) * st.tq[inner]
-                verlet._kicks_parallel(*arrays, st.fx, st.fy, st.tq, st.m, st.r, st.kind, dtf, dt, dtfrot, True, drift)
+                w[inner] += dtfrot / (state.r[inner] * state.r[inner] * state.m[inner]) * state.tq[inner]
+                verlet._kicks_parallel(*arrays, state.fx, state.fy, state.tq, state.m, state.r, state.kind, dtf, dt,
+                                       dtfrot, True, drift)
                 for got, want in zip(arrays, (x, y, vx, vy, w)):
                     np.testing.assert_array_equal(got, want)
             xref, yref = np.zeros(n), np.zeros(n)
-            neighbours._mark_parallel(st.x, st.y, xref, yref)
-            np.testing.assert_array_equal(xref, st.x)
-            np.testing.assert_array_equal(yref, st.y)
+            neighbours._mark_parallel(state.x, state.y, xref, yref)
+            np.testing.assert_array_equal(xref, state.x)
+            np.testing.assert_array_equal(yref, state.y)
             for moved in (False, True):
-                y2 = st.y.copy()
+                y2 = state.y.copy()
                 if moved:
                     y2[rng.integers(n)] += 0.6 * R.skin
-                assert neighbours._needs_rebuild(st.x, y2, st.x, st.y, R.skin) is moved
-            old = [np.zeros_like(a) for a in (nb.i, nb.j, nb.hist, nb.touch)]
-            neighbours._keep_old_parallel(nb.i, nb.j, nb.hist, nb.touch, *old, k)
-            for got, want in zip(old, (nb.i, nb.j, nb.hist, nb.touch)):
+                assert neighbours._needs_rebuild(state.x, y2, state.x, state.y, R.skin) is moved
+            old = [np.zeros_like(a) for a in (pairs.i, pairs.j, pairs.hist, pairs.touch)]
+            neighbours._keep_old_parallel(pairs.i, pairs.j, pairs.hist, pairs.touch, *old, k)
+            for got, want in zip(old, (pairs.i, pairs.j, pairs.hist, pairs.touch)):
                 np.testing.assert_array_equal(got[:k], want[:k])
             # the transfer of this list onto itself, touches opened and stale histories included
             touch_old = old[3].copy()
             touch_old[rng.integers(k, size=k // 10)] = 0
             outs = []
             for split in (False, True):
-                hist, touch = np.full_like(nb.hist, np.nan), np.full_like(nb.touch, 7)
+                hist, touch = np.full_like(pairs.hist, np.nan), np.full_like(pairs.touch, 7)
                 if split:
-                    neighbours._transfer_parts(nb.i, nb.j, nb.off, hist, touch, old[0], old[1], old[2], touch_old,
-                                               k, k, st.x, st.y, st.r, st.rank, 5)
+                    neighbours._transfer_parts(pairs.i, pairs.j, pairs.off, hist, touch, old[0], old[1], old[2],
+                                               touch_old, k, k, state.x, state.y, state.r, state.rank, 5)
                 else:
-                    neighbours._transfer_range(nb.i, nb.j, nb.off, hist, touch, old[0], old[1], old[2], touch_old,
-                                               k, 0, k, st.x, st.y, st.r, st.rank)
+                    neighbours._transfer_range(pairs.i, pairs.j, pairs.off, hist, touch, old[0], old[1], old[2],
+                                               touch_old, k, 0, k, state.x, state.y, state.r, state.rank)
                 outs.append((hist[:k], touch[:k]))
             np.testing.assert_array_equal(outs[0][0], outs[1][0])
             np.testing.assert_array_equal(outs[0][1], outs[1][1])
@@ -411,18 +413,19 @@ def test_the_threaded_upkeep_of_a_large_cell_is_the_serial_one():
             # the sums over discs: each chunk's ranks in rank order, then the chunks in order
             # (Python floats: the same rounding, one operation at a time)
             order = rng.permutation(n)  # any slots: the sums follow the ranks
-            moved = R.st._replace(**{f: getattr(st, f)[order] for f in ("m", "inertia", "vx", "vy", "w", "y", "kind")})
+            moved = R.state._replace(**{f: getattr(state, f)[order] for f in ("m", "inertia", "vx", "vy", "w", "y",
+                                                                              "kind")})
             slot = np.argsort(order)
             parts = chunk_count(n)
             want = np.zeros(4)
             for c in range(parts):
                 part = np.zeros(4)
                 for q in range(c * n // parts, (c + 1) * n // parts):
-                    if st.kind[q] == 0:
-                        m, vx, vy = float(st.m[q]), float(st.vx[q]), float(st.vy[q])
+                    if state.kind[q] == 0:
+                        m, vx, vy = float(state.m[q]), float(state.vx[q]), float(state.vy[q])
                         part[0] += 0.5 * m * (vx * vx + vy * vy)
-                        part[1] += 0.5 * float(st.inertia[q]) * float(st.w[q]) * float(st.w[q])
-                        part[2] += (vx - 10.0 * float(st.y[q])) * (m * vy)
+                        part[1] += 0.5 * float(state.inertia[q]) * float(state.w[q]) * float(state.w[q])
+                        part[2] += (vx - 10.0 * float(state.y[q])) * (m * vy)
                         part[3] += vx * (m * vy)
                 want = part if c == 0 else want + part
             got = observables._disc_sums(moved, slot, 10.0, True, np.zeros((config.BUILD_CHUNKS, N_DISC_SUMS)))
@@ -433,31 +436,31 @@ def test_the_threaded_upkeep_of_a_large_cell_is_the_serial_one():
 
 
 def _one_step_setup(law, method):
-    sc, st = _cell(law, seed=4, packing=0.55)
+    scene, state = _cell(law, seed=4, packing=0.55)
     # relax the artificial overlaps a little so that the step is an ordinary one
-    L = sc.domain.length
-    nb = make_pairs(len(st.x))
-    wk = make_work(len(st.x), nb.i.shape[0])
+    L = scene.domain.length
+    pairs = make_pairs(len(state.x))
+    work = make_work(len(state.x), pairs.i.shape[0])
     sums = np.zeros(N_SUMS)
     lid = contact.LAWS[law].code
     skin = 0.002
     init = verlet._init if method == "verlet" else dgem_int._init
-    assert init(st, nb, wk, lid, PRM, 1e-5, L, skin, sums) == 0
-    return sc, st, nb, wk, sums, lid, L, skin
+    assert init(state, pairs, work, lid, PRM, 1e-5, L, skin, sums) == 0
+    return scene, state, pairs, work, sums, lid, L, skin
 
 
 @pytest.mark.parametrize("law", LAWS)
 def test_verlet_step_matches_reference(law):
-    sc, st, nb, wk, sums, lid, L, skin = _one_step_setup(law, "verlet")
+    scene, state, pairs, work, sums, lid, L, skin = _one_step_setup(law, "verlet")
     dt = 1e-5
-    k = int(nb.n[0])
-    x, y, vx, vy, w = (a.copy() for a in (st.x, st.y, st.vx, st.vy, st.w))
-    F0 = np.stack([st.fx, st.fy], 1).copy()
-    T0 = st.tq.copy()
-    hist0, touch0 = nb.hist[:k].copy(), nb.touch[:k].copy()
-    pairs = list(zip(nb.i[:k], nb.j[:k], nb.off[:k]))
-    inner = st.kind == 0
-    m, inertia = st.m, st.inertia
+    k = int(pairs.n[0])
+    x, y, vx, vy, w = (a.copy() for a in (state.x, state.y, state.vx, state.vy, state.w))
+    F0 = np.stack([state.fx, state.fy], 1).copy()
+    T0 = state.tq.copy()
+    hist0, touch0 = pairs.hist[:k].copy(), pairs.touch[:k].copy()
+    reference_pairs = list(zip(pairs.i[:k], pairs.j[:k], pairs.off[:k]))
+    inner = state.kind == 0
+    m, inertia = state.m, state.inertia
     # reference: half kick, drift, rows moved, forces at half-step velocities, half kick
     v = np.stack([vx, vy], 1)
     v[inner] += 0.5 * dt * F0[inner] / m[inner, None]
@@ -467,40 +470,41 @@ def test_verlet_step_matches_reference(law):
     yy = y.copy()
     xx[inner] += dt * v[inner, 0]
     yy[inner] += dt * v[inner, 1]
-    xx[~inner] = st.xw0[~inner] + st.vwall[~inner] * dt - st.img[~inner] * L
-    F, T, newh, newt, tot = ref.pair_forces_ref(law, PRM, xx, yy, st.r, st.kind, v, w, v, w, dt, pairs, hist0, touch0)
+    xx[~inner] = state.xw0[~inner] + state.vwall[~inner] * dt - state.img[~inner] * L
+    F, T, newh, newt, tot = ref.pair_forces_ref(law, PRM, xx, yy, state.r, state.kind, v, w, v, w, dt, reference_pairs,
+                                                hist0, touch0)
     v[inner] += 0.5 * dt * F[inner] / m[inner, None]
     w[inner] += 0.5 * dt * T[inner] / inertia[inner]
-    assert not neighbours._needs_rebuild(xx, yy, nb.xref, nb.yref, skin)
-    assert verlet._step(st, nb, wk, lid, PRM, dt, L, skin, 1, sums) == 0
-    np.testing.assert_allclose(st.x, xx, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(st.y, yy, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(np.stack([st.vx, st.vy], 1), v, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(st.w, w, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(nb.hist[:k], np.array([newh[q] for q in range(k)]), atol=1e-16)
+    assert not neighbours._needs_rebuild(xx, yy, pairs.xref, pairs.yref, skin)
+    assert verlet._step(state, pairs, work, lid, PRM, dt, L, skin, 1, sums) == 0
+    np.testing.assert_allclose(state.x, xx, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(state.y, yy, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(np.stack([state.vx, state.vy], 1), v, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(state.w, w, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(pairs.hist[:k], np.array([newh[q] for q in range(k)]), atol=1e-16)
 
 
 @pytest.mark.parametrize("law", LAWS)
 def test_dgem_step_matches_reference(law):
     """One DGEM step against a NumPy transcription of eqs. 30, 31, 36 and 38."""
-    sc, st, nb, wk, sums, lid, L, skin = _one_step_setup(law, "dgem-picard")
+    scene, state, pairs, work, sums, lid, L, skin = _one_step_setup(law, "dgem-picard")
     dt, tol, max_iter = 1e-5, 1e-10, 200
-    k = int(nb.n[0])
-    inner = st.kind == 0
-    X0 = np.stack([st.x, st.y], 1).copy()
-    V0 = np.stack([st.vx, st.vy], 1).copy()
-    A0 = np.stack([st.ax, st.ay], 1).copy()
-    w0, aw0 = st.w.copy(), st.aw.copy()
-    hist0, touch0 = nb.hist[:k].copy(), nb.touch[:k].copy()
-    pairs = list(zip(nb.i[:k], nb.j[:k], nb.off[:k]))
-    m, inertia = st.m, st.inertia
+    k = int(pairs.n[0])
+    inner = state.kind == 0
+    X0 = np.stack([state.x, state.y], 1).copy()
+    V0 = np.stack([state.vx, state.vy], 1).copy()
+    A0 = np.stack([state.ax, state.ay], 1).copy()
+    w0, aw0 = state.w.copy(), state.aw.copy()
+    hist0, touch0 = pairs.hist[:k].copy(), pairs.touch[:k].copy()
+    reference_pairs = list(zip(pairs.i[:k], pairs.j[:k], pairs.off[:k]))
+    m, inertia = state.m, state.inertia
     dX = V0 * dt + 0.5 * A0 * dt**2
     dth = w0 * dt + 0.5 * aw0 * dt**2
-    xw = st.xw0 + st.vwall * dt - st.img * L  # rows prescribed
+    xw = state.xw0 + state.vwall * dt - state.img * L  # rows prescribed
     dX[~inner, 0] = xw[~inner] - X0[~inner, 0]
     dX[~inner, 1] = 0.0
     dth[~inner] = 0.0
-    code, its, conv, ratio = dgem_int._step(st, nb, wk, lid, PRM, dt, L, skin, 1, tol, max_iter, sums)
+    code, its, conv, ratio = dgem_int._step(state, pairs, work, lid, PRM, dt, L, skin, 1, tol, max_iter, sums)
     assert code == 0 and conv
     assert 2 <= its < 50
     # the reference takes exactly the kernel's number of force evaluations
@@ -514,8 +518,8 @@ def test_dgem_step_matches_reference(law):
         wv[~inner] = 0.0
         aw[~inner] = 0.0
         X = X0 + dX
-        F, T, newh, newt, tot = ref.pair_forces_ref(law, PRM, X[:, 0], X[:, 1], st.r, st.kind, V, wv, dX / dt,
-                                                    dth / dt, dt, pairs, hist0, touch0)
+        F, T, newh, newt, tot = ref.pair_forces_ref(law, PRM, X[:, 0], X[:, 1], state.r, state.kind, V, wv, dX / dt,
+                                                    dth / dt, dt, reference_pairs, hist0, touch0)
         R = F - m[:, None] * A  # eq. 36
         Rt = T - inertia * aw
         if it == its:
@@ -524,10 +528,10 @@ def test_dgem_step_matches_reference(law):
         dth[inner] += dt**2 / 6 * Rt[inner] / inertia[inner]
     # converged: the residual is below tol of the largest contact load
     assert np.abs(R[inner]).max() <= 1e-9 * np.abs(F[inner]).max() * 10
-    np.testing.assert_allclose(np.stack([st.x, st.y], 1), X, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(np.stack([st.vx, st.vy], 1), V, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(st.w, wv, rtol=0, atol=1e-6)
-    np.testing.assert_allclose(nb.hist[:k], np.array([newh[q] for q in range(k)]), atol=1e-12)
+    np.testing.assert_allclose(np.stack([state.x, state.y], 1), X, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(np.stack([state.vx, state.vy], 1), V, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(state.w, wv, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(pairs.hist[:k], np.array([newh[q] for q in range(k)]), atol=1e-12)
 
 
 def test_relax_matches_reference_sweeps():
@@ -562,22 +566,25 @@ def test_relax_matches_reference_sweeps():
 
 
 def test_accumulate_matches_numpy():
-    sc, st = _cell()
+    scene, state = _cell()
     sums = np.arange(N_SUMS, dtype=float) + 1.0
-    acc = np.zeros(observables.N_ACC)
-    led = np.zeros(observables.N_LED)
+    accumulator = np.zeros(observables.N_ACC)
+    ledger = np.zeros(observables.N_LED)
     rate, dt = 10.0, 1e-5
-    observables._accumulate(st, np.arange(len(st.x)), sums, dt, rate, True, 3, False, 0.25, 7, 1, acc, led,
-                            np.zeros((config.BUILD_CHUNKS, N_DISC_SUMS)))
-    inner = st.kind == 0
-    m = st.m[inner]
-    np.testing.assert_allclose(acc[observables.A_RS], np.sum(m * (st.vx[inner] - rate * st.y[inner]) * st.vy[inner]))
-    np.testing.assert_allclose(acc[observables.A_RST], np.sum(m * st.vx[inner] * st.vy[inner]))
-    np.testing.assert_allclose(acc[observables.A_KT], 0.5 * np.sum(m * (st.vx[inner] ** 2 + st.vy[inner] ** 2)))
-    np.testing.assert_allclose(acc[observables.A_KR], 0.5 * np.sum(st.inertia[inner] * st.w[inner] ** 2))
-    assert acc[observables.A_UNCONV] == 1 and acc[observables.A_IT] == 3 and acc[observables.A_RES] == 0.25
-    np.testing.assert_allclose(led[observables.L_W], 0.5 * dt * sums[forces.S_PB])
-    np.testing.assert_allclose(led[observables.L_DF], sums[forces.S_DF])
+    observables._accumulate(state, np.arange(len(state.x)), sums, dt, rate, True, 3, False, 0.25, 7, 1, accumulator,
+                            ledger, np.zeros((config.BUILD_CHUNKS, N_DISC_SUMS)))
+    inner = state.kind == 0
+    m = state.m[inner]
+    np.testing.assert_allclose(accumulator[observables.A_RS],
+                               np.sum(m * (state.vx[inner] - rate * state.y[inner]) * state.vy[inner]))
+    np.testing.assert_allclose(accumulator[observables.A_RST], np.sum(m * state.vx[inner] * state.vy[inner]))
+    np.testing.assert_allclose(accumulator[observables.A_KT],
+                               0.5 * np.sum(m * (state.vx[inner] ** 2 + state.vy[inner] ** 2)))
+    np.testing.assert_allclose(accumulator[observables.A_KR], 0.5 * np.sum(state.inertia[inner] * state.w[inner] ** 2))
+    assert (accumulator[observables.A_UNCONV] == 1 and accumulator[observables.A_IT] == 3
+            and accumulator[observables.A_RES] == 0.25)
+    np.testing.assert_allclose(ledger[observables.L_W], 0.5 * dt * sums[forces.S_PB])
+    np.testing.assert_allclose(ledger[observables.L_DF], sums[forces.S_DF])
 
 
 def test_rebuild_transfers_history_by_the_engines_rule():
@@ -587,24 +594,25 @@ def test_rebuild_transfers_history_by_the_engines_rule():
     TOUCH_OPEN_AT_BUILD; every other pair starts from zero."""
     from dgem.state import TOUCH_OPEN_AT_BUILD
 
-    sc, st = _cell()
-    L = sc.domain.length
-    nb = make_pairs(len(st.x))
-    neighbours._rebuild(st, nb, L, 0.002)
-    k = int(nb.n[0])
+    scene, state = _cell()
+    L = scene.domain.length
+    pairs = make_pairs(len(state.x))
+    neighbours._rebuild(state, pairs, L, 0.002)
+    k = int(pairs.n[0])
     rng = np.random.default_rng(9)
-    nb.hist[:k] = rng.normal(size=(k, 2))
-    nb.hist[:k][rng.random(k) < 0.3] = 0.0
-    nb.touch[:k] = rng.integers(0, 2, k)
-    before = {(int(a), int(b)): (h.copy(), int(t)) for a, b, h, t in zip(nb.i[:k], nb.j[:k], nb.hist[:k], nb.touch[:k])}
-    st.x[st.kind == 0] += 1e-4  # a small move: same pairs, new list
-    neighbours._rebuild(st, nb, L, 0.002)
-    assert nb.nbuild[0] == 2
+    pairs.hist[:k] = rng.normal(size=(k, 2))
+    pairs.hist[:k][rng.random(k) < 0.3] = 0.0
+    pairs.touch[:k] = rng.integers(0, 2, k)
+    before = {(int(a), int(b)): (h.copy(), int(t)) for a, b, h, t in zip(pairs.i[:k], pairs.j[:k], pairs.hist[:k],
+                                                                         pairs.touch[:k])}
+    state.x[state.kind == 0] += 1e-4  # a small move: same pairs, new list
+    neighbours._rebuild(state, pairs, L, 0.002)
+    assert pairs.nbuild[0] == 2
     seen = {"flagged": 0, "stale kept": 0, "stale dropped": 0}
-    for a, b, off, h, t in zip(nb.i[:nb.n[0]], nb.j[:nb.n[0]], nb.off[:nb.n[0]], nb.hist[:nb.n[0]],
-                               nb.touch[:nb.n[0]]):
+    for a, b, off, h, t in zip(pairs.i[:pairs.n[0]], pairs.j[:pairs.n[0]], pairs.off[:pairs.n[0]],
+                               pairs.hist[:pairs.n[0]], pairs.touch[:pairs.n[0]]):
         old = before.get((int(a), int(b)))
-        touching = np.hypot(st.x[a] - st.x[b] - off, st.y[a] - st.y[b]) < st.r[a] + st.r[b]
+        touching = np.hypot(state.x[a] - state.x[b] - off, state.y[a] - state.y[b]) < state.r[a] + state.r[b]
         if old is not None and old[1]:
             np.testing.assert_array_equal(h, old[0])
             assert t == (1 if touching else TOUCH_OPEN_AT_BUILD)
@@ -627,12 +635,12 @@ def test_stale_shear_history_resumes_only_in_the_liggghts_law():
     r = np.full(2, 0.005)
     kind = np.zeros(2, np.int64)
     z = np.zeros(2)
-    st = State(*(np.zeros(2) for _ in State._fields))._replace(
+    state = State(*(np.zeros(2) for _ in State._fields))._replace(
         x=x, y=y, r=r, kind=kind, img=np.zeros(2, np.int64), sid=np.arange(2), rank=np.arange(2))
-    nb = make_pairs(2)
-    nb.j[0] = 1  # the one pair (0, 1), no periodic shift
-    nb.n[0] = 1
-    nb.ordered[0] = 1
+    pairs = make_pairs(2)
+    pairs.j[0] = 1  # the one pair (0, 1), no periodic shift
+    pairs.n[0] = 1
+    pairs.ordered[0] = 1
     tang = {}
     for law in LAWS:
         hist = np.array([[0.0, 3e-6 * (5e4 if law == "kishino" else 1.0)]])
@@ -642,7 +650,8 @@ def test_stale_shear_history_resumes_only_in_the_liggghts_law():
         if law == "kishino":
             hist[0] = [hist[0, 1], 0.0]
         rest = Motion(z, z, z)
-        forces._pair_forces(contact.LAWS[law].code, PRM, st, nb, rest, rest, History(hist, touch), History(hist, touch),
+        forces._pair_forces(contact.LAWS[law].code, PRM, state, pairs, rest, rest, History(hist, touch), History(hist,
+                                                                                                                 touch),
                             Forces(fx, fy, tq, fs, sums), PairOptions(1e-5, True, False, False), NO_LINEARISATION,
                             ONE_CHUNK)
         tang[law] = fy[0]
@@ -653,19 +662,19 @@ def test_stale_shear_history_resumes_only_in_the_liggghts_law():
 def test_boundary_kernels_match_numpy():
     from dgem.boundary import _move_rows, _wrap
 
-    sc, st = _cell()
-    L = sc.domain.length
-    st.x[:] = np.linspace(-1.5 * L, 2.5 * L, len(st.x))
-    want = np.mod(st.x, L)
-    img = np.floor(st.x / L).astype(np.int64)
-    _wrap(st, L)
-    np.testing.assert_allclose(st.x, want, atol=1e-15)
-    np.testing.assert_array_equal(st.img, img)
+    scene, state = _cell()
+    L = scene.domain.length
+    state.x[:] = np.linspace(-1.5 * L, 2.5 * L, len(state.x))
+    want = np.mod(state.x, L)
+    img = np.floor(state.x / L).astype(np.int64)
+    _wrap(state, L)
+    np.testing.assert_allclose(state.x, want, atol=1e-15)
+    np.testing.assert_array_equal(state.img, img)
     t = 0.37
-    _move_rows(st, t, L)
-    rows = st.kind != 0
-    np.testing.assert_allclose(st.x[rows], st.xw0[rows] + st.vwall[rows] * t - img[rows] * L, atol=1e-15)
-    np.testing.assert_allclose(st.x[~rows], want[~rows], atol=1e-15)
+    _move_rows(state, t, L)
+    rows = state.kind != 0
+    np.testing.assert_allclose(state.x[rows], state.xw0[rows] + state.vwall[rows] * t - img[rows] * L, atol=1e-15)
+    np.testing.assert_allclose(state.x[~rows], want[~rows], atol=1e-15)
 
 
 def test_needs_rebuild_matches_numpy():
@@ -688,13 +697,13 @@ def test_network_stiffness_matches_the_dense_reference():
     from dgem.scene import Material, Particles, particle_params
     from dgem.stiffness import _stiffness_matvec, network_omega_max
 
-    sc = builders.paper_cell("paper-A", 0.7, 10.0, strain=0.05, seed=2)
+    scene = builders.paper_cell("paper-A", 0.7, 10.0, strain=0.05, seed=2)
     with tempfile.TemporaryDirectory() as out:
-        run.run(sc, "verlet", out, progress=False)
+        run.run(scene, "verlet", out, progress=False)
         final = RunFolder(out).state("final")
     x, y = final.x.to_numpy(), final.y.to_numpy()
-    pp, p = particle_params(sc), sc.particles.arrays()
-    L, mat = sc.domain.length, sc.material
+    pp, p = particle_params(scene), scene.particles.arrays()
+    L, mat = scene.domain.length, scene.material
     K = ref.network_stiffness_ref(np.mod(x, L), y, pp["r"], p["wall"], L, mat.kn, mat.kt)
     inner = np.flatnonzero(p["wall"] == 0)
     m = len(inner)
@@ -715,11 +724,12 @@ def test_network_stiffness_matches_the_dense_reference():
         np.testing.assert_allclose(got, K @ v, rtol=1e-12, atol=1e-12 * np.abs(K @ v).max())
     minv = np.concatenate([1.0 / pp["m"][inner]] * 2 + [1.0 / pp["inertia"][inner]])
     lam = np.linalg.eigvalsh(np.sqrt(minv)[:, None] * K * np.sqrt(minv)[None, :]).max()
-    assert network_omega_max(sc, x, y) == pytest.approx(np.sqrt(lam), rel=1e-7)
+    assert network_omega_max(scene, x, y) == pytest.approx(np.sqrt(lam), rel=1e-7)
     # analytic: two equal discs overlapping by 1e-9 of a radius (geometric term negligible):
     # normal 2 kn / m, tangential with both spins kt (2/m + 2 r^2 / I) = 7 kt / m for spheres
     d = 0.01
-    two = dataclasses.replace(sc, domain=dataclasses.replace(sc.domain, length=0.0), particles=Particles.from_arrays(
+    two = dataclasses.replace(scene, domain=dataclasses.replace(scene.domain, length=0.0),
+                              particles=Particles.from_arrays(
         x=[0.0, d * (1 - 1e-9)], y=[0.0, 0.0], d=[d, d], vx=[0, 0], vy=[0, 0], omega=[0, 0], wall=[0, 0]),
         material=Material(kn=5e4, kt=3.5e4))
     mass = particle_params(two)["m"][0]

@@ -32,9 +32,9 @@ def _after(scene: Scene, method: str, dt: float) -> np.ndarray:
     R = start(scene, method)
     code, _ = R.advance(int(scene.duration / dt) + 10)
     assert code == 1  # loop.SEPARATED
-    st = R.scene_state()
-    free = st.kind == 0
-    return np.concatenate([st.vx[free], st.vy[free], st.w[free] * st.r[free]])
+    state = R.scene_state()
+    free = state.kind == 0
+    return np.concatenate([state.vx[free], state.vy[free], state.w[free] * state.r[free]])
 
 
 def _row_impact(d: float, speed: float, angle_deg: float, *, U: float = 0.36, spin: float = 0.0) -> Scene:
@@ -69,10 +69,10 @@ def test_verlet_and_dgem_share_the_collision_map(case):
     the difference falls 4x per 4x in dt to 6e-6..2e-5 of the speed at
     dt0/512; a term of the law that the two integrators discretised
     differently would leave a floor."""
-    sc = CASES[case]()
+    scene = CASES[case]()
     gap = []
     for k in (32, 512):
-        a, b = _after(sc, "verlet", DT0 / k), _after(sc, "dgem", DT0 / k)
+        a, b = _after(scene, "verlet", DT0 / k), _after(scene, "dgem", DT0 / k)
         gap.append(np.abs(a - b).max() / np.abs(b).max())
     assert gap[1] < 5e-5 and gap[1] < gap[0] / 8, gap
 
@@ -91,19 +91,19 @@ def test_branch_starts_from_its_source_and_checks_its_dt():
     """A branch holds its source's discs, contact history and time; a dt
     that does not divide the source's time, or one above the method's
     stability estimate, is refused."""
-    sc = builders.paper_cell("paper-A", 0.55, 10.0, strain=0.1, seed=4)
-    source = start(sc, "verlet")
+    scene = builders.paper_cell("paper-A", 0.55, 10.0, strain=0.1, seed=4)
+    source = start(scene, "verlet")
     code, _ = source.advance(300)
     assert code == 0
     source.step = 300
     b = branch(source, "dgem", DT0 / 4)
     assert b.step == 1200
     for f in ("x", "y", "vx", "vy", "w"):
-        np.testing.assert_array_equal(getattr(b.st, f), getattr(source.st, f))
-    k = int(source.nb.n[0])
-    touching = source.nb.touch[:k] != 0
+        np.testing.assert_array_equal(getattr(b.state, f), getattr(source.state, f))
+    k = int(source.pairs.n[0])
+    touching = source.pairs.touch[:k] != 0
     assert touching.any()
-    np.testing.assert_array_equal(b.nb.hist[:k][touching], source.nb.hist[:k][touching])
+    np.testing.assert_array_equal(b.pairs.hist[:k][touching], source.pairs.hist[:k][touching])
     with pytest.raises(RunError, match="whole number"):
         branch(source, "verlet", DT0 * 0.7)
     with pytest.raises(RunError, match="stability"):

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from comparisons import two_body
-from dgem import builders, contact, forces, neighbours, state
+from dgem import builders, contact, forces, neighbours
 from dgem.integrators import INTEGRATORS
 from dgem.integrators import newton
 from dgem.run import run
 from dgem.runfolder import RunFolder
 from dgem.scene import Material
-from dgem.state import N_SUMS, Forces, History, Linearisation, Motion, PairOptions, make_pairs, make_work
+from dgem.state import N_SUMS, T_KTN, Forces, History, Linearisation, Motion, PairOptions, make_pairs, make_work
 
 from . import reference as ref
 from .test_kernels import _cell
@@ -28,88 +28,93 @@ BETA, GAMMA = 1.0 / 6.0, 0.5
 CA, CV = 1.0 / (BETA * DT * DT), GAMMA / (BETA * DT)
 
 
-def _linearised(law, seed=3, prm=PRM):
+def _linearised(law, seed=3, law_params=PRM):
     """A paper-A cell pushed into overlap, with random velocities, spins and
     shear history (sticking and sliding contacts), evaluated once with its
     linearisation.  Returns (state, pairs, work, L)."""
-    sc, st = _cell(law, seed=seed, packing=0.7)
+    scene, state = _cell(law, seed=seed, packing=0.7)
     rng = np.random.default_rng(seed + 1)
-    L = sc.domain.length
-    nb = make_pairs(len(st.x))
-    assert neighbours._rebuild(st, nb, L, 0.001) <= nb.i.shape[0]
-    k = int(nb.n[0])
-    nb.hist[:k] = rng.normal(0, 1e-4, (k, 2)) * (5e4 if law == "kishino" else 1.0)
+    L = scene.domain.length
+    pairs = make_pairs(len(state.x))
+    assert neighbours._rebuild(state, pairs, L, 0.001) <= pairs.i.shape[0]
+    k = int(pairs.n[0])
+    pairs.hist[:k] = rng.normal(0, 1e-4, (k, 2)) * (5e4 if law == "kishino" else 1.0)
     if law == "kishino":
-        nb.hist[:k, 1] = 0
+        pairs.hist[:k, 1] = 0
     else:  # a vector history lies in the tangent plane, as each step leaves it
-        sep = np.stack([st.x[nb.i[:k]] - st.x[nb.j[:k]] - nb.off[:k], st.y[nb.i[:k]] - st.y[nb.j[:k]]], 1)
+        sep = np.stack([state.x[pairs.i[:k]] - state.x[pairs.j[:k]] - pairs.off[:k],
+                        state.y[pairs.i[:k]] - state.y[pairs.j[:k]]], 1)
         nvec = sep / np.linalg.norm(sep, axis=1)[:, None]
-        nb.hist[:k] -= np.sum(nb.hist[:k] * nvec, 1)[:, None] * nvec
-    nb.touch[:k] = 1
-    wk = make_work(len(st.x), nb.i.shape[0], krylov=20)
-    _evaluate(st, nb, wk, law, prm, st.x, st.y, np.zeros(len(st.x)), np.zeros(len(st.x)), np.zeros(len(st.x)))
-    return st, nb, wk, L
+        pairs.hist[:k] -= np.sum(pairs.hist[:k] * nvec, 1)[:, None] * nvec
+    pairs.touch[:k] = 1
+    work = make_work(len(state.x), pairs.i.shape[0], krylov=20)
+    _evaluate(state, pairs, work, law, law_params, state.x, state.y, np.zeros(len(state.x)), np.zeros(len(state.x)),
+              np.zeros(len(state.x)))
+    return state, pairs, work, L
 
 
-def _evaluate(st, nb, wk, law, prm, x, y, ux, uy, uth):
+def _evaluate(state, pairs, work, law, law_params, x, y, ux, uy, uth):
     """Forces at (x + ux, y + uy) with the velocities and spring increments
     of a step increment (ux, uy, uth) (the Newton step's evaluation, about
     the state's velocities); returns (fx, fy, tq) and leaves the
-    linearisation in ``wk``."""
-    vx, vy, w = st.vx + CV * ux, st.vy + CV * uy, st.w + CV * uth
+    linearisation in ``work``."""
+    vx, vy, w = state.vx + CV * ux, state.vy + CV * uy, state.w + CV * uth
     sums = np.zeros(N_SUMS)
     fx, fy, tq, fs = (np.zeros(len(x)) for _ in range(4))
-    forces._pair_forces(contact.LAWS[law].code, prm, st._replace(x=x + ux, y=y + uy), nb, Motion(vx, vy, w),
-                        Motion((st.vx * DT + ux) / DT, (st.vy * DT + uy) / DT, (st.w * DT + uth) / DT),
-                        History(nb.hist, nb.touch), History(wk.hist, wk.touch), Forces(fx, fy, tq, fs, sums),
-                        PairOptions(DT, True, True, False), Linearisation(wk.mask, wk.tan, wk.tk, wk.ntan, CV), wk.chunks)
+    forces._pair_forces(contact.LAWS[law].code, law_params, state._replace(x=x + ux, y=y + uy), pairs, Motion(vx, vy,
+                                                                                                              w),
+                        Motion((state.vx * DT + ux) / DT, (state.vy * DT + uy) / DT, (state.w * DT + uth) / DT),
+                        History(pairs.hist, pairs.touch), History(work.hist, work.touch), Forces(fx, fy, tq, fs, sums),
+                        PairOptions(DT, True, True, False), Linearisation(work.mask, work.tan, work.tk, work.ntan,
+                                                                          CV), work.chunks)
     return fx, fy, tq
 
 
-def _dense(st, nb, wk, kscale=1.0):
-    nt = int(wk.ntan[0])
-    return ref.step_matrix_ref(wk.tan[:nt], wk.tk[:nt], nb.i, nb.j, st.kind, st.r, st.m, st.inertia, CA, kscale)
+def _dense(state, pairs, work, kscale=1.0):
+    nt = int(work.ntan[0])
+    return ref.step_matrix_ref(work.tan[:nt], work.tk[:nt], pairs.i, pairs.j, state.kind, state.r, state.m,
+                               state.inertia, CA, kscale)
 
 
 @pytest.mark.parametrize("law", LAWS)
 def test_step_matrix_preconditioner_and_gmres_match_dense_numpy(law):
-    st, nb, wk, L = _linearised(law)
-    nt = int(wk.ntan[0])
+    state, pairs, work, L = _linearised(law)
+    nt = int(work.ntan[0])
     assert nt > 20
-    sliding = np.count_nonzero(wk.tan[:nt, state.T_KTN])
+    sliding = np.count_nonzero(work.tan[:nt, T_KTN])
     assert 3 <= sliding <= nt - 3  # both branches of the linearisation are in the matrix
     kscale = 0.9  # an HHT weight: the contact part alone is scaled
-    S = _dense(st, nb, wk, kscale)
+    S = _dense(state, pairs, work, kscale)
     n3 = S.shape[0]
     out = np.zeros(n3)
-    newton._mass_term(st, wk, CA)
+    newton._mass_term(state, work, CA)
     cols = []
     for c in range(n3):
         e = np.zeros(n3)
         e[c] = 1.0
-        newton._matvec(st, nb, wk, kscale, e, out)
+        newton._matvec(state, pairs, work, kscale, e, out)
         cols.append(out.copy())
     M = np.column_stack(cols)
     scale = np.abs(S).max()
     np.testing.assert_allclose(M, S, rtol=0, atol=1e-13 * scale)
     assert np.abs(S - S.T).max() > 1e-6 * scale  # the slip slope makes it unsymmetric: GMRES, not CG
-    newton._block_jacobi(st, nb, wk, kscale)
-    for q in range(len(st.x)):
+    newton._block_jacobi(state, pairs, work, kscale)
+    for q in range(len(state.x)):
         block = S[3 * q:3 * q + 3, 3 * q:3 * q + 3]
-        np.testing.assert_allclose(wk.pinv[q].reshape(3, 3), np.linalg.inv(block), rtol=1e-12,
+        np.testing.assert_allclose(work.pinv[q].reshape(3, 3), np.linalg.inv(block), rtol=1e-12,
                                    atol=1e-12 * np.abs(np.linalg.inv(block)).max())
     rng = np.random.default_rng(1)
     b = rng.normal(0, 1.0, n3)
-    b[np.repeat(st.kind != 0, 3)] = 0.0
-    wk.res[:] = b
-    mv = newton._gmres(st, nb, wk, kscale, 1e-13, 500)
+    b[np.repeat(state.kind != 0, 3)] = 0.0
+    work.res[:] = b
+    mv = newton._gmres(state, pairs, work, kscale, 1e-13, 500)
     x = np.linalg.solve(S, b)
-    np.testing.assert_allclose(wk.sol, x, rtol=0, atol=1e-10 * np.abs(x).max())
+    np.testing.assert_allclose(work.sol, x, rtol=0, atol=1e-10 * np.abs(x).max())
     assert mv < n3  # converged before the Krylov space is the whole space
     # an inexact solve stops at its relative residual
-    wk.res[:] = b
-    few = newton._gmres(st, nb, wk, kscale, 1e-2, 500)
-    assert few < mv and np.linalg.norm(S @ wk.sol - b) <= 1e-2 * np.linalg.norm(b)
+    work.res[:] = b
+    few = newton._gmres(state, pairs, work, kscale, 1e-2, 500)
+    assert few < mv and np.linalg.norm(S @ work.sol - b) <= 1e-2 * np.linalg.norm(b)
 
 
 @pytest.mark.parametrize("law", LAWS)
@@ -124,34 +129,35 @@ def test_linearisation_matches_finite_differences_of_the_contact_forces(law, fri
     levers' change with the overlap, which it includes, was 1.6e-3 off
     before it was.)"""
     mat = Material(friction_deg=friction) if friction else Material(friction_deg=0.0, cn=0.0, ct=0.0)
-    prm = contact.law_params(mat)
-    st, nb, wk, L = _linearised(law, prm=prm)
-    n = len(st.x)
-    x0, y0 = st.x.copy(), st.y.copy()
+    law_params = contact.law_params(mat)
+    state, pairs, work, L = _linearised(law, law_params=law_params)
+    n = len(state.x)
+    x0, y0 = state.x.copy(), state.y.copy()
     z = np.zeros(n)
-    nt = int(wk.ntan[0])
-    K = ref.step_matrix_ref(wk.tan[:nt], wk.tk[:nt], nb.i, nb.j, st.kind, st.r, st.m, st.inertia, 0.0, 1.0)
+    nt = int(work.ntan[0])
+    K = ref.step_matrix_ref(work.tan[:nt], work.tk[:nt], pairs.i, pairs.j, state.kind, state.r, state.m, state.inertia,
+                            0.0, 1.0)
     h = 1e-10  # m: far below the overlaps (1e-4 m), far above the positions' rounding (1e-17 m)
     fd = np.zeros_like(K)
-    inner = np.flatnonzero(st.kind == 0)
+    inner = np.flatnonzero(state.kind == 0)
     for q in inner:
         for c in range(3):
             u = [z.copy(), z.copy(), z.copy()]
-            u[c][q] = h / (st.r[q] if c == 2 else 1.0)
-            plus = _evaluate(st, nb, wk, law, prm, x0, y0, *u)
-            minus = _evaluate(st, nb, wk, law, prm, x0, y0, *(-a for a in u))
+            u[c][q] = h / (state.r[q] if c == 2 else 1.0)
+            plus = _evaluate(state, pairs, work, law, law_params, x0, y0, *u)
+            minus = _evaluate(state, pairs, work, law, law_params, x0, y0, *(-a for a in u))
             for a, (p, m_) in enumerate(zip(plus, minus)):
                 d = (p - m_) / (2 * h)
                 if a == 2:
-                    d = d / st.r  # torque per radius: the arc row
+                    d = d / state.r  # torque per radius: the arc row
                 fd[a::3, 3 * q + c] = -d
-    rows = np.repeat(st.kind == 0, 3)
+    rows = np.repeat(state.kind == 0, 3)
     K, fd = K[np.ix_(rows, rows)], fd[np.ix_(rows, rows)]
     scale = np.abs(K).max()
     err = np.abs(K - fd).max() / scale
     assert err < (1e-6 if not friction else 1e-3), err
     if friction:
-        assert np.count_nonzero(wk.tan[:nt, state.T_KTN]) >= 3  # sliding contacts are in it
+        assert np.count_nonzero(work.tan[:nt, T_KTN]) >= 3  # sliding contacts are in it
 
 
 def test_newton_and_picard_agree_on_a_sheared_cell():
@@ -165,32 +171,33 @@ def test_newton_and_picard_agree_on_a_sheared_cell():
     from dgem.integrators import INTEGRATORS
     from dgem.run import _Runner, resolve
 
-    sc = builders.paper_cell("paper-A", 0.8, 10.0, strain=1.0, seed=3)
+    scene = builders.paper_cell("paper-A", 0.8, 10.0, strain=1.0, seed=3)
     runners = {}
     for method in ("dgem", "dgem-picard"):
-        rc = resolve(sc, INTEGRATORS[method], params={"tol": 1e-10, "max_iter": 500})
-        runners[method] = _Runner(sc, rc)
+        rc = resolve(scene, INTEGRATORS[method], params={"tol": 1e-10, "max_iter": 500})
+        runners[method] = _Runner(scene, rc)
         runners[method].init()
     newton_run, picard_run = runners["dgem"], runners["dgem-picard"]
     assert newton_run.advance(2000) == (0, 2000)  # strain 0.2
     newton_run.step = 2000
-    picard_run.st = type(newton_run.st)(*(a.copy() for a in newton_run.st))
-    picard_run.nb = type(newton_run.nb)(*(a.copy() for a in newton_run.nb))
-    picard_run.wk = make_work(len(picard_run.st.x), picard_run.nb.i.shape[0])
+    picard_run.state = type(newton_run.state)(*(a.copy() for a in newton_run.state))
+    picard_run.pairs = type(newton_run.pairs)(*(a.copy() for a in newton_run.pairs))
+    picard_run.work = make_work(len(picard_run.state.x), picard_run.pairs.i.shape[0])
     picard_run.step = newton_run.step
-    picard_run.led[:] = newton_run.led  # the energy guard's ledger
+    picard_run.ledger[:] = newton_run.ledger  # the energy guard's ledger
     for r in runners.values():
-        r.acc[:] = 0.0
+        r.accumulator[:] = 0.0
         assert r.advance(300) == (0, 300)
         r.step += 300
     from dgem.observables import A_FROZEN, A_IT, A_ITMAX, A_NC, A_RES, A_UNCONV
     for r in runners.values():
-        assert r.acc[A_UNCONV] == 0, (r.rc.method, r.acc[A_UNCONV], r.acc[A_FROZEN], r.acc[A_RES], r.acc[A_ITMAX], r.acc[A_IT])
-    assert newton_run.acc[A_FROZEN] == 0
-    assert newton_run.acc[A_NC] / 300 > 25  # contacts per step
-    d = 2 * newton_run.st.r.min()
+        assert r.accumulator[A_UNCONV] == 0, (r.rc.method, r.accumulator[A_UNCONV], r.accumulator[A_FROZEN],
+                                              r.accumulator[A_RES], r.accumulator[A_ITMAX], r.accumulator[A_IT])
+    assert newton_run.accumulator[A_FROZEN] == 0
+    assert newton_run.accumulator[A_NC] / 300 > 25  # contacts per step
+    d = 2 * newton_run.state.r.min()
     for c in ("x", "y"):
-        assert np.abs(getattr(newton_run.st, c) - getattr(picard_run.st, c)).max() < 1e-9 * d
+        assert np.abs(getattr(newton_run.state, c) - getattr(picard_run.state, c)).max() < 1e-9 * d
 
 
 @pytest.mark.parametrize("method", ["dgem", "dgem-hht"])
@@ -198,8 +205,8 @@ def test_newton_solvers_take_few_evaluations_and_cap_no_step(tmp_path, method):
     """At the paper's dt on a dense sheared cell: every step converged, at most
     5 force evaluations and 40 products per step on average (the issue's
     target; the bench measures it at every size)."""
-    sc = builders.paper_cell("paper-A", 0.7, 10.0, strain=0.3, seed=2, sample_strain=0.05)
-    s = run(sc, method, tmp_path / method, progress=False).series
+    scene = builders.paper_cell("paper-A", 0.7, 10.0, strain=0.3, seed=2, sample_strain=0.05)
+    s = run(scene, method, tmp_path / method, progress=False).series
     assert s.unconverged.sum() == 0
     assert s.iterations_mean.mean() <= 5.0 and s.matvecs_mean.mean() <= 40.0
     assert INTEGRATORS[method].krylov > 0
@@ -210,10 +217,10 @@ def test_newton_and_picard_agree_on_an_oblique_impact(tmp_path, law):
     """Two discs, oblique with spin and friction, both solvers at tol 1e-11:
     the same trajectory to 1e-9 of the velocity scale at every sample (a
     single contact: no status cycling, the fixed point converges)."""
-    sc = builders.two_discs(0.006, 0.010, 1.0, 40.0, spin1=50.0, law=law, dt=1e-6)
+    scene = builders.two_discs(0.006, 0.010, 1.0, 40.0, spin1=50.0, law=law, dt=1e-6)
     out = {}
     for method in ("dgem-picard", "dgem"):
-        res = run(sc, method, tmp_path / method, progress=False, tol=1e-11, max_iter=500)
+        res = run(scene, method, tmp_path / method, progress=False, tol=1e-11, max_iter=500)
         assert res.status == "separated" and res.series.unconverged.sum() == 0
         out[method] = RunFolder(res.out).trajectory()
     a, b = out["dgem-picard"], out["dgem"]
@@ -230,11 +237,11 @@ def test_dgem_newton_converges_as_dt_goes_to_zero():
     inertial terms that eq. 31 cancels, which grow as 1/dt, so it accepted a
     velocity error of about tol |V0| per step at any dt, and a collision of
     1/dt steps added it up."""
-    sc = builders.two_discs(0.006, 0.014, 0.3, 0.0)
-    e_exact = two_body.analytic(sc).restitution
+    scene = builders.two_discs(0.006, 0.014, 0.3, 0.0)
+    e_exact = two_body.analytic(scene).restitution
     err = []
     for k in (256, 1024, 4096):
-        v = _after(sc, "dgem", DT / k)  # (vx, vy, r w) of both discs
+        v = _after(scene, "dgem", DT / k)  # (vx, vy, r w) of both discs
         err.append(abs((v[1] - v[0]) / 0.3 - e_exact) / e_exact)
     assert err[2] < err[1] < err[0], err
     assert err[2] < 2e-5, err

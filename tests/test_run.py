@@ -32,10 +32,10 @@ def test_outputs(tmp_path, cell, method):
     assert len(s) == round(cell.duration / cell.sample_interval) == 10
     np.testing.assert_allclose(s["strain"], 10.0 * s["t"])
     for which in ("initial", "final"):
-        st = RunFolder(tmp_path).state(which)
-        assert list(st.columns)[:9] == ["id", "x", "y", "vx", "vy", "omega", "d", "m", "boundary"]
-        assert len(st) == cell.particles.n and st["boundary"].sum() == cell.n_boundary
-        assert ((st["x"] >= 0) & (st["x"] < cell.domain.length)).all()
+        state = RunFolder(tmp_path).state(which)
+        assert list(state.columns)[:9] == ["id", "x", "y", "vx", "vy", "omega", "d", "m", "boundary"]
+        assert len(state) == cell.particles.n and state["boundary"].sum() == cell.n_boundary
+        assert ((state["x"] >= 0) & (state["x"] < cell.domain.length)).all()
     meta = RunFolder(tmp_path).meta()
     for k in ("scene", "method", "dt", "params", "versions", "steps", "particles", "wall_s", "setup_s"):
         assert k in meta
@@ -52,8 +52,8 @@ def test_outputs(tmp_path, cell, method):
 
 
 def test_unobserved_columns_are_blank(tmp_path, cell):
-    sc = cell.replace(observables=("stress",))
-    s = run.run(sc, "verlet", tmp_path, progress=False).series
+    scene = cell.replace(observables=("stress",))
+    s = run.run(scene, "verlet", tmp_path, progress=False).series
     assert s["tau_R"].isna().all() and s["coordination"].isna().all()
     assert s["tau"].notna().all() and s["energy_residual"].notna().all()
 
@@ -221,20 +221,20 @@ def test_each_instability_guard(cell, perturb, code):
     rc = run.resolve(cell, INTEGRATORS["verlet"])
     R = run_mod._Runner(cell, rc)
     R.init()
-    inner = np.flatnonzero(R.st.kind == 0)
+    inner = np.flatnonzero(R.state.kind == 0)
     if perturb == "nan":
-        R.st.vx[inner[0]] = np.nan
+        R.state.vx[inner[0]] = np.nan
     elif perturb == "overlap":
         a, b = inner[0], inner[1]
-        R.st.x[a] = R.st.x[b] + 0.2 * R.st.r[b]
-        R.st.y[a] = R.st.y[b]
+        R.state.x[a] = R.state.x[b] + 0.2 * R.state.r[b]
+        R.state.y[a] = R.state.y[b]
     elif perturb == "beyond":  # an interior disc above the upper row
-        R.st.y[inner[0]] = R.st.y[R.st.kind == 1].max() + R.st.r[inner[0]]
+        R.state.y[inner[0]] = R.state.y[R.state.kind == 1].max() + R.state.r[inner[0]]
     elif perturb == "fast":  # a whole period in one step
-        R.st.vx[inner[0]] = R.L / rc.dt
+        R.state.vx[inner[0]] = R.L / rc.dt
     else:
-        R.st.vx[inner] *= 10.0
-        R.st.vy[inner] += 0.5
+        R.state.vx[inner] *= 10.0
+        R.state.vy[inner] += 0.5
     status, done = R.advance(10)
     assert status == getattr(loop, code) and done == 0
 
@@ -246,14 +246,14 @@ def test_a_disc_that_leaves_the_cell_fails_the_run(tmp_path, method, where, spee
     to y = 200 m in a run served as completed.  4e3 m/s up, from the disc
     nearest the upper row, leaves the band within a step without moving half
     the period in one (the band test, at the pair-list rebuild it forces)."""
-    sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=3)
-    p = sc.particles.arrays()
+    scene = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=3)
+    p = scene.particles.arrays()
     inner = np.flatnonzero(p["wall"] == 0)
     k = inner[np.argmax(p["y"][inner])]
     v = np.array(p[where], float)
     v[k] = speed
     with pytest.raises(run.RunFailed) as e:
-        run.run(sc.replace(particles={where: v}), method, tmp_path, progress=False)
+        run.run(scene.replace(particles={where: v}), method, tmp_path, progress=False)
     assert "left the cell" in str(e.value) and e.value.step <= 2
     assert RunFolder(tmp_path).meta()["status"] == "unstable"
 
@@ -264,22 +264,22 @@ def test_the_escape_guard_against_numpy():
 
     from dgem.integrators import INTEGRATORS
 
-    sc = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=3)
-    R = run_mod._Runner(sc, rc := run.resolve(sc, INTEGRATORS["verlet"]))
+    scene = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=3)
+    R = run_mod._Runner(scene, rc := run.resolve(scene, INTEGRATORS["verlet"]))
     R.init()
-    st, L, dt = R.st, R.L, rc.dt
+    state, L, dt = R.state, R.L, rc.dt
     rng = np.random.default_rng(5)
-    y0, vx0 = st.y.copy(), st.vx.copy()
+    y0, vx0 = state.y.copy(), state.vx.copy()
     outcomes = set()
     for _ in range(200):
-        st.y[:], st.vx[:] = y0, vx0
-        i = rng.integers(len(st.y))
-        st.y[i] += rng.normal(0.0, 0.05)
-        st.vx[i] = rng.normal(0.0, 0.6) * L / dt
-        lo, hi = st.y[st.kind < 0].min(), st.y[st.kind > 0].max()
-        want = bool(np.any((st.kind == 0) & ((st.y < lo) | (st.y > hi)))
-                    or np.any(np.hypot(st.vx, st.vy) > 0.5 * L / dt))
-        assert loop._escaped(st, dt, L) == want
+        state.y[:], state.vx[:] = y0, vx0
+        i = rng.integers(len(state.y))
+        state.y[i] += rng.normal(0.0, 0.05)
+        state.vx[i] = rng.normal(0.0, 0.6) * L / dt
+        lo, hi = state.y[state.kind < 0].min(), state.y[state.kind > 0].max()
+        want = bool(np.any((state.kind == 0) & ((state.y < lo) | (state.y > hi)))
+                    or np.any(np.hypot(state.vx, state.vy) > 0.5 * L / dt))
+        assert loop._escaped(state, dt, L) == want
         outcomes.add(want)
     assert outcomes == {True, False}
 
@@ -359,7 +359,7 @@ def _same_bits(runners):
         for f in STATE_FIELDS:
             if not np.array_equal(getattr(a, f), getattr(b, f)):
                 return False
-        for name in ("acc", "led", "sums"):
+        for name in ("accumulator", "ledger", "sums"):
             if not np.array_equal(getattr(runners[0], name), getattr(R, name)):
                 return False
     return True
@@ -379,18 +379,18 @@ def test_no_result_depends_on_which_slot_holds_which_disc(method):
     from dgem.integrators import INTEGRATORS
     from dgem.neighbours import pairs_within
 
-    sc = builders.paper_cell("paper-A", 0.7, 10.0, strain=0.03, seed=3, sample_strain=0.01)
-    rc = run_mod.resolve(sc, INTEGRATORS[method])
-    n = sc.particles.n
-    memory = run_mod._Runner(sc, rc)
-    listed = run_mod._Runner(sc, rc, order=np.arange(n))
-    moved = run_mod._Runner(sc, rc)
+    scene = builders.paper_cell("paper-A", 0.7, 10.0, strain=0.03, seed=3, sample_strain=0.01)
+    rc = run_mod.resolve(scene, INTEGRATORS[method])
+    n = scene.particles.n
+    memory = run_mod._Runner(scene, rc)
+    listed = run_mod._Runner(scene, rc, order=np.arange(n))
+    moved = run_mod._Runner(scene, rc)
     runners = (memory, listed, moved)
     assert not np.array_equal(memory.order, listed.order), "memory order is the listing's: nothing tested"
     for R in runners:
         R.skin *= 0.05  # frequent rebuilds: the build and the history transfer in every order
         R.init()
-    assert memory.nb.ordered[0] == 1 and listed.nb.ordered[0] == 0
+    assert memory.pairs.ordered[0] == 1 and listed.pairs.ordered[0] == 0
     assert _same_bits(runners)
     rng = np.random.default_rng(11)
     steps = 300 if method == "verlet" else 90
@@ -399,20 +399,20 @@ def test_no_result_depends_on_which_slot_holds_which_disc(method):
     for step in range(1, steps + 1):
         if step in (steps // 3, 2 * steps // 3):
             moved.renumber(rng.permutation(n))
-            assert moved.nb.ordered[0] == 0
-            builds.append(int(moved.nb.nbuild[0]))
+            assert moved.pairs.ordered[0] == 0
+            builds.append(int(moved.pairs.nbuild[0]))
         for R in runners:
             assert R.advance(1)[0] == 0
             R.step += 1
         assert _same_bits(runners), f"step {step}: the runs differ"
         a = memory.scene_state()
-        pi, pj, _ = pairs_within(a.x, a.y, a.r, a.kind, sc.domain.length, 0.0)
+        pi, pj, _ = pairs_within(a.x, a.y, a.r, a.kind, scene.domain.length, 0.0)
         most = max(most, np.bincount(np.concatenate([pi, pj]), minlength=n).max())
     assert most >= 3, "no disc had three contacts: the force sums' order is not exercised"
-    builds.append(int(moved.nb.nbuild[0]))
+    builds.append(int(moved.pairs.nbuild[0]))
     assert np.all(np.diff(builds) > 0), f"no rebuild after a renumbering: {builds}"
-    assert memory.acc[observables.A_NC] > 0
-    assert not np.array_equal(memory.st.x, listed.st.x), "the slots hold the same discs: nothing tested"
+    assert memory.accumulator[observables.A_NC] > 0
+    assert not np.array_equal(memory.state.x, listed.state.x), "the slots hold the same discs: nothing tested"
 
 
 @pytest.mark.skipif(run_mod.max_threads() < 2, reason="one core: nothing to compare")
@@ -427,13 +427,13 @@ def test_a_cell_of_several_chunks_holds_its_bits_in_any_slots_and_threads(method
 
     from dgem.integrators import INTEGRATORS
 
-    sc = builders.scaled_cell(5000, 0.6, 10.0, strain=1.0, seed=2)
-    rc = run_mod.resolve(sc, INTEGRATORS[method])
-    n = sc.particles.n
+    scene = builders.scaled_cell(5000, 0.6, 10.0, strain=1.0, seed=2)
+    rc = run_mod.resolve(scene, INTEGRATORS[method])
+    n = scene.particles.n
     assert n >= 2 * config.BUILD_CHUNK_DISCS, "one chunk: the chunks are not exercised"
     rng = np.random.default_rng(4)
-    runs = [(run_mod._Runner(sc, rc), 1), (run_mod._Runner(sc, rc, order=rng.permutation(n)), 2),
-            (run_mod._Runner(sc, rc, order=np.arange(n)), 1)]
+    runs = [(run_mod._Runner(scene, rc), 1), (run_mod._Runner(scene, rc, order=rng.permutation(n)), 2),
+            (run_mod._Runner(scene, rc, order=np.arange(n)), 1)]
     try:
         for R, threads in runs:
             run_mod.set_threads(threads)
@@ -442,7 +442,7 @@ def test_a_cell_of_several_chunks_holds_its_bits_in_any_slots_and_threads(method
     finally:
         run_mod.set_threads(numba.config.NUMBA_NUM_THREADS)
     assert _same_bits([R for R, _ in runs])
-    assert runs[0][0].acc[observables.A_NC] > 1000
+    assert runs[0][0].accumulator[observables.A_NC] > 1000
 
 
 @pytest.mark.parametrize("law", ["lammps", "liggghts", "kishino"])
@@ -455,11 +455,11 @@ def test_the_frictionless_kernel_holds_the_general_kernels_bits(law, method):
     from dgem import contact
     from dgem.integrators import INTEGRATORS
 
-    sc = builders.paper_cell("paper-A", 0.7, 10.0, strain=0.03, seed=3, sample_strain=0.01, law=law)
-    sc = sc.replace(material=dataclasses.replace(sc.material, friction_deg=0.0, ct=0.0))
-    rc = run_mod.resolve(sc, INTEGRATORS[method])
-    general = run_mod._Runner(sc, rc, specialise=False)
-    special = run_mod._Runner(sc, rc)
+    scene = builders.paper_cell("paper-A", 0.7, 10.0, strain=0.03, seed=3, sample_strain=0.01, law=law)
+    scene = scene.replace(material=dataclasses.replace(scene.material, friction_deg=0.0, ct=0.0))
+    rc = run_mod.resolve(scene, INTEGRATORS[method])
+    general = run_mod._Runner(scene, rc, specialise=False)
+    special = run_mod._Runner(scene, rc)
     assert (general.force_kernel, special.force_kernel) == ("general", "frictionless")
     assert special.law[0] == contact.NORMAL
     steps = 200 if method == "verlet" else 60
@@ -469,8 +469,8 @@ def test_the_frictionless_kernel_holds_the_general_kernels_bits(law, method):
     a, b = general.scene_state(), special.scene_state()
     for f in ("x", "y", "vx", "vy", "w", "fx", "fy"):
         assert np.array_equal(getattr(a, f), getattr(b, f)), f
-    assert np.array_equal(general.acc, special.acc) and np.array_equal(general.led, special.led)
-    assert general.acc[observables.A_NC] > 0 and general.led[L_DV] > 0  # contacts made, the dashpot worked
+    assert np.array_equal(general.accumulator, special.accumulator) and np.array_equal(general.ledger, special.ledger)
+    assert general.accumulator[observables.A_NC] > 0 and general.ledger[L_DV] > 0  # contacts made, the dashpot worked
 
 
 def test_memory_order_keeps_contact_partners_close():
@@ -479,11 +479,11 @@ def test_memory_order_keeps_contact_partners_close():
     where the builder's own listing puts them a third of N apart."""
     from dgem.neighbours import memory_order, pairs_within
 
-    sc = builders.scaled_cell(2000, 0.6, 10.0, strain=1.0, seed=1)
-    p = sc.particles.arrays()
-    r, L = 0.5 * p["d"], sc.domain.length
+    scene = builders.scaled_cell(2000, 0.6, 10.0, strain=1.0, seed=1)
+    p = scene.particles.arrays()
+    r, L = 0.5 * p["d"], scene.domain.length
     order = memory_order(p["x"], p["y"], r, L)
-    assert sorted(order) == list(range(sc.particles.n))
+    assert sorted(order) == list(range(scene.particles.n))
     strip = np.floor((p["y"][order] - p["y"].min()) / (2 * r.max())).astype(int)
     assert np.all(np.diff(strip) >= 0)
     same = np.diff(strip) == 0
@@ -493,8 +493,8 @@ def test_memory_order_keeps_contact_partners_close():
     per_strip = np.bincount(strip).max()
     gap = np.abs(slot[i] - slot[j])
     assert gap.max() <= 3 * per_strip
-    assert np.median(gap) < 0.05 * sc.particles.n
-    assert np.median(np.abs(i - j)) > 0.2 * sc.particles.n
+    assert np.median(gap) < 0.05 * scene.particles.n
+    assert np.median(np.abs(i - j)) > 0.2 * scene.particles.n
 
 
 @pytest.mark.skipif(run_mod.max_threads() < 2, reason="one core: nothing to compare")
@@ -504,14 +504,14 @@ def test_a_run_holds_the_same_bits_on_one_and_two_threads(tmp_path):
     rebuild count."""
     import numba
 
-    sc = builders.scaled_cell(5000, 0.6, 10.0, strain=1.0, seed=2)
-    sc = sc.replace(run={"strain": 0.0, "duration": 60 * config.DT, "sample_strain": 0.0,
+    scene = builders.scaled_cell(5000, 0.6, 10.0, strain=1.0, seed=2)
+    scene = scene.replace(run={"strain": 0.0, "duration": 60 * config.DT, "sample_strain": 0.0,
                          "sample_interval": 20 * config.DT})
     folders = []
     try:
         for threads in (1, 2):
             run_mod.set_threads(threads)
-            res = run.run(sc, "verlet", tmp_path / f"t{threads}", progress=False)
+            res = run.run(scene, "verlet", tmp_path / f"t{threads}", progress=False)
             assert res.meta["threads"] == threads
             folders.append(RunFolder(res.out))
     finally:

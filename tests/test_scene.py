@@ -30,10 +30,10 @@ def test_toml_round_trip_is_identical(paper_a, tmp_path):
 @pytest.mark.parametrize("model", list(config.PRESETS))
 @pytest.mark.parametrize("packing", PACKINGS)
 def test_packing_builder_hits_packing_without_overlap(model, packing):
-    sc = builders.paper_cell(model, float(packing), 10.0, seed=1)
-    assert abs(sc.packing - packing) <= 1e-3
-    p = sc.particles.arrays()
-    ovl, _, _ = max_overlap(p["x"], p["y"], 0.5 * p["d"], p["wall"], sc.domain.length)
+    scene = builders.paper_cell(model, float(packing), 10.0, seed=1)
+    assert abs(scene.packing - packing) <= 1e-3
+    p = scene.particles.arrays()
+    ovl, _, _ = max_overlap(p["x"], p["y"], 0.5 * p["d"], p["wall"], scene.domain.length)
     assert ovl <= 1e-3 * p["d"].min()
     counts = {d: int(np.sum(p["d"][p["wall"] == 0] == d)) for _, d in config.PRESETS[model]["interior"]}
     assert counts == {d: c for c, d in config.PRESETS[model]["interior"]}
@@ -69,15 +69,15 @@ def test_editing_the_rate_keeps_the_strain_and_moves_the_rows(paper_a):
     rate alone gives a consistent scene of the same strain."""
     text = paper_a.to_toml().replace("[boundary]\nrate = 10.0", "[boundary]\nrate = 20.0")
     assert text != paper_a.to_toml()
-    sc = scene.loads(text)
-    assert sc.duration == pytest.approx(0.1) and sc.run.strain == 2.0
-    p = sc.particles.arrays()
-    np.testing.assert_allclose(p["vx"][p["wall"] == 1], 20.0 * sc.boundary.height / 2)
-    assert scene.loads(sc.to_toml()) == sc
+    cell = scene.loads(text)
+    assert cell.duration == pytest.approx(0.1) and cell.run.strain == 2.0
+    p = cell.particles.arrays()
+    np.testing.assert_allclose(p["vx"][p["wall"] == 1], 20.0 * cell.boundary.height / 2)
+    assert scene.loads(cell.to_toml()) == cell
 
 
-def _bad(sc, **changes):
-    d = sc.to_dict()
+def _bad(scene, **changes):
+    d = scene.to_dict()
     for path, v in changes.items():
         sec, key = path.split(".")
         if v is KeyError:
@@ -199,18 +199,18 @@ def test_stability_estimate_is_the_stiffest_contact(paper_a):
 def test_replace_validates(paper_a):
     with pytest.raises(SceneError):
         paper_a.replace(material={"kn": -5.0})
-    sc = paper_a.replace(law="lammps", run={"dt": 5e-6})
-    assert sc.law == "lammps" and sc.run.dt == 5e-6
+    scene = paper_a.replace(law="lammps", run={"dt": 5e-6})
+    assert scene.law == "lammps" and scene.run.dt == 5e-6
     assert dataclasses.replace(paper_a) == paper_a
 
 
 # ------------------------------------------------------------ strict scene files
 
 
-def _dict(sc):
+def _dict(scene):
     import copy
 
-    return copy.deepcopy(sc.to_dict())
+    return copy.deepcopy(scene.to_dict())
 
 
 @pytest.mark.parametrize("drop,message", [
@@ -322,10 +322,10 @@ def test_the_estimate_includes_the_dashpots():
     from dgem.stability import dt_limit, fixed_point_limit
 
     mat = scene.Material(kn=1953.29, kt=1780.98, cn=0.97055, ct=0.71262, friction_deg=26.65)
-    sc = builders.two_discs(0.003422, 0.0133, 0.0318, 9.001, material=mat, law="lammps", dt=7.864e-5)
+    cell = builders.two_discs(0.003422, 0.0133, 0.0318, 9.001, material=mat, law="lammps", dt=7.864e-5)
     verlet = INTEGRATORS["verlet"]
-    damped = dt_limit(sc, verlet.stability_factor, verlet.damped_limit)
-    assert damped < 0.2 * dt_limit(sc, verlet.stability_factor)  # the dashpot, not the spring, limits dt
+    damped = dt_limit(cell, verlet.stability_factor, verlet.damped_limit)
+    assert damped < 0.2 * dt_limit(cell, verlet.stability_factor)  # the dashpot, not the spring, limits dt
     with pytest.raises(run.RunError, match=r"damping ratio 3.48, stable for w dt < 0.28"):
-        run.run(sc, "verlet", "/nonexistent", progress=False)
+        run.run(cell, "verlet", "/nonexistent", progress=False)
     assert fixed_point_limit(0.0) == pytest.approx(np.sqrt(6.0))

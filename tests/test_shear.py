@@ -47,10 +47,10 @@ def test_momentum_balance(tmp_path, cell, method):
 @pytest.mark.parametrize("law", ["kishino", "lammps", "liggghts"])
 @pytest.mark.parametrize("method", ["verlet", "dgem-picard"])
 def test_energy_ledger_closes_and_converges(tmp_path, cell, method, law):
-    sc = cell.replace(law=law)
+    scene = cell.replace(law=law)
     rel = {}
     for dt in (1e-5, 2.5e-6):
-        s = run.run(sc, method, tmp_path / f"{dt:g}", dt=dt, progress=False).series
+        s = run.run(scene, method, tmp_path / f"{dt:g}", dt=dt, progress=False).series
         w = s["work"].iloc[-1]
         assert w > 0
         assert (s["diss_viscous"].diff().dropna() >= -1e-15 * w).all()

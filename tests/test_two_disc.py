@@ -73,9 +73,9 @@ def test_head_on_damped_converges(tmp_path, method):
 @pytest.mark.parametrize("law", ["kishino", "lammps", "liggghts"])
 def test_oblique_gross_sliding(tmp_path, method, law):
     d0, d1 = 0.006, 0.010
-    sc = builders.two_discs(d0, d1, SPEED, 80.0, law=law, dt=1e-6)
+    scene = builders.two_discs(d0, d1, SPEED, 80.0, law=law, dt=1e-6)
     out = tmp_path / "oblique"
-    assert run.run(sc, method, out, progress=False).status == "separated"
+    assert run.run(scene, method, out, progress=False).status == "separated"
     z = vars(RunFolder(out).trajectory())
     ini = RunFolder(out).state("initial")
     r = 0.5 * ini["d"].to_numpy()
@@ -132,8 +132,8 @@ def _ledger_residuals(tmp_path, law, angle, friction_deg):
         errs = []
         for phase in range(PHASES):
             gap = 1e-3 + (phase / PHASES) * SPEED * dt / D  # contacts starting at spread fractions of a step
-            sc = builders.two_discs(D, D, SPEED, angle, material=mat, law=law, dt=dt, gap=gap)
-            s = run.run(sc, "verlet", tmp_path / "ledger", progress=False, force=True).series
+            scene = builders.two_discs(D, D, SPEED, angle, material=mat, law=law, dt=dt, gap=gap)
+            s = run.run(scene, "verlet", tmp_path / "ledger", progress=False, force=True).series
             errs.append(s.energy_residual.iloc[-1] / (s.ke_trans.iloc[0] + s.ke_rot.iloc[0]))
         out.append(float(np.sqrt(np.mean(np.square(errs)))))
     return np.array(out)

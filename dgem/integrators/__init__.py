@@ -1,14 +1,14 @@
 """Time integrators: one descriptor each, and the compiled dispatch.
 
 An integrator is a module with two kernels over the state tuples,
-``_init(st, nb, wk, law, prm, dt, L, skin, sums)`` (set-up force evaluation)
-and ``_step(st, nb, wk, law, prm, dt, L, skin, step, iprm, sums)`` (one step
+``_init(state, pairs, work, law, law_params, dt, L, skin, sums)`` (set-up force evaluation)
+and ``_step(state, pairs, work, law, law_params, dt, L, skin, step, iprm, sums)`` (one step
 of size dt; the dispatch :func:`_step` returns ``(status, force evaluations,
 converged, residual ratio, linear-solver products, frozen contacts)`` for
 every integrator), and a :class:`Integrator` descriptor in
 :data:`INTEGRATORS` that names its kernel id, its stability factor and its
 own parameters.  Neither
-kernel knows which contact law it calls: ``law`` and ``prm`` pass through to
+kernel knows which contact law it calls: ``law`` and ``law_params`` pass through to
 ``forces._pair_forces``.  ``iprm`` is the integrator's parameter vector, in
 the order its descriptor declares them.
 
@@ -153,28 +153,29 @@ INTEGRATORS = Registry("method", [
 
 
 @njit(cache=True)
-def _init(kernel, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, sums):
+def _init(kernel, state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, sums):
     """Set-up force evaluation of integrator ``kernel``; returns a status."""
     if kernel == VERLET:
-        return _verlet._init(st, nb, wk, law, prm, dt, L, skin, sums)
-    return _dgem._init(st, nb, wk, law, prm, dt, L, skin, sums)
+        return _verlet._init(state, pairs, work, law, law_params, dt, L, skin, sums)
+    return _dgem._init(state, pairs, work, law, law_params, dt, L, skin, sums)
 
 
 @njit(cache=True, inline="always")
-def _step(kernel, st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, iprm, sums):
+def _step(kernel, state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, step, iprm, sums):
     """One step of integrator ``kernel`` to ``step`` (time step*dt, s).
 
     Returns (status, force evaluations, converged, residual ratio, linear
     solver products, frozen contacts)."""
     if kernel == VERLET:
-        return _verlet._step(st, nb, wk, law, prm, dt, L, skin, step, sums), 1, True, 0.0, 0, 0
+        return _verlet._step(state, pairs, work, law, law_params, dt, L, skin, step, sums), 1, True, 0.0, 0, 0
     if kernel == PICARD:
-        code, its, conv, ratio = _dgem._step(st, nb, wk, law, prm, dt, L, skin, step, iprm[0], int(iprm[1]), sums)
+        code, its, conv, ratio = _dgem._step(state, pairs, work, law, law_params, dt, L, skin, step, iprm[0],
+                                             int(iprm[1]), sums)
         return code, its, conv, ratio, 0, 0
     if kernel == NEWTON:
         beta, gamma, alpha = 1.0 / 6.0, 0.5, 0.0
     else:
         alpha = iprm[5]
         beta, gamma = 0.25 * (1.0 - alpha) ** 2, 0.5 - alpha
-    return _newton._step(st, nb, wk, law, prm, dt, L, skin, step, iprm[0], int(iprm[1]), beta, gamma, alpha,
-                         iprm[2], int(iprm[3]), iprm[4] != 0.0, sums)
+    return _newton._step(state, pairs, work, law, law_params, dt, L, skin, step, iprm[0], int(iprm[1]), beta, gamma,
+                         alpha, iprm[2], int(iprm[3]), iprm[4] != 0.0, sums)

@@ -36,124 +36,125 @@ from .status import OK, OVERFLOW
 
 
 @njit(cache=True)
-def _init(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, sums):
+def _init(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, sums):
     """Build the pair list, evaluate the initial forces (no history update)
     and set the initial accelerations ``A0 = M^-1 F``.  Returns a status."""
-    npairs = _rebuild(st, nb, L, skin)
-    if npairs > nb.i.shape[0]:
+    npairs = _rebuild(state, pairs, L, skin)
+    if npairs > pairs.i.shape[0]:
         return OVERFLOW
-    _state_forces(st, nb, wk, law, prm, dt, False, sums)
-    for q in range(st.x.shape[0]):
-        if st.kind[q] == 0:
-            st.ax[q] = st.fx[q] / st.m[q]
-            st.ay[q] = st.fy[q] / st.m[q]
-            st.aw[q] = st.tq[q] / st.inertia[q]
+    _state_forces(state, pairs, work, law, law_params, dt, False, sums)
+    for q in range(state.x.shape[0]):
+        if state.kind[q] == 0:
+            state.ax[q] = state.fx[q] / state.m[q]
+            state.ay[q] = state.fy[q] / state.m[q]
+            state.aw[q] = state.tq[q] / state.inertia[q]
         else:
-            st.ax[q] = 0.0
-            st.ay[q] = 0.0
-            st.aw[q] = 0.0
+            state.ax[q] = 0.0
+            state.ay[q] = 0.0
+            state.aw[q] = 0.0
     return OK
 
 
 @njit(cache=True)
-def _begin(st: State, nb: Pairs, wk: Work, dt, L, skin, step):
+def _begin(state: State, pairs: Pairs, work: Work, dt, L, skin, step):
     """Start of a step to ``step`` (shared by both DGEM solvers): rebuild the
     pair list when the predicted end positions leave the skin, store the
-    start state ``X0, V0, A0`` in ``wk`` and the predictor ``dX = V0 dt + A0
+    start state ``X0, V0, A0`` in ``work`` and the predictor ``dX = V0 dt + A0
     dt^2 / 2`` (rows: their prescribed increment).  False on list overflow."""
-    n = st.x.shape[0]
+    n = state.x.shape[0]
     t1 = step * dt
     # rebuild when the predicted end positions leave the skin
     lim = 0.25 * skin * skin
     need = False
     for q in range(n):
-        if st.kind[q] == 0:
-            px = st.x[q] + st.vx[q] * dt + 0.5 * st.ax[q] * dt * dt
-            py = st.y[q] + st.vy[q] * dt + 0.5 * st.ay[q] * dt * dt
+        if state.kind[q] == 0:
+            px = state.x[q] + state.vx[q] * dt + 0.5 * state.ax[q] * dt * dt
+            py = state.y[q] + state.vy[q] * dt + 0.5 * state.ay[q] * dt * dt
         else:
-            px = st.xw0[q] + st.vwall[q] * t1 - st.img[q] * L
-            py = st.y[q]
-        ddx = px - nb.xref[q]
-        ddy = py - nb.yref[q]
+            px = state.xw0[q] + state.vwall[q] * t1 - state.img[q] * L
+            py = state.y[q]
+        ddx = px - pairs.xref[q]
+        ddy = py - pairs.yref[q]
         if ddx * ddx + ddy * ddy > lim:
             need = True
             break
     if need:
-        if _rebuild(st, nb, L, skin) > nb.i.shape[0]:
+        if _rebuild(state, pairs, L, skin) > pairs.i.shape[0]:
             return False
     # step start (after any wrap) and predictor
     for q in range(n):
-        wk.x0[q] = st.x[q]
-        wk.y0[q] = st.y[q]
-        wk.vx0[q] = st.vx[q]
-        wk.vy0[q] = st.vy[q]
-        wk.w0[q] = st.w[q]
-        wk.ax0[q] = st.ax[q]
-        wk.ay0[q] = st.ay[q]
-        wk.aw0[q] = st.aw[q]
-        if st.kind[q] == 0:
-            wk.dx[q] = st.vx[q] * dt + 0.5 * st.ax[q] * dt * dt
-            wk.dy[q] = st.vy[q] * dt + 0.5 * st.ay[q] * dt * dt
-            wk.dth[q] = st.w[q] * dt + 0.5 * st.aw[q] * dt * dt
+        work.x0[q] = state.x[q]
+        work.y0[q] = state.y[q]
+        work.vx0[q] = state.vx[q]
+        work.vy0[q] = state.vy[q]
+        work.w0[q] = state.w[q]
+        work.ax0[q] = state.ax[q]
+        work.ay0[q] = state.ay[q]
+        work.aw0[q] = state.aw[q]
+        if state.kind[q] == 0:
+            work.dx[q] = state.vx[q] * dt + 0.5 * state.ax[q] * dt * dt
+            work.dy[q] = state.vy[q] * dt + 0.5 * state.ay[q] * dt * dt
+            work.dth[q] = state.w[q] * dt + 0.5 * state.aw[q] * dt * dt
         else:
-            wk.dx[q] = (st.xw0[q] + st.vwall[q] * t1 - st.img[q] * L) - st.x[q]
-            wk.dy[q] = 0.0
-            wk.dth[q] = 0.0
-            wk.bx[q] = st.vwall[q]
-            wk.by[q] = 0.0
-            wk.bw[q] = 0.0
+            work.dx[q] = (state.xw0[q] + state.vwall[q] * t1 - state.img[q] * L) - state.x[q]
+            work.dy[q] = 0.0
+            work.dth[q] = 0.0
+            work.bx[q] = state.vwall[q]
+            work.by[q] = 0.0
+            work.bw[q] = 0.0
     return True
 
 
 @njit(cache=True)
-def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_iter, sums):
+def _step(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, step, tol, max_iter, sums):
     """Advance from step-1 to ``step``.
 
     Returns (status, force evaluations, converged, final residual ratio
     ``max |F| / max scale``)."""
-    n = st.x.shape[0]
-    if not _begin(st, nb, wk, dt, L, skin, step):
+    n = state.x.shape[0]
+    if not _begin(state, pairs, work, dt, L, skin, step):
         return OVERFLOW, 0, False, 0.0
     c_v = 3.0 / dt
     c_a = 6.0 / (dt * dt)
     c_a0 = 6.0 / dt
     h = dt * dt / 6.0
-    npairs = nb.n[0]
+    npairs = pairs.n[0]
     it = 0
     converged = False
     ratio = 0.0
     while True:
         it += 1
         for q in range(n):
-            st.x[q] = wk.x0[q] + wk.dx[q]
-            st.y[q] = wk.y0[q] + wk.dy[q]
-            if st.kind[q] == 0:
-                st.vx[q] = c_v * wk.dx[q] - 2.0 * wk.vx0[q] - 0.5 * dt * wk.ax0[q]
-                st.vy[q] = c_v * wk.dy[q] - 2.0 * wk.vy0[q] - 0.5 * dt * wk.ay0[q]
-                st.w[q] = c_v * wk.dth[q] - 2.0 * wk.w0[q] - 0.5 * dt * wk.aw0[q]
-                st.ax[q] = c_a * wk.dx[q] - c_a0 * wk.vx0[q] - 2.0 * wk.ax0[q]
-                st.ay[q] = c_a * wk.dy[q] - c_a0 * wk.vy0[q] - 2.0 * wk.ay0[q]
-                st.aw[q] = c_a * wk.dth[q] - c_a0 * wk.w0[q] - 2.0 * wk.aw0[q]
-                wk.bx[q] = wk.dx[q] / dt
-                wk.by[q] = wk.dy[q] / dt
-                wk.bw[q] = wk.dth[q] / dt
-        _trial_forces(st, nb, wk, law, prm, dt, False, 0.0, sums)
+            state.x[q] = work.x0[q] + work.dx[q]
+            state.y[q] = work.y0[q] + work.dy[q]
+            if state.kind[q] == 0:
+                state.vx[q] = c_v * work.dx[q] - 2.0 * work.vx0[q] - 0.5 * dt * work.ax0[q]
+                state.vy[q] = c_v * work.dy[q] - 2.0 * work.vy0[q] - 0.5 * dt * work.ay0[q]
+                state.w[q] = c_v * work.dth[q] - 2.0 * work.w0[q] - 0.5 * dt * work.aw0[q]
+                state.ax[q] = c_a * work.dx[q] - c_a0 * work.vx0[q] - 2.0 * work.ax0[q]
+                state.ay[q] = c_a * work.dy[q] - c_a0 * work.vy0[q] - 2.0 * work.ay0[q]
+                state.aw[q] = c_a * work.dth[q] - c_a0 * work.w0[q] - 2.0 * work.aw0[q]
+                work.bx[q] = work.dx[q] / dt
+                work.by[q] = work.dy[q] / dt
+                work.bw[q] = work.dth[q] / dt
+        _trial_forces(state, pairs, work, law, law_params, dt, False, 0.0, sums)
         rmax = 0.0
         smax = 0.0
         kmax = 0.0
         for q in range(n):
-            if st.kind[q] != 0:
+            if state.kind[q] != 0:
                 continue
-            m = st.m[q]
-            rx = st.fx[q] - m * st.ax[q]
-            ry = st.fy[q] - m * st.ay[q]
-            rt = (st.tq[q] - st.inertia[q] * st.aw[q]) / st.r[q]  # force units (eq. 2)
+            m = state.m[q]
+            rx = state.fx[q] - m * state.ax[q]
+            ry = state.fy[q] - m * state.ay[q]
+            rt = (state.tq[q] - state.inertia[q] * state.aw[q]) / state.r[q]  # force units (eq. 2)
             rmax = max(rmax, abs(rx), abs(ry), abs(rt))
-            smax = max(smax, wk.fscale[q])
+            smax = max(smax, work.fscale[q])
             # size of the terms eq. 31 cancels: the residual's round-off level
-            ki = m * (c_a * max(abs(wk.dx[q]), abs(wk.dy[q])) + c_a0 * max(abs(wk.vx0[q]), abs(wk.vy0[q]))
-                      + 2.0 * max(abs(wk.ax0[q]), abs(wk.ay0[q])))
-            kr = st.inertia[q] / st.r[q] * (c_a * abs(wk.dth[q]) + c_a0 * abs(wk.w0[q]) + 2.0 * abs(wk.aw0[q]))
+            ki = m * (c_a * max(abs(work.dx[q]), abs(work.dy[q])) + c_a0 * max(abs(work.vx0[q]), abs(work.vy0[q]))
+                      + 2.0 * max(abs(work.ax0[q]), abs(work.ay0[q])))
+            kr = state.inertia[q] / state.r[q] * (c_a * abs(work.dth[q]) + c_a0 * abs(work.w0[q])
+                                                  + 2.0 * abs(work.aw0[q]))
             kmax = max(kmax, ki, kr)
         ratio = rmax / smax if smax > 0.0 else 0.0
         if rmax <= tol * smax + DGEM_ROUNDOFF * kmax:
@@ -162,12 +163,12 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
         if it >= max_iter:
             break
         for q in range(n):
-            if st.kind[q] == 0:
-                wk.dx[q] += h * (st.fx[q] - st.m[q] * st.ax[q]) / st.m[q]
-                wk.dy[q] += h * (st.fy[q] - st.m[q] * st.ay[q]) / st.m[q]
-                wk.dth[q] += h * (st.tq[q] - st.inertia[q] * st.aw[q]) / st.inertia[q]
+            if state.kind[q] == 0:
+                work.dx[q] += h * (state.fx[q] - state.m[q] * state.ax[q]) / state.m[q]
+                work.dy[q] += h * (state.fy[q] - state.m[q] * state.ay[q]) / state.m[q]
+                work.dth[q] += h * (state.tq[q] - state.inertia[q] * state.aw[q]) / state.inertia[q]
     for k in range(npairs):
-        nb.hist[k, 0] = wk.hist[k, 0]
-        nb.hist[k, 1] = wk.hist[k, 1]
-        nb.touch[k] = wk.touch[k]
+        pairs.hist[k, 0] = work.hist[k, 0]
+        pairs.hist[k, 1] = work.hist[k, 1]
+        pairs.touch[k] = work.touch[k]
     return OK, it, converged, ratio

@@ -85,49 +85,49 @@ def _response(tan, c, ux, uy, ai, aj):
 
 
 @njit(cache=True, _nrt=False)
-def _disc_stiffness(st: State, nb: Pairs, wk: Work):
-    """``wk.kdisc`` = each disc's summed contact stiffness ``knn + ktt + |ktn|``
+def _disc_stiffness(state: State, pairs: Pairs, work: Work):
+    """``work.kdisc`` = each disc's summed contact stiffness ``knn + ktt + |ktn|``
     (N/m) of the last evaluation."""
-    for q in range(st.x.shape[0]):
-        wk.kdisc[q] = 0.0
-    for c in range(wk.ntan[0]):
-        k = wk.tk[c]
-        kc = wk.tan[c, T_KNN] + wk.tan[c, T_KTT] + abs(wk.tan[c, T_KTN])
-        wk.kdisc[nb.i[k]] += kc
-        wk.kdisc[nb.j[k]] += kc
+    for q in range(state.x.shape[0]):
+        work.kdisc[q] = 0.0
+    for c in range(work.ntan[0]):
+        k = work.tk[c]
+        kc = work.tan[c, T_KNN] + work.tan[c, T_KTT] + abs(work.tan[c, T_KTN])
+        work.kdisc[pairs.i[k]] += kc
+        work.kdisc[pairs.j[k]] += kc
 
 
 @njit(cache=True, _nrt=False)
-def _mass_term(st: State, wk: Work, ca):
-    """``wk.mdiag`` = the step matrix's mass term ``diag(m, m, I / r^2) ca``
+def _mass_term(state: State, work: Work, ca):
+    """``work.mdiag`` = the step matrix's mass term ``diag(m, m, I / r^2) ca``
     (N/m) over the 3N unknowns, 1 for the rows; ``ca = 1 / (beta dt^2)``."""
-    for q in range(st.x.shape[0]):
-        if st.kind[q] == 0:
-            mt = st.m[q] * ca
-            wk.mdiag[3 * q] = mt
-            wk.mdiag[3 * q + 1] = mt
-            wk.mdiag[3 * q + 2] = st.inertia[q] / (st.r[q] * st.r[q]) * ca
+    for q in range(state.x.shape[0]):
+        if state.kind[q] == 0:
+            mt = state.m[q] * ca
+            work.mdiag[3 * q] = mt
+            work.mdiag[3 * q + 1] = mt
+            work.mdiag[3 * q + 2] = state.inertia[q] / (state.r[q] * state.r[q]) * ca
         else:
-            wk.mdiag[3 * q] = 1.0
-            wk.mdiag[3 * q + 1] = 1.0
-            wk.mdiag[3 * q + 2] = 1.0
+            work.mdiag[3 * q] = 1.0
+            work.mdiag[3 * q + 1] = 1.0
+            work.mdiag[3 * q + 2] = 1.0
 
 
 @njit(cache=True, _nrt=False)
-def _matvec(st: State, nb: Pairs, wk: Work, kscale, v, out):
-    """``out = (wk.mdiag + kscale K) v`` over the 3N unknowns (x, y, r theta
+def _matvec(state: State, pairs: Pairs, work: Work, kscale, v, out):
+    """``out = (work.mdiag + kscale K) v`` over the 3N unknowns (x, y, r theta
     per disc; rows: identity), K the contact stiffness of the last
     evaluation's linearisation (N/m)."""
-    md = wk.mdiag
+    md = work.mdiag
     for a in range(v.shape[0]):
         out[a] = md[a] * v[a]
-    tan = wk.tan
-    for c in range(wk.ntan[0]):
-        k = wk.tk[c]
-        i = nb.i[k]
-        j = nb.j[k]
-        fi = st.kind[i] == 0
-        fj = st.kind[j] == 0
+    tan = work.tan
+    for c in range(work.ntan[0]):
+        k = work.tk[c]
+        i = pairs.i[k]
+        j = pairs.j[k]
+        fi = state.kind[i] == 0
+        fj = state.kind[j] == 0
         ux = 0.0
         uy = 0.0
         ai = 0.0
@@ -152,20 +152,20 @@ def _matvec(st: State, nb: Pairs, wk: Work, kscale, v, out):
 
 
 @njit(cache=True, _nrt=False)
-def _block_jacobi(st: State, nb: Pairs, wk: Work, kscale):
-    """``wk.pinv[q]`` = the inverse of disc q's 3x3 diagonal block of the
-    step matrix ``wk.mdiag + kscale K`` (row-major; rows: identity)."""
-    n = st.x.shape[0]
-    blk = wk.pinv
+def _block_jacobi(state: State, pairs: Pairs, work: Work, kscale):
+    """``work.pinv[q]`` = the inverse of disc q's 3x3 diagonal block of the
+    step matrix ``work.mdiag + kscale K`` (row-major; rows: identity)."""
+    n = state.x.shape[0]
+    blk = work.pinv
     for q in range(n):
         for e in range(9):
             blk[q, e] = 0.0
-        blk[q, 0] = wk.mdiag[3 * q]
-        blk[q, 4] = wk.mdiag[3 * q + 1]
-        blk[q, 8] = wk.mdiag[3 * q + 2]
-    tan = wk.tan
-    for c in range(wk.ntan[0]):
-        k = wk.tk[c]
+        blk[q, 0] = work.mdiag[3 * q]
+        blk[q, 4] = work.mdiag[3 * q + 1]
+        blk[q, 8] = work.mdiag[3 * q + 2]
+    tan = work.tan
+    for c in range(work.ntan[0]):
+        k = work.tk[c]
         nx = tan[c, T_NX]
         ny = tan[c, T_NY]
         tx = -ny
@@ -182,8 +182,8 @@ def _block_jacobi(st: State, nb: Pairs, wk: Work, kscale):
         byx = kscale * (knn * ny * nx + ftd * ny * tx + kg * ty * tx + ktn * ty * nx)
         byy = kscale * (knn * ny * ny + ftd * ny * ty + kg * ty * ty + ktn * ty * ny)
         for side in range(2):
-            q = nb.i[k] if side == 0 else nb.j[k]
-            if st.kind[q] != 0:
+            q = pairs.i[k] if side == 0 else pairs.j[k]
+            if state.kind[q] != 0:
                 continue
             sgn = 1.0 if side == 0 else -1.0  # the arc couples with the opposite sign on j
             sa = tan[c, T_SI] if side == 0 else tan[c, T_SJ]
@@ -295,26 +295,26 @@ def _norm(v, slot, ordered):
 
 
 @njit(cache=True, _nrt=False)
-def _gmres(st: State, nb: Pairs, wk: Work, kscale, eta, max_matvec):
-    """Solve ``S wk.sol = wk.res`` (S as in :func:`_matvec`, ``wk.mdiag``
-    set) from zero by restarted GMRES(m), m = the basis size of ``wk``,
-    right-preconditioned by block Jacobi (``wk.pinv``), until the residual's
+def _gmres(state: State, pairs: Pairs, work: Work, kscale, eta, max_matvec):
+    """Solve ``S work.sol = work.res`` (S as in :func:`_matvec`, ``work.mdiag``
+    set) from zero by restarted GMRES(m), m = the basis size of ``work``,
+    right-preconditioned by block Jacobi (``work.pinv``), until the residual's
     2-norm is ``eta`` times the right-hand side's, or ``max_matvec``
     products.  Returns the products done."""
-    n3 = wk.res.shape[0]
-    m = wk.hess.shape[1]
-    V = wk.basis
-    H = wk.hess
-    rot = wk.rot
-    b = wk.res
-    x = wk.sol
-    r = wk.tmp
-    z = wk.tmp2
+    n3 = work.res.shape[0]
+    m = work.hess.shape[1]
+    V = work.basis
+    H = work.hess
+    rot = work.rot
+    b = work.res
+    x = work.sol
+    r = work.tmp
+    z = work.tmp2
     for a in range(n3):
         x[a] = 0.0
         r[a] = b[a]
-    slot = nb.slot
-    ordered = nb.ordered[0] != 0
+    slot = pairs.slot
+    ordered = pairs.ordered[0] != 0
     bnorm = _norm(b, slot, ordered)
     if bnorm == 0.0:
         return 0
@@ -330,8 +330,8 @@ def _gmres(st: State, nb: Pairs, wk: Work, kscale, eta, max_matvec):
         used = 0
         done = False
         for k in range(m):
-            _precondition(wk.pinv, V[k], z)
-            _matvec(st, nb, wk, kscale, z, V[k + 1])
+            _precondition(work.pinv, V[k], z)
+            _matvec(state, pairs, work, kscale, z, V[k + 1])
             mv += 1
             for q in range(k + 1):  # modified Gram-Schmidt
                 h = _dot(V[q], V[k + 1], slot, ordered)
@@ -361,22 +361,22 @@ def _gmres(st: State, nb: Pairs, wk: Work, kscale, eta, max_matvec):
                 done = True
                 break
         for q in range(used - 1, -1, -1):  # back substitution, y over rot[:, 2]
-            acc = rot[q, 2]
+            accumulator = rot[q, 2]
             for p in range(q + 1, used):
-                acc -= H[q, p] * rot[p, 2]
-            rot[q, 2] = acc / H[q, q]
+                accumulator -= H[q, p] * rot[p, 2]
+            rot[q, 2] = accumulator / H[q, q]
         for a in range(n3):
             r[a] = 0.0
         for q in range(used):
             y = rot[q, 2]
             for a in range(n3):
                 r[a] += V[q, a] * y
-        _precondition(wk.pinv, r, z)
+        _precondition(work.pinv, r, z)
         for a in range(n3):
             x[a] += z[a]
         if done:
             return mv
-        _matvec(st, nb, wk, kscale, x, r)  # restart from the true residual
+        _matvec(state, pairs, work, kscale, x, r)  # restart from the true residual
         mv += 1
         for a in range(n3):
             r[a] = b[a] - r[a]
@@ -386,9 +386,9 @@ def _gmres(st: State, nb: Pairs, wk: Work, kscale, eta, max_matvec):
 
 
 @njit(cache=True, _nrt=False)
-def _freeze_rootless(st: State, nb: Pairs, wk: Work, npairs):
+def _freeze_rootless(state: State, pairs: Pairs, work: Work, npairs):
     """Freeze open every pair whose status changed once within the step and
-    that the correction ``wk.sol`` would change back (touching now and
+    that the correction ``work.sol`` would change back (touching now and
     apart after it, or the reverse): with the contact closed the step's
     equations open it and with it open they close it, so the step has no
     root there (the dashpot's jump at first touch).  Catching it here saves
@@ -396,40 +396,40 @@ def _freeze_rootless(st: State, nb: Pairs, wk: Work, npairs):
     any was frozen."""
     any_new = False
     for k in range(npairs):
-        if wk.flips[k] != 1 or wk.mask[k] != 0:
+        if work.flips[k] != 1 or work.mask[k] != 0:
             continue
-        i = nb.i[k]
-        j = nb.j[k]
-        xi = st.x[i]
-        yi = st.y[i]
-        xj = st.x[j] + nb.off[k]
-        yj = st.y[j]
-        if st.kind[i] == 0:
-            xi += wk.sol[3 * i]
-            yi += wk.sol[3 * i + 1]
-        if st.kind[j] == 0:
-            xj += wk.sol[3 * j]
-            yj += wk.sol[3 * j + 1]
-        rs = st.r[i] + st.r[j]
+        i = pairs.i[k]
+        j = pairs.j[k]
+        xi = state.x[i]
+        yi = state.y[i]
+        xj = state.x[j] + pairs.off[k]
+        yj = state.y[j]
+        if state.kind[i] == 0:
+            xi += work.sol[3 * i]
+            yi += work.sol[3 * i + 1]
+        if state.kind[j] == 0:
+            xj += work.sol[3 * j]
+            yj += work.sol[3 * j + 1]
+        rs = state.r[i] + state.r[j]
         touches_after = (xi - xj) * (xi - xj) + (yi - yj) * (yi - yj) < rs * rs
-        if touches_after != (wk.touch[k] != 0):
-            wk.mask[k] = 1
+        if touches_after != (work.touch[k] != 0):
+            work.mask[k] = 1
             any_new = True
     return any_new
 
 
 @njit(cache=True, _nrt=False)
-def _status_changed(wk: Work, npairs):
+def _status_changed(work: Work, npairs):
     """Whether any pair's touching status at the last evaluation differs
-    from its status at the last accepted iterate (``wk.prev``)."""
+    from its status at the last accepted iterate (``work.prev``)."""
     for k in range(npairs):
-        if (1 if wk.touch[k] != 0 else 0) != wk.prev[k]:
+        if (1 if work.touch[k] != 0 else 0) != work.prev[k]:
             return True
     return False
 
 
 @njit(cache=True, _nrt=False)
-def _balance_momentum(st: State, nb: Pairs, wk: Work, ca):
+def _balance_momentum(state: State, pairs: Pairs, work: Work, ca):
     """Shift the interior's translational correction uniformly so that its
     mass-weighted sum is exactly ``sum R / ca``.  Without a contact to a
     boundary row the contact forces cancel in pairs (the step matrix's
@@ -439,32 +439,32 @@ def _balance_momentum(st: State, nb: Pairs, wk: Work, ca):
     is not zero and the shift would undo part of the Newton correction (the
     mean mode would converge as the fixed point does), so nothing is done.
     ``ca = 1 / (beta dt^2)``."""
-    for c in range(wk.ntan[0]):
-        k = wk.tk[c]
-        if st.kind[nb.i[k]] != 0 or st.kind[nb.j[k]] != 0:
+    for c in range(work.ntan[0]):
+        k = work.tk[c]
+        if state.kind[pairs.i[k]] != 0 or state.kind[pairs.j[k]] != 0:
             return
     mass = 0.0
     ex = 0.0
     ey = 0.0
-    for t in range(st.x.shape[0]):
-        q = nb.slot[t]  # in the order of ranks
-        if st.kind[q] == 0:
-            m = st.m[q]
+    for t in range(state.x.shape[0]):
+        q = pairs.slot[t]  # in the order of ranks
+        if state.kind[q] == 0:
+            m = state.m[q]
             mass += m
-            ex += wk.res[3 * q] - ca * m * wk.sol[3 * q]
-            ey += wk.res[3 * q + 1] - ca * m * wk.sol[3 * q + 1]
+            ex += work.res[3 * q] - ca * m * work.sol[3 * q]
+            ey += work.res[3 * q + 1] - ca * m * work.sol[3 * q + 1]
     if mass == 0.0:
         return
     cx = ex / (ca * mass)
     cy = ey / (ca * mass)
-    for q in range(st.x.shape[0]):
-        if st.kind[q] == 0:
-            wk.sol[3 * q] += cx
-            wk.sol[3 * q + 1] += cy
+    for q in range(state.x.shape[0]):
+        if state.kind[q] == 0:
+            work.sol[3 * q] += cx
+            work.sol[3 * q + 1] += cy
 
 
 @njit(cache=True)
-def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_iter, beta, gamma, alpha,
+def _step(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, step, tol, max_iter, beta, gamma, alpha,
           eta, max_matvec, global_test, sums):
     """Advance from step-1 to ``step`` with Newmark ``beta``, ``gamma`` and
     HHT weight ``alpha``; ``tol``, ``max_iter`` (force evaluations), the
@@ -474,21 +474,21 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
     Returns (status, force evaluations, converged, final residual ratio
     ``max |R| / max scale``, matrix-vector products (each preconditioned, plus
     one unpreconditioned per GMRES restart), frozen contacts)."""
-    n = st.x.shape[0]
-    if wk.res.shape[0] != 3 * n or wk.tan.shape[0] != nb.i.shape[0] or wk.hess.shape[1] == 0:
+    n = state.x.shape[0]
+    if work.res.shape[0] != 3 * n or work.tan.shape[0] != pairs.i.shape[0] or work.hess.shape[1] == 0:
         return NO_SOLVER_ARRAYS, 0, False, 0.0, 0, 0  # numba checks no bounds: refuse, never write past
-    if not _begin(st, nb, wk, dt, L, skin, step):
+    if not _begin(state, pairs, work, dt, L, skin, step):
         return OVERFLOW, 0, False, 0.0, 0, 0
-    npairs = nb.n[0]
+    npairs = pairs.n[0]
     for q in range(n):
-        wk.f0x[q] = st.fx[q]
-        wk.f0y[q] = st.fy[q]
-        wk.f0t[q] = st.tq[q]
+        work.f0x[q] = state.fx[q]
+        work.f0y[q] = state.fy[q]
+        work.f0t[q] = state.tq[q]
     for k in range(npairs):
-        wk.mask[k] = 0
-        wk.flips[k] = 0
+        work.mask[k] = 0
+        work.flips[k] = 0
     ca = 1.0 / (beta * dt * dt)
-    _mass_term(st, wk, ca)
+    _mass_term(state, work, ca)
     cv0 = 1.0 / (beta * dt)
     ca0 = 0.5 / beta - 1.0
     cv = gamma / (beta * dt)
@@ -505,43 +505,43 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
     while True:
         it += 1
         for q in range(n):
-            st.x[q] = wk.x0[q] + wk.dx[q]
-            st.y[q] = wk.y0[q] + wk.dy[q]
-            if st.kind[q] == 0:
-                st.ax[q] = ca * wk.dx[q] - cv0 * wk.vx0[q] - ca0 * wk.ax0[q]
-                st.ay[q] = ca * wk.dy[q] - cv0 * wk.vy0[q] - ca0 * wk.ay0[q]
-                st.aw[q] = ca * wk.dth[q] - cv0 * wk.w0[q] - ca0 * wk.aw0[q]
-                st.vx[q] = wk.vx0[q] + dt * ((1.0 - gamma) * wk.ax0[q] + gamma * st.ax[q])
-                st.vy[q] = wk.vy0[q] + dt * ((1.0 - gamma) * wk.ay0[q] + gamma * st.ay[q])
-                st.w[q] = wk.w0[q] + dt * ((1.0 - gamma) * wk.aw0[q] + gamma * st.aw[q])
-                wk.bx[q] = wk.dx[q] / dt
-                wk.by[q] = wk.dy[q] / dt
-                wk.bw[q] = wk.dth[q] / dt
-        _trial_forces(st, nb, wk, law, prm, dt, masked, cv, sums)
+            state.x[q] = work.x0[q] + work.dx[q]
+            state.y[q] = work.y0[q] + work.dy[q]
+            if state.kind[q] == 0:
+                state.ax[q] = ca * work.dx[q] - cv0 * work.vx0[q] - ca0 * work.ax0[q]
+                state.ay[q] = ca * work.dy[q] - cv0 * work.vy0[q] - ca0 * work.ay0[q]
+                state.aw[q] = ca * work.dth[q] - cv0 * work.w0[q] - ca0 * work.aw0[q]
+                state.vx[q] = work.vx0[q] + dt * ((1.0 - gamma) * work.ax0[q] + gamma * state.ax[q])
+                state.vy[q] = work.vy0[q] + dt * ((1.0 - gamma) * work.ay0[q] + gamma * state.ay[q])
+                state.w[q] = work.w0[q] + dt * ((1.0 - gamma) * work.aw0[q] + gamma * state.aw[q])
+                work.bx[q] = work.dx[q] / dt
+                work.by[q] = work.dy[q] / dt
+                work.bw[q] = work.dth[q] / dt
+        _trial_forces(state, pairs, work, law, law_params, dt, masked, cv, sums)
         # residual (N per row) and the stopping tests
-        _disc_stiffness(st, nb, wk)
+        _disc_stiffness(state, pairs, work)
         rmax = 0.0
         smax = 0.0
         kmax = 0.0
         each = True
         for q in range(n):
-            if st.kind[q] != 0:
-                wk.res[3 * q] = 0.0
-                wk.res[3 * q + 1] = 0.0
-                wk.res[3 * q + 2] = 0.0
+            if state.kind[q] != 0:
+                work.res[3 * q] = 0.0
+                work.res[3 * q + 1] = 0.0
+                work.res[3 * q + 2] = 0.0
                 continue
-            m = st.m[q]
-            rq = st.r[q]
-            rx = kscale * st.fx[q] - alpha * wk.f0x[q] - m * st.ax[q]
-            ry = kscale * st.fy[q] - alpha * wk.f0y[q] - m * st.ay[q]
-            rt = (kscale * st.tq[q] - alpha * wk.f0t[q] - st.inertia[q] * st.aw[q]) / rq
-            wk.res[3 * q] = rx
-            wk.res[3 * q + 1] = ry
-            wk.res[3 * q + 2] = rt
+            m = state.m[q]
+            rq = state.r[q]
+            rx = kscale * state.fx[q] - alpha * work.f0x[q] - m * state.ax[q]
+            ry = kscale * state.fy[q] - alpha * work.f0y[q] - m * state.ay[q]
+            rt = (kscale * state.tq[q] - alpha * work.f0t[q] - state.inertia[q] * state.aw[q]) / rq
+            work.res[3 * q] = rx
+            work.res[3 * q + 1] = ry
+            work.res[3 * q + 2] = rt
             rq_max = max(abs(rx), abs(ry), abs(rt))
-            ki = m * (ca * max(abs(wk.dx[q]), abs(wk.dy[q])) + cv0 * max(abs(wk.vx0[q]), abs(wk.vy0[q]))
-                      + ca0 * max(abs(wk.ax0[q]), abs(wk.ay0[q])))
-            kr = st.inertia[q] / rq * (ca * abs(wk.dth[q]) + cv0 * abs(wk.w0[q]) + ca0 * abs(wk.aw0[q]))
+            ki = m * (ca * max(abs(work.dx[q]), abs(work.dy[q])) + cv0 * max(abs(work.vx0[q]), abs(work.vy0[q]))
+                      + ca0 * max(abs(work.ax0[q]), abs(work.ay0[q])))
+            kr = state.inertia[q] / rq * (ca * abs(work.dth[q]) + cv0 * abs(work.w0[q]) + ca0 * abs(work.aw0[q]))
             # the disc's load: its contact forces and its inertial force M A;
             # round-off: the terms eq. 31 cancels and the contact forces'
             # rounding with the positions (stiffness times the positions'
@@ -550,11 +550,12 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
             # velocity error of about tol |V0| per step whatever dt, which a
             # collision of 1/dt steps adds up (docs/dgem-step.md)
             kq = max(ki, kr)
-            aq = max(m * abs(st.ax[q]), m * abs(st.ay[q]), st.inertia[q] / rq * abs(st.aw[q]))
-            if rq_max > tol * (wk.fscale[q] + aq) + DGEM_ROUNDOFF * (kq + wk.kdisc[q] * (abs(st.x[q]) + abs(st.y[q]))):
+            aq = max(m * abs(state.ax[q]), m * abs(state.ay[q]), state.inertia[q] / rq * abs(state.aw[q]))
+            if rq_max > (tol * (work.fscale[q] + aq)
+                         + DGEM_ROUNDOFF * (kq + work.kdisc[q] * (abs(state.x[q]) + abs(state.y[q])))):
                 each = False
             rmax = max(rmax, rq_max)
-            smax = max(smax, wk.fscale[q])
+            smax = max(smax, work.fscale[q])
             kmax = max(kmax, kq)
         ratio = rmax / smax if smax > 0.0 else 0.0
         if global_test:
@@ -568,45 +569,45 @@ def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, tol, max_
         # opening or closing any contact is halved (at most NEWTON_BACKTRACKS
         # times) and the halved point evaluated; a status change raises it
         # legitimately (a new contact's force), and the status rules handle it
-        rnorm = _norm(wk.res, nb.slot, nb.ordered[0] != 0)
+        rnorm = _norm(work.res, pairs.slot, pairs.ordered[0] != 0)
         if it > 1 and rnorm > rnorm_last and halvings < NEWTON_BACKTRACKS and \
-                not _status_changed(wk, npairs):
+                not _status_changed(work, npairs):
             length *= 0.5
             halvings += 1
             for q in range(n):
-                if st.kind[q] == 0:
-                    wk.dx[q] -= length * wk.sol[3 * q]
-                    wk.dy[q] -= length * wk.sol[3 * q + 1]
-                    wk.dth[q] -= length * wk.sol[3 * q + 2] / st.r[q]
+                if state.kind[q] == 0:
+                    work.dx[q] -= length * work.sol[3 * q]
+                    work.dy[q] -= length * work.sol[3 * q + 1]
+                    work.dth[q] -= length * work.sol[3 * q + 2] / state.r[q]
             continue
         rnorm_last = rnorm
         halvings = 0
         length = 1.0
         # a pair whose status goes back within the step is frozen open
         for k in range(npairs):
-            t = 1 if wk.touch[k] != 0 else 0
-            if it > 1 and t != wk.prev[k]:
-                wk.flips[k] += 1
-                if wk.flips[k] >= 2 and wk.mask[k] == 0:
-                    wk.mask[k] = 1
+            t = 1 if work.touch[k] != 0 else 0
+            if it > 1 and t != work.prev[k]:
+                work.flips[k] += 1
+                if work.flips[k] >= 2 and work.mask[k] == 0:
+                    work.mask[k] = 1
                     masked = True
                     rnorm_last = math.inf  # the next point solves another system: no backtracking against it
-            wk.prev[k] = t
+            work.prev[k] = t
         if it == 1:  # the preconditioner of the predictor's linearisation serves the whole step
-            _block_jacobi(st, nb, wk, kscale)
-        matvecs += _gmres(st, nb, wk, kscale, eta, max_matvec)
-        _balance_momentum(st, nb, wk, ca)
-        if _freeze_rootless(st, nb, wk, npairs):
+            _block_jacobi(state, pairs, work, kscale)
+        matvecs += _gmres(state, pairs, work, kscale, eta, max_matvec)
+        _balance_momentum(state, pairs, work, ca)
+        if _freeze_rootless(state, pairs, work, npairs):
             masked = True
             rnorm_last = math.inf
         for q in range(n):
-            if st.kind[q] == 0:
-                wk.dx[q] += wk.sol[3 * q]
-                wk.dy[q] += wk.sol[3 * q + 1]
-                wk.dth[q] += wk.sol[3 * q + 2] / st.r[q]
+            if state.kind[q] == 0:
+                work.dx[q] += work.sol[3 * q]
+                work.dy[q] += work.sol[3 * q + 1]
+                work.dth[q] += work.sol[3 * q + 2] / state.r[q]
     for k in range(npairs):
-        nb.hist[k, 0] = wk.hist[k, 0]
-        nb.hist[k, 1] = wk.hist[k, 1]
-        nb.touch[k] = wk.touch[k]
-        frozen += wk.mask[k]
+        pairs.hist[k, 0] = work.hist[k, 0]
+        pairs.hist[k, 1] = work.hist[k, 1]
+        pairs.touch[k] = work.touch[k]
+        frozen += work.mask[k]
     return OK, it, converged, ratio, matvecs, frozen

@@ -25,40 +25,41 @@ INERTIA_FACTOR = 0.4
 
 
 @njit(cache=True)
-def _init(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, sums):
+def _init(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, sums):
     """Build the pair list and evaluate the set-up forces (full-step
     velocities, no history update, as LAMMPS' ``setup``).  Returns a status."""
-    npairs = _rebuild(st, nb, L, skin)
-    if npairs > nb.i.shape[0]:
+    npairs = _rebuild(state, pairs, L, skin)
+    if npairs > pairs.i.shape[0]:
         return OVERFLOW
-    _state_forces(st, nb, wk, law, prm, dt, False, sums)
+    _state_forces(state, pairs, work, law, law_params, dt, False, sums)
     return OK
 
 
 @njit(cache=True, inline="always")
-def _step(st: State, nb: Pairs, wk: Work, law, prm, dt, L, skin, step, sums):
+def _step(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, step, sums):
     """Advance from step-1 to ``step`` (time step*dt).  Returns a status."""
-    n = st.x.shape[0]
+    n = state.x.shape[0]
     dtf = 0.5 * dt
     dtfrot = dtf / INERTIA_FACTOR
     spin = law[2] != 0  # a kernel without torques leaves the spins as they are
     threaded = chunk_count(n) > 1  # several chunks: the kicks over threads
     if threaded:
-        _kicks_parallel(st.x, st.y, st.vx, st.vy, st.w, st.fx, st.fy, st.tq, st.m, st.r, st.kind, dtf, dt, dtfrot,
-                        spin, True)
+        _kicks_parallel(state.x, state.y, state.vx, state.vy, state.w, state.fx, state.fy, state.tq, state.m, state.r,
+                        state.kind, dtf, dt, dtfrot, spin, True)
     else:
-        _kicks(st.x, st.y, st.vx, st.vy, st.w, st.fx, st.fy, st.tq, st.m, st.r, st.kind, dtf, dt, dtfrot, spin, True)
-    _move_rows(st, step * dt, L)
-    if _needs_rebuild(st.x, st.y, nb.xref, nb.yref, skin):
-        if _rebuild(st, nb, L, skin) > nb.i.shape[0]:
+        _kicks(state.x, state.y, state.vx, state.vy, state.w, state.fx, state.fy, state.tq, state.m, state.r,
+               state.kind, dtf, dt, dtfrot, spin, True)
+    _move_rows(state, step * dt, L)
+    if _needs_rebuild(state.x, state.y, pairs.xref, pairs.yref, skin):
+        if _rebuild(state, pairs, L, skin) > pairs.i.shape[0]:
             return OVERFLOW
-    _state_forces(st, nb, wk, law, prm, dt, True, sums)
+    _state_forces(state, pairs, work, law, law_params, dt, True, sums)
     if threaded:
-        _kicks_parallel(st.x, st.y, st.vx, st.vy, st.w, st.fx, st.fy, st.tq, st.m, st.r, st.kind, dtf, 0.0, dtfrot,
-                        spin, False)
+        _kicks_parallel(state.x, state.y, state.vx, state.vy, state.w, state.fx, state.fy, state.tq, state.m, state.r,
+                        state.kind, dtf, 0.0, dtfrot, spin, False)
     else:
-        _kicks(st.x, st.y, st.vx, st.vy, st.w, st.fx, st.fy, st.tq, st.m, st.r, st.kind, dtf, 0.0, dtfrot, spin,
-               False)
+        _kicks(state.x, state.y, state.vx, state.vy, state.w, state.fx, state.fy, state.tq, state.m, state.r,
+               state.kind, dtf, 0.0, dtfrot, spin, False)
     return OK
 
 
