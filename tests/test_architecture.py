@@ -150,6 +150,34 @@ def test_the_user_documents_cite_no_commit_or_issue():
     assert len((ROOT / "README.md").read_text().splitlines()) <= 220, "the README is a user's guide, not a log"
 
 
+#: compiled functions of the step that may take more than KERNEL_ARGS
+#: parameters (the pair loop's per-chunk pass: structs and its span)
+WIDE_KERNELS = 3
+KERNEL_ARGS = 12
+KERNEL_ARGS_MAX = 24
+
+
+def _kernel_widths(paths) -> dict[str, int]:
+    """Parameter count of every numba-compiled function in ``paths``."""
+    widths = {}
+    for path in paths:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef) and any("njit" in ast.unparse(d) for d in node.decorator_list):
+                widths[f"{path.name}:{node.name}"] = len(node.args.args)
+    return widths
+
+
+def test_the_step_kernels_take_named_structs_not_dozens_of_arrays(tmp_path):
+    widths = _kernel_widths([ROOT / "dgem" / "forces.py", *sorted((ROOT / "dgem" / "integrators").glob("*.py"))])
+    assert len(widths) > 20  # the files were read
+    wide = {k: v for k, v in widths.items() if v > KERNEL_ARGS}
+    assert len(wide) <= WIDE_KERNELS, wide
+    assert max(widths.values()) <= KERNEL_ARGS_MAX, widths
+    probe = tmp_path / "probe.py"  # the count can fail
+    probe.write_text("@njit(cache=True)\ndef _wide(" + ", ".join(f"a{k}" for k in range(25)) + "):\n    pass\n")
+    assert _kernel_widths([probe]) == {"probe.py:_wide": 25}
+
+
 # ---------------------------------------------------------------- registries
 
 

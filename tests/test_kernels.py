@@ -377,8 +377,8 @@ def test_the_threaded_upkeep_of_a_large_cell_is_the_serial_one():
                     x[inner] += dt * vx[inner]
                     y[inner] += dt * vy[inner]
                 w[inner] += dtfrot / (state.r[inner] * state.r[inner] * state.m[inner]) * state.tq[inner]
-                verlet._kicks_parallel(*arrays, state.fx, state.fy, state.tq, state.m, state.r, state.kind, dtf, dt,
-                                       dtfrot, True, drift)
+                kicked = state._replace(**dict(zip(("x", "y", "vx", "vy", "w"), arrays)))
+                verlet._kicks_parallel(kicked, verlet.Kick(dtf, dt, dtfrot, True), drift)
                 for got, want in zip(arrays, (x, y, vx, vy, w)):
                     np.testing.assert_array_equal(got, want)
             xref, yref = np.zeros(n), np.zeros(n)

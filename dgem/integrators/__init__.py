@@ -177,5 +177,5 @@ def _step(kernel, state: State, pairs: Pairs, work: Work, law, law_params, dt, L
     else:
         alpha = iprm[5]
         beta, gamma = 0.25 * (1.0 - alpha) ** 2, 0.5 - alpha
-    return _newton._step(state, pairs, work, law, law_params, dt, L, skin, step, iprm[0], int(iprm[1]), beta, gamma,
-                         alpha, iprm[2], int(iprm[3]), iprm[4] != 0.0, sums)
+    params = _newton.NewtonParams(iprm[0], int(iprm[1]), beta, gamma, alpha, iprm[2], int(iprm[3]), iprm[4] != 0.0)
+    return _newton._step(state, pairs, work, law, law_params, dt, L, skin, step, params, sums)

@@ -52,6 +52,7 @@ evaluations is committed and counted as unconverged.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 from numba import njit
 
@@ -463,17 +464,31 @@ def _balance_momentum(state: State, pairs: Pairs, work: Work, ca):
             work.sol[3 * q + 1] += cy
 
 
-@njit(cache=True)
-def _step(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, step, tol, max_iter, beta, gamma, alpha,
-          eta, max_matvec, global_test, sums):
-    """Advance from step-1 to ``step`` with Newmark ``beta``, ``gamma`` and
-    HHT weight ``alpha``; ``tol``, ``max_iter`` (force evaluations), the
+class NewtonParams(NamedTuple):
+    """The step's scheme and solver settings: Newmark ``beta``, ``gamma`` and
+    the HHT weight ``alpha``; ``tol``, ``max_iter`` (force evaluations), the
     linear solver's ``eta`` and ``max_matvec`` per Newton iteration,
-    ``global_test`` (bool) as in the module's description.
+    ``global_test`` (bool) as in the module's description."""
+
+    tol: float
+    max_iter: int
+    beta: float
+    gamma: float
+    alpha: float
+    eta: float
+    max_matvec: int
+    global_test: bool
+
+
+@njit(cache=True)
+def _step(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, step, params, sums):
+    """Advance from step-1 to ``step`` with the scheme and settings of
+    ``params`` (NewtonParams).
 
     Returns (status, force evaluations, converged, final residual ratio
     ``max |R| / max scale``, matrix-vector products (each preconditioned, plus
     one unpreconditioned per GMRES restart), frozen contacts)."""
+    tol, max_iter, beta, gamma, alpha, eta, max_matvec, global_test = params
     n = state.x.shape[0]
     if work.res.shape[0] != 3 * n or work.tan.shape[0] != pairs.i.shape[0] or work.hess.shape[1] == 0:
         return NO_SOLVER_ARRAYS, 0, False, 0.0, 0, 0  # numba checks no bounds: refuse, never write past

@@ -12,6 +12,8 @@ be compared with LAMMPS step by step.
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 from numba import njit, prange
 
 from ..boundary import _move_rows
@@ -43,53 +45,61 @@ def _step(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, 
     dtfrot = dtf / INERTIA_FACTOR
     spin = law[2] != 0  # a kernel without torques leaves the spins as they are
     threaded = chunk_count(n) > 1  # several chunks: the kicks over threads
+    first = Kick(dtf, dt, dtfrot, spin)  # the half kick and the drift
     if threaded:
-        _kicks_parallel(state.x, state.y, state.vx, state.vy, state.w, state.fx, state.fy, state.tq, state.m, state.r,
-                        state.kind, dtf, dt, dtfrot, spin, True)
+        _kicks_parallel(state, first, True)
     else:
-        _kicks(state.x, state.y, state.vx, state.vy, state.w, state.fx, state.fy, state.tq, state.m, state.r,
-               state.kind, dtf, dt, dtfrot, spin, True)
+        _kicks(state, first, True)
     _move_rows(state, step * dt, L)
     if _needs_rebuild(state.x, state.y, pairs.xref, pairs.yref, skin):
         if _rebuild(state, pairs, L, skin) > pairs.i.shape[0]:
             return OVERFLOW
     _state_forces(state, pairs, work, law, law_params, dt, True, sums)
     if threaded:
-        _kicks_parallel(state.x, state.y, state.vx, state.vy, state.w, state.fx, state.fy, state.tq, state.m, state.r,
-                        state.kind, dtf, 0.0, dtfrot, spin, False)
+        _kicks_parallel(state, first, False)
     else:
-        _kicks(state.x, state.y, state.vx, state.vy, state.w, state.fx, state.fy, state.tq, state.m, state.r,
-               state.kind, dtf, 0.0, dtfrot, spin, False)
+        _kicks(state, first, False)
     return OK
 
 
-@njit(cache=True, inline="always")
-def _kick(x, y, vx, vy, w, fx, fy, tq, m, r, kind, i, dtf, dt, dtfrot, spin, drift):
-    """Disc i's half kick of v and w by dtf = dt/2 (s) and, when ``drift``,
-    its drift x += dt v (arrays (N,) of State); a row disc (kind != 0) is
-    left to boundary.py."""
-    if kind[i] == 0:
-        dtfm = dtf / m[i]
-        vx[i] += dtfm * fx[i]
-        vy[i] += dtfm * fy[i]
-        if drift:
-            x[i] += dt * vx[i]
-            y[i] += dt * vy[i]
-        if spin:
-            w[i] += dtfrot / (r[i] * r[i] * m[i]) * tq[i]
+class Kick(NamedTuple):
+    """A half kick: ``dtf`` = dt/2 (s), the drift's ``dt`` (s), ``dtfrot`` =
+    dtf / INERTIA_FACTOR (s), ``spin``: the law makes torques."""
+
+    dtf: float
+    dt: float
+    dtfrot: float
+    spin: bool
 
 
 @njit(cache=True, _nrt=False)
-def _kicks(x, y, vx, vy, w, fx, fy, tq, m, r, kind, dtf, dt, dtfrot, spin, drift):
+def _kick(state, i, kick, drift):
+    """Disc i's half kick of v and w by ``kick.dtf`` and, when ``drift``, its
+    drift x += dt v (``state`` a State); a row disc (kind != 0) is left to
+    boundary.py."""
+    # A call, not inlined: written straight into a parallel loop's body, these
+    # writes through the State's fields changed the run's bits (numba 0.68).
+    if state.kind[i] == 0:
+        dtfm = kick.dtf / state.m[i]
+        state.vx[i] += dtfm * state.fx[i]
+        state.vy[i] += dtfm * state.fy[i]
+        if drift:
+            state.x[i] += kick.dt * state.vx[i]
+            state.y[i] += kick.dt * state.vy[i]
+        if kick.spin:
+            state.w[i] += kick.dtfrot / (state.r[i] * state.r[i] * state.m[i]) * state.tq[i]
+
+
+@njit(cache=True, _nrt=False)
+def _kicks(state, kick, drift):
     """:func:`_kick` of every disc."""
-    for i in range(x.shape[0]):
-        _kick(x, y, vx, vy, w, fx, fy, tq, m, r, kind, i, dtf, dt, dtfrot, spin, drift)
+    for i in range(state.x.shape[0]):
+        _kick(state, i, kick, drift)
 
 
 @njit(cache=True, parallel=True)
-def _kicks_parallel(x, y, vx, vy, w, fx, fy, tq, m, r, kind, dtf, dt, dtfrot, spin, drift):
+def _kicks_parallel(state, kick, drift):
     """:func:`_kicks` over threads (each disc on its own: the same bits on
-    any thread count).  The arrays are passed one by one: a parallel loop
-    over a State's fields wrote nothing back (numba 0.68)."""
-    for i in prange(x.shape[0]):
-        _kick(x, y, vx, vy, w, fx, fy, tq, m, r, kind, i, dtf, dt, dtfrot, spin, drift)
+    any thread count)."""
+    for i in prange(state.x.shape[0]):
+        _kick(state, i, kick, drift)
