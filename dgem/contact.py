@@ -228,9 +228,9 @@ def _lammps(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, b
     if magfs > fscrit:
         shrmag = math.sqrt(hx * hx + hy * hy)
         if shrmag != 0.0:
-            scene = fscrit * (1.0 / magfs)  # the 22 Jul 2025 release's rounding
-            fsx *= scene
-            fsy *= scene
+            scale = fscrit * (1.0 / magfs)  # the 22 Jul 2025 release's rounding
+            fsx *= scale
+            fsy *= scale
             nhx = (fsx - fdx) * (-1.0 / kt)
             nhy = (fsy - fdy) * (-1.0 / kt)
             ddf = 0.5 * kt * ((hpx + nhx) * (hx - nhx) + (hpy + nhy) * (hy - nhy))
@@ -280,9 +280,9 @@ def _liggghts(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj,
     mag = kt * math.sqrt(sx * sx + sy * sy)  # LIGGGHTS' own rounding of |F_t,shear|
     ddf = 0.0
     if mag > ftmax:
-        scene = ftmax / mag
-        ftx = ftsx * scene
-        fty = ftsy * scene
+        scale = ftmax / mag
+        ftx = ftsx * scale
+        fty = ftsy * scale
         nsx = -ftx / kt
         nsy = -fty / kt
         ddf = 0.5 * kt * ((h0 + nsx) * (sx - nsx) + (h1 + nsy) * (sy - nsy))

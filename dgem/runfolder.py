@@ -322,8 +322,8 @@ class RunFolder:
         meta = self.path / self.META
         stamps = {}
         for name in json.loads(meta.read_text())["files"]:
-            state = (self.path / name).stat()
-            stamps[name] = [state.st_size, state.st_ino, state.st_mtime_ns, state.st_ctime_ns]
+            info = (self.path / name).stat()
+            stamps[name] = [info.st_size, info.st_ino, info.st_mtime_ns, info.st_ctime_ns]
         return {"meta_sha256": sha256_file(meta), "files": stamps}
 
     def manifest(self) -> dict[str, list]:

@@ -75,15 +75,15 @@ def block_mean(values: np.ndarray, blocks: int = BLOCKS, confidence: float = CON
     """Mean of ``values`` with a CI from ``blocks`` contiguous block means."""
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
-    pairs = min(blocks, len(v))
-    if pairs < 2:
-        return Mean(float(v.mean()) if len(v) else float("nan"), float("nan"), pairs)
-    sizes = np.full(pairs, len(v) // pairs)
-    sizes[:len(v) % pairs] += 1  # the blocks of np.array_split: the first ones one longer
+    nblocks = min(blocks, len(v))
+    if nblocks < 2:
+        return Mean(float(v.mean()) if len(v) else float("nan"), float("nan"), nblocks)
+    sizes = np.full(nblocks, len(v) // nblocks)
+    sizes[:len(v) % nblocks] += 1  # the blocks of np.array_split: the first ones one longer
     means = np.add.reduceat(v, np.r_[0, np.cumsum(sizes)[:-1]]) / sizes
-    sem = means.std(ddof=1) / np.sqrt(pairs)
-    half = float(_t_quantile(0.5 + confidence / 2, pairs - 1) * sem)
-    return Mean(float(v.mean()), half, pairs)
+    sem = means.std(ddof=1) / np.sqrt(nblocks)
+    half = float(_t_quantile(0.5 + confidence / 2, nblocks - 1) * sem)
+    return Mean(float(v.mean()), half, nblocks)
 
 
 @functools.lru_cache(maxsize=64)

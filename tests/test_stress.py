@@ -31,8 +31,8 @@ def test_two_disc_limits_match_theory(results):
     unconditionally stable scheme (beta 1/4) has no such limit for the
     spring, but the contact itself lasts only pi / w: beyond about a step per
     contact no fixed step resolves it, and the energy guard ends the run."""
-    state = pd.read_csv(results / "stability.csv")
-    two = state[state.scene == "two-disc 1:1"].set_index("method")
+    stability = pd.read_csv(results / "stability.csv")
+    two = stability[stability.scene == "two-disc 1:1"].set_index("method")
     for m in two.index:
         crit = two.loc[m, "w_dt_crit"]
         assert math.isfinite(crit)
@@ -41,7 +41,7 @@ def test_two_disc_limits_match_theory(results):
             assert 0.8 * math.pi <= crit <= 2.0 * math.pi, (m, crit)
         else:
             assert 0.8 * theory <= crit <= 1.4 * theory, (m, crit)
-    assert state.stable_at_paper_dt.all()
+    assert stability.stable_at_paper_dt.all()
 
 
 def test_grazing_impacts_never_gain_kinetic_energy(results):

@@ -362,10 +362,10 @@ def _gmres(state: State, pairs: Pairs, work: Work, kscale, eta, max_matvec):
                 done = True
                 break
         for q in range(used - 1, -1, -1):  # back substitution, y over rot[:, 2]
-            accumulator = rot[q, 2]
+            total = rot[q, 2]
             for p in range(q + 1, used):
-                accumulator -= H[q, p] * rot[p, 2]
-            rot[q, 2] = accumulator / H[q, q]
+                total -= H[q, p] * rot[p, 2]
+            rot[q, 2] = total / H[q, q]
         for a in range(n3):
             r[a] = 0.0
         for q in range(used):
