@@ -17,7 +17,6 @@ from .state import (S_DF, S_FXL, S_FXU, S_FYL, S_FYU, S_NC, S_NCI, S_OVL, S_PB, 
                     rank_of, ranks)
 
 
-
 # The two calls of the pair loop that the integrators make.  They build the
 # loop's structs in functions compiled without reference counting
 # (_nrt=False, docs/architecture.md): built in a counted function, a tuple
@@ -46,8 +45,8 @@ def _trial_forces(state, pairs, work, law, law_params, dt, masked, cv, sums):
     ``work.hist, touch``, with the force scale, and the linearisation when
     ``work.tan`` has rows (``masked``, ``cv`` as PairOptions.masked and
     Linearisation.cv)."""
-    _pair_forces(law, law_params, state, pairs, Motion(state.vx, state.vy, state.w), Motion(work.bx, work.by, work.bw),
-                 History(pairs.hist, pairs.touch), History(work.hist, work.touch),
+    _pair_forces(law, law_params, state, pairs, Motion(state.vx, state.vy, state.w),
+                 Motion(work.bx, work.by, work.bw), History(pairs.hist, pairs.touch), History(work.hist, work.touch),
                  Forces(state.fx, state.fy, state.tq, work.fscale, sums), PairOptions(dt, True, True, masked),
                  Linearisation(work.mask, work.tan, work.tk, work.ntan, cv), work.chunks)
 
