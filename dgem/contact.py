@@ -72,6 +72,12 @@ def law_params(material) -> np.ndarray:
     return np.array([material.kn, material.kt, material.cn, material.ct, material.mu], dtype=np.float64)
 
 
+@njit(cache=True, inline="always")
+def _constants(law_params):
+    """(kn, kt, cn, ct, mu) of a parameter vector of :func:`law_params`."""
+    return law_params[P_KN], law_params[P_KT], law_params[P_CN], law_params[P_CT], law_params[P_MU]
+
+
 @dataclass(frozen=True)
 class Law:
     """A contact law.
@@ -155,11 +161,7 @@ LAWS = Registry("scene.law", [
 
 @njit(cache=True)
 def _kishino(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
-    kn = law_params[P_KN]
-    kt = law_params[P_KT]
-    cn = law_params[P_CN]
-    ct = law_params[P_CT]
-    mu = law_params[P_MU]
+    kn, kt, cn, ct, mu = _constants(law_params)
     tx = -ny
     ty = nx
     vn = vrx * nx + vry * ny  # < 0 while approaching
@@ -185,11 +187,7 @@ def _kishino(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, 
 
 @njit(cache=True)
 def _lammps(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
-    kn = law_params[P_KN]
-    kt = law_params[P_KT]
-    cn = law_params[P_CN]
-    ct = law_params[P_CT]
-    mu = law_params[P_MU]
+    kn, kt, cn, ct, mu = _constants(law_params)
     vn = vrx * nx + vry * ny
     fn = kn * delta - cn * vn  # hooke + damping velocity, no clamp
     fscrit = mu * abs(fn)
@@ -251,11 +249,7 @@ def _lammps(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, b
 @njit(cache=True)
 def _liggghts(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1,
               update):
-    kn = law_params[P_KN]
-    kt = law_params[P_KT]
-    cn = law_params[P_CN]
-    ct = law_params[P_CT]
-    mu = law_params[P_MU]
+    kn, kt, cn, ct, mu = _constants(law_params)
     ci = ri - 0.5 * delta
     cj = rj - 0.5 * delta
     vn = vrx * nx + vry * ny
@@ -370,11 +364,7 @@ def _tangent(kernel, law_params, delta, ri, rj, fn, ft, h0, h1, cv):
     Left out, as small as |v| dt / d or c |v| / (k d) against the terms
     kept: the turn of the dashpots' and the history's directions with n.
     """
-    kn = law_params[P_KN]
-    kt = law_params[P_KT]
-    cn = law_params[P_CN]
-    ct = law_params[P_CT]
-    mu = law_params[P_MU]
+    kn, kt, cn, ct, mu = _constants(law_params)
     knn = kn + cn * cv
     if kernel == NORMAL:
         return knn, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0
