@@ -49,7 +49,7 @@ from dgem import config
 from dgem.integrators import INTEGRATORS
 from dgem.io import atomic_write_text
 from dgem.builders import paper_cell
-from dgem.observables import A_FXL, A_FXU, A_N
+from dgem.observables import A_FXL, A_FXU, A_KR, A_N
 from dgem.run import branch, start
 
 from .analysis import summarize
@@ -129,8 +129,9 @@ class Ladder:
                 for m in self.methods for k in sorted(self.levels) for s in self.seeds]
 
 
-def pathwise(model: str, packing: float, rate: float, *, seed: int, strain0: float, horizon: float,
-             methods: tuple[str, str] = config.LIMIT_METHODS, levels=(0.25, 1 / 16, 1 / 64),
+def pathwise(model: str, packing: float, rate: float, *, seed: int, strain0: float,
+             horizon: float = config.PATHWISE_HORIZON, methods: tuple[str, str] = config.LIMIT_METHODS,
+             levels=config.PATHWISE_LEVELS,
              law: str = config.DEFAULT_LAW) -> pd.DataFrame:
     """The deterministic side of the question: two methods started from one
     state of the sheared cell, do they converge to one trajectory?
@@ -139,13 +140,15 @@ def pathwise(model: str, packing: float, rate: float, *, seed: int, strain0: flo
     ``strain0``; from that state (positions, velocities, spins, contact
     history) each method runs ``horizon`` seconds at dt0 x each level
     (:func:`dgem.run.branch`).  Returns, per level, the largest distance
-    between the two methods' disc positions (m, across the period) and
-    velocities (m/s) at the end, and the relative difference of their mean
-    tau (eq. 48) over the horizon.  Same limit: the distances fall with dt
+    between the two methods' disc positions (m, across the period),
+    velocities (m/s) and spin velocities ``r w`` (m/s) at the end, and the
+    relative difference of their mean tau (eq. 48) and of their mean spin
+    energy over the horizon.  Same limit: the distances fall with dt
     (at first order: both methods' dashpot forces jump at a contact's first
     and last step).  The horizon must stay short of the chaos: two codes a
     round-off apart separate by about 1% per step of dt0 (docs/physics.md)."""
-    scene = paper_cell(model, packing, rate, strain=strain0 + horizon * rate, seed=seed, law=law)
+    total = strain0 + horizon * rate  # one sample, at the end: the accumulators are what is read
+    scene = paper_cell(model, packing, rate, strain=total, sample_strain=total, seed=seed, law=law)
     source = start(scene, "verlet")
     steps = int(round(strain0 / rate / config.DT))
     code, _ = source.advance(steps)
@@ -164,13 +167,38 @@ def pathwise(model: str, packing: float, rate: float, *, seed: int, strain0: flo
             if code != 0:
                 raise LimitError(f"pathwise: {m} at dt0 x {k:g} stopped with status {code}")
             tau = h / (2 * V) * (R.accumulator[A_FXU] - R.accumulator[A_FXL]) / R.accumulator[A_N]
-            ends.append((R.scene_state(), tau))
-        (a, ta), (b, tb) = ends
+            ends.append((R.scene_state(), tau, R.accumulator[A_KR] / R.accumulator[A_N]))
+        (a, ta, ka), (b, tb, kb) = ends
         dx = a.x - b.x
         dx -= L * np.round(dx / L)
         rows.append({"level": k, "dt": dt, "position": float(np.sqrt(dx * dx + (a.y - b.y) ** 2).max()),
                      "velocity": float(np.hypot(a.vx - b.vx, a.vy - b.vy).max()),
-                     "tau_rel": (ta - tb) / abs(tb) if tb else math.nan})
+                     "spin": float(np.abs(a.r * (a.w - b.w)).max()),
+                     "tau_rel": (ta - tb) / abs(tb) if tb else math.nan,
+                     "spin_energy_rel": (ka - kb) / kb if kb else math.nan})
+    return pd.DataFrame(rows)
+
+
+def pathwise_orders(table: pd.DataFrame) -> pd.DataFrame:
+    """Each channel's order of convergence in a :func:`pathwise` table of
+    several states (columns ``seed``, ``strain0``): per state
+    ``log(gap at the coarsest level / gap at the finest) / log(dt ratio)``,
+    and its median and quartiles over the states.  A state counts only where
+    some disc touched something in the horizon (the coarsest level's velocity
+    gap above ``config.PATHWISE_ROUNDOFF``); elsewhere both methods move the
+    discs ballistically and agree to round-off at every dt."""
+    rows = []
+    states = []
+    for _, g in table.groupby(["seed", "strain0"]):
+        g = g.sort_values("level")
+        if g.velocity.iloc[-1] > config.PATHWISE_ROUNDOFF:
+            states.append(g)
+    for channel in ("position", "velocity", "spin", "spin_energy_rel"):
+        order = np.array([math.log(abs(g[channel].iloc[-1]) / abs(g[channel].iloc[0]))
+                          / math.log(g.level.iloc[-1] / g.level.iloc[0]) for g in states
+                          if g[channel].iloc[0] != 0])
+        q25, median, q75 = np.quantile(order, (0.25, 0.5, 0.75)) if order.size else (math.nan,) * 3
+        rows.append({"channel": channel, "states": int(order.size), "median": median, "q25": q25, "q75": q75})
     return pd.DataFrame(rows)
 
 

@@ -248,6 +248,15 @@ ENERGY_SHARE_MARGIN = 0.5
 LIMIT_METHODS = ("verlet", "dgem")
 LIMIT_LEVELS = (0.25, 0.5, 1.0, 2.0, 3.0)
 LIMIT_STRAIN = 20.0
+#: the pathwise side of it (comparisons.limit.pathwise, ``dgem pathwise``): from
+#: one state of the sheared cell both methods run this long (s; about 200 steps
+#: at dt0, short of the chaos) at dt0 x each level
+PATHWISE_HORIZON = 2e-3
+PATHWISE_LEVELS = (0.25, 1 / 16, 1 / 64)
+#: ... and the velocity gap (m/s) below which two methods agree to round-off
+#: (no disc touched anything in the horizon: measured 1e-11 m/s there, 3e-5 m/s
+#: and more wherever a contact was made)
+PATHWISE_ROUNDOFF = 1e-8
 #: the answer ladder of ``make compare`` (comparisons.campaign): every backend at
 #: dt0 x each level inside its stability estimate on the cell, and per contact
 #: law its native Verlet also at the fine level, which anchors the joint fit

@@ -55,25 +55,32 @@ def write_named_file(path: str | Path, text: str) -> Path:
     the device with a file.  Anything else (a directory, a socket, a block
     device) raises IsADirectoryError or ValueError before anything is
     written.  A failed write names the file (OSError.filename)."""
-    target = Path(os.path.realpath(path))  # a symlink's target, however many links deep
-    try:
-        # the path as given, links followed: /dev/stdout's target on a pipe (/proc/self/fd/1 ->
-        # "pipe:[N]") is no name realpath can give, but the stream is there to write
-        mode = os.stat(path).st_mode
-    except FileNotFoundError:
-        mode = None
+    mode = check_named_file(path)
     if mode is None or stat.S_ISREG(mode):
-        return atomic_write_text(target, text)
-    if stat.S_ISDIR(mode):
-        raise IsADirectoryError(21, "is a directory", str(path))
-    if not (stat.S_ISFIFO(mode) or stat.S_ISCHR(mode)):
-        raise ValueError(f"{path}: not a regular file, a symlink to one, a FIFO or a character device")
+        return atomic_write_text(Path(os.path.realpath(path)), text)  # a symlink's target, however deep
     try:
         with open(path, "w") as fh:
             fh.write(text)
     except OSError as e:  # the stream's own error (ENOSPC on /dev/full), with the name the user gave
         raise OSError(e.errno, e.strerror, str(path)) from e
     return Path(path)
+
+
+def check_named_file(path: str | Path) -> int | None:
+    """What :func:`write_named_file` will write ``path`` as, checked before
+    any work: its mode (links followed), or None for a new path; a directory
+    raises IsADirectoryError, a socket or a block device ValueError."""
+    try:
+        # the path as given, links followed: /dev/stdout's target on a pipe (/proc/self/fd/1 ->
+        # "pipe:[N]") is no name realpath can give, but the stream is there to write
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return None
+    if stat.S_ISDIR(mode):
+        raise IsADirectoryError(21, "is a directory", str(path))
+    if not (stat.S_ISREG(mode) or stat.S_ISFIFO(mode) or stat.S_ISCHR(mode)):
+        raise ValueError(f"{path}: not a regular file, a symlink to one, a FIFO or a character device")
+    return mode
 
 
 def atomic_write_json(path: str | Path, obj: Any) -> Path:

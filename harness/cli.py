@@ -31,7 +31,7 @@ from dgem.contact import LAWS
 from dgem.integrators import INTEGRATORS
 from dgem.registry import UnknownName
 from dgem.run import RunError, RunFailed, RunInterrupted
-from dgem.io import write_named_file
+from dgem.io import check_named_file, write_named_file
 from dgem.runfolder import FolderBusy
 from dgem.scene import SceneError, load
 
@@ -395,6 +395,75 @@ def limit_cmd(model, packing, rate, methods, levels, seeds, strain, steady_strai
         _fail(str(e))
     click.echo(summary.read_text())
     click.echo(f"ladder report: {summary.parent}")
+
+
+@main.command("pathwise")
+@click.option("--model", default="paper-A", show_default=True, help="paper-A or paper-B")
+@click.option("--packing", type=float, required=True, help="packing fraction")
+@click.option("--rate", type=float, default=10.0, show_default=True, help="shear rate (1/s)")
+@click.option("--methods", default=",".join(config.LIMIT_METHODS), show_default=True,
+              help="two native integrators, comma-separated")
+@click.option("--seeds", default="1-4", show_default=True, help="seeds of the shared starting states")
+@click.option("--strains", default="5,15", show_default=True,
+              help="strains at which Verlet at dt0 hands its state over, comma-separated")
+@click.option("--horizon", type=float, default=config.PATHWISE_HORIZON, show_default=True,
+              help="time each method runs from the shared state (s)")
+@click.option("--levels", default=",".join(f"1/{round(1 / k)}" for k in config.PATHWISE_LEVELS), show_default=True,
+              help="dt levels 1/n of the paper's dt, comma-separated")
+@click.option("--law", default=config.DEFAULT_LAW, show_default=True, help="contact law of both methods")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), default=None, help="CSV of every state and level")
+def pathwise_cmd(model, packing, rate, methods, seeds, strains, horizon, levels, law, out):
+    """One trajectory? Both methods from one state of the sheared cell, at shrinking dt."""
+    import pandas as pd
+
+    from comparisons.limit import LimitError, pathwise, pathwise_orders
+
+    pair = tuple(methods.split(","))
+    if len(pair) != 2 or any(m not in INTEGRATORS for m in pair):
+        _fail(f"methods = {methods!r}: must be two of {', '.join(INTEGRATORS)}, comma-separated")
+    if law not in LAWS:
+        _fail(f"law = {law!r}: must be one of {', '.join(LAWS)}")
+    try:  # the cell, before anything that reads the rate
+        builders.paper_cell(model, packing, rate, strain=1.0, sample_strain=1.0, seed=0, law=law)
+    except (SceneError, ValueError) as e:
+        _fail(str(e))
+    ks = []
+    for text in levels.split(","):
+        num, _, den = text.partition("/")
+        if num.strip() != "1" or not den.strip().isdigit() or not 1 <= int(den) <= 4096:
+            _fail(f"levels = {levels!r}: each must be 1/n with n an integer in 1..4096 "
+                  "(the shared state's time must be a whole number of steps)")
+        ks.append(1.0 / int(den))
+    if len(ks) < 2 or len(set(ks)) != len(ks):
+        _fail(f"levels = {levels!r}: must be at least two distinct levels")
+    if not 0 < horizon <= 0.05:
+        _fail(f"horizon = {horizon!r}: must be in (0, 0.05] s (beyond a few ms the chaos separates any two codes)")
+    starts = _floats("strains", strains)
+    if not all(0 < s <= 1000 and s / rate >= config.DT for s in starts):
+        _fail(f"strains = {strains!r}: each must be in (0, 1000] and at least one step of the paper's dt")
+    if out is not None:
+        try:
+            check_named_file(out)
+        except (OSError, ValueError) as e:
+            _fail(f"--out {out}: {getattr(e, 'strerror', None) or e}")
+    rows = []
+    for seed in _seed_range(seeds):
+        for s0 in starts:
+            try:
+                d = pathwise(model, packing, rate, seed=seed, strain0=s0, horizon=horizon, methods=pair,
+                             levels=tuple(ks), law=law)
+            except RunError as e:
+                _fail(str(e))
+            except LimitError as e:
+                _fail(str(e), EXIT_UNSTABLE)
+            rows.append(d.assign(seed=seed, strain0=s0))
+    table = pd.concat(rows, ignore_index=True)
+    if out is not None:
+        write_named_file(out, table.to_csv(index=False))
+    click.echo(table.to_string(index=False))
+    for r in pathwise_orders(table).itertuples():
+        click.echo(f"{r.channel}: order {r.median:.2f} (quartiles {r.q25:.2f}-{r.q75:.2f}) over {r.states} "
+                   f"of {len(rows)} states")
 
 
 # ------------------------------------------------------- bench, stress ----

@@ -80,11 +80,16 @@ def test_verlet_and_dgem_share_the_collision_map(case):
 def test_verlet_and_dgem_converge_to_one_trajectory_in_a_sheared_cell():
     """From one state of a sheared paper-A cell (strain 3, its contact
     history included), 2 ms of both methods: the largest distance between
-    their discs falls at first order (measured 6.6e-7, 1.7e-7, 4.1e-8 m)."""
+    their discs falls at first order (measured 6.6e-7, 1.7e-7, 4.1e-8 m),
+    in position, velocity and spin (r w: 1.2e-3, 3.1e-4, 7.8e-5 m/s), and
+    so does the difference of their mean spin energies (7e-5, 1.8e-5,
+    4e-6): the two updates of w share one limit."""
     d = limit.pathwise("paper-A", 0.55, 10.0, seed=1, strain0=3.0, horizon=2e-3, levels=(0.25, 1 / 16, 1 / 64))
-    pos, vel = d.position.to_numpy(), d.velocity.to_numpy()
-    assert np.all(pos[1:] < pos[:-1] / 3) and np.all(vel[1:] < vel[:-1] / 3), d
-    assert pos[-1] < 1e-7 and abs(d.tau_rel.iloc[-1]) < 2e-3, d
+    for channel in ("position", "velocity", "spin", "spin_energy_rel"):
+        gap = np.abs(d[channel].to_numpy())
+        assert np.all(gap[1:] < gap[:-1] / 3), (channel, d)
+    assert d.position.iloc[-1] < 1e-7 and abs(d.tau_rel.iloc[-1]) < 2e-3, d
+    assert abs(d.spin_energy_rel.iloc[-1]) < 2e-5, d
 
 
 def test_branch_starts_from_its_source_and_checks_its_dt():
@@ -320,3 +325,45 @@ def test_limit_takes_its_steady_means_from_the_strain_asked(tmp_path):
         strain = series.strain.to_numpy()
         assert late.tau[key] == pytest.approx(series.tau[strain > 0.06 + 1e-9].mean(), rel=1e-12)
         assert half.tau[key] == pytest.approx(series.tau[strain > 0.15 + 1e-9].mean(), rel=1e-12)
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--levels", "0.3,1/16"], "levels"), (["--levels", "1/4"], "levels"), (["--levels", "1/4,1/0"], "levels"),
+    (["--horizon", "1"], "horizon"), (["--horizon", "0"], "horizon"), (["--strains", "-5"], "strains"),
+    (["--methods", "verlet"], "methods"), (["--methods", "verlet,lammps"], "methods"), (["--law", "hertz"], "law"),
+    (["--model", "paper-C"], "model"), (["--packing", "0.99"], "packing"), (["--seeds", "4-1"], "seeds"),
+    (["--rate", "0"], "rate"), (["--strains", "nan"], "strains"), (["--strains", "1e-9"], "strains"),
+])
+def test_pathwise_refuses_bad_input_in_one_line(tmp_path, args, field):
+    out = tmp_path / "pw.csv"
+    res = CliRunner().invoke(main, ["pathwise", "--packing", "0.55", "--out", str(out), *args])
+    assert res.exit_code == 2, res.output
+    assert res.output.startswith("error: ") and field in res.output and len(res.output.splitlines()) == 1
+    assert not out.exists()
+
+
+def test_pathwise_writes_every_state_and_its_orders(tmp_path):
+    """``dgem pathwise``: one state, two levels; the CSV holds both levels,
+    and each channel's order is read over the states where a disc touched."""
+    out = tmp_path / "pw.csv"
+    res = CliRunner().invoke(main, ["pathwise", "--packing", "0.55", "--seeds", "1", "--strains", "3",
+                                    "--levels", "1/4,1/16", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    table = pd.read_csv(out)
+    assert list(table.level) == [0.25, 0.0625] and set(table.seed) == {1}
+    assert "spin: order" in res.output and "over 1 of 1 states" in res.output
+    orders = limit.pathwise_orders(table).set_index("channel")
+    assert orders.loc["spin", "median"] == pytest.approx(math.log(table.spin[0] / table.spin[1]) / math.log(4))
+    assert 0.8 < orders.loc["spin", "median"] < 1.3, orders
+
+
+def test_pathwise_orders_skip_states_where_nothing_touched():
+    """A state whose gaps are round-off (no contact in the horizon) would
+    read as any order at all: it is left out of the quartiles."""
+    rows = []
+    for seed, gap in ((1, 1e-3), (2, 1e-11)):
+        for k, shrink in ((0.25, 1.0), (1 / 16, 2.0 if seed == 1 else 0.5)):
+            rows.append({"seed": seed, "strain0": 5.0, "level": k, "position": gap / shrink, "velocity": gap / shrink,
+                         "spin": gap / shrink, "spin_energy_rel": -gap / shrink})
+    orders = limit.pathwise_orders(pd.DataFrame(rows))
+    assert (orders.states == 1).all() and np.allclose(orders["median"], 0.5), orders
