@@ -14,7 +14,7 @@ from .forces import S_NC, S_OVL
 from .integrators import _step
 from .integrators.status import NO_SOLVER_ARRAYS, OK, OVERFLOW
 from .observables import L_DF, L_DV, L_K, L_K0, L_TOUCHED, L_U, L_U0, L_W, _accumulate
-from .state import Pairs, State, Work
+from .state import Pairs, State, StepParams, Work
 
 # loop status codes (integrator codes pass through)
 SEPARATED = 1  # two-body run: every contact made has opened again
@@ -61,13 +61,13 @@ def _escaped(state: State, dt, L) -> bool:
 
 
 @njit(cache=True)
-def _advance(kernel, state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, iprm,
+def _advance(kernel, state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, params: StepParams,
              step0, nsteps, rate, reynolds, stop_at_separation, max_overlap, growth, fill,
              sums, accumulator, ledger):
     """Advance ``nsteps`` steps from step ``step0`` with integrator ``kernel``.
 
-    ``law``, ``law_params``: the contact law's code and parameters; ``iprm``: the
-    integrator's parameter vector (integrators.Integrator.vector); dt (s);
+    ``law``, ``law_params``: the contact law's code and parameters; ``params``:
+    the integrator's (integrators.Integrator.step_params); dt (s);
     L period (m, 0 free); skin (m); rate shear rate (1/s); ``reynolds``:
     accumulate the Reynolds pass; the guards: ``max_overlap`` (fraction of a
     radius), ``growth`` (energy factor), ``fill`` (pair-list fill that asks
@@ -90,7 +90,7 @@ def _advance(kernel, state: State, pairs: Pairs, work: Work, law, law_params, dt
     for s in range(nsteps):
         step = step0 + s + 1
         code, its, conv, ratio, matvecs, frozen = _step(kernel, state, pairs, work, law, law_params, dt, L, skin, step,
-                                                        iprm, sums)
+                                                        params, sums)
         if code != OK:
             return code, s
         if pairs.nbuild[0] != built:

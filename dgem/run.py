@@ -396,7 +396,7 @@ class _Runner:
         integrator = INTEGRATORS[rc.method]
         self.kernel = integrator.kernel
         self.krylov = integrator.krylov
-        self.iprm = integrator.vector(rc.param_dict)
+        self.step_params = integrator.step_params(rc.param_dict)
         law = LAWS[scene.law]
         self.law, self.force_kernel = law.compiled(scene.material, specialise)
         self.law_params = law.params(scene.material)
@@ -467,7 +467,7 @@ class _Runner:
     def advance(self, nsteps: int) -> tuple[int, int]:
         rc = self.rc
         return _advance(self.kernel, self.state, self.pairs, self.work, self.law, self.law_params, rc.dt, self.L,
-                        self.skin, self.iprm, self.step, nsteps, float(self.scene.boundary.rate), self.reynolds,
+                        self.skin, self.step_params, self.step, nsteps, float(self.scene.boundary.rate), self.reynolds,
                         bool(self.scene.run.stop_at_separation), config.MAX_OVERLAP_FRACTION,
                         config.ENERGY_GROWTH_FACTOR, config.NEIGHBOUR_FILL, self.sums, self.accumulator, self.ledger)
 

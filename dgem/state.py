@@ -145,6 +145,26 @@ class Chunks(NamedTuple):
     discs: np.ndarray
 
 
+class StepParams(NamedTuple):
+    """An integrator's numerical parameters, typed (integrators.Integrator.
+    step_params builds it from the descriptor's values; each integrator reads
+    its own fields and ignores the rest): Newmark ``beta``, ``gamma`` and the
+    HHT weight ``alpha`` of the scheme; ``tol`` (relative residual) and
+    ``max_iter`` (force evaluations per step) of the implicit solvers; the
+    Newton solver's ``eta`` (linear residual), ``max_matvec`` (products per
+    linear solve) and ``global_test`` (stop on the fixed point's global test,
+    docs/dgem-step.md)."""
+
+    tol: float
+    max_iter: int
+    beta: float
+    gamma: float
+    alpha: float
+    eta: float
+    max_matvec: int
+    global_test: bool
+
+
 class Motion(NamedTuple):
     """Per-disc velocities, (N,) each: ``vx, vy`` (m/s), ``w`` (rad/s).  The
     pair loop takes two: the dashpot velocities and the increment velocities

@@ -2,15 +2,16 @@
 
 An integrator is a module with two kernels over the state tuples,
 ``_init(state, pairs, work, law, law_params, dt, L, skin, sums)`` (set-up force evaluation)
-and ``_step(state, pairs, work, law, law_params, dt, L, skin, step, iprm, sums)`` (one step
+and ``_step(state, pairs, work, law, law_params, dt, L, skin, step, params, sums)`` (one step
 of size dt; the dispatch :func:`_step` returns ``(status, force evaluations,
 converged, residual ratio, linear-solver products, frozen contacts)`` for
 every integrator), and a :class:`Integrator` descriptor in
 :data:`INTEGRATORS` that names its kernel id, its stability factor and its
 own parameters.  Neither
 kernel knows which contact law it calls: ``law`` and ``law_params`` pass through to
-``forces._pair_forces``.  ``iprm`` is the integrator's parameter vector, in
-the order its descriptor declares them.
+``forces._pair_forces``.  ``params`` is a :class:`~dgem.state.StepParams`,
+built by the descriptor (:meth:`Integrator.step_params`) from its checked
+values: every integrator reads its fields by name.
 
 Adding an integrator: its module, one descriptor below, and one branch in
 :func:`_init` and :func:`_step` (numba dispatches on an integer, not on a
@@ -28,7 +29,7 @@ from numba import njit
 from .. import config
 from ..registry import Registry
 from ..stability import explicit_limit, fixed_point_limit, newmark_limit
-from ..state import Pairs, State, Work
+from ..state import Pairs, State, StepParams, Work
 from . import dgem as _dgem
 from . import newton as _newton
 from . import verlet as _verlet
@@ -112,9 +113,19 @@ class Integrator:
                                  f"(its parameters: {', '.join(sorted(names)) or 'none'})")
         return {p.name: p.check(given.get(p.name, p.default)) for p in self.params}
 
-    def vector(self, values: Mapping[str, float | int]) -> np.ndarray:
-        """The compiled step's ``iprm``: values in declared order (float64)."""
-        return np.array([float(values[p.name]) for p in self.params], dtype=np.float64)
+    def step_params(self, values: Mapping[str, float | int]) -> StepParams:
+        """The compiled step's parameters from :meth:`resolve_params`' values
+        (a field this integrator does not declare is 0); the scheme's Newmark
+        ``beta``, ``gamma`` from HHT's ``alpha`` where it has one, else the
+        paper's linear acceleration (1/6, 1/2, eqs. 26-27)."""
+        alpha = float(values.get("alpha", 0.0))
+        if self.kernel == HHT:
+            beta, gamma = 0.25 * ((1.0 - alpha) * (1.0 - alpha)), 0.5 - alpha
+        else:
+            beta, gamma = 1.0 / 6.0, 0.5
+        return StepParams(float(values.get("tol", 0.0)), int(values.get("max_iter", 0)), beta, gamma, alpha,
+                          float(values.get("eta", 0.0)), int(values.get("max_matvec", 0)),
+                          bool(values.get("global_test", 0)))
 
 
 #: the Newton-Krylov solver's parameters (docs/dgem-step.md), shared by its schemes
@@ -161,7 +172,8 @@ def _init(kernel, state: State, pairs: Pairs, work: Work, law, law_params, dt, L
 
 
 @njit(cache=True, inline="always")
-def _step(kernel, state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, step, iprm, sums):
+def _step(kernel, state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, step, params: StepParams,
+          sums):
     """One step of integrator ``kernel`` to ``step`` (time step*dt, s).
 
     Returns (status, force evaluations, converged, residual ratio, linear
@@ -169,13 +181,7 @@ def _step(kernel, state: State, pairs: Pairs, work: Work, law, law_params, dt, L
     if kernel == VERLET:
         return _verlet._step(state, pairs, work, law, law_params, dt, L, skin, step, sums), 1, True, 0.0, 0, 0
     if kernel == PICARD:
-        code, its, conv, ratio = _dgem._step(state, pairs, work, law, law_params, dt, L, skin, step, iprm[0],
-                                             int(iprm[1]), sums)
+        code, its, conv, ratio = _dgem._step(state, pairs, work, law, law_params, dt, L, skin, step, params.tol,
+                                             params.max_iter, sums)
         return code, its, conv, ratio, 0, 0
-    if kernel == NEWTON:
-        beta, gamma, alpha = 1.0 / 6.0, 0.5, 0.0
-    else:
-        alpha = iprm[5]
-        beta, gamma = 0.25 * (1.0 - alpha) ** 2, 0.5 - alpha
-    params = _newton.NewtonParams(iprm[0], int(iprm[1]), beta, gamma, alpha, iprm[2], int(iprm[3]), iprm[4] != 0.0)
     return _newton._step(state, pairs, work, law, law_params, dt, L, skin, step, params, sums)

@@ -52,14 +52,13 @@ evaluations is committed and counted as unconverged.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 from numba import njit
 
 from ..config import DGEM_ROUNDOFF, NEWTON_BACKTRACKS
 from ..forces import _trial_forces
 from ..state import (T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ, Pairs,
-                     State, Work)
+                     State, StepParams, Work)
 from .dgem import _begin
 from .status import NO_SOLVER_ARRAYS, OK, OVERFLOW
 
@@ -464,26 +463,10 @@ def _balance_momentum(state: State, pairs: Pairs, work: Work, ca):
             work.sol[3 * q + 1] += cy
 
 
-class NewtonParams(NamedTuple):
-    """The step's scheme and solver settings: Newmark ``beta``, ``gamma`` and
-    the HHT weight ``alpha``; ``tol``, ``max_iter`` (force evaluations), the
-    linear solver's ``eta`` and ``max_matvec`` per Newton iteration,
-    ``global_test`` (bool) as in the module's description."""
-
-    tol: float
-    max_iter: int
-    beta: float
-    gamma: float
-    alpha: float
-    eta: float
-    max_matvec: int
-    global_test: bool
-
-
 @njit(cache=True)
-def _step(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, step, params, sums):
+def _step(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, step, params: StepParams, sums):
     """Advance from step-1 to ``step`` with the scheme and settings of
-    ``params`` (NewtonParams).
+    ``params`` (state.StepParams).
 
     Returns (status, force evaluations, converged, final residual ratio
     ``max |R| / max scale``, matrix-vector products (each preconditioned, plus
