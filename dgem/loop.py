@@ -31,7 +31,7 @@ STATUS_TEXT = {
     ENERGY: "kinetic + elastic + dissipated energy grew beyond the energy put in",
     ESCAPED: "a disc left the cell (an interior disc beyond the rows, or a disc moving more than half the "
              "period in one step)",
-    NO_SOLVER_ARRAYS: "internal: the Newton solver's scratch arrays were not allocated (make_work krylov = 0)",
+    NO_SOLVER_ARRAYS: "internal: the implicit solver's scratch arrays were not allocated (make_work implicit, krylov)",
 }
 
 

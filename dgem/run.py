@@ -396,6 +396,7 @@ class _Runner:
         integrator = INTEGRATORS[rc.method]
         self.kernel = integrator.kernel
         self.krylov = integrator.krylov
+        self.implicit = integrator.implicit
         self.step_params = integrator.step_params(rc.param_dict)
         law = LAWS[scene.law]
         self.law, self.force_kernel = law.compiled(scene.material, specialise)
@@ -408,7 +409,7 @@ class _Runner:
         self.order = canonical if order is None else np.asarray(order, dtype=np.int64)
         self.state = _permuted(start, self.order)
         self.pairs = make_pairs(n)
-        self.work = make_work(n, self.pairs.i.shape[0], self.krylov)
+        self.work = make_work(n, self.pairs.i.shape[0], self.implicit, self.krylov)
         self.sums = np.zeros(N_SUMS)
         self.accumulator = np.zeros(N_ACC)
         self.ledger = np.zeros(N_LED)
@@ -450,7 +451,7 @@ class _Runner:
 
     def grow(self, capacity: int) -> None:
         self.pairs = grow_pairs(self.pairs, capacity)
-        self.work = make_work(len(self.state.x), capacity, self.krylov)
+        self.work = make_work(len(self.state.x), capacity, self.implicit, self.krylov)
 
     def init(self) -> None:
         while True:
@@ -459,7 +460,7 @@ class _Runner:
             if code == 0:
                 break
             self.pairs = make_pairs(len(self.state.x), int(config.NEIGHBOUR_GROWTH * self.pairs.i.shape[0]))
-            self.work = make_work(len(self.state.x), self.pairs.i.shape[0], self.krylov)
+            self.work = make_work(len(self.state.x), self.pairs.i.shape[0], self.implicit, self.krylov)
         if self.pairs.n[0] > config.NEIGHBOUR_FILL * self.pairs.i.shape[0]:
             self.grow(int(config.NEIGHBOUR_GROWTH * self.pairs.i.shape[0]))
         _ledger_start(self.state, self.pairs.slot, self.sums, self.ledger, self.work.chunks.discs)
@@ -526,7 +527,7 @@ class _Runner:
         except (KeyError, ValueError, IndexError, TypeError) as e:
             return f"{RunFolder.CHECKPOINT} is damaged ({type(e).__name__})"
         self.state, self.pairs = state, pairs
-        self.work = make_work(len(state.x), pairs.i.shape[0], self.krylov)
+        self.work = make_work(len(state.x), pairs.i.shape[0], self.implicit, self.krylov)
         self.ledger[:], self.sums[:], self.accumulator[:] = ledger, sums, accumulator
         self.step = step
         return got
@@ -564,7 +565,7 @@ def branch(source: _Runner, method: str, dt: float, *, allow_unstable_dt: bool =
         raise RunError(f"dt = {dt!r}: the source's time {t!r} s is not a whole number of such steps")
     runner.state = State(*(a.copy() for a in source.state))
     runner.pairs = type(source.pairs)(*(a.copy() for a in source.pairs))
-    runner.work = make_work(len(runner.state.x), runner.pairs.i.shape[0], runner.krylov)
+    runner.work = make_work(len(runner.state.x), runner.pairs.i.shape[0], runner.implicit, runner.krylov)
     runner.step = steps
     code = _init(runner.kernel, runner.state, runner.pairs, runner.work, runner.law, runner.law_params, rc.dt, runner.L,
                  runner.skin, runner.sums)

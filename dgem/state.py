@@ -276,9 +276,11 @@ def make_chunks(n: int, capacity: int) -> Chunks:
 
 
 class Work(NamedTuple):
-    """Scratch for the DGEM iteration: start-of-step X0, V0, A0 (N,), the
-    increment dX (N,) per component, mean velocities dX/dt (N,), trial
-    history (C, 2) / touch (C,), and each disc's force scale (N,).
+    """Scratch of a step (make_work; what an integrator does not use has
+    length 0: Verlet keeps only ``fscale`` and ``chunks``).  The implicit
+    step's: start-of-step X0, V0, A0 (N,), the increment dX (N,) per
+    component, mean velocities dX/dt (N,), trial history (C, 2) / touch
+    (C,); every integrator's: each disc's force scale ``fscale`` (N,).
 
     The Newton solver's own (empty for the other integrators): ``f0x, f0y,
     f0t`` (N,) the step-start force and torque (HHT); ``kdisc`` (N,) each
@@ -345,18 +347,27 @@ def make_pairs(n: int, capacity: int | None = None) -> Pairs:
     )
 
 
-def make_work(n: int, capacity: int, krylov: int = 0) -> Work:
-    """Scratch for ``n`` discs and ``capacity`` pairs; ``krylov`` > 0 (the
-    Newton solver's Krylov dimension) allocates the solver's arrays."""
+def make_work(n: int, capacity: int, implicit: bool = True, krylov: int = 0) -> Work:
+    """Scratch for ``n`` discs and ``capacity`` pairs: ``implicit`` allocates
+    the implicit step's (start-of-step state, increment, trial history),
+    ``krylov`` > 0 (the Newton solver's Krylov dimension) the Newton solver's.
+    What an integrator does not use has length 0 (one Work type for every
+    integrator: the compiled dispatch takes one), and an implicit kernel
+    handed too short a scratch returns NO_SOLVER_ARRAYS instead of writing
+    past it."""
 
     z = lambda: np.zeros(n)  # noqa: E731
+    ni = n if implicit else 0
+    ci = capacity if implicit else 0
+    zi = lambda: np.zeros(ni)  # noqa: E731
     nk = n if krylov > 0 else 0
     ck = capacity if krylov > 0 else 0
     v = lambda: np.zeros(3 * nk)  # noqa: E731
-    return Work(x0=z(), y0=z(), vx0=z(), vy0=z(), w0=z(), ax0=z(), ay0=z(), aw0=z(),
-                dx=z(), dy=z(), dth=z(), bx=z(), by=z(), bw=z(),
-                hist=np.zeros((capacity, 2)), touch=np.zeros(capacity, np.uint8), fscale=z(),
-                f0x=z(), f0y=z(), f0t=z(), kdisc=np.zeros(nk), mask=np.zeros(ck, np.uint8), flips=np.zeros(ck, np.uint8),
+    return Work(x0=zi(), y0=zi(), vx0=zi(), vy0=zi(), w0=zi(), ax0=zi(), ay0=zi(), aw0=zi(),
+                dx=zi(), dy=zi(), dth=zi(), bx=zi(), by=zi(), bw=zi(),
+                hist=np.zeros((ci, 2)), touch=np.zeros(ci, np.uint8), fscale=z(),
+                f0x=np.zeros(nk), f0y=np.zeros(nk), f0t=np.zeros(nk), kdisc=np.zeros(nk), mask=np.zeros(ck, np.uint8),
+                flips=np.zeros(ck, np.uint8),
                 prev=np.zeros(ck, np.uint8), tan=np.zeros((ck, N_TAN)), tk=np.zeros(ck, np.int64),
                 ntan=np.zeros(1, np.int64), mdiag=v(), res=v(), sol=v(), tmp=v(), tmp2=v(), pinv=np.zeros((nk, 9)),
                 basis=np.zeros((krylov + 1 if krylov else 0, 3 * nk)),

@@ -245,3 +245,27 @@ def test_dgem_newton_converges_as_dt_goes_to_zero():
         err.append(abs((v[1] - v[0]) / 0.3 - e_exact) / e_exact)
     assert err[2] < err[1] < err[0], err
     assert err[2] < 2e-5, err
+
+
+def test_verlet_allocates_no_implicit_scratch_and_an_implicit_step_refuses_it():
+    """Verlet's Work holds no start-of-step, trial or Newton arrays (length
+    0); an implicit step handed such scratch returns NO_SOLVER_ARRAYS and
+    moves no disc, where numba, which checks no bounds, would otherwise
+    write past."""
+    from dgem.integrators.status import NO_SOLVER_ARRAYS
+    from dgem.run import start
+
+    scene = builders.paper_cell("paper-A", 0.55, 10.0, strain=0.01, sample_strain=0.01, seed=2)
+    verlet = start(scene, "verlet")
+    work = verlet.work
+    assert work.x0.size == work.hist.size == work.f0x.size == work.res.size == work.tan.size == 0
+    assert work.fscale.size == len(verlet.state.x)
+    for method in ("dgem", "dgem-picard", "dgem-hht"):
+        R = start(scene, method)
+        n, capacity = len(R.state.x), R.pairs.i.shape[0]
+        assert R.work.x0.size == n and R.work.hist.shape[0] == capacity
+        R.work = make_work(n, capacity, implicit=False, krylov=R.krylov)  # the solver's arrays, not the step's
+        x = R.state.x.copy()
+        code, done = R.advance(1)
+        assert (code, done) == (NO_SOLVER_ARRAYS, 0), method
+        np.testing.assert_array_equal(R.state.x, x)

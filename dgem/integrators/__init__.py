@@ -101,6 +101,8 @@ class Integrator:
     sources: tuple[str, ...] = ("dgem",)
     #: Krylov basis size of its linear solver (0: it has none)
     krylov: int = 0
+    #: an implicit step, which needs the start-of-step and trial scratch (state.make_work)
+    implicit: bool = True
 
     def resolve_params(self, given: Mapping[str, Any] | None = None) -> dict[str, float | int]:
         """Every parameter, from ``given`` (None entries: the default),
@@ -142,7 +144,7 @@ _NEWTON_PARAMS = (
 )
 
 INTEGRATORS = Registry("method", [
-    Integrator("verlet", VERLET, config.EXPLICIT_STABILITY, explicit_limit,
+    Integrator("verlet", VERLET, config.EXPLICIT_STABILITY, explicit_limit, implicit=False,
                summary="velocity Verlet in LAMMPS fix nve/sphere order (explicit DEM)"),
     # the reference: the paper's equations solved to tolerance (a method is called what its backend is called)
     Integrator("dgem", NEWTON, newmark_limit(1.0 / 6.0, 0.5), lambda z: newmark_limit(1.0 / 6.0, 0.5),

@@ -32,7 +32,7 @@ from ..forces import _state_forces, _trial_forces
 from ..neighbours import _rebuild
 from ..state import Pairs, State, Work
 from ..config import DGEM_ROUNDOFF
-from .status import OK, OVERFLOW
+from .status import NO_SOLVER_ARRAYS, OK, OVERFLOW
 
 
 @njit(cache=True)
@@ -112,6 +112,8 @@ def _step(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, 
     Returns (status, force evaluations, converged, final residual ratio
     ``max |F| / max scale``)."""
     n = state.x.shape[0]
+    if work.x0.shape[0] != n or work.hist.shape[0] != pairs.i.shape[0]:
+        return NO_SOLVER_ARRAYS, 0, False, 0.0  # numba checks no bounds: refuse, never write past
     if not _begin(state, pairs, work, dt, L, skin, step):
         return OVERFLOW, 0, False, 0.0
     c_v = 3.0 / dt

@@ -473,7 +473,8 @@ def _step(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, 
     one unpreconditioned per GMRES restart), frozen contacts)."""
     tol, max_iter, beta, gamma, alpha, eta, max_matvec, global_test = params
     n = state.x.shape[0]
-    if work.res.shape[0] != 3 * n or work.tan.shape[0] != pairs.i.shape[0] or work.hess.shape[1] == 0:
+    if work.res.shape[0] != 3 * n or work.tan.shape[0] != pairs.i.shape[0] or work.hess.shape[1] == 0 \
+            or work.x0.shape[0] != n or work.hist.shape[0] != pairs.i.shape[0]:
         return NO_SOLVER_ARRAYS, 0, False, 0.0, 0, 0  # numba checks no bounds: refuse, never write past
     if not _begin(state, pairs, work, dt, L, skin, step):
         return OVERFLOW, 0, False, 0.0, 0, 0

@@ -2,4 +2,4 @@
 
 OK = 0
 OVERFLOW = 10  # the pair list overflowed at a rebuild
-NO_SOLVER_ARRAYS = 14  # an implicit solver was handed scratch without its arrays (make_work's krylov)
+NO_SOLVER_ARRAYS = 14  # an implicit solver was handed scratch without its arrays (make_work's implicit, krylov)
