@@ -464,9 +464,120 @@ def _balance_momentum(state: State, pairs: Pairs, work: Work, ca):
 
 
 @njit(cache=True)
+def _trial_state(state: State, work: Work, dt, ca, cv0, ca0, gamma):
+    """The discs at the trial increment ``work.dx, dy, dth``: positions,
+    the scheme's accelerations and velocities (eqs. 26-27, Newmark), and the
+    increment velocities ``work.bx, by, bw`` the contact springs advance by."""
+    for q in range(state.x.shape[0]):
+        state.x[q] = work.x0[q] + work.dx[q]
+        state.y[q] = work.y0[q] + work.dy[q]
+        if state.kind[q] == 0:
+            state.ax[q] = ca * work.dx[q] - cv0 * work.vx0[q] - ca0 * work.ax0[q]
+            state.ay[q] = ca * work.dy[q] - cv0 * work.vy0[q] - ca0 * work.ay0[q]
+            state.aw[q] = ca * work.dth[q] - cv0 * work.w0[q] - ca0 * work.aw0[q]
+            state.vx[q] = work.vx0[q] + dt * ((1.0 - gamma) * work.ax0[q] + gamma * state.ax[q])
+            state.vy[q] = work.vy0[q] + dt * ((1.0 - gamma) * work.ay0[q] + gamma * state.ay[q])
+            state.w[q] = work.w0[q] + dt * ((1.0 - gamma) * work.aw0[q] + gamma * state.aw[q])
+            work.bx[q] = work.dx[q] / dt
+            work.by[q] = work.dy[q] / dt
+            work.bw[q] = work.dth[q] / dt
+
+
+@njit(cache=True)
+def _residual(state: State, work: Work, tol, alpha, ca, cv0, ca0):
+    """The residual of the trial point, ``work.res`` (N per row: x, y and
+    torque / r), and the stopping tests.  Returns (every disc within its
+    tolerance, largest residual, largest force scale, largest round-off
+    scale)."""
+    kscale = 1.0 + alpha
+    rmax = 0.0
+    smax = 0.0
+    kmax = 0.0
+    each = True
+    for q in range(state.x.shape[0]):
+        if state.kind[q] != 0:
+            work.res[3 * q] = 0.0
+            work.res[3 * q + 1] = 0.0
+            work.res[3 * q + 2] = 0.0
+            continue
+        m = state.m[q]
+        rq = state.r[q]
+        rx = kscale * state.fx[q] - alpha * work.f0x[q] - m * state.ax[q]
+        ry = kscale * state.fy[q] - alpha * work.f0y[q] - m * state.ay[q]
+        rt = (kscale * state.tq[q] - alpha * work.f0t[q] - state.inertia[q] * state.aw[q]) / rq
+        work.res[3 * q] = rx
+        work.res[3 * q + 1] = ry
+        work.res[3 * q + 2] = rt
+        rq_max = max(abs(rx), abs(ry), abs(rt))
+        ki = m * (ca * max(abs(work.dx[q]), abs(work.dy[q])) + cv0 * max(abs(work.vx0[q]), abs(work.vy0[q]))
+                  + ca0 * max(abs(work.ax0[q]), abs(work.ay0[q])))
+        kr = state.inertia[q] / rq * (ca * abs(work.dth[q]) + cv0 * abs(work.w0[q]) + ca0 * abs(work.aw0[q]))
+        # the disc's load: its contact forces and its inertial force M A;
+        # round-off: the terms eq. 31 cancels and the contact forces'
+        # rounding with the positions (stiffness times the positions'
+        # spacing).  The cancelled terms grow as 1/dt, so they set the
+        # floor, never the tolerance: a tolerance on them accepts a
+        # velocity error of about tol |V0| per step whatever dt, which a
+        # collision of 1/dt steps adds up (docs/dgem-step.md)
+        kq = max(ki, kr)
+        aq = max(m * abs(state.ax[q]), m * abs(state.ay[q]), state.inertia[q] / rq * abs(state.aw[q]))
+        if rq_max > (tol * (work.fscale[q] + aq)
+                     + DGEM_ROUNDOFF * (kq + work.kdisc[q] * (abs(state.x[q]) + abs(state.y[q])))):
+            each = False
+        rmax = max(rmax, rq_max)
+        smax = max(smax, work.fscale[q])
+        kmax = max(kmax, kq)
+    return each, rmax, smax, kmax
+
+
+@njit(cache=True)
+def _move_increment(state: State, work: Work, length):
+    """``work.dx, dy, dth`` += ``length`` times the correction ``work.sol``
+    (rows x, y, r theta): 1 applies a Newton correction, -1/2, -1/4, ...
+    take back part of it (backtracking)."""
+    for q in range(state.x.shape[0]):
+        if state.kind[q] == 0:
+            work.dx[q] += length * work.sol[3 * q]
+            work.dy[q] += length * work.sol[3 * q + 1]
+            work.dth[q] += length * work.sol[3 * q + 2] / state.r[q]
+
+
+@njit(cache=True)
+def _freeze_flipping(work: Work, npairs, it):
+    """Count each pair's status changes within the step; a pair whose status
+    goes back (a second change) is frozen open (``work.mask``).  Returns
+    whether one was frozen now."""
+    froze = False
+    for k in range(npairs):
+        t = 1 if work.touch[k] != 0 else 0
+        if it > 1 and t != work.prev[k]:
+            work.flips[k] += 1
+            if work.flips[k] >= 2 and work.mask[k] == 0:
+                work.mask[k] = 1
+                froze = True
+        work.prev[k] = t
+    return froze
+
+
+@njit(cache=True)
+def _commit_history(pairs: Pairs, work: Work, npairs):
+    """The converged point's contact history becomes the pairs'; returns the
+    contacts frozen open in the step."""
+    frozen = 0
+    for k in range(npairs):
+        pairs.hist[k, 0] = work.hist[k, 0]
+        pairs.hist[k, 1] = work.hist[k, 1]
+        pairs.touch[k] = work.touch[k]
+        frozen += work.mask[k]
+    return frozen
+
+
+@njit(cache=True)
 def _step(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, step, params: StepParams, sums):
     """Advance from step-1 to ``step`` with the scheme and settings of
-    ``params`` (state.StepParams).
+    ``params`` (state.StepParams): the predictor, then Newton iterations of
+    trial point, residual and stopping test, backtracking, frozen contacts
+    and a GMRES correction, then the history committed.
 
     Returns (status, force evaluations, converged, final residual ratio
     ``max |R| / max scale``, matrix-vector products (each preconditioned, plus
@@ -494,7 +605,6 @@ def _step(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, 
     kscale = 1.0 + alpha
     it = 0
     matvecs = 0
-    frozen = 0
     masked = False
     converged = False
     ratio = 0.0
@@ -503,59 +613,10 @@ def _step(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, 
     halvings = 0
     while True:
         it += 1
-        for q in range(n):
-            state.x[q] = work.x0[q] + work.dx[q]
-            state.y[q] = work.y0[q] + work.dy[q]
-            if state.kind[q] == 0:
-                state.ax[q] = ca * work.dx[q] - cv0 * work.vx0[q] - ca0 * work.ax0[q]
-                state.ay[q] = ca * work.dy[q] - cv0 * work.vy0[q] - ca0 * work.ay0[q]
-                state.aw[q] = ca * work.dth[q] - cv0 * work.w0[q] - ca0 * work.aw0[q]
-                state.vx[q] = work.vx0[q] + dt * ((1.0 - gamma) * work.ax0[q] + gamma * state.ax[q])
-                state.vy[q] = work.vy0[q] + dt * ((1.0 - gamma) * work.ay0[q] + gamma * state.ay[q])
-                state.w[q] = work.w0[q] + dt * ((1.0 - gamma) * work.aw0[q] + gamma * state.aw[q])
-                work.bx[q] = work.dx[q] / dt
-                work.by[q] = work.dy[q] / dt
-                work.bw[q] = work.dth[q] / dt
+        _trial_state(state, work, dt, ca, cv0, ca0, gamma)
         _trial_forces(state, pairs, work, law, law_params, dt, masked, cv, sums)
-        # residual (N per row) and the stopping tests
         _disc_stiffness(state, pairs, work)
-        rmax = 0.0
-        smax = 0.0
-        kmax = 0.0
-        each = True
-        for q in range(n):
-            if state.kind[q] != 0:
-                work.res[3 * q] = 0.0
-                work.res[3 * q + 1] = 0.0
-                work.res[3 * q + 2] = 0.0
-                continue
-            m = state.m[q]
-            rq = state.r[q]
-            rx = kscale * state.fx[q] - alpha * work.f0x[q] - m * state.ax[q]
-            ry = kscale * state.fy[q] - alpha * work.f0y[q] - m * state.ay[q]
-            rt = (kscale * state.tq[q] - alpha * work.f0t[q] - state.inertia[q] * state.aw[q]) / rq
-            work.res[3 * q] = rx
-            work.res[3 * q + 1] = ry
-            work.res[3 * q + 2] = rt
-            rq_max = max(abs(rx), abs(ry), abs(rt))
-            ki = m * (ca * max(abs(work.dx[q]), abs(work.dy[q])) + cv0 * max(abs(work.vx0[q]), abs(work.vy0[q]))
-                      + ca0 * max(abs(work.ax0[q]), abs(work.ay0[q])))
-            kr = state.inertia[q] / rq * (ca * abs(work.dth[q]) + cv0 * abs(work.w0[q]) + ca0 * abs(work.aw0[q]))
-            # the disc's load: its contact forces and its inertial force M A;
-            # round-off: the terms eq. 31 cancels and the contact forces'
-            # rounding with the positions (stiffness times the positions'
-            # spacing).  The cancelled terms grow as 1/dt, so they set the
-            # floor, never the tolerance: a tolerance on them accepts a
-            # velocity error of about tol |V0| per step whatever dt, which a
-            # collision of 1/dt steps adds up (docs/dgem-step.md)
-            kq = max(ki, kr)
-            aq = max(m * abs(state.ax[q]), m * abs(state.ay[q]), state.inertia[q] / rq * abs(state.aw[q]))
-            if rq_max > (tol * (work.fscale[q] + aq)
-                         + DGEM_ROUNDOFF * (kq + work.kdisc[q] * (abs(state.x[q]) + abs(state.y[q])))):
-                each = False
-            rmax = max(rmax, rq_max)
-            smax = max(smax, work.fscale[q])
-            kmax = max(kmax, kq)
+        each, rmax, smax, kmax = _residual(state, work, tol, alpha, ca, cv0, ca0)
         ratio = rmax / smax if smax > 0.0 else 0.0
         if global_test:
             each = rmax <= tol * smax + DGEM_ROUNDOFF * kmax
@@ -573,25 +634,14 @@ def _step(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, 
                 not _status_changed(work, npairs):
             length *= 0.5
             halvings += 1
-            for q in range(n):
-                if state.kind[q] == 0:
-                    work.dx[q] -= length * work.sol[3 * q]
-                    work.dy[q] -= length * work.sol[3 * q + 1]
-                    work.dth[q] -= length * work.sol[3 * q + 2] / state.r[q]
+            _move_increment(state, work, -length)
             continue
         rnorm_last = rnorm
         halvings = 0
         length = 1.0
-        # a pair whose status goes back within the step is frozen open
-        for k in range(npairs):
-            t = 1 if work.touch[k] != 0 else 0
-            if it > 1 and t != work.prev[k]:
-                work.flips[k] += 1
-                if work.flips[k] >= 2 and work.mask[k] == 0:
-                    work.mask[k] = 1
-                    masked = True
-                    rnorm_last = math.inf  # the next point solves another system: no backtracking against it
-            work.prev[k] = t
+        if _freeze_flipping(work, npairs, it):
+            masked = True
+            rnorm_last = math.inf  # the next point solves another system: no backtracking against it
         if it == 1:  # the preconditioner of the predictor's linearisation serves the whole step
             _block_jacobi(state, pairs, work, kscale)
         matvecs += _gmres(state, pairs, work, kscale, eta, max_matvec)
@@ -599,14 +649,5 @@ def _step(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, 
         if _freeze_rootless(state, pairs, work, npairs):
             masked = True
             rnorm_last = math.inf
-        for q in range(n):
-            if state.kind[q] == 0:
-                work.dx[q] += work.sol[3 * q]
-                work.dy[q] += work.sol[3 * q + 1]
-                work.dth[q] += work.sol[3 * q + 2] / state.r[q]
-    for k in range(npairs):
-        pairs.hist[k, 0] = work.hist[k, 0]
-        pairs.hist[k, 1] = work.hist[k, 1]
-        pairs.touch[k] = work.touch[k]
-        frozen += work.mask[k]
-    return OK, it, converged, ratio, matvecs, frozen
+        _move_increment(state, work, 1.0)
+    return OK, it, converged, ratio, matvecs, _commit_history(pairs, work, npairs)
