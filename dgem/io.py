@@ -14,13 +14,14 @@ import numpy as np
 import pandas as pd
 
 
-def _atomic(path: str | Path, write: Callable[[Any], None], mode: str) -> Path:
+def _atomic(path: str | Path, write: Callable[[Any], None], mode: str, permissions: int | None = None) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        # mkstemp creates 0600; give the file the mode an ordinary open() would (umask applied)
-        os.chmod(tmp, 0o666 & ~_umask())
+        # mkstemp creates 0600; give the file the mode an ordinary open() would (umask applied),
+        # or the one asked for (the file it replaces: write_named_file)
+        os.chmod(tmp, 0o666 & ~_umask() if permissions is None else permissions)
         with os.fdopen(fd, mode) as fh:
             write(fh)
             fh.flush()
@@ -49,15 +50,17 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
 
 def write_named_file(path: str | Path, text: str) -> Path:
     """Write ``text`` where a user pointed (``dgem scene -o``): a regular file
-    or a new path atomically; through a symlink to its target, atomically
+    (keeping its permissions; a hard link to it is not kept, as by any
+    atomic replacement) or a new path atomically; through a symlink to its target, atomically
     there, the link kept; a stream (a FIFO, or a character device such as
     /dev/null or /dev/stdout) directly, since renaming over it would replace
     the device with a file.  Anything else (a directory, a socket, a block
     device) raises IsADirectoryError or ValueError before anything is
     written.  A failed write names the file (OSError.filename)."""
     mode = check_named_file(path)
-    if mode is None or stat.S_ISREG(mode):
-        return atomic_write_text(Path(os.path.realpath(path)), text)  # a symlink's target, however deep
+    if mode is None or stat.S_ISREG(mode):  # a symlink's target, however deep; a file keeps its permissions
+        return _atomic(Path(os.path.realpath(path)), lambda fh: fh.write(text), "w",
+                       None if mode is None else stat.S_IMODE(mode))
     try:
         with open(path, "w") as fh:
             fh.write(text)

@@ -31,3 +31,25 @@ def test_named_file_refuses_a_socket_before_writing(tmp_path):
         s.bind(str(path))
         with pytest.raises(ValueError, match="not a regular file, a symlink to one, a FIFO or a character device"):
             io.write_named_file(path, "x")
+
+
+def test_named_file_keeps_the_permissions_of_the_file_it_replaces(tmp_path):
+    """``dgem scene -o FILE`` over an existing file: new content, the file's
+    own mode (here 0640, not the umask's 0644), through a symlink too; a new
+    path gets the umask's mode."""
+    target = tmp_path / "scene.toml"
+    target.write_text("old")
+    os.chmod(target, 0o640)
+    link = tmp_path / "link.toml"
+    link.symlink_to(target)
+    for path in (target, link):
+        io.write_named_file(path, f"new {path.name}")
+        assert target.read_text() == f"new {path.name}" and (target.stat().st_mode & 0o777) == 0o640
+    assert link.is_symlink()
+    mask = os.umask(0o022)
+    try:
+        fresh = io.write_named_file(tmp_path / "fresh.toml", "x")
+    finally:
+        os.umask(mask)
+    assert (fresh.stat().st_mode & 0o777) == 0o644
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fresh.toml", "link.toml", "scene.toml"]
