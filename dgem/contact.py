@@ -1,8 +1,10 @@
 """Contact laws, each written once and shared by both integrators.
 
-A law maps one touching pair's geometry, relative motion and history to the
-contact force, torques, new history and energy terms.  It sees two kinds of
-relative motion:
+A law maps one touching pair's geometry (:class:`Overlap`), relative motion
+(:class:`Relative`) and history (:class:`Spring`) to the contact force,
+torques, new history and energy terms (:class:`ContactForce`), each a small
+named record that numba passes by value.  It sees two kinds of relative
+motion:
 
 * *dashpot velocities* ``(vr, wi, wj)``: the velocities the dashpots act on
   (Verlet: the half-step velocities, as LAMMPS; DGEM: the end-of-step
@@ -50,7 +52,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -76,6 +78,75 @@ def law_params(material) -> np.ndarray:
 def _constants(law_params):
     """(kn, kt, cn, ct, mu) of a parameter vector of :func:`law_params`."""
     return law_params[P_KN], law_params[P_KT], law_params[P_CN], law_params[P_CT], law_params[P_MU]
+
+
+class Overlap(NamedTuple):
+    """One touching pair's geometry: the unit normal ``nx, ny`` (from j to
+    i), the separation ``dx, dy = x_i - x_j`` (m), ``rinv = 1 / |x_i - x_j|``
+    (1/m), the overlap ``delta`` (m, > 0) and the radii ``ri, rj`` (m)."""
+
+    nx: float
+    ny: float
+    dx: float
+    dy: float
+    rinv: float
+    delta: float
+    ri: float
+    rj: float
+
+
+class Relative(NamedTuple):
+    """Motion of i relative to j: ``vx, vy = v_i - v_j`` (m/s) and the two
+    spins ``wi, wj`` (rad/s).  A law takes two (the module's description):
+    the dashpot velocities and the increment velocities."""
+
+    vx: float
+    vy: float
+    wi: float
+    wj: float
+
+
+class Spring(NamedTuple):
+    """A contact's tangential history ``h0, h1``: the ``kishino`` law's
+    scalar spring force (N) in ``h0``, the other laws' displacement vector
+    (m)."""
+
+    h0: float
+    h1: float
+
+
+class ContactForce(NamedTuple):
+    """What a law returns for one touching pair: the normal force ``fn`` (N,
+    along n, on i), the tangential force ``ftx, fty`` (N, on i; j gets the
+    opposite), the torques ``ti, tj`` (N m, on i and on j), the new history
+    ``spring``, the elastic energy ``u`` (J), the viscous power ``pv`` (W)
+    and this step's frictional dissipation ``ddf`` (J)."""
+
+    fn: float
+    ftx: float
+    fty: float
+    ti: float
+    tj: float
+    spring: Spring
+    u: float
+    pv: float
+    ddf: float
+
+
+class Stiffness(NamedTuple):
+    """One touching contact's linearisation (:func:`_tangent`): ``knn,
+    ktt, ktn`` (N/m), the arc weights ``si, sj`` of the tangential increment,
+    the torque levers ``ti, tj`` (fractions of r) and ``ld``, the levers'
+    change with the overlap."""
+
+    knn: float
+    ktt: float
+    ktn: float
+    si: float
+    sj: float
+    ti: float
+    tj: float
+    ld: float
 
 
 @dataclass(frozen=True)
@@ -160,8 +231,12 @@ LAWS = Registry("scene.law", [
 
 
 @njit(cache=True)
-def _kishino(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
+def _kishino(law_params, pair: Overlap, velocity: Relative, increment: Relative, spring: Spring, dt, update):
     kn, kt, cn, ct, mu = _constants(law_params)
+    nx, ny, dx, dy, rinv, delta, ri, rj = pair
+    vrx, vry, wi, wj = velocity
+    brx, bry, bwi, bwj = increment
+    h0, h1 = spring
     tx = -ny
     ty = nx
     vn = vrx * nx + vry * ny  # < 0 while approaching
@@ -182,12 +257,16 @@ def _kishino(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, 
     ft = -(pt + ct * vt)  # along t, on i
     u = 0.5 * pn * delta + 0.5 * pt * pt / kt
     pv = cn * vn * vn + ct * vt * vt
-    return fn, ft * tx, ft * ty, -ri * ft, -rj * ft, pt, 0.0, u, pv, ddf
+    return ContactForce(fn, ft * tx, ft * ty, -ri * ft, -rj * ft, Spring(pt, 0.0), u, pv, ddf)
 
 
 @njit(cache=True)
-def _lammps(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1, update):
+def _lammps(law_params, pair: Overlap, velocity: Relative, increment: Relative, spring: Spring, dt, update):
     kn, kt, cn, ct, mu = _constants(law_params)
+    nx, ny, dx, dy, rinv, delta, ri, rj = pair
+    vrx, vry, wi, wj = velocity
+    brx, bry, bwi, bwj = increment
+    h0, h1 = spring
     vn = vrx * nx + vry * ny
     fn = kn * delta - cn * vn  # hooke + damping velocity, no clamp
     fscrit = mu * abs(fn)
@@ -243,13 +322,16 @@ def _lammps(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, b
     lev_j = rj - 0.5 * delta
     ncf = nx * fsy - ny * fsx  # z of n x f_t
     u = 0.5 * kn * delta * delta + 0.5 * kt * (hx * hx + hy * hy)
-    return fn, fsx, fsy, -lev_i * ncf, -lev_j * ncf, hx, hy, u, pv, ddf
+    return ContactForce(fn, fsx, fsy, -lev_i * ncf, -lev_j * ncf, Spring(hx, hy), u, pv, ddf)
 
 
 @njit(cache=True)
-def _liggghts(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1,
-              update):
+def _liggghts(law_params, pair: Overlap, velocity: Relative, increment: Relative, spring: Spring, dt, update):
     kn, kt, cn, ct, mu = _constants(law_params)
+    nx, ny, dx, dy, rinv, delta, ri, rj = pair
+    vrx, vry, wi, wj = velocity
+    brx, bry, bwi, bwj = increment
+    h0, h1 = spring
     ci = ri - 0.5 * delta
     cj = rj - 0.5 * delta
     vn = vrx * nx + vry * ny
@@ -289,40 +371,38 @@ def _liggghts(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj,
         pv = cn * vn * vn + ct * (vtrx * vtrx + vtry * vtry)
     ncf = nx * fty - ny * ftx
     u = 0.5 * kn * delta * delta + 0.5 * kt * (sx * sx + sy * sy)
-    return fn, ftx, fty, -ci * ncf, -cj * ncf, sx, sy, u, pv, ddf
+    return ContactForce(fn, ftx, fty, -ci * ncf, -cj * ncf, Spring(sx, sy), u, pv, ddf)
 
 
 @njit(cache=True)
-def _normal(law_params, nx, ny, delta, vrx, vry):
+def _normal(law_params, pair: Overlap, velocity: Relative):
     """The frictionless kernel: the normal spring and dashpot that every law
     shares (``kn delta - cn v_n``), nothing tangential.  Returns the same
-    tuple as the laws, with zero tangential force, torques and history."""
+    record as the laws, with zero tangential force, torques and history."""
     kn = law_params[P_KN]
     cn = law_params[P_CN]
-    vn = vrx * nx + vry * ny
+    delta = pair.delta
+    vn = velocity.vx * pair.nx + velocity.vy * pair.ny
     fn = kn * delta - cn * vn
-    return fn, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5 * kn * delta * delta, cn * vn * vn, 0.0
+    return ContactForce(fn, 0.0, 0.0, 0.0, 0.0, Spring(0.0, 0.0), 0.5 * kn * delta * delta, cn * vn * vn, 0.0)
 
 
 @njit(cache=True)
-def _contact(kernel, law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1,
-             update):
-    """Dispatch to one force kernel; returns (fn, ftx, fty, ti, tj, h0, h1, U, Pv, dDf).
+def _contact(kernel, law_params, pair: Overlap, velocity: Relative, increment: Relative, spring: Spring, dt,
+             update) -> ContactForce:
+    """Dispatch to one force kernel; returns its :class:`ContactForce`.
 
-    Arguments as the kernels': law_params (5,) law parameters; n (unit normal j->i),
-    separation (m), 1/|separation|, overlap (m), radii (m); dashpot relative
-    velocity (m/s) and spins (rad/s); increment velocities (m/s, rad/s);
-    dt (s); history (h0, h1); update: advance the history."""
+    Arguments as the kernels': law_params (5,) law parameters; the pair's
+    :class:`Overlap`; the dashpot and the increment velocities
+    (:class:`Relative`); dt (s); the history :class:`Spring`; update:
+    advance the history."""
     if kernel == NORMAL:
-        return _normal(law_params, nx, ny, delta, vrx, vry)
+        return _normal(law_params, pair, velocity)
     if kernel == KISHINO:
-        return _kishino(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0,
-                        h1, update)
+        return _kishino(law_params, pair, velocity, increment, spring, dt, update)
     elif kernel == LAMMPS:
-        return _lammps(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0,
-                       h1, update)
-    return _liggghts(law_params, nx, ny, dx, dy, rinv, delta, ri, rj, vrx, vry, wi, wj, brx, bry, bwi, bwj, dt, h0, h1,
-                     update)
+        return _lammps(law_params, pair, velocity, increment, spring, dt, update)
+    return _liggghts(law_params, pair, velocity, increment, spring, dt, update)
 
 
 @njit(cache=True)
@@ -342,13 +422,13 @@ SLIP_ROUNDING = 1e-12
 
 
 @njit(cache=True)
-def _tangent(kernel, law_params, delta, ri, rj, fn, ft, h0, h1, cv):
+def _tangent(kernel, law_params, pair: Overlap, force: ContactForce, ft, cv) -> Stiffness:
     """Linearisation of one touching contact's force for a Newton step
     (docs/dgem-step.md, the Newton solver).
 
-    Arguments: the law's code and parameters; overlap delta (m), radii (m);
-    the evaluated normal force ``fn`` (N, along n on i), the tangential force
-    ``ft`` (N, along t on i), the new history (h0, h1) as the law returned it;
+    Arguments: the law's code and parameters; the pair's :class:`Overlap`;
+    the law's :class:`ContactForce` (the normal force and the new history
+    are read), the tangential force ``ft`` (N, along t on i);
     ``cv`` (1/s) the derivative of the end velocity by the step's increment
     (``gamma / (beta dt)``; the springs take the increment itself).
 
@@ -356,8 +436,8 @@ def _tangent(kernel, law_params, delta, ri, rj, fn, ft, h0, h1, cv):
     (u_i - u_j) - (si a_i + sj a_j)`` (``a = r theta`` the arc increments),
     the force changes by ``d fn = -knn u_n`` and ``d ft = -ktt s - ktn u_n``,
     and the torque levers ``l = ti r_i``, ``tj r_j`` by ``ld`` times the
-    change of the overlap, ``-u_n``.  Returns ``(knn N/m, ktt N/m, ktn N/m,
-    si, sj, ti, tj, ld)``: a sticking contact has its spring and dashpot
+    change of the overlap, ``-u_n``.  Returns a :class:`Stiffness`
+    ``(knn N/m, ktt N/m, ktn N/m, si, sj, ti, tj, ld)``: a sticking contact has its spring and dashpot
     ``ktt = kt + ct cv``; a sliding one the slope of its Coulomb limit
     ``ktn`` (unsymmetric) and its remaining tangential dashpot.  The
     geometric terms (the rotation of n) are the caller's, from fn and ft.
@@ -365,14 +445,17 @@ def _tangent(kernel, law_params, delta, ri, rj, fn, ft, h0, h1, cv):
     kept: the turn of the dashpots' and the history's directions with n.
     """
     kn, kt, cn, ct, mu = _constants(law_params)
+    delta, ri, rj = pair.delta, pair.ri, pair.rj
+    fn = force.fn
+    h0, h1 = force.spring
     knn = kn + cn * cv
     if kernel == NORMAL:
-        return knn, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0
+        return Stiffness(knn, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0)
     if kernel == KISHINO:
         cap = mu * kn * delta
         if abs(h0) >= cap * (1.0 - SLIP_ROUNDING):  # (cap 0, frictionless: no spring at all)
-            return knn, ct * cv, -math.copysign(mu * kn, h0), 1.0, 1.0, 1.0, 1.0, 0.0
-        return knn, kt + ct * cv, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0
+            return Stiffness(knn, ct * cv, -math.copysign(mu * kn, h0), 1.0, 1.0, 1.0, 1.0, 0.0)
+        return Stiffness(knn, kt + ct * cv, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0)
     limit = mu * abs(fn)
     if kernel == LAMMPS:
         si = 1.0
@@ -387,5 +470,5 @@ def _tangent(kernel, law_params, delta, ri, rj, fn, ft, h0, h1, cv):
         lev_j = sj
         sliding = kt * math.sqrt(h0 * h0 + h1 * h1) >= limit * (1.0 - SLIP_ROUNDING)
     if sliding:
-        return knn, 0.0, math.copysign(mu, ft) * math.copysign(1.0, fn) * knn, si, sj, lev_i, lev_j, -0.5
-    return knn, kt + ct * cv, 0.0, si, sj, lev_i, lev_j, -0.5  # levers r - delta / 2
+        return Stiffness(knn, 0.0, math.copysign(mu, ft) * math.copysign(1.0, fn) * knn, si, sj, lev_i, lev_j, -0.5)
+    return Stiffness(knn, kt + ct * cv, 0.0, si, sj, lev_i, lev_j, -0.5)  # levers r - delta / 2

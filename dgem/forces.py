@@ -10,7 +10,7 @@ import math
 
 from numba import njit, prange
 
-from .contact import _contact, _released_energy, _tangent
+from .contact import Overlap, Relative, Spring, _contact, _released_energy, _tangent
 from .state import (S_DF, S_FXL, S_FXU, S_FYL, S_FYU, S_NC, S_NCI, S_OVL, S_PB, S_PV, S_STALE, S_U,
                     T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ,
                     TOUCH_OPEN_AT_BUILD, Forces, History, Linearisation, Motion, PairOptions, Span, chunk_count,
@@ -237,33 +237,35 @@ def _pair_range(law, law_params, state, pairs, motion, increment, start, end, ou
                 h1 = 0.0
             elif h0 != 0.0 or h1 != 0.0:
                 sums[S_STALE] += 1.0
-        fn, ftx, fty, ti, tj, nh0, nh1, u, pv, ddf = _contact(
-            kernel, law_params, nx, ny, dx, dy, rinv, delta, r[i], r[j],
-            vx[i] - vx[j], vy[i] - vy[j], w[i], w[j],
-            bx[i] - bx[j], by[i] - by[j], bw[i], bw[j], dt, h0, h1, update)
-        hist_out[k, 0] = nh0
-        hist_out[k, 1] = nh1
+        pair = Overlap(nx, ny, dx, dy, rinv, delta, r[i], r[j])
+        force = _contact(kernel, law_params, pair, Relative(vx[i] - vx[j], vy[i] - vy[j], w[i], w[j]),
+                         Relative(bx[i] - bx[j], by[i] - by[j], bw[i], bw[j]), Spring(h0, h1), dt, update)
+        fn = force.fn
+        ti = force.ti
+        tj = force.tj
+        hist_out[k, 0] = force.spring.h0
+        hist_out[k, 1] = force.spring.h1
         touch_out[k] = 1
         if need_tangent:
-            ft = nx * fty - ny * ftx  # along t = (-n_y, n_x)
-            knn, ktt, ktn, si, sj, ti_, tj_, ld = _tangent(kernel, law_params, delta, r[i], r[j], fn, ft, nh0, nh1, cv)
+            ft = nx * force.fty - ny * force.ftx  # along t = (-n_y, n_x)
+            stiff = _tangent(kernel, law_params, pair, force, ft, cv)
             tk[nt] = k
             tan[nt, T_NX] = nx
             tan[nt, T_NY] = ny
-            tan[nt, T_KNN] = knn
-            tan[nt, T_KTT] = ktt
-            tan[nt, T_KTN] = ktn
-            tan[nt, T_SI] = si
-            tan[nt, T_SJ] = sj
-            tan[nt, T_TI] = ti_
-            tan[nt, T_TJ] = tj_
+            tan[nt, T_KNN] = stiff.knn
+            tan[nt, T_KTT] = stiff.ktt
+            tan[nt, T_KTN] = stiff.ktn
+            tan[nt, T_SI] = stiff.si
+            tan[nt, T_SJ] = stiff.sj
+            tan[nt, T_TI] = stiff.ti
+            tan[nt, T_TJ] = stiff.tj
             tan[nt, T_FND] = fn * rinv
             tan[nt, T_FTD] = ft * rinv
-            tan[nt, T_LI] = ft * ld / r[i]  # the levers' change with the overlap
-            tan[nt, T_LJ] = ft * ld / r[j]
+            tan[nt, T_LI] = ft * stiff.ld / r[i]  # the levers' change with the overlap
+            tan[nt, T_LJ] = ft * stiff.ld / r[j]
             nt += 1
-        fxk = fn * nx + ftx
-        fyk = fn * ny + fty
+        fxk = fn * nx + force.ftx
+        fyk = fn * ny + force.fty
         fm = math.sqrt(fxk * fxk + fyk * fyk) if need_scale else 0.0
         if own0 <= rank_of(rank, i) < own1:
             fx[i] += fxk
@@ -291,9 +293,9 @@ def _pair_range(law, law_params, state, pairs, motion, increment, start, end, ou
             spill[m, 2] = tj
             spill[m, 3] = fm
             m += 1
-        sums[S_U] += u
-        sums[S_PV] += pv
-        sums[S_DF] += ddf
+        sums[S_U] += force.u
+        sums[S_PV] += force.pv
+        sums[S_DF] += force.ddf
         sums[S_NC] += 1.0
         ovl = delta / min(r[i], r[j])
         if ovl > sums[S_OVL]:

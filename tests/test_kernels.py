@@ -157,10 +157,10 @@ def test_contact_law_matches_reference(law, update):
                            c["br2"], c["bwi"], c["bwj"], 1e-5, h, update, d2=c["n2"] * (c["ri"] + c["rj"] - c["delta"]))
         dist = c["ri"] + c["rj"] - c["delta"]
         sep = c["n2"] * dist
-        fn, ftx, fty, ti, tj, h0, h1, u, pv, ddf = contact._contact(
-            lid, PRM, c["n2"][0], c["n2"][1], sep[0], sep[1], 1.0 / dist, c["delta"], c["ri"], c["rj"],
-            c["vr2"][0], c["vr2"][1],
-            c["wi"], c["wj"], c["br2"][0], c["br2"][1], c["bwi"], c["bwj"], 1e-5, h[0], h[1], update)
+        fn, ftx, fty, ti, tj, (h0, h1), u, pv, ddf = contact._contact(
+            lid, PRM, contact.Overlap(c["n2"][0], c["n2"][1], sep[0], sep[1], 1.0 / dist, c["delta"], c["ri"], c["rj"]),
+            contact.Relative(c["vr2"][0], c["vr2"][1], c["wi"], c["wj"]),
+            contact.Relative(c["br2"][0], c["br2"][1], c["bwi"], c["bwj"]), contact.Spring(h[0], h[1]), 1e-5, update)
         F = fn * c["n2"] + np.array([ftx, fty])
         scale = np.abs(want["F"]).max() + 1e-30
         np.testing.assert_allclose(F, want["F"][:2], rtol=0, atol=1e-12 * scale)
@@ -195,15 +195,16 @@ def test_frictionless_kernel_is_every_law_without_friction(law, update):
     for c in _random_contacts(rng, 300):
         dist = c["ri"] + c["rj"] - c["delta"]
         sep = c["n2"] * dist
-        args = (FRICTIONLESS, c["n2"][0], c["n2"][1], sep[0], sep[1], 1.0 / dist, c["delta"], c["ri"], c["rj"],
-                c["vr2"][0], c["vr2"][1], c["wi"], c["wj"], c["br2"][0], c["br2"][1], c["bwi"], c["bwj"], 1e-5,
-                0.0, 0.0, update)
+        args = (FRICTIONLESS, contact.Overlap(c["n2"][0], c["n2"][1], sep[0], sep[1], 1.0 / dist, c["delta"], c["ri"],
+                                              c["rj"]),
+                contact.Relative(c["vr2"][0], c["vr2"][1], c["wi"], c["wj"]),
+                contact.Relative(c["br2"][0], c["br2"][1], c["bwi"], c["bwj"]), contact.Spring(0.0, 0.0), 1e-5, update)
         general = contact._contact(lid, *args)
         special = contact._contact(contact.NORMAL, *args)
         assert special == general, (law, special, general)
         want = ref.law_ref(law, FRICTIONLESS, c["n2"], c["delta"], c["ri"], c["rj"], c["vr2"], c["wi"], c["wj"],
                            c["br2"], c["bwi"], c["bwj"], 1e-5, np.zeros(2), update, d2=sep)
-        fn, ftx, fty, ti, tj, h0, h1, u, pv, ddf = special
+        fn, ftx, fty, ti, tj, (h0, h1), u, pv, ddf = special
         np.testing.assert_allclose(fn * c["n2"], want["F"][:2], rtol=0, atol=1e-12 * np.abs(want["F"]).max())
         assert (ftx, fty, ti, tj, h0, h1, ddf) == (0.0,) * 7 and want["dDf"] == 0.0
         assert np.all(np.asarray(want["h"]) == 0.0) and want["ti"] == 0.0 and want["tj"] == 0.0
