@@ -367,3 +367,46 @@ def test_a_full_disk_has_its_own_exit_status_and_names_the_file(tmp_path):
     assert p.returncode == 5, p.stderr
     assert p.stderr.startswith(f"error: {disk / 'run'}/") and p.stderr.endswith(": No space left on device\n")
     assert none_left.returncode == 5 and none_left.stderr == f"error: {disk / 'run2'}/.lock: No space left on device\n"
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the swallowed exception itself
+def test_a_start_up_signal_that_a_c_callback_swallows_still_stops_the_command(monkeypatch, capsys):
+    """A signal whose handler runs inside a C callback during the imports
+    (numba's and llvmlite's use them) raises there, where the exception is
+    swallowed, and the imports go on: the command used to run and exit 0.
+    Here the "import" of the command line calls libc's qsort back into
+    Python, and the signal arrives inside that callback."""
+    import ctypes
+    import os
+    import signal
+    import types
+
+    from harness import entry
+
+    monkeypatch.setattr(entry, "_received", [])
+    compare = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p)
+    calls = []
+
+    def one_comparison(a, b):
+        if not calls:  # one signal in all
+            calls.append(1)
+            os.kill(os.getpid(), signal.SIGTERM)  # its handler runs here, in the callback
+        return 0
+
+    class Loading(types.ModuleType):
+        def __getattr__(self, name):
+            values = (ctypes.c_int * 2)(2, 1)
+            ctypes.CDLL(None).qsort(values, 2, ctypes.sizeof(ctypes.c_int), compare(one_comparison))
+            return lambda: pytest.fail("the command ran after the signal")
+
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    monkeypatch.setitem(sys.modules, "harness.cli", Loading("harness.cli"))
+    try:
+        with pytest.raises(SystemExit) as info:
+            entry.main()
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler)
+    assert calls and entry._received == [signal.SIGTERM]
+    assert info.value.code == 130
+    assert capsys.readouterr().err.splitlines()[-1] == "error: interrupted (SIGTERM) during start-up; nothing was run"
