@@ -65,8 +65,37 @@ def _name_flags(message: str, ctx: click.Context) -> str:
     return message
 
 
+class _UsageLine(click.ClickException):
+    """A usage error of click's own (a value that is not a number, an
+    unknown or missing option) shown as every input error here is: one line,
+    exit 2, instead of click's usage block."""
+
+    exit_code = EXIT_INPUT
+
+    def show(self, file=None) -> None:
+        click.echo(f"error: {self.format_message()}", err=True)
+
+
+def _one_line(make_context):
+    """``make_context`` (where click parses and converts the arguments) with
+    its usage errors as :class:`_UsageLine`; a bare group still shows its help."""
+
+    def parse(self, info_name, args, parent=None, **extra):
+        try:
+            return make_context(self, info_name, args, parent, **extra)
+        except click.exceptions.NoArgsIsHelpError:
+            raise
+        except click.UsageError as e:
+            raise _UsageLine(e.format_message()) from e
+
+    return parse
+
+
 class _Command(click.Command):
-    """A command whose input errors name the flags typed, not the fields behind them."""
+    """A command whose input errors name the flags typed, not the fields
+    behind them, each in one line."""
+
+    make_context = _one_line(click.Command.make_context)
 
     def invoke(self, ctx):
         try:
@@ -79,6 +108,13 @@ class _Group(click.Group):
     """Turns the package's input errors into one-line messages, no traceback."""
 
     command_class = _Command
+    make_context = _one_line(click.Group.make_context)
+
+    def resolve_command(self, ctx, args):
+        try:
+            return super().resolve_command(ctx, args)
+        except click.UsageError as e:  # no such command
+            raise _UsageLine(e.format_message()) from e
 
     def invoke(self, ctx):
         try:

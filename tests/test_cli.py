@@ -410,3 +410,27 @@ def test_a_start_up_signal_that_a_c_callback_swallows_still_stops_the_command(mo
     assert calls and entry._received == [signal.SIGTERM]
     assert info.value.code == 130
     assert capsys.readouterr().err.splitlines()[-1] == "error: interrupted (SIGTERM) during start-up; nothing was run"
+
+
+@pytest.mark.parametrize("args, words", [
+    (["pathwise", "--packing", "abc"], "'--packing': 'abc' is not a valid float"),
+    (["run"], "Missing argument 'SCENE_FILE'"),
+    (["run", "x.toml", "--bogus", "1"], "No such option '--bogus'"),
+    (["nosuch"], "No such command 'nosuch'"),
+    (["scene", "nosuch"], "No such command 'nosuch'"),
+    (["scene", "paper-A", "--law", "hertz"], "'--law'"),
+    (["limit"], "Missing option '--packing'"),
+])
+def test_click_s_own_usage_errors_are_one_line_too(args, words):
+    """A value click itself refuses (not a number, no such option, a missing
+    argument, no such command): one line and exit 2, as every input error,
+    not click's usage block of four."""
+    r = _cli(*args)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith("error: ") and words in r.stderr and len(r.stderr.splitlines()) == 1, r.stderr
+
+
+def test_help_and_a_bare_group_still_show_the_usage():
+    for args in (["--help"], ["scene"], ["run", "--help"]):
+        r = _cli(*args)
+        assert r.returncode in (0, 2) and "Usage: " in r.stdout + r.stderr and "error:" not in r.stderr, (args, r.stdout, r.stderr)
