@@ -543,8 +543,11 @@ def _validate_particles(scene: Scene, e: list[str]) -> None:
         nxt = np.roll(ids, -1)[: len(gap)]
         ovl = r[: len(gap)] + 0.5 * p["d"][nxt] - gap
         k = int(np.argmax(ovl))
-        if ovl[k] > tol:
-            e.append(f"particles: row discs {ids[k]} and {nxt[k]} overlap by {ovl[k]:.3e} m (allowed <= {tol:.3e} m)")
+        # round-off of the row's own sizes: an interior disc however small does not tighten it
+        row_tol = config.INITIAL_OVERLAP_TOL * float(p["d"][ids].min())
+        if ovl[k] > row_tol:
+            e.append(f"particles: row discs {ids[k]} and {nxt[k]} overlap by {ovl[k]:.3e} m (allowed <= "
+                     f"{row_tol:.3e} m, {config.INITIAL_OVERLAP_TOL:g} of the row's smallest diameter)")
 
 
 def particle_params(scene: Scene) -> dict[str, np.ndarray]:

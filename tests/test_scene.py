@@ -253,6 +253,17 @@ def test_overlapping_row_discs_are_refused(paper_a):
         scene.from_dict(d)
 
 
+def test_a_tiny_interior_disc_is_not_blamed_on_the_rows(paper_a):
+    """The rows' round-off overlap is judged against the rows' own diameters:
+    one interior disc of 1e-9 m used to shrink the allowance to 1e-18 m and
+    have the rows refused for their 5e-18 m; the scene is valid (the run then
+    refuses the paper's dt, above that disc's stability estimate)."""
+    d = _dict(paper_a)
+    first = d["particles"]["wall"].index(0)
+    d["particles"]["d"][first] = 1e-9
+    assert min(scene.from_dict(d).particles.d) == 1e-9
+
+
 def test_build_and_observables_must_be_plain(paper_a):
     d = _dict(paper_a)
     d["scene"]["build"] = "paper-A"
