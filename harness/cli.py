@@ -388,10 +388,18 @@ def _floats(name: str, text: str) -> tuple[float, ...]:
     return ()
 
 
+def _paper_cell(fn):
+    """The cell options of ``dgem limit`` and ``dgem pathwise``: --model, --packing, --rate."""
+    for option in reversed((
+            click.option("--model", default="paper-A", show_default=True, help="paper-A or paper-B"),
+            click.option("--packing", type=float, required=True, help="packing fraction"),
+            click.option("--rate", type=float, default=10.0, show_default=True, help="shear rate (1/s)"))):
+        fn = option(fn)
+    return fn
+
+
 @main.command("limit")
-@click.option("--model", default="paper-A", show_default=True, help="paper-A or paper-B")
-@click.option("--packing", type=float, required=True, help="packing fraction")
-@click.option("--rate", type=float, default=10.0, show_default=True, help="shear rate (1/s)")
+@_paper_cell
 @click.option("--methods", default=",".join(config.LIMIT_METHODS), show_default=True,
               help="native integrators, comma-separated (the last is compared against the first)")
 @click.option("--levels", default=",".join(f"{k:g}" for k in config.LIMIT_LEVELS), show_default=True,
@@ -434,9 +442,7 @@ def limit_cmd(model, packing, rate, methods, levels, seeds, strain, steady_strai
 
 
 @main.command("pathwise")
-@click.option("--model", default="paper-A", show_default=True, help="paper-A or paper-B")
-@click.option("--packing", type=float, required=True, help="packing fraction")
-@click.option("--rate", type=float, default=10.0, show_default=True, help="shear rate (1/s)")
+@_paper_cell
 @click.option("--methods", default=",".join(config.LIMIT_METHODS), show_default=True,
               help="two native integrators, comma-separated")
 @click.option("--seeds", default="1-4", show_default=True, help="seeds of the shared starting states")
