@@ -196,7 +196,7 @@ def pathwise_orders(table: pd.DataFrame) -> pd.DataFrame:
     for channel in ("position", "velocity", "spin", "spin_energy_rel"):
         order = np.array([math.log(abs(g[channel].iloc[-1]) / abs(g[channel].iloc[0]))
                           / math.log(g.level.iloc[-1] / g.level.iloc[0]) for g in states
-                          if g[channel].iloc[0] != 0])
+                          if g[channel].iloc[0] != 0 and g[channel].iloc[-1] != 0])  # an exact 0 has no order
         q25, median, q75 = np.quantile(order, (0.25, 0.5, 0.75)) if order.size else (math.nan,) * 3
         rows.append({"channel": channel, "states": int(order.size), "median": median, "q25": q25, "q75": q75})
     return pd.DataFrame(rows)
