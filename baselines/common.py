@@ -56,7 +56,7 @@ AVERAGED = (
     ("f_samp[9]", "sum of interior contact counts"),
 )
 #: instantaneous values at the sample's last step
-END = ("c_ke", "c_erot", "v_px", "v_py")
+END = ("c_ke", "c_erot", "v_px", "v_py", "c_gxy")
 #: the last column: the sample's extreme of the per-step contact guard (its
 #: minimum or its maximum, see :func:`guard_block`)
 GUARD_COLUMNS = ("f_guard[3]", "f_guard[4]")
@@ -90,8 +90,10 @@ def sample_block(scene: Scene, every: int, ramp: bool, guard: tuple[str, str]) -
     sum m y vy`` with one atom variable for ``m y vy``.  Contacts are
     counted over all atoms and reduced over the interior: LIGGGHTS'
     contact/atom skips a pair whose first atom is outside the compute's
-    group, which would lose disc-row contacts listed from the row.
-    ``guard``: the engine's :func:`guard_block`.
+    group, which would lose disc-row contacts listed from the row.  The
+    interior's ``sum m y vx`` (observables ``moment_xy``), by an atom
+    variable, is evaluated at each sample's last step only (a thermo value,
+    not a per-step one).  ``guard``: the engine's :func:`guard_block`.
     """
     cols = " ".join([c for c, _ in AVERAGED] + list(END) + [guard[1]])
     rate = scene.boundary.rate
@@ -118,6 +120,8 @@ compute         ccs interior reduce sum c_cc
 fix             samp all ave/time 1 {every} {every} c_fL[1] c_fL[2] c_fU[1] c_fU[2] {rs} c_T[4] c_ke c_erot c_ccs
 {guard[0]}variable        px equal vcm(interior,x)*mass(interior)
 variable        py equal vcm(interior,y)*mass(interior)
+variable        gxy atom mass*y*vx
+compute         gxy interior reduce sum v_gxy
 thermo          {every}
 thermo_style    custom step {cols}
 thermo_modify   norm no lost error format float %.17g
@@ -219,10 +223,10 @@ def raw_samples(scene: Scene, th: Thermo, every: int, dt: float) -> tuple[list[i
         out.append({
             "steps": n, "fxu": fxu, "fxl": fxl, "fyu": fyu, "fyl": fyl,
             "rs": n * v[4], "rst": n * v[5], "kt_sum": n * v[6], "kr_sum": n * v[7], "contact_ends": n * v[8],
-            "ke_trans": v[9], "ke_rot": v[10], "px": v[11], "py": v[12],
+            "ke_trans": v[9], "ke_rot": v[10], "px": v[11], "py": v[12], "moment_xy": v[13], "virial_xy": nan,
             "work": work, "elastic": nan, "diss_viscous": nan, "diss_friction": nan, "ke0": nan, "elastic0": nan,
             "impulse_x": jx, "impulse_y": jy, "overlap_max": nan, "its": n, "itmax": 1.0, "unconv": 0.0,
-            "resmax": 0.0, "stale": nan, "matvecs": 0.0, "frozen": 0.0, "guard": v[13],
+            "resmax": 0.0, "stale": nan, "matvecs": 0.0, "frozen": 0.0, "guard": v[14],
         })
         steps.append(int(step))
     return steps, out

@@ -55,7 +55,7 @@ from scipy import stats
 
 from dgem import source_hash
 from dgem.builders import paper_cell
-from dgem.config import (BAGNOLD_MAX_RATE, BLOCKS, INVARIANCE_WINDOWS, LIMIT_ALPHA, PRESETS, PROFILE_BINS,
+from dgem.config import (BAGNOLD_MAX_RATE, BLOCKS, DT, INVARIANCE_WINDOWS, LIMIT_ALPHA, PRESETS, PROFILE_BINS,
                          REFERENCE_SEEDS, STATIONARITY_ALPHA)
 from dgem.runfolder import RunFolder
 from dgem.scene import particle_params
@@ -226,6 +226,24 @@ def cached_summary(folder: Path, start: float | None = None) -> dict:
     return dict(pairs)
 
 
+def volume_stress(series: pd.DataFrame, initial: pd.DataFrame, area: float) -> np.ndarray:
+    """Per sample, the volume-averaged shear stress (N/m) by the virial
+    theorem: eq. 48's ``tau`` less ``(1/V) dG/dt`` over the sample, G the
+    interior's ``sum m y v1`` (``moment_xy`` at each sample's end, from the
+    initial state before the first sample; observables.py).  A window's mean
+    is eq. 48's mean less ``(G_end - G_start) / (V T)`` exactly, for every
+    backend, engines included; a native run's direct average
+    ``tau_R_total + tau_contact`` is its check (tests/test_observables.py).
+    NaN where the series has no ``moment_xy``."""
+    if "moment_xy" not in series:
+        return np.full(len(series), np.nan)
+    inner = initial["wall"].to_numpy() == 0
+    g0 = float(np.sum((initial["m"] * initial["y"] * initial["vx"]).to_numpy(float)[inner]))
+    g = np.concatenate([[g0], series["moment_xy"].to_numpy(float)])
+    t = np.concatenate([[0.0], series["t"].to_numpy(float)])
+    return series["tau"].to_numpy(float) - np.diff(g) / (area * np.diff(t))
+
+
 def run_summary(folder: Path, start: float | None = None) -> dict:
     """Steady-window statistics of one run folder (one row of the summary).
 
@@ -257,6 +275,12 @@ def run_summary(folder: Path, start: float | None = None) -> dict:
     for col in ("tau", "sigma_yy", "tau_R", "tau_R_total", "ke_density_trans", "ke_density_rot", "coordination"):
         m = block_mean(steady(s[col], start))
         out[col], out[col + "_ci"] = m.mean, m.ci
+    # the volume average (virial theorem) beside eq. 48; their difference is G's growth, zero when steady
+    m = block_mean(steady(volume_stress(s, run.state("initial"), float(meta["region_area"])), start))
+    out["tau_volume"], out["tau_volume_ci"] = m.mean, m.ci
+    out["moment_rate_rel"] = (out["tau"] - out["tau_volume"]) / out["tau"] if out["tau"] else math.nan
+    direct = (s["tau_R_total"] + s["tau_contact"]) if "tau_contact" in s else pd.Series(np.nan, index=s.index)
+    out["tau_volume_direct"] = float(steady(direct, start).mean())
     mid = 0.5 * (start + 1.0)
     for col in DRIFT_QUANTITIES[:-1]:
         q1 = block_mean(s[col].to_numpy(float)[_rows(n, start, mid)], BLOCKS // 2)
@@ -360,8 +384,8 @@ def _t_half(se: float, dof: int) -> float:
 
 
 #: per-run steady means an ensemble averages; most have a block CI ("_ci") in the run table
-ENSEMBLE_QUANTITIES = ("tau", "sigma_yy", "tau_R", "tau_R_total", "ke_density_trans", "ke_density_rot",
-                       "coordination", "ratio", "ratio_total", "dissipation_over_work",
+ENSEMBLE_QUANTITIES = ("tau", "tau_volume", "moment_rate_rel", "sigma_yy", "tau_R", "tau_R_total",
+                       "ke_density_trans", "ke_density_rot", "coordination", "ratio", "ratio_total", "dissipation_over_work",
                        *(f"{q}_w{k}" for q in ("a", "K") for k in range(INVARIANCE_WINDOWS)))
 #: per-run values an ensemble reports as their mean over replicas
 ENSEMBLE_MEANS = ("clustering", "contrast", "contrast_ref", "plug", "dense_central",
@@ -452,6 +476,36 @@ def ensembles(runs: pd.DataFrame) -> pd.DataFrame:
         row["wall_s"] = float(g["wall_s"].sum())
         row["steps"] = int(g["steps"].iloc[0])
         rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def volume_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Eq. 48 against the volume-averaged stress at each answer point, per
+    backend, at dt0 (the answer ladder's runs; one row per (point, backend)).
+
+    ``tau``, ``tau_volume``: the means over seeds of the two estimators of
+    steady tau; ``moment_share`` and its CI: their difference over eq. 48's
+    mean, ``(G_end - G_start) / (V T tau)``, the interior moment's growth
+    (t over the seeds: one seed one replica): zero in a steady state, so a
+    resolved share says the cell still evolves at that strain, whatever
+    eq. 48's own drift looks like; ``variance_ratio``: the seeds' variance
+    of eq. 48 over that of the volume average (above 1: the volume average
+    is the sharper estimator)."""
+    need = {"tau_volume", "role", "dt"}
+    if runs is None or not len(runs) or not need <= set(runs):
+        return pd.DataFrame()
+    at_dt0 = runs[(runs.role == "answer") & np.isclose(runs.dt, DT)]
+    rows = []
+    for (model, packing, rate, backend), g in at_dt0.groupby(["model", "packing", "rate", "backend"], sort=False):
+        g = g[np.isfinite(g.tau_volume.to_numpy(float))]
+        if len(g) < 2:
+            continue
+        tau, vol = g.tau.to_numpy(float), g.tau_volume.to_numpy(float)
+        share = (tau - vol) / tau.mean()
+        rows.append({"model": model, "packing": packing, "rate": rate, "backend": backend, "seeds": len(g),
+                     "tau": tau.mean(), "tau_volume": vol.mean(), "moment_share": share.mean(),
+                     "moment_share_ci": _t_half(float(share.std(ddof=1) / math.sqrt(len(g))), len(g) - 1),
+                     "variance_ratio": float(tau.var(ddof=1) / vol.var(ddof=1)) if vol.var(ddof=1) > 0 else math.nan})
     return pd.DataFrame(rows)
 
 

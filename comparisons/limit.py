@@ -57,7 +57,7 @@ from .campaign import RunSpec
 from .executor import execute
 
 #: the steady quantities the ladder compares (columns of analysis.summarize)
-QUANTITIES = ("tau", "ratio", "coordination", "ke_density_trans", "ke_density_rot", "sigma_yy")
+QUANTITIES = ("tau", "tau_volume", "ratio", "coordination", "ke_density_trans", "ke_density_rot", "sigma_yy")
 
 
 class LimitError(ValueError):
@@ -541,17 +541,20 @@ def family_resolved(fit: pd.DataFrame) -> pd.DataFrame:
     return fit.assign(resolved=fitted & (fit.bias_rel.abs() > _bonferroni(int(fitted.sum())) * fit.bias_ci))
 
 
-def answer_table(runs: pd.DataFrame, quantities=("tau", "ratio")) -> pd.DataFrame:
+def answer_table(runs: pd.DataFrame, quantities=("tau", "tau_volume", "ratio")) -> pd.DataFrame:
     """The answer of ``make compare``: per answer point and contact law, every
     backend of that law in the answer ladder (runs with role ``answer``: one
     row per run, as :func:`comparisons.analysis.summarize` gives them)
     fitted jointly (:func:`joint_fit`), each backend's bias at dt0 read off
     the shared fit; ``resolved`` family-wise over the whole table; and each
-    backend's mean energy-ledger residual at dt0 (native backends)."""
+    backend's mean energy-ledger residual at dt0 (native backends).  Steady
+    tau by both estimators: eq. 48 (``tau``) and the volume average
+    (``tau_volume``, analysis.volume_stress)."""
     ladder = runs[runs.role == "answer"].rename(columns={"backend": "method"})
     if not len(ladder):
         return pd.DataFrame()
     ladder = ladder.assign(level=np.round(ladder["dt"] / config.DT, 12))
+    quantities = tuple(q for q in quantities if q in ladder)  # runs made before a quantity existed lack it
     parts = []
     for (model, packing, rate, law), g in ladder.groupby(["model", "packing", "rate", "law"], sort=False):
         fit = joint_fit(g, tuple(dict.fromkeys(g.method)), quantities=quantities)

@@ -86,8 +86,10 @@ class Analysis:
     """Every table of a report: ``runs`` one row per run (campaign and
     answer ladder; a run both use has a row for each), ``summary`` one row per campaign point (replica
     ensembles), ``bagnold`` fits and limits, ``verdicts``, ``differences``
-    from the reference backend and ``answer`` (each backend's error at the
-    paper's dt, from the joint fit of its law's answer ladder)."""
+    from the reference backend, ``answer`` (each backend's error at the
+    paper's dt, from the joint fit of its law's answer ladder) and
+    ``volume`` (eq. 48 against the volume-averaged stress at the answer
+    points, analysis.volume_table)."""
 
     runs: pd.DataFrame
     summary: pd.DataFrame
@@ -95,6 +97,7 @@ class Analysis:
     verdicts: pd.DataFrame
     differences: pd.DataFrame
     answer: pd.DataFrame
+    volume: pd.DataFrame
 
 
 def analyse(outcomes: list[Outcome], registry, *, require_stationary: bool = True) -> Analysis:
@@ -104,17 +107,17 @@ def analyse(outcomes: list[Outcome], registry, *, require_stationary: bool = Tru
     runs = analysis.summarize(outcomes)
     empty = pd.DataFrame()
     if not len(runs):
-        return Analysis(runs, empty, empty, empty, empty, empty)
+        return Analysis(runs, empty, empty, empty, empty, empty, empty)
     campaign = runs[runs.role == "campaign"]
     summary = analysis.ensembles(campaign) if len(campaign) else empty
     if not len(summary):
-        return Analysis(runs, summary, empty, empty, empty, empty)
+        return Analysis(runs, summary, empty, empty, empty, empty, analysis.volume_table(runs))
     counted = summary[summary.stationary] if require_stationary else summary
     bagnold = analysis.bagnold_table(counted, campaign)
     backends = [b for b in registry if b in set(summary.backend)]
     ref = reference_of(registry)
     return Analysis(runs, summary, bagnold, verdict_table(counted, bagnold, backends, ref), differences(bagnold, ref),
-                    answer_table(runs))
+                    answer_table(runs), analysis.volume_table(runs))
 
 
 def headline(bagnold: pd.DataFrame) -> list[dict]:
@@ -156,7 +159,7 @@ def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s:
                              if o.reason else ""} for o in outcomes if not o.ok], columns=["run", "status", "reason"])
     written = []
     for name, df in (("summary", summary), ("runs", an.runs), ("bagnold", bagnold), ("verdicts", verdicts),
-                     ("differences", diffs), ("missing", missing), ("answer", an.answer)):
+                     ("differences", diffs), ("missing", missing), ("answer", an.answer), ("volume", an.volume)):
         written.append(atomic_write_text(out / f"{name}.csv", df.to_csv(index=False, float_format="%.6g")))
     texts = {}
     campaign = [o for o in outcomes if o.spec.role == "campaign"]
@@ -266,12 +269,36 @@ def _answer_view(ans: pd.DataFrame) -> pd.DataFrame:
                                                           zip(fitted[tol + "_bound"], fitted[tol + "_beyond"])]})
 
 
+#: the two estimators of steady tau the answer may state (analysis.volume_stress)
+ESTIMATORS = {"tau": "eq. 48 (the rows' forces)",
+              "tau_volume": "the volume average (kinetic plus contact stress of the interior, by the virial theorem)"}
+
+
+def answer_estimator(ans: pd.DataFrame) -> tuple[str, str]:
+    """The estimator of steady tau the answer states, and a sentence on why:
+    of eq. 48 and the volume average, the one whose fitted errors at dt0
+    have the narrower median CI (eq. 48 where only it was fitted)."""
+    fitted = ans[ans.status == "fitted"] if ans is not None and len(ans) else pd.DataFrame(columns=["quantity"])
+    widths = {q: float(fitted[fitted.quantity == q].bias_ci.median()) for q in ESTIMATORS
+              if (fitted.quantity == q).any()}
+    if len(widths) < 2 or not all(math.isfinite(w) for w in widths.values()):
+        return "tau", ""
+    chosen = min(widths, key=widths.get)
+    other = next(q for q in ESTIMATORS if q != chosen)
+    return chosen, (f"Steady tau by {ESTIMATORS[chosen]}: its errors' median CI is ±{100 * widths[chosen]:.2g}%, "
+                    f"against ±{100 * widths[other]:.2g}% by {ESTIMATORS[other]} (both are in the table; see "
+                    "'Eq. 48 and the volume average').")
+
+
 def _answer_text(ans: pd.DataFrame) -> str:
     """The answer on the first screen: one sentence per backend over the
-    answer cells (HTML), then how it was obtained."""
+    answer cells (HTML), by the estimator of :func:`answer_estimator`, then
+    how it was obtained."""
     if ans is None or not len(ans):
         return "<p>No answer ladder in this campaign (the profile names no answer points).</p>"
-    tau = ans[(ans.quantity == "tau") & (ans.status == "fitted")]
+    quantity, why = answer_estimator(ans)
+    name = "tau" if quantity == "tau" else "volume-averaged tau"
+    tau = ans[(ans.quantity == quantity) & (ans.status == "fitted")]
     tol = f"dt_{round(100 * BIAS_TOLERANCES[0]):g}pct"
     items = []
     for backend, g in tau.groupby("method", sort=False):
@@ -290,7 +317,7 @@ def _answer_text(ans: pd.DataFrame) -> str:
             reach_text = (f"; within {100 * BIAS_TOLERANCES[0]:g}% in every cell up to dt = {reach:.2g} s "
                           f"({reach / DT:.2g} dt0, from the upper 95% bounds; one run of the profile's strain "
                           f"there: {cost} s)")
-        items.append(f"<li><b>{html.escape(backend)}</b>: tau at the paper's dt ({DT:g} s) against the dt -> 0 limit "
+        items.append(f"<li><b>{html.escape(backend)}</b>: {name} at the paper's dt ({DT:g} s) against the dt -> 0 limit "
                      f"of its contact law: {html.escape('; '.join(cells))}{html.escape(bound)}"
                      f"{html.escape(ledger_text)}{html.escape(reach_text)}.</li>")
     n = int(tau.seeds.max()) if len(tau) else 0
@@ -305,8 +332,38 @@ def _answer_text(ans: pd.DataFrame) -> str:
             f"{seeds_for(rel_sd, TARGET_RESOLUTION / 100) if math.isfinite(rel_sd) else 'n/a'} seeds (the Dask path). "
             f"One seed's runs correlate across levels and backends by a median r = "
             f"{tau.seed_correlation.median():.2f} (pairing the seeds removes about that fraction of a "
-            "difference's variance).")
+            "difference's variance). " + why)
     return f"<ul class='answer'>{''.join(items)}</ul><p>{html.escape(lead)}</p>"
+
+
+def _volume_text(volume: pd.DataFrame) -> str:
+    """What the comparison of eq. 48 with the volume average says (plain text)."""
+    if volume is None or not len(volume):
+        return "No answer ladder runs with both estimators."
+    resolved = volume[volume.moment_share.abs() > volume.moment_share_ci]
+    worst = volume.loc[volume.moment_share.abs().idxmax()]
+    return (f"Steady tau two ways, at dt0 over the answer ladder's seeds: eq. 48 from the rows' forces, and the "
+            "volume average over the interior (kinetic plus contact stress). By the virial theorem eq. 48 exceeds "
+            "the volume average by (G_end - G_start) / (V T), the growth of the interior's moment G = sum m y v1 "
+            "over the steady window: zero in a steady state. "
+            f"That share is resolved in {len(resolved)} of {len(volume)} (point, backend) pairs, the largest "
+            f"{100 * worst.moment_share:+.2g} ± {100 * worst.moment_share_ci:.2g}% of tau ({worst.model} "
+            f"{worst.packing:g}, {worst.backend}): where it is resolved the cell still evolves over the window, "
+            "whatever eq. 48's own drift test says, and a longer run is the cure. Variance ratio (eq. 48 over the "
+            f"volume average, over seeds): median {volume.variance_ratio.median():.2g}, range "
+            f"{volume.variance_ratio.min():.2g}-{volume.variance_ratio.max():.2g} (above 1: the volume average is "
+            "the sharper estimator).")
+
+
+def _volume_view(volume: pd.DataFrame) -> pd.DataFrame:
+    if volume is None or not len(volume):
+        return volume
+    return pd.DataFrame({
+        "cell": [f"{m[-1]} {p:g}, {r:g}/s" for m, p, r in zip(volume.model, volume.packing, volume.rate)],
+        "backend": volume.backend, "seeds": volume.seeds,
+        "tau, eq. 48": [f"{x:.4g}" for x in volume.tau], "tau, volume average": [f"{x:.4g}" for x in volume.tau_volume],
+        "moment share": [pct(x, c) for x, c in zip(volume.moment_share, volume.moment_share_ci)],
+        "variance ratio": [f"{x:.2g}" for x in volume.variance_ratio]})
 
 
 def _uncertainty(summary: pd.DataFrame) -> str:
@@ -440,6 +497,9 @@ campaign time {elapsed_s:.0f} s; dgem-harness {__version__}, Python {platform.py
 <h2>The answer: each backend's error at the paper's dt</h2>
 {_answer_text(an.answer)}
 {_table(_answer_view(an.answer))}
+<h2>Eq. 48 and the volume average</h2>
+<p>{html.escape(_volume_text(an.volume))}</p>
+{_table(_volume_view(an.volume))}
 <h2>Uncertainty</h2>
 <p>{uncertainty}</p>
 <h2>Solvers</h2>

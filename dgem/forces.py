@@ -11,7 +11,7 @@ import math
 from numba import njit, prange
 
 from .contact import Overlap, Relative, Spring, _contact, _released_energy, _tangent
-from .state import (S_DF, S_FXL, S_FXU, S_FYL, S_FYU, S_NC, S_NCI, S_OVL, S_PB, S_PV, S_STALE, S_U,
+from .state import (S_DF, S_FXL, S_FXU, S_FYL, S_FYU, S_NC, S_NCI, S_OVL, S_PB, S_PV, S_STALE, S_U, S_VXY,
                     T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ,
                     TOUCH_OPEN_AT_BUILD, Forces, History, Linearisation, Motion, PairOptions, Span, chunk_count,
                     rank_of, ranks)
@@ -297,6 +297,7 @@ def _pair_range(law, law_params, state, pairs, motion, increment, start, end, ou
         sums[S_PV] += force.pv
         sums[S_DF] += force.ddf
         sums[S_NC] += 1.0
+        sums[S_VXY] += dy * fxk  # the contact part of the volume-averaged stress (observables.py)
         ovl = delta / min(r[i], r[j])
         if ovl > sums[S_OVL]:
             sums[S_OVL] = ovl

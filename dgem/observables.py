@@ -31,6 +31,14 @@ Sample quantities (all means over the sample's steps unless noted):
   ``liggghts`` law keeps it after opening until the next neighbour rebuild).
 * ``impulse_x/y`` (N s): impulse of the rows on the interior (trapezoid rule,
   the integrators' own quadrature); ``momentum_x/y``: interior momentum.
+* ``tau_contact`` ``= -(1/V) sum_contacts (y_i - y_j) f_x`` (f the force on
+  i; N/m): the contact part of the volume-averaged shear stress, whose
+  kinetic part is ``tau_R_total``; ``moment_xy`` ``G = sum m y v1`` (kg
+  m^2/s, end value) over the interior.  By the virial theorem (d/dt of G),
+  ``tau = tau_R_total + tau_contact + (1/V) dG/dt`` at every instant, so
+  over a window of length T eq. 48's mean exceeds the volume average's by
+  ``(G_end - G_start) / (V T)``: zero only in a steady state
+  (docs/physics.md, "Eq. 48 and the volume average").
 """
 from __future__ import annotations
 
@@ -38,7 +46,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .forces import S_DF, S_FXL, S_FXU, S_FYL, S_FYU, S_NC, S_NCI, S_OVL, S_PB, S_PV, S_STALE, S_U
+from .forces import S_DF, S_FXL, S_FXU, S_FYL, S_FYU, S_NC, S_NCI, S_OVL, S_PB, S_PV, S_STALE, S_U, S_VXY
 from .state import D_KR, D_KT, D_RS, D_RST, State, chunk_count
 
 # accumulator over one sample interval
@@ -57,7 +65,8 @@ A_RES = 15  # largest final DGEM residual ratio
 A_STALE = 16  # contacts resumed from stale history
 A_MV = 17  # the Newton solver's preconditioned matrix-vector products
 A_FROZEN = 18  # ... and its contacts frozen open within a step
-N_ACC = 19
+A_VXY = 19  # sum over contacts of (y_i - y_j) f_x on i (N m)
+N_ACC = 20
 
 # cumulative ledger
 L_W, L_DV, L_DF, L_JX, L_JY = 0, 1, 2, 3, 4
@@ -184,6 +193,7 @@ def _accumulate(state: State, slot, sums, dt, rate, reynolds, its, converged, ra
     accumulator[A_MV] += matvecs
     accumulator[A_FROZEN] += frozen
     accumulator[A_STALE] += sums[S_STALE]
+    accumulator[A_VXY] += sums[S_VXY]
     kt, kr, rs, rst = _disc_sums(state, slot, rate, reynolds, discs)
     if reynolds:
         accumulator[A_RS] += rs
@@ -200,7 +210,7 @@ SERIES_COLUMNS = (
     "work", "elastic", "diss_viscous", "diss_friction", "energy_residual",
     "impulse_x", "impulse_y", "momentum_x", "momentum_y",
     "overlap_max", "iterations_mean", "iterations_max", "unconverged", "residual_max", "stale_resumes",
-    "matvecs_mean", "frozen_contacts",
+    "matvecs_mean", "frozen_contacts", "tau_contact", "moment_xy",
 )
 
 
@@ -220,6 +230,8 @@ RAW_FIELDS = (
     "overlap_max", "its", "itmax", "unconv", "resmax",
     "stale",  # contacts that resumed a stale shear history (liggghts law)
     "matvecs", "frozen",  # the Newton solver's linear-solver products and frozen contacts (sums)
+    "virial_xy",  # sum over steps of sum over contacts of (y_i - y_j) f_x on i (N m; NaN where not reduced)
+    "moment_xy",  # end value of sum m y vx over the interior (kg m^2/s)
 )
 
 
@@ -240,7 +252,8 @@ def native_raw(accumulator: np.ndarray, ledger: np.ndarray, state: State) -> dic
         "ke0": ledger[L_K0], "elastic0": ledger[L_U0], "impulse_x": ledger[L_JX], "impulse_y": ledger[L_JY],
         "overlap_max": accumulator[A_OVL], "its": accumulator[A_IT], "itmax": accumulator[A_ITMAX],
         "unconv": accumulator[A_UNCONV], "resmax": accumulator[A_RES], "stale": accumulator[A_STALE],
-        "matvecs": accumulator[A_MV], "frozen": accumulator[A_FROZEN],
+        "matvecs": accumulator[A_MV], "frozen": accumulator[A_FROZEN], "virial_xy": accumulator[A_VXY],
+        "moment_xy": float(np.sum(state.m[inner] * state.y[inner] * state.vx[inner])),
     }
 
 
@@ -287,4 +300,6 @@ def series_row(raw: dict[str, float], *, step: int, dt: float, rate: float, heig
         "stale_resumes": float(raw["stale"]),
         "matvecs_mean": raw["matvecs"] / n,
         "frozen_contacts": float(raw["frozen"]),
+        "tau_contact": -raw["virial_xy"] / (area * n),
+        "moment_xy": float(raw["moment_xy"]),
     }

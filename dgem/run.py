@@ -813,7 +813,7 @@ def series_frame(rows: list, scene: Scene) -> pd.DataFrame:
     observables the scene did not ask for blanked (NaN)."""
     df = pd.DataFrame(np.array(rows, dtype=np.float64).reshape(-1, len(SERIES_COLUMNS)), columns=list(SERIES_COLUMNS))
     df["step"] = df["step"].astype(np.int64)
-    blank = {"stress": ("tau", "sigma_yy"), "kinetic": ("ke_density_trans", "ke_density_rot"),
+    blank = {"stress": ("tau", "sigma_yy", "tau_contact", "moment_xy"), "kinetic": ("ke_density_trans", "ke_density_rot"),
              "coordination": ("coordination",), "reynolds": ("tau_R", "tau_R_total")}
     for obs, cols in blank.items():
         if obs not in scene.observables:

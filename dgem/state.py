@@ -79,7 +79,8 @@ S_FYL = 8
 S_PB = 9  # power the rows put in: sum F(row -> interior) . v_row (W)
 S_NCI = 10  # touching contacts between two interior discs
 S_STALE = 11  # contacts that started from stale history (liggghts law)
-N_SUMS = 12
+S_VXY = 12  # sum over touching contacts of (y_i - y_j) times the x force on i (N m): -V times the contact stress
+N_SUMS = 13
 
 #: columns of Chunks.discs, each chunk's sums over its discs
 #: (observables._disc_sums): kinetic energies (J) and the Reynolds sums

@@ -149,7 +149,7 @@ def pair_forces_ref(name, law_params, x, y, r, kind, v, w, b, bw, dt, pairs, his
     F = np.zeros((n, 2))
     T = np.zeros(n)
     newh, newt = {}, {}
-    tot = dict(U=0.0, Pv=0.0, dDf=0.0, nc=0, fu=np.zeros(2), fl=np.zeros(2), pb=0.0)
+    tot = dict(U=0.0, Pv=0.0, dDf=0.0, nc=0, fu=np.zeros(2), fl=np.zeros(2), pb=0.0, vxy=0.0)
     for k, (i, j, off) in enumerate(pairs):
         d = np.array([x[i] - x[j] - off, y[i] - y[j]])
         dist = np.linalg.norm(d)
@@ -173,6 +173,7 @@ def pair_forces_ref(name, law_params, x, y, r, kind, v, w, b, bw, dt, pairs, his
         for key in ("U", "Pv", "dDf"):
             tot[key] += c[key]
         tot["nc"] += 1
+        tot["vxy"] += d[1] * c["F"][0]  # (y_i - y_j) f_x on i: the contact virial
         for a, bb, sign in ((i, j, 1.0), (j, i, -1.0)):
             if kind[a] == 0 and kind[bb] != 0:
                 f = sign * c["F"][:2]

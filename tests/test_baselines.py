@@ -142,8 +142,12 @@ def _sheared_36(law: str, steps: int = 400, seed: int = 5) -> Scene:
 def test_step_by_step_in_a_sheared_cell(tmp_path, name):
     scene = _sheared_36(name)
     nat = run.run(scene, "verlet", tmp_path / "n", progress=False)
-    engine.run(scene, name, tmp_path / "e")
+    eng = engine.run(scene, name, tmp_path / "e")
     assert nat.series["diss_friction"].iloc[-1] > 0, "no sliding contacts: the test would not test friction"
+    # the engine's sum m y vx (the volume average's moment, a thermo value) is native's to the trajectory's round-off
+    g_nat, g_eng = nat.series["moment_xy"].to_numpy(), eng.series["moment_xy"].to_numpy()
+    assert len(g_eng) == len(g_nat) > 10 and np.ptp(g_nat) > 0
+    assert np.abs(g_eng - g_nat).max() <= 1e-9 * np.abs(g_nat).max()
     assert nat.series["coordination"].mean() > 0.3
     a, b = vars(RunFolder(tmp_path / "n").trajectory()), vars(RunFolder(tmp_path / "e").trajectory())
     cols = ("x", "y", "vx", "vy", "omega")

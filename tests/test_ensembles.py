@@ -171,6 +171,37 @@ def test_answer_says_when_a_law_has_too_few_seeds():
     assert answer_table(runs[runs.role == "campaign"]).empty
 
 
+def test_the_moment_share_is_resolved_only_where_the_volume_average_departs_from_eq48():
+    """analysis.volume_table at dt0: a volume average that follows eq. 48 at
+    half its scatter gives an unresolved share and a variance ratio of 4; one
+    10% below eq. 48 (the moment still growing) gives the share 10%,
+    resolved, in every (point, backend) pair."""
+    runs = _answer_runs(0.0, 0.02)
+    mean = runs.groupby(["backend", "dt"]).tau.transform("mean")
+    steady = analysis.volume_table(runs.assign(tau_volume=mean + 0.5 * (runs.tau - mean)))
+    growing = analysis.volume_table(runs.assign(tau_volume=0.9 * runs.tau))
+    assert len(steady) == len(growing) == 4 and (steady.seeds == 24).all()  # the dt0 runs of each backend
+    assert (steady.moment_share.abs() <= steady.moment_share_ci).all()
+    assert np.allclose(steady.variance_ratio, 4.0)
+    assert np.allclose(growing.moment_share, 0.1) and (growing.moment_share_ci < 0.01).all()
+    assert analysis.volume_table(runs.drop(columns="tau_volume")).empty
+
+
+def test_the_answer_states_the_estimator_with_the_narrower_errors():
+    from comparisons.report import answer_estimator
+
+    def ans(tau_ci, volume_ci):
+        rows = [{"quantity": "tau", "status": "fitted", "bias_ci": tau_ci}]
+        if volume_ci is not None:
+            rows.append({"quantity": "tau_volume", "status": "fitted", "bias_ci": volume_ci})
+        return pd.DataFrame(rows + [{"quantity": "ratio", "status": "fitted", "bias_ci": 1e-9}])
+
+    assert answer_estimator(ans(0.02, 0.01))[0] == "tau_volume"
+    chosen, why = answer_estimator(ans(0.01, 0.02))
+    assert chosen == "tau" and "±1%" in why and "±2%" in why
+    assert answer_estimator(ans(0.01, None)) == ("tau", "")
+
+
 # ------------------------------------------------------------ stationarity
 
 

@@ -278,6 +278,7 @@ def test_pair_forces_match_reference(law):
     np.testing.assert_allclose([sums[forces.S_FXU], sums[forces.S_FYU], sums[forces.S_FXL], sums[forces.S_FYL]],
                                [*tot["fu"], *tot["fl"]], atol=1e-12 * fs)
     np.testing.assert_allclose(sums[forces.S_PB], tot["pb"], rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(sums[forces.S_VXY], tot["vxy"], rtol=1e-10, atol=1e-12 * fs * state.r.max())
 
 
 @pytest.mark.parametrize("tangents", [False, True])
