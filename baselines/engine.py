@@ -142,56 +142,26 @@ def _run_engine(scene: Scene, desc: Engine, rc, exe: str, key: str, folder, disc
     """The engine run in its claimed folder, as steps: write the deck, run
     the engine, read its samples (a failed run's, where it lost discs),
     read its dumps, apply the native guards, write what it made."""
-    deck, runner, engine = desc.deck, desc.runner, desc.name
     work = folder.engine_dir
     work.mkdir(parents=True, exist_ok=True)
-    total = int(round(scene.duration / rc.dt))
-    every = max(1, int(round(scene.sample_interval / rc.dt)))
-    want_traj = "trajectory" in scene.observables
-    skin = config.SKIN_FRACTION * float(min(scene.particles.d))
-    data = deck.data_file(scene)
-    script = deck.input_script(scene, dt=rc.dt, steps=total, every=every, skin=skin,
-                               dump_every=every * scene.run.trajectory_every if want_traj else 0)
-    atomic_write_text(work / runner.DATA, data)
-    atomic_write_text(work / runner.INPUT, script)
+    deck = _write_deck(scene, desc, rc, work)
     t0 = time.perf_counter()
-    proc = _start(runner, runner.command(exe), work, timeout)
+    proc = _start(desc.runner, desc.runner.command(exe), work, timeout)
     elapsed = time.perf_counter() - t0
     atomic_write_text(work / "stdout.txt", proc.stdout + proc.stderr)
     base = base_meta(scene, rc, key, desc.law) | {
-        "steps_requested": total, "steps_per_sample": every, "engine": engine, "engine_executable": exe,
-        "deck": {"input": script, "data": data}, "engine_dir": str(work), "iterations_mean": 1.0,
+        "steps_requested": deck.total, "steps_per_sample": deck.every, "engine": desc.name, "engine_executable": exe,
+        "deck": {"input": deck.script, "data": deck.data}, "engine_dir": str(work), "iterations_mean": 1.0,
         "unconverged_steps": 0, "resumed": False}
     nan_ledger = {"ke0": _kinetic0(scene), "elastic0": math.nan}
     if proc.returncode != 0:
-        _failed_engine(folder, scene, engine, base, work / runner.LOG, proc, every, rc.dt, nan_ledger)
-    try:
-        th = read_thermo(work / runner.LOG)
-    except ValueError as e:
-        raise EngineError(f"{engine}: {e} (log kept in {work})") from None
-    _check_initial(scene, work / "initial.lammpstrj", engine)  # reads with read_dump: written before any step
-    steps, raws = raw_samples(scene, th, every, rc.dt)
-    series, status = _engine_series(scene, steps, raws, nan_ledger, rc.dt)
-    last = int(series["step"].iloc[-1]) if len(series) else 0
-    try:
-        final = _read(work / "final.lammpstrj", engine, scene)
-        fr = _read(work / "traj.lammpstrj", engine, scene) if want_traj else None
-    except LostDiscs as e:  # an engine that drops discs without an error (LIGGGHTS)
-        failure = _guard(scene, series, [], rc.dt, nan_ledger["ke0"]) or {
-            "step": last, "t": last * rc.dt, "code": OVERLAP, "reason": f"{e} (by the end of the run)"}
-        _unstable(folder, scene, base, series, [], rc.dt, failure)
-    dumped = [(int(final.step[-1]), final)]
-    if fr is not None:
-        keep = fr.step <= last
-        dumped = [(int(fr.step[k]), _frame(fr, k)) for k in np.flatnonzero(keep)] + dumped
-        if status == "separated":
-            hit = np.flatnonzero(fr.step == last)
-            if hit.size:
-                final = _frame(fr, int(hit[0]))
+        _failed_engine(folder, scene, desc.name, base, work / desc.runner.LOG, proc, deck.every, rc.dt, nan_ledger)
+    th, raws, series, status = _engine_samples(scene, desc, deck, work, rc.dt, nan_ledger)
+    final, fr, keep, dumped = _engine_dumps(scene, desc, work, series, status, rc.dt, nan_ledger, folder, base)
     failure = _guard(scene, series, dumped, rc.dt, nan_ledger["ke0"])
     per_step = _per_step_guard(scene, desc, np.asarray(series["step"], dtype=np.int64),
-                               np.array([raw["guard"] for raw in raws[:len(series)]]), every, rc.dt,
-                               lambda windows: _replay(scene, desc, exe, work, rc.dt, every, skin, windows),
+                               np.array([raw["guard"] for raw in raws[:len(series)]]), deck.every, rc.dt,
+                               lambda windows: _replay(scene, desc, exe, work, rc.dt, deck.every, deck.skin, windows),
                                before=failure["step"] if failure else None)
     failure = min([f for f in (failure, per_step) if f], key=lambda f: f["step"], default=None)
     if failure:
@@ -202,13 +172,77 @@ def _run_engine(scene: Scene, desc: Engine, rc, exe: str, key: str, folder, disc
     if fr is not None:
         frames = np.stack([fr.x[keep], fr.y[keep], fr.vx[keep], fr.vy[keep], fr.omega[keep]], axis=1)
         folder.write_trajectory(frames, fr.step[keep] * rc.dt)
+    last = int(series["step"].iloc[-1]) if len(series) else 0
     meta = base | {
-        "steps": last if status == "separated" else total, "steps_run": total, "samples": len(series),
+        "steps": last if status == "separated" else deck.total, "steps_run": deck.total, "samples": len(series),
         "wall_s": th.loop_s, "setup_s": elapsed - th.loop_s, "engine_version": th.version, "status": status,
         "failure": None,
     }
     folder.write_meta(meta)
     return RunResult(folder.path, status, series, meta, discarded=discarded)
+
+
+@dataclass(frozen=True)
+class _Deck:
+    """What an engine run was given: its data file and input script, the
+    steps, the steps per sample and the neighbour skin (m)."""
+
+    data: str
+    script: str
+    total: int
+    every: int
+    skin: float
+
+
+def _write_deck(scene: Scene, desc: Engine, rc, work: Path) -> _Deck:
+    """Write the engine's data file and input script into ``work``."""
+    total = int(round(scene.duration / rc.dt))
+    every = max(1, int(round(scene.sample_interval / rc.dt)))
+    skin = config.SKIN_FRACTION * float(min(scene.particles.d))
+    dump_every = every * scene.run.trajectory_every if "trajectory" in scene.observables else 0
+    deck = _Deck(desc.deck.data_file(scene), desc.deck.input_script(scene, dt=rc.dt, steps=total, every=every, skin=skin,
+                                                                   dump_every=dump_every), total, every, skin)
+    atomic_write_text(work / desc.runner.DATA, deck.data)
+    atomic_write_text(work / desc.runner.INPUT, deck.script)
+    return deck
+
+
+def _engine_samples(scene: Scene, desc: Engine, deck: _Deck, work: Path, dt: float, nan_ledger: dict):
+    """The engine's sample table read back: (thermo, raw samples, series, status)."""
+    try:
+        th = read_thermo(work / desc.runner.LOG)
+    except ValueError as e:
+        raise EngineError(f"{desc.name}: {e} (log kept in {work})") from None
+    _check_initial(scene, work / "initial.lammpstrj", desc.name)  # reads with read_dump: written before any step
+    steps, raws = raw_samples(scene, th, deck.every, dt)
+    series, status = _engine_series(scene, steps, raws, nan_ledger, dt)
+    return th, raws, series, status
+
+
+def _engine_dumps(scene: Scene, desc: Engine, work: Path, series: pd.DataFrame, status: str, dt: float,
+                  nan_ledger: dict, folder, base: dict):
+    """The engine's dumps read back: (final frame, trajectory or None, the
+    trajectory's frames up to the last sample, [(step, frame)] for the
+    guards).  A run that lost discs without an error (LIGGGHTS) ends here,
+    unstable."""
+    last = int(series["step"].iloc[-1]) if len(series) else 0
+    try:
+        final = _read(work / "final.lammpstrj", desc.name, scene)
+        fr = _read(work / "traj.lammpstrj", desc.name, scene) if "trajectory" in scene.observables else None
+    except LostDiscs as e:
+        failure = _guard(scene, series, [], dt, nan_ledger["ke0"]) or {
+            "step": last, "t": last * dt, "code": OVERLAP, "reason": f"{e} (by the end of the run)"}
+        _unstable(folder, scene, base, series, [], dt, failure)
+    dumped = [(int(final.step[-1]), final)]
+    keep = None
+    if fr is not None:
+        keep = fr.step <= last
+        dumped = [(int(fr.step[k]), _frame(fr, k)) for k in np.flatnonzero(keep)] + dumped
+        if status == "separated":
+            hit = np.flatnonzero(fr.step == last)
+            if hit.size:
+                final = _frame(fr, int(hit[0]))
+    return final, fr, keep, dumped
 
 
 def _failed_engine(folder, scene: Scene, engine: str, base: dict, log: Path, proc, every: int, dt: float,
