@@ -549,13 +549,15 @@ def answer_table(runs: pd.DataFrame, quantities=("tau", "tau_volume", "ratio")) 
     the shared fit; ``resolved`` family-wise over the whole table; and each
     backend's mean energy-ledger residual at dt0 (native backends).  Steady
     tau by both estimators: eq. 48 (``tau``) and the volume average
-    (``tau_volume``, analysis.volume_stress)."""
+    (``tau_volume``, analysis.volume_stress).  Every row of a cell carries
+    its :func:`window_steadiness`."""
     ladder = runs[runs.role == "answer"].rename(columns={"backend": "method"})
     if not len(ladder):
         return pd.DataFrame()
     ladder = ladder.assign(level=np.round(ladder["dt"] / config.DT, 12))
     quantities = tuple(q for q in quantities if q in ladder)  # runs made before a quantity existed lack it
     parts = []
+    windows = {cell: window_steadiness(g) for cell, g in ladder.groupby(["model", "packing", "rate"], sort=False)}
     for (model, packing, rate, law), g in ladder.groupby(["model", "packing", "rate", "law"], sort=False):
         fit = joint_fit(g, tuple(dict.fromkeys(g.method)), quantities=quantities)
         at_dt0 = g[np.isclose(g.level, 1.0)].groupby("method")["energy_residual_rel"].mean()
@@ -564,8 +566,30 @@ def answer_table(runs: pd.DataFrame, quantities=("tau", "tau_volume", "ratio")) 
         fit.insert(0, "packing", packing)
         fit.insert(0, "model", model)
         fit["energy_residual_rel"] = fit.method.map(at_dt0)
+        for name, value in windows[(model, packing, rate)].items():
+            fit[name] = value
         parts.append(fit)
     return family_resolved(pd.concat(parts, ignore_index=True))
+
+
+def window_steadiness(runs: pd.DataFrame) -> dict:
+    """Is a cell's steady window steady, over its whole ensemble?  Per seed,
+    the mean over every run of it (each backend and level) of two measures:
+    the share of eq. 48 that goes into the growth of the interior's moment
+    (``moment_rate_rel``, analysis.volume_stress) and tau's drift between the
+    window's halves over tau (``tau_drift``); their means over the seeds with
+    t CIs (one seed one replica).  ``window_steady``: neither is resolved.
+    NaN (and not counted) where the runs lack a measure."""
+    out = {}
+    for name, values in (("window_share", runs.get("moment_rate_rel")),
+                         ("window_drift", runs.tau_drift / runs.tau if "tau_drift" in runs else None)):
+        per_seed = (pd.Series(np.nan, index=runs.index) if values is None else values).groupby(runs.seed).mean()
+        v = per_seed.to_numpy(float)
+        v = v[np.isfinite(v)]
+        m, ci = _mean_ci(v) if len(v) >= 2 else (math.nan, math.nan)
+        out[name], out[name + "_ci"] = m, ci
+    out["window_steady"] = not any(abs(out[n]) > out[n + "_ci"] for n in ("window_share", "window_drift"))
+    return out
 
 
 def _wall_at(walls: pd.Series | None, level: float) -> float:

@@ -265,6 +265,10 @@ def _answer_view(ans: pd.DataFrame) -> pd.DataFrame:
                          for x, d, c in zip(fitted.shared, fitted.own_limit_rel, fitted.own_limit_ci)],
         "direct dt0 vs fine": [pct(x, c) for x, c in zip(_column(fitted, "direct_rel"), _column(fitted, "direct_ci"))],
         "lack-of-fit p": [f"{p:.2g}" for p in fitted.lack_of_fit_p],
+        "window steady": ["yes" if bool(ok) else f"no (moment {pct(m, c)}, drift {pct(d, dc)})" for ok, m, c, d, dc in
+                          zip(_column(fitted, "window_steady").fillna(True), _column(fitted, "window_share"),
+                              _column(fitted, "window_share_ci"), _column(fitted, "window_drift"),
+                              _column(fitted, "window_drift_ci"))],
         f"dt within {100 * BIAS_TOLERANCES[0]:g}% (dt0)": [("≥" if beyond else "") + f"{b / DT:.2g}" for b, beyond in
                                                           zip(fitted[tol + "_bound"], fitted[tol + "_beyond"])]})
 
@@ -290,6 +294,17 @@ def answer_estimator(ans: pd.DataFrame) -> tuple[str, str]:
                     "'Eq. 48 and the volume average').")
 
 
+def _unsteady(row) -> str:
+    """What an answer cell's sentence adds when its window is not steady (limit.window_steadiness)."""
+    if getattr(row, "window_steady", True):
+        return ""
+    share, drift = getattr(row, "window_share", math.nan), getattr(row, "window_drift", math.nan)
+    parts = [f"{what} {pct(v, getattr(row, name + '_ci'))}" for what, name, v in
+             (("the moment takes", "window_share", share), ("tau drifts", "window_drift", drift))
+             if math.isfinite(v) and abs(v) > getattr(row, name + "_ci")]
+    return " [its window is not steady: " + ", ".join(parts) + " of tau; a longer run is the cure]"
+
+
 def _answer_text(ans: pd.DataFrame) -> str:
     """The answer on the first screen: one sentence per backend over the
     answer cells (HTML), by the estimator of :func:`answer_estimator`, then
@@ -302,7 +317,7 @@ def _answer_text(ans: pd.DataFrame) -> str:
     tol = f"dt_{round(100 * BIAS_TOLERANCES[0]):g}pct"
     items = []
     for backend, g in tau.groupby("method", sort=False):
-        cells = [f"{r.model[-1]} {r.packing:g}: {bias_phrase(r)}" for r in g.itertuples()]
+        cells = [f"{r.model[-1]} {r.packing:g}: {bias_phrase(r)}{_unsteady(r)}" for r in g.itertuples()]
         ok = g[g.shared & ~(g.lack_of_fit_p < 1.0 - CONFIDENCE)]
         bound = (f"; every error not resolved is within {100 * float((ok.bias_rel.abs() + ok.bias_ci).max()):.2g}%"
                  if len(ok) and not ok.resolved.all() else "")

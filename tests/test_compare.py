@@ -81,7 +81,13 @@ def test_quick_report_is_complete(quick):
     ans = pd.read_csv(rep / "answer.csv")
     points = PROFILES["quick"].answer_points
     ran = {o.spec.backend.name for o in outcomes if o.ok and o.spec.role == "campaign"}
-    assert ran <= set(ans.method) and len(ans) == 2 * len(points) * len(set(ans.method))
+    assert set(ans.quantity) == {"tau", "tau_volume", "ratio"}  # steady tau by both estimators, and tau_R / tau
+    assert ran <= set(ans.method) and len(ans) == 3 * len(points) * len(set(ans.method))
+    # eq. 48 against the volume average at each answer point, every backend of the ladder
+    volume = pd.read_csv(rep / "volume.csv")
+    assert len(volume) == len(points) * len(set(ans.method)) and (volume.seeds == TEST_ANSWER_REPLICAS).all()
+    assert np.isfinite(volume[["tau", "tau_volume", "moment_share", "variance_ratio"]].to_numpy()).all()
+    assert "Eq. 48 and the volume average" in html
     assert (ans.status == "fitted").all() and (ans.seeds == TEST_ANSWER_REPLICAS).all()
     assert np.isfinite(ans[["bias_rel", "bias_ci", "limit"]].to_numpy()).all() and (ans.bias_ci > 0).all()
     # each law's ladder: native Verlet anchors it at dt0/2; nothing above a backend's stability estimate

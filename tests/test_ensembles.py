@@ -187,6 +187,25 @@ def test_the_moment_share_is_resolved_only_where_the_volume_average_departs_from
     assert analysis.volume_table(runs.drop(columns="tau_volume")).empty
 
 
+@pytest.mark.parametrize("share,drift,steady", [(0.0, 0.0, True), (0.10, 0.0, False), (0.0, 0.08, False)])
+def test_an_answer_cell_whose_window_still_evolves_says_so(share, drift, steady):
+    """limit.window_steadiness over the cell's ensemble (every backend and
+    level of a seed averaged, one seed one replica): a moment share or a
+    drift of tau of 8-10% at 2% scatter per run is resolved and named in the
+    cell's sentence; none, with the same scatter, is not."""
+    from comparisons.report import _answer_text
+
+    runs = _answer_runs(0.0, 0.02)
+    rng = np.random.default_rng(11)
+    runs = runs.assign(moment_rate_rel=share + 0.02 * rng.normal(size=len(runs)),
+                       tau_drift=runs.tau * (drift + 0.02 * rng.normal(size=len(runs))))
+    ans = answer_table(runs)
+    assert (ans.window_steady == steady).all() and ans.window_share.nunique() == 1
+    assert abs(ans.window_share.iloc[0] - share) <= ans.window_share_ci.iloc[0]
+    assert abs(ans.window_drift.iloc[0] - drift) <= ans.window_drift_ci.iloc[0]
+    assert ("its window is not steady" in _answer_text(ans)) is not steady
+
+
 def test_the_answer_states_the_estimator_with_the_narrower_errors():
     from comparisons.report import answer_estimator
 
