@@ -203,6 +203,7 @@ def _pair_range(law, law_params, state, pairs, motion, increment, start, end, ou
     own0, own1 = span.own0, span.own1
     nt = span.row0
     m = span.spill0
+    vxy = 0.0  # the contact virial, in a register: added to sums[S_VXY] once, after the loop
     for k in range(span.k0, span.k1):
         i = pi[k]
         j = pj[k]
@@ -297,7 +298,7 @@ def _pair_range(law, law_params, state, pairs, motion, increment, start, end, ou
         sums[S_PV] += force.pv
         sums[S_DF] += force.ddf
         sums[S_NC] += 1.0
-        sums[S_VXY] += dy * fxk  # the contact part of the volume-averaged stress (observables.py)
+        vxy += dy * fxk  # the contact part of the volume-averaged stress (observables.py)
         ovl = delta / min(r[i], r[j])
         if ovl > sums[S_OVL]:
             sums[S_OVL] = ovl
@@ -310,6 +311,7 @@ def _pair_range(law, law_params, state, pairs, motion, increment, start, end, ou
             _row_force(sums, kj, fxk, fyk, vx[j], vy[j])
         else:
             _row_force(sums, ki, -fxk, -fyk, vx[i], vy[i])
+    sums[S_VXY] += vxy
     return nt, m - span.spill0
 
 
