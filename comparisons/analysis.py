@@ -59,7 +59,7 @@ from dgem.config import (BAGNOLD_MAX_RATE, BLOCKS, DT, INVARIANCE_WINDOWS, LIMIT
                          REFERENCE_SEEDS, STATIONARITY_ALPHA)
 from dgem.runfolder import RunFolder
 from dgem.scene import particle_params
-from dgem.stats import CONFIDENCE, STEADY_FROM, block_mean, steady, window_row
+from dgem.stats import CONFIDENCE, STEADY_FROM, block_mean, steady, t_quantile, window_row
 
 Z95 = 1.959963984540054  # two-sided 95% normal quantile
 
@@ -375,12 +375,12 @@ class Fit:
 
 def _block_se(ci) -> np.ndarray:
     """Standard error from a block CI of one run (Student t with BLOCKS - 1 dof)."""
-    return np.maximum(np.asarray(ci, float) / stats.t.ppf(0.5 + CONFIDENCE / 2, BLOCKS - 1), 1e-300)
+    return np.maximum(np.asarray(ci, float) / t_quantile(0.5 + CONFIDENCE / 2, BLOCKS - 1), 1e-300)
 
 
 def _t_half(se: float, dof: int) -> float:
     """95% half-width from a standard error with ``dof`` degrees of freedom."""
-    return float(stats.t.ppf(0.5 + CONFIDENCE / 2, dof) * se)
+    return float(t_quantile(0.5 + CONFIDENCE / 2, dof) * se)
 
 
 #: per-run steady means an ensemble averages; most have a block CI ("_ci") in the run table
@@ -419,7 +419,7 @@ def stationarity(g: pd.DataFrame) -> dict:
             mean, se, dof = float(d.mean()), float(d.std(ddof=1) / math.sqrt(reps)), reps - 1
         else:
             mean, dof = float(d[0]), BLOCKS // 2 - 1
-            se = float(g[q + "_drift_ci"].iloc[0]) / float(stats.t.ppf(0.5 + CONFIDENCE / 2, dof))
+            se = float(g[q + "_drift_ci"].iloc[0]) / t_quantile(0.5 + CONFIDENCE / 2, dof)
         p = _t_test(mean, se, dof)
         row |= {q + "_drift": mean, q + "_drift_ci": _t_half(se, dof) if math.isfinite(se) else math.nan,
                 q + "_drift_p": p}

@@ -133,7 +133,7 @@ def run_one(spec: RunSpec, cache: str, threads: int | None = None) -> Outcome:
         return Outcome(spec, key, path, "failed", f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=5)}")
 
 
-def _warm_up() -> None:
+def warm_up() -> None:
     """Compile the native kernels once before workers start (numba's on-disk
     cache is then shared instead of being built by every worker at once)."""
     scene = two_discs(0.006, 0.006, 1.0, 30.0)
@@ -185,7 +185,7 @@ def execute(specs: list[RunSpec], cache: str | Path, *, scheduler: str | None = 
         for i, s in todo:
             outcomes[i] = run_one(s, str(cache))
     elif todo:
-        _warm_up()
+        warm_up()
         from dask.distributed import Client, LocalCluster, as_completed
         from tqdm import tqdm
 

@@ -51,6 +51,7 @@ from dgem.io import atomic_write_text
 from dgem.builders import paper_cell
 from dgem.observables import A_FXL, A_FXU, A_KR, A_N
 from dgem.run import branch, start
+from dgem.stats import t_quantile
 
 from .analysis import summarize
 from .campaign import RunSpec
@@ -203,7 +204,7 @@ def pathwise_orders(table: pd.DataFrame) -> pd.DataFrame:
 
 
 def _t(dof: int, confidence: float = config.CONFIDENCE) -> float:
-    return float(stats.t.ppf(0.5 + confidence / 2, dof)) if dof >= 1 else math.nan
+    return t_quantile(0.5 + confidence / 2, dof) if dof >= 1 else math.nan
 
 
 def _mean_ci(v: np.ndarray, confidence: float = config.CONFIDENCE) -> tuple[float, float]:
@@ -424,6 +425,8 @@ def _largest_dt(q0: np.ndarray, coef: np.ndarray, orders, methods, method: str, 
             point = float(k)
         if abs(b) + ci > tolerance and bound == kmax:
             bound = float(k)
+        if point < kmax and bound < kmax:
+            break  # both found: the rest of the grid changes neither
     return point, bound
 
 

@@ -144,6 +144,10 @@ MAX_SEED = 2**63 - 1
 MAX_DISCS = 1_000_000
 #: Local worker processes.
 MAX_WORKERS = 1024
+#: pytest-xdist workers of ``dgem test``: one per core, at most this many
+#: (each compiles the kernels once when numba's cache is cold, about a
+#: core-minute and a half; more than this buys little on the suite's longest module)
+TEST_WORKERS = 8
 #: Steps of one run (duration / dt).  The paper's longest ladder run, strain
 #: 60 at 10/s and dt0/4, is 2.4e6; 1e9 is about a day of a paper cell.
 MAX_STEPS = 10**9

@@ -179,7 +179,7 @@ class Law:
         runs: the first of :data:`SPECIALISATIONS` whose condition the
         material meets ("general" when none does, or when ``specialise`` is
         off).  A specialisation gives the general kernel's results on the
-        scenes it applies to (tests/test_kernels.py checks bit for bit)."""
+        scenes it applies to (tests/test_contact.py checks bit for bit)."""
         if specialise:
             for spec in SPECIALISATIONS.values():
                 if spec.applies(material):

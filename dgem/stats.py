@@ -82,11 +82,12 @@ def block_mean(values: np.ndarray, blocks: int = BLOCKS, confidence: float = CON
     sizes[:len(v) % nblocks] += 1  # the blocks of np.array_split: the first ones one longer
     means = np.add.reduceat(v, np.r_[0, np.cumsum(sizes)[:-1]]) / sizes
     sem = means.std(ddof=1) / np.sqrt(nblocks)
-    half = float(_t_quantile(0.5 + confidence / 2, nblocks - 1) * sem)
+    half = float(t_quantile(0.5 + confidence / 2, nblocks - 1) * sem)
     return Mean(float(v.mean()), half, nblocks)
 
 
 @functools.lru_cache(maxsize=64)
-def _t_quantile(p: float, dof: int) -> float:
-    """Student t quantile (cached: the stop rule asks for the same few at every sample)."""
+def t_quantile(p: float, dof: int) -> float:
+    """Student t quantile (cached: the stop rule asks for the same few at every
+    sample, and the answer's fits for the same few tens of thousands of times)."""
     return float(stats.t.ppf(p, dof))

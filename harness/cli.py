@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import errno
 import importlib
+import os
 import re
 import sys
 from pathlib import Path
@@ -555,8 +556,18 @@ def test_cmd(pytest_args):
     tests = root / "tests"
     if not tests.is_dir():
         _fail(f"tests folder not found at {tests} (run from a source checkout)")
+    # one pytest-xdist worker per core (at most config.TEST_WORKERS), whole modules to a worker so that a
+    # module's shared campaign runs once; "-n 0" (or "-n K") in the arguments chooses otherwise
+    parallel = []
+    if not any(a == "-n" or a.startswith(("-n=", "--numprocesses")) for a in pytest_args):
+        try:
+            import xdist  # noqa: F401
+        except ImportError:
+            click.echo("pytest-xdist is not installed: the suite runs on one core (make setup installs it)", err=True)
+        else:
+            parallel = ["-n", str(max(1, min(os.cpu_count() or 1, config.TEST_WORKERS))), "--dist", "loadfile"]
     # the slowest ten tests are listed at the end: the suite must stay a matter of minutes
-    sys.exit(pytest.main([str(tests), "-q", "--durations=10", *pytest_args]))
+    sys.exit(pytest.main([str(tests), "-q", "--durations=10", *parallel, *pytest_args]))
 
 
 @main.command("fuzz")
@@ -568,8 +579,6 @@ def test_cmd(pytest_args):
               help="random edits of finished run folders, each followed by a rerun (tests/test_tamper.py)")
 def fuzz_cmd(examples, differential, tamper):
     """Property-based tests on freshly drawn random scenes."""
-    import os
-
     try:
         import pytest
     except ImportError:

@@ -1,7 +1,9 @@
-"""The comparison pipeline: the quick campaign and its report, regression of its
-headline numbers, verdicts that follow the numbers, cache and faults.
+"""The comparison pipeline end to end: the quick campaign (the suite's
+smaller one, TEST_REPLICAS seeds per point) and its report, a real
+browser's first screen, regression of its headline numbers, and the cache
+on a rerun.
 
-The quick campaign (about 4 minutes on 2 cores) runs once per test session.
+The quick campaign (about 6 minutes on 2 cores) runs once per test session.
 Regression tolerance: a headline number may move by up to three times the
 combined 95% CI of the stored and the new value.  Unchanged code reproduces
 the stored numbers exactly (every run is deterministic); a change that only
@@ -11,24 +13,19 @@ then the new numbers are independent draws, which this tolerance admits
 """
 from __future__ import annotations
 
-import errno
 import json
 import math
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from comparisons.campaign import PROFILES, RunSpec
+from comparisons.campaign import PROFILES
 from comparisons.conclusions import AGREEMENT, CONCLUSIONS, INVARIANCE
-from comparisons.executor import entry_ok, execute, run_one
+from comparisons.executor import execute
 from comparisons.figures import FIGURES
-from comparisons.report import CompareError, analyse, compare, specs_for, write_report
-from dgem.runfolder import RunFolder
+from comparisons.report import compare, specs_for
 from harness.registry import BACKENDS
 
 STORED = Path(__file__).parent / "regression" / "quick_headline.json"
@@ -173,238 +170,3 @@ def test_rerun_uses_the_cache(quick):
     again = execute(specs_for("quick", BACKENDS, replicas=TEST_REPLICAS, answer_replicas=TEST_ANSWER_REPLICAS),
                     root / "runs" / "cache", workers=2, progress=False)
     assert {o.status for o in again} == {"cached"}
-
-
-def _tiny():
-    return [RunSpec("paper-A", p, r, BACKENDS[b], 4.0)
-            for p in (0.4, 0.55) for r in (5.0, 10.0, 20.0) for b in ("dgem", "lammps")]
-
-
-def _differs(evidence: str, quantity: str) -> bool:
-    """The agreement verdict's evidence resolves a difference in ``quantity``."""
-    return any(f" {quantity}: " in part and "difference from dgem" in part and "(not reproduced)" in part
-               for part in evidence.split("; "))
-
-
-def test_verdicts_follow_the_numbers(tmp_path):
-    """Change the numbers and the verdicts follow: LAMMPS's stresses tripled in
-    its run folders turn its Bagnold coefficient a from 'no difference from
-    DGEM resolved' into a resolved difference, and the verdict into 'not
-    reproduced'.  (One seed at strain 4 compares 12 quantities at 95%: a
-    difference in tau_R / tau may be resolved by chance before the change,
-    so the test follows a, the quantity the tripled stress moves.)"""
-    outcomes = execute(_tiny(), tmp_path / "cache", workers=2, progress=False)
-    an = analyse(outcomes, BACKENDS)
-    before = an.verdicts.set_index("conclusion")
-    assert not _differs(before.loc[AGREEMENT, "lammps_evidence"], "a")
-    # the reference DGEM (Newton) caps no step, and the report says so
-    dgem_runs = an.runs[an.runs.backend == "dgem"]
-    assert len(dgem_runs) == 6 and dgem_runs.unconverged.sum() == 0
-    from comparisons.report import _solver_health
-    health = _solver_health(an.runs)
-    assert "dgem: 0 unconverged steps" in health and "lammps" not in health
-    for o in outcomes:
-        if o.spec.backend.name == "lammps":
-            run = RunFolder(o.path)
-            series = run.series()
-            series["tau"] *= 3.0
-            run.write_series(series)
-    after = analyse(outcomes, BACKENDS).verdicts.set_index("conclusion")
-    assert after.loc[AGREEMENT, "lammps"] == "not reproduced"
-    assert _differs(after.loc[AGREEMENT, "lammps_evidence"], "a")
-    assert after.loc[AGREEMENT, "dgem"] == "reference"
-
-
-def test_corrupt_entries_are_redone_and_campaigns_resume(tmp_path):
-    specs = _tiny()[:2]
-    first = execute(specs, tmp_path, workers=1, progress=False)
-    assert [o.status for o in first] == ["completed", "completed"]
-    # a verified entry is accepted from its fingerprint, without reading its files again ...
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(RunFolder, "check", lambda self, key: pytest.fail("read in full"))
-        assert entry_ok(first[0].path, first[0].key, first[0].spec.backend.code)
-    # ... and checked in full again after any write (one byte flipped in place, same size)
-    state = first[0].path / "final_state.csv"
-    data = bytearray(state.read_bytes())
-    for expect in (False, True):  # flipped: refused; flipped back, the manifest's bytes: verified in full
-        data[len(data) // 2] ^= 1
-        time.sleep(0.01)  # past the file system clock's tick
-        with open(state, "r+b") as fh:
-            fh.write(data)
-        assert entry_ok(first[0].path, first[0].key, first[0].spec.backend.code) is expect
-    # simulate a crash in the middle of writing one entry
-    bad = first[0].path / "series.csv"
-    bad.write_text(bad.read_text()[:200])
-    assert not entry_ok(first[0].path, first[0].key, first[0].spec.backend.code)
-    again = execute(specs, tmp_path, workers=1, progress=False)
-    assert [o.status for o in again] == ["completed", "cached"]
-    assert entry_ok(again[0].path, again[0].key, again[0].spec.backend.code)
-    assert again[0].reason.startswith("redone: series.csv is 200 bytes") and not again[1].reason
-
-
-def test_a_report_is_written_again_only_when_its_inputs_or_files_change(tmp_path, monkeypatch):
-    """write_report skips the analysis and figures when report.json says the
-    folder holds the report of the same inputs with every file intact:
-    the same runs, cached or computed; it writes again after a file of the
-    report or of a run changed, for another profile rule, and after an
-    interrupted write (no report.json)."""
-    import comparisons.report as report
-
-    specs = _tiny()[:2]
-    outcomes = execute(specs, tmp_path / "cache", workers=0, progress=False)
-    rep = tmp_path / "reports"
-    kw = {"profile": "quick", "elapsed_s": 1.0, "registry": BACKENDS}
-    index = write_report(outcomes, rep, **kw)
-    page = index.read_bytes()
-    calls = []
-    real = report.analyse
-    monkeypatch.setattr(report, "analyse", lambda *a, **k: calls.append(1) or real(*a, **k))
-    cached = execute(specs, tmp_path / "cache", workers=0, progress=False)
-    assert {o.status for o in cached} == {"cached"}
-    for again in (outcomes, cached):
-        assert write_report(again, rep, **kw) == index and index.read_bytes() == page and not calls
-    (rep / "summary.csv").write_text("damaged\n")
-    write_report(cached, rep, **kw)
-    assert len(calls) == 1 and (rep / "summary.csv").read_text() != "damaged\n"
-    run = RunFolder(outcomes[0].path)
-    run.write_series(run.series())  # the same numbers, but a file written since the report
-    write_report(cached, rep, **kw)
-    assert len(calls) == 2
-    write_report(cached, rep, **kw, require_stationary=False)
-    assert len(calls) == 3
-    (rep / report.REPORT_STAMP).unlink()
-    write_report(cached, rep, **kw, require_stationary=False)
-    assert len(calls) == 4 and (rep / report.REPORT_STAMP).exists()
-    # a figure that fails leaves no older drawing of its name behind
-    name = next(n for n in FIGURES if (rep / f"{n}.png").exists())
-
-    def broken(*args):
-        raise RuntimeError("no data")
-
-    monkeypatch.setitem(report.FIGURES, name, broken)
-    write_report(cached, rep, **kw)
-    assert not (rep / f"{name}.png").exists() and not (rep / f"{name}.csv").exists()
-    assert "figure not drawn: RuntimeError: no data" in (rep / f"{name}.txt").read_text()
-
-
-def test_faults_are_reported_and_the_rest_goes_on(tmp_path, monkeypatch):
-    spec = _tiny()[0]
-
-    def full_disk(*a, **k):
-        raise OSError(errno.ENOSPC, "No space left on device")
-
-    monkeypatch.setattr(RunFolder, "write_series", full_disk)
-    o = run_one(spec, str(tmp_path / "cache"))
-    assert o.status == "failed" and o.reason.startswith("disk full")
-    monkeypatch.undo()
-    ok = run_one(_tiny()[2], str(tmp_path / "cache"))
-    assert ok.status == "completed"
-    index = write_report([o, ok], tmp_path / "reports", profile="test", elapsed_s=1.0, registry=BACKENDS)
-    missing = pd.read_csv(tmp_path / "reports" / "missing.csv")
-    assert list(missing.run) == [spec.label()] and missing.reason[0].startswith("disk full")
-    assert "disk full" in index.read_text()
-
-
-def test_unstable_run_is_a_failure_not_a_crash(tmp_path):
-    spec = RunSpec("paper-A", 0.55, 10.0, BACKENDS["verlet"], 1.0, dt=2e-4)  # above the stability estimate
-    o = run_one(spec, str(tmp_path))
-    assert o.status == "failed" and "stability estimate" in o.reason
-    # inside a campaign it is listed and the other runs go on
-    outs = execute([spec, _tiny()[1]], tmp_path, workers=1, progress=False)
-    assert [o.status for o in outs] == ["failed", "completed"]
-
-
-def test_backends_with_one_run_key_run_once(tmp_path):
-    """dgem-1e-8 is dgem (1e-8 is the default tolerance): one cache entry, run once."""
-    specs = [RunSpec("paper-A", 0.5, 10.0, BACKENDS[b], 0.5) for b in ("dgem", "dgem-1e-8")]
-    assert specs[0].key() == specs[1].key()
-    outs = execute(specs, tmp_path, workers=0, progress=False)
-    assert [o.status for o in outs] == ["completed", "completed"] and outs[0].path == outs[1].path
-    assert [o.spec.backend.name for o in outs] == ["dgem", "dgem-1e-8"]
-    with pytest.raises(CompareError, match="backends: dgem named more than once"):
-        specs_for("quick", BACKENDS, ["dgem", "dgem"])
-    with pytest.raises(ValueError, match=r"workers = -1: must be an integer in \[0, 1024\]"):
-        execute(specs, tmp_path, workers=-1)
-
-
-def test_existing_scheduler(tmp_path):
-    from dask.distributed import LocalCluster
-
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        outs = execute(_tiny()[:1], tmp_path, scheduler=cluster.scheduler_address, progress=False)
-    assert outs[0].status == "completed"
-
-
-def _defines(spec: RunSpec) -> tuple:
-    """What makes a spec's run: its run key is a function of these alone."""
-    return (spec.model, spec.packing, spec.rate, spec.backend, spec.strain, spec.seed, spec.dt, spec.friction_deg,
-            spec.until_ci)
-
-
-def test_full_profile_is_the_paper_grid():
-    """The full profile covers Table 1 and every one of its cells builds."""
-    specs = specs_for("full", BACKENDS)
-    a = {(s.packing, s.rate) for s in specs if s.model == "paper-A"}
-    b = {(s.packing, s.rate) for s in specs if s.model == "paper-B"}
-    assert len({p for p, _ in a}) == 9 and {0.1, 0.5, 1.0, 5.0, 10.0} <= {r for _, r in a}
-    assert len({p for p, _ in b}) == 9 and len({r for _, r in b}) == 26
-    cells = {(s.model, s.packing) for s in specs}
-    for model, packing in sorted(cells):
-        RunSpec(model, packing, 10.0, BACKENDS["dgem"], 1.0).scene()
-    # the answer profile is the full profile's answer table: the same runs, hence the same numbers
-    # (compared by what defines a run, of which the run key is a function: keying ~2000 specs builds every scene)
-    full = {_defines(s) for s in specs if s.role == "answer" or (s.model, s.packing, s.rate) in
-            PROFILES["full"].answer_points}
-    answer = specs_for("answer", BACKENDS)
-    assert answer and {_defines(s) for s in answer} == full
-
-
-def test_fixed_time_profile_runs_the_same_time_at_every_rate():
-    """The fixed-time variant: strain = rate x 2 s, no reference ladder, every
-    point counted (analysed as the paper might have)."""
-    profile = PROFILES["fixed-time"]
-    specs = specs_for("fixed-time", BACKENDS, ["dgem"], replicas=1)
-    assert specs and all(s.strain == pytest.approx(2.0 * s.rate) for s in specs)
-    assert {s.role for s in specs} == {"campaign"} and not profile.require_stationary
-    assert {s.model for s in specs} == {"paper-B"} and {s.packing for s in specs} == {0.4, 0.55}
-    assert PROFILES["quick"].require_stationary
-
-
-def test_an_adaptive_campaign_stops_only_native_runs():
-    """--until-ci: the native backends' campaign runs carry the target (their
-    scene's run.until_ci, so their keys differ from the whole runs'); the
-    engines' runs and the reference ladder run their whole strain, with the
-    keys of a campaign without it (their cached runs are reused)."""
-    plain = specs_for("quick", BACKENDS, replicas=1)
-    adaptive = specs_for("quick", BACKENDS, replicas=1, until_ci=0.05)
-    assert len(plain) == len(adaptive)
-    stops = [b.backend.native and b.role == "campaign" for b in adaptive]
-    assert [b.until_ci for b in adaptive] == [0.05 if x else 0.0 for x in stops] and 0 < sum(stops) < len(stops)
-    keyed = set()
-    for a, b, x in zip(plain, adaptive, stops):
-        if (b.backend.name, b.role) in keyed:
-            continue  # one spec per backend and role: building every scene twice would take minutes
-        keyed.add((b.backend.name, b.role))
-        assert b.scene().run.until_ci == b.until_ci and (a.key() != b.key()) == x
-    assert len(keyed) > 2
-
-
-def test_the_report_states_the_strain_an_adaptive_campaign_saved():
-    from comparisons.report import run_length
-
-    runs = pd.DataFrame({"until_ci": [0.05, 0.05, 0.05, 0.0], "role": ["campaign"] * 3 + ["campaign"],
-                         "strain": [10.0, 10.0, 20.0, 10.0], "steps": [70, 100, 150, 100],
-                         "steps_cap": [100, 100, 200, 100]})
-    assert run_length(runs) == ("Adaptive length: until-ci 0.05: 2 of 3 native runs stopped early; they simulated "
-                                "a strain of 32 of 40 (20.0% saved).")
-    assert run_length(runs.assign(until_ci=0.0)) == ""
-
-
-def test_bad_profile_and_backend():
-    with pytest.raises(CompareError, match=r"profile = 'huge': unknown profile \(allowed: quick, full, fixed-time, answer\)"):
-        specs_for("huge", BACKENDS)
-    with pytest.raises(CompareError, match=r"backend = 'pfc3d': unknown"):
-        specs_for("quick", BACKENDS, ["dgem", "pfc3d"])
-    p = subprocess.run([sys.executable, "-m", "harness", "compare", "--profile", "huge"], capture_output=True,
-                       text=True)
-    assert p.returncode == 2 and "unknown profile" in p.stderr and "Traceback" not in p.stderr

@@ -18,7 +18,7 @@ from dgem.scene import Material
 from dgem.state import N_SUMS, T_KTN, Forces, History, Linearisation, Motion, PairOptions, make_pairs, make_work
 
 from . import reference as ref
-from .test_kernels import _cell
+from .cells import overlapping_cell
 from .test_limit import _after
 
 LAWS = ("kishino", "lammps", "liggghts")
@@ -32,7 +32,7 @@ def _linearised(law, seed=3, law_params=PRM):
     """A paper-A cell pushed into overlap, with random velocities, spins and
     shear history (sticking and sliding contacts), evaluated once with its
     linearisation.  Returns (state, pairs, work, L)."""
-    scene, state = _cell(law, seed=seed, packing=0.7)
+    scene, state = overlapping_cell(law, seed=seed, packing=0.7)
     rng = np.random.default_rng(seed + 1)
     L = scene.domain.length
     pairs = make_pairs(len(state.x))

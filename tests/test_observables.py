@@ -1,5 +1,5 @@
-"""Observables (dgem/observables.py): the volume-averaged shear stress against
-eq. 48, through the virial theorem.
+"""Observables (dgem/observables.py): the per-step accumulation against NumPy,
+and the volume-averaged shear stress against eq. 48, through the virial theorem.
 
 For the interior, d/dt sum m y v1 = sum m v1 v2 + sum y F1 exactly, so at
 every instant eq. 48's tau equals the volume average (kinetic part
@@ -20,8 +20,11 @@ import numpy as np
 import pytest
 
 from comparisons.analysis import volume_stress
-from dgem import builders, run
+from dgem import builders, config, forces, observables, run
 from dgem.runfolder import RunFolder
+from dgem.state import N_DISC_SUMS, N_SUMS
+
+from .cells import overlapping_cell
 
 
 @pytest.mark.parametrize("method", ["verlet", "dgem"])
@@ -45,3 +48,25 @@ def test_a_scene_without_the_stress_observable_has_no_volume_average(tmp_path):
     scene = builders.paper_cell("paper-A", 0.55, 10.0, strain=0.2, seed=1).replace(observables=("kinetic",))
     s = run.run(scene, "verlet", tmp_path, progress=False).series
     assert s["tau_contact"].isna().all() and s["moment_xy"].isna().all()
+
+
+def test_accumulate_matches_numpy():
+    scene, state = overlapping_cell()
+    sums = np.arange(N_SUMS, dtype=float) + 1.0
+    accumulator = np.zeros(observables.N_ACC)
+    ledger = np.zeros(observables.N_LED)
+    rate, dt = 10.0, 1e-5
+    observables._accumulate(state, np.arange(len(state.x)), sums, dt, rate, True, 3, False, 0.25, 7, 1, accumulator,
+                            ledger, np.zeros((config.BUILD_CHUNKS, N_DISC_SUMS)))
+    inner = state.kind == 0
+    m = state.m[inner]
+    np.testing.assert_allclose(accumulator[observables.A_RS],
+                               np.sum(m * (state.vx[inner] - rate * state.y[inner]) * state.vy[inner]))
+    np.testing.assert_allclose(accumulator[observables.A_RST], np.sum(m * state.vx[inner] * state.vy[inner]))
+    np.testing.assert_allclose(accumulator[observables.A_KT],
+                               0.5 * np.sum(m * (state.vx[inner] ** 2 + state.vy[inner] ** 2)))
+    np.testing.assert_allclose(accumulator[observables.A_KR], 0.5 * np.sum(state.inertia[inner] * state.w[inner] ** 2))
+    assert (accumulator[observables.A_UNCONV] == 1 and accumulator[observables.A_IT] == 3
+            and accumulator[observables.A_RES] == 0.25)
+    np.testing.assert_allclose(ledger[observables.L_W], 0.5 * dt * sums[forces.S_PB])
+    np.testing.assert_allclose(ledger[observables.L_DF], sums[forces.S_DF])

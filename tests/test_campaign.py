@@ -1,0 +1,63 @@
+"""comparisons.campaign: the profiles' run specifications (the paper grid,
+the fixed-time variant, the adaptive length)."""
+from __future__ import annotations
+
+import pytest
+
+from comparisons.campaign import PROFILES, RunSpec
+from comparisons.report import specs_for
+from harness.registry import BACKENDS
+
+
+def _defines(spec: RunSpec) -> tuple:
+    """What makes a spec's run: its run key is a function of these alone."""
+    return (spec.model, spec.packing, spec.rate, spec.backend, spec.strain, spec.seed, spec.dt, spec.friction_deg,
+            spec.until_ci)
+
+
+def test_full_profile_is_the_paper_grid():
+    """The full profile covers Table 1 and every one of its cells builds."""
+    specs = specs_for("full", BACKENDS)
+    a = {(s.packing, s.rate) for s in specs if s.model == "paper-A"}
+    b = {(s.packing, s.rate) for s in specs if s.model == "paper-B"}
+    assert len({p for p, _ in a}) == 9 and {0.1, 0.5, 1.0, 5.0, 10.0} <= {r for _, r in a}
+    assert len({p for p, _ in b}) == 9 and len({r for _, r in b}) == 26
+    cells = {(s.model, s.packing) for s in specs}
+    for model, packing in sorted(cells):
+        RunSpec(model, packing, 10.0, BACKENDS["dgem"], 1.0).scene()
+    # the answer profile is the full profile's answer table: the same runs, hence the same numbers
+    # (compared by what defines a run, of which the run key is a function: keying ~2000 specs builds every scene)
+    full = {_defines(s) for s in specs if s.role == "answer" or (s.model, s.packing, s.rate) in
+            PROFILES["full"].answer_points}
+    answer = specs_for("answer", BACKENDS)
+    assert answer and {_defines(s) for s in answer} == full
+
+
+def test_fixed_time_profile_runs_the_same_time_at_every_rate():
+    """The fixed-time variant: strain = rate x 2 s, no reference ladder, every
+    point counted (analysed as the paper might have)."""
+    profile = PROFILES["fixed-time"]
+    specs = specs_for("fixed-time", BACKENDS, ["dgem"], replicas=1)
+    assert specs and all(s.strain == pytest.approx(2.0 * s.rate) for s in specs)
+    assert {s.role for s in specs} == {"campaign"} and not profile.require_stationary
+    assert {s.model for s in specs} == {"paper-B"} and {s.packing for s in specs} == {0.4, 0.55}
+    assert PROFILES["quick"].require_stationary
+
+
+def test_an_adaptive_campaign_stops_only_native_runs():
+    """--until-ci: the native backends' campaign runs carry the target (their
+    scene's run.until_ci, so their keys differ from the whole runs'); the
+    engines' runs and the reference ladder run their whole strain, with the
+    keys of a campaign without it (their cached runs are reused)."""
+    plain = specs_for("quick", BACKENDS, replicas=1)
+    adaptive = specs_for("quick", BACKENDS, replicas=1, until_ci=0.05)
+    assert len(plain) == len(adaptive)
+    stops = [b.backend.native and b.role == "campaign" for b in adaptive]
+    assert [b.until_ci for b in adaptive] == [0.05 if x else 0.0 for x in stops] and 0 < sum(stops) < len(stops)
+    keyed = set()
+    for a, b, x in zip(plain, adaptive, stops):
+        if (b.backend.name, b.role) in keyed:
+            continue  # one spec per backend and role: building every scene twice would take minutes
+        keyed.add((b.backend.name, b.role))
+        assert b.scene().run.until_ci == b.until_ci and (a.key() != b.key()) == x
+    assert len(keyed) > 2
