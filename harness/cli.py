@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import errno
 import importlib
+import importlib.util
 import os
 import re
 import sys
@@ -560,9 +561,8 @@ def test_cmd(pytest_args):
     # module's shared campaign runs once; "-n 0" (or "-n K") in the arguments chooses otherwise
     parallel = []
     if not any(a == "-n" or a.startswith(("-n=", "--numprocesses")) for a in pytest_args):
-        try:
-            import xdist  # noqa: F401
-        except ImportError:
+        # found, not imported: pytest rewrites the asserts of a plugin it imports itself
+        if importlib.util.find_spec("xdist") is None:
             click.echo("pytest-xdist is not installed: the suite runs on one core (make setup installs it)", err=True)
         else:
             parallel = ["-n", str(max(1, min(os.cpu_count() or 1, config.TEST_WORKERS))), "--dist", "loadfile"]

@@ -22,8 +22,9 @@ FIRST = ("test_compare.py",)
 
 
 def pytest_sessionstart(session):
-    if hasattr(session.config, "workerinput") or session.config.option.collectonly:
-        return  # an xdist worker (the controller has compiled the kernels), or nothing runs
+    config = session.config
+    if hasattr(config, "workerinput") or config.option.collectonly or not getattr(config.option, "numprocesses", 0):
+        return  # an xdist worker (the controller has compiled the kernels), nothing runs, or one process
     from comparisons.executor import warm_up
 
     t0 = time.perf_counter()
