@@ -576,21 +576,27 @@ def answer_table(runs: pd.DataFrame, quantities=("tau", "tau_volume", "ratio")) 
 
 
 def window_steadiness(runs: pd.DataFrame) -> dict:
-    """Is a cell's steady window steady, over its whole ensemble?  Per seed,
-    the mean over every run of it (each backend and level) of two measures:
-    the share of eq. 48 that goes into the growth of the interior's moment
-    (``moment_rate_rel``, analysis.volume_stress) and tau's drift between the
-    window's halves over tau (``tau_drift``); their means over the seeds with
-    t CIs (one seed one replica).  ``window_steady``: neither is resolved.
-    NaN (and not counted) where the runs lack a measure."""
+    """Is a cell's steady window steady, over its whole ensemble?  Two
+    measures, each a ratio of means over the seeds (one seed one replica,
+    its value the mean over every run of it, each backend and level; the CI
+    from :func:`ratio_of_means`' linearisation, as the volume table's share):
+    ``window_share``, the share of eq. 48 that goes into the growth of the
+    interior's moment, mean(tau - tau_volume) / mean(tau)
+    (analysis.volume_stress), and ``window_drift``, tau's drift between the
+    window's halves, mean(tau_drift) / mean(tau).  ``window_steady``:
+    neither is resolved.  NaN (and not counted) where the runs lack a
+    measure."""
     out = {}
-    for name, values in (("window_share", runs.get("moment_rate_rel")),
-                         ("window_drift", runs.tau_drift / runs.tau if "tau_drift" in runs else None)):
-        per_seed = (pd.Series(np.nan, index=runs.index) if values is None else values).groupby(runs.seed).mean()
-        v = per_seed.to_numpy(float)
-        v = v[np.isfinite(v)]
-        m, ci = _mean_ci(v) if len(v) >= 2 else (math.nan, math.nan)
-        out[name], out[name + "_ci"] = m, ci
+    tau = runs.tau.groupby(runs.seed).mean()
+    for name, column in (("window_share", "tau_volume"), ("window_drift", "tau_drift")):
+        if column not in runs:
+            out[name], out[name + "_ci"] = math.nan, math.nan
+            continue
+        excess = (runs.tau - runs[column]) if column == "tau_volume" else runs[column]
+        per_seed = excess.groupby(runs.seed).mean()
+        # mean(excess + tau) / mean(tau) - 1 = mean(excess) / mean(tau), paired by seed
+        share, ci, _ = ratio_of_means((per_seed + tau).to_numpy(float), tau.to_numpy(float))
+        out[name], out[name + "_ci"] = share, ci
     out["window_steady"] = not any(abs(out[n]) > out[n + "_ci"] for n in ("window_share", "window_drift"))
     return out
 

@@ -197,7 +197,7 @@ def test_an_answer_cell_whose_window_still_evolves_says_so(share, drift, steady)
 
     runs = _answer_runs(0.0, 0.02)
     rng = np.random.default_rng(11)
-    runs = runs.assign(moment_rate_rel=share + 0.02 * rng.normal(size=len(runs)),
+    runs = runs.assign(tau_volume=runs.tau * (1.0 - share - 0.02 * rng.normal(size=len(runs))),
                        tau_drift=runs.tau * (drift + 0.02 * rng.normal(size=len(runs))))
     ans = answer_table(runs)
     assert (ans.window_steady == steady).all() and ans.window_share.nunique() == 1
