@@ -121,7 +121,7 @@ def run(scene: Scene, engine: str, out: str | Path, *, dt: float | None = None, 
     :class:`EngineError` when it fails (log kept in ``out/engine``).
     """
     desc = ENGINES[engine]
-    deck, runner = desc.deck, desc.runner
+    runner = desc.runner
     rc = resolve(scene, desc, dt=dt, params=params, allow_unstable_dt=allow_unstable_dt)
     _check(scene, desc)
     exe = runner.executable()

@@ -174,7 +174,7 @@ def test_a_checkpoint_missing_an_array_is_said_and_restores_nothing(tmp_path, ce
     np.savez(path, **arrays, **{RunFolder.DIGEST: np.array([array_digest(arrays)])})
     res = run.run(cell, "verlet", tmp_path / "b", progress=False)
     assert not res.meta["resumed"]
-    assert res.discarded.endswith(f"checkpoint.npz is damaged (KeyError): the run starts again from step 0")
+    assert res.discarded.endswith("checkpoint.npz is damaged (KeyError): the run starts again from step 0")
     pd.testing.assert_frame_equal(res.series, ref)
 
 

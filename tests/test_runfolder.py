@@ -339,7 +339,6 @@ def test_one_writer_per_folder_two_real_processes(tmp_path):
     """A second `dgem run` into a folder that a running one writes is refused
     in one line naming the first one's pid, before it touches a file; once
     the first is killed (-9: no clean-up), the folder is taken over."""
-    import os
     import signal
     import subprocess
     import sys
