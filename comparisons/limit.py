@@ -575,30 +575,56 @@ def answer_table(runs: pd.DataFrame, quantities=("tau", "tau_volume", "ratio")) 
     return family_resolved(pd.concat(parts, ignore_index=True))
 
 
+def _seed_ratio(runs: pd.DataFrame, excess: pd.Series) -> tuple[float, float]:
+    """mean(excess) / mean(tau) over the seeds of ``runs`` (one seed one
+    replica, its value the mean over its runs) and the CI half-width, from
+    :func:`ratio_of_means`' linearisation (paired by seed)."""
+    tau = runs.tau.groupby(runs.seed).mean()
+    per_seed = excess.groupby(runs.seed).mean()
+    # mean(excess + tau) / mean(tau) - 1 = mean(excess) / mean(tau)
+    share, ci, _ = ratio_of_means((per_seed + tau).to_numpy(float), tau.to_numpy(float))
+    return share, ci
+
+
 def window_steadiness(runs: pd.DataFrame) -> dict:
     """Is a cell's steady window steady, over its whole ensemble?  Two
-    measures, each a ratio of means over the seeds (one seed one replica,
-    its value the mean over every run of it, each backend and level; the CI
-    from :func:`ratio_of_means`' linearisation, as the volume table's share):
-    ``window_share``, the share of eq. 48 that goes into the growth of the
-    interior's moment, mean(tau - tau_volume) / mean(tau)
-    (analysis.volume_stress), and ``window_drift``, tau's drift between the
-    window's halves, mean(tau_drift) / mean(tau).  ``window_steady``:
-    neither is resolved.  NaN (and not counted) where the runs lack a
-    measure."""
+    measures, each a ratio of means over the seeds (:func:`_seed_ratio`;
+    each seed's value the mean over every run of it, each backend and
+    level), as the volume table's share: ``window_share``, the share of
+    eq. 48 that goes into the growth of the interior's moment,
+    mean(tau - tau_volume) / mean(tau) (analysis.volume_stress), and
+    ``window_drift``, tau's drift between the window's halves,
+    mean(tau_drift) / mean(tau).  ``window_steady``: neither is resolved.
+    NaN (and not counted) where the runs lack a measure."""
     out = {}
-    tau = runs.tau.groupby(runs.seed).mean()
     for name, column in (("window_share", "tau_volume"), ("window_drift", "tau_drift")):
         if column not in runs:
             out[name], out[name + "_ci"] = math.nan, math.nan
             continue
         excess = (runs.tau - runs[column]) if column == "tau_volume" else runs[column]
-        per_seed = excess.groupby(runs.seed).mean()
-        # mean(excess + tau) / mean(tau) - 1 = mean(excess) / mean(tau), paired by seed
-        share, ci, _ = ratio_of_means((per_seed + tau).to_numpy(float), tau.to_numpy(float))
-        out[name], out[name + "_ci"] = share, ci
+        out[name], out[name + "_ci"] = _seed_ratio(runs, excess)
     out["window_steady"] = not any(abs(out[n]) > out[n + "_ci"] for n in ("window_share", "window_drift"))
     return out
+
+
+def level_drift(runs: pd.DataFrame) -> pd.DataFrame:
+    """Each level's drift: for every answer cell, backend and dt level of
+    the answer ladder (runs with role ``answer``), tau's drift between the
+    halves of the steady window over tau, mean(tau_drift) / mean(tau) over
+    the seeds (:func:`_seed_ratio`), with its CI and whether it is resolved
+    (each at 95%, so about one level in twenty resolves by chance alone).
+    Empty without answer runs or drift columns."""
+    if runs is None or not len(runs) or not {"role", "tau_drift", "dt"} <= set(runs):
+        return pd.DataFrame()
+    ladder = runs[runs.role == "answer"]
+    rows = []
+    for (model, packing, rate, backend, dt), g in ladder.groupby(["model", "packing", "rate", "backend", "dt"],
+                                                                 sort=False):
+        drift, ci = _seed_ratio(g, g.tau_drift)
+        rows.append({"model": model, "packing": packing, "rate": rate, "backend": backend,
+                     "level": round(float(dt) / config.DT, 12), "seeds": int(g.seed.nunique()), "drift": drift,
+                     "drift_ci": ci, "resolved": bool(abs(drift) > ci)})
+    return pd.DataFrame(rows)
 
 
 def _wall_at(walls: pd.Series | None, level: float) -> float:

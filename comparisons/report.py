@@ -15,7 +15,7 @@ import hashlib
 import html
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import platform
 import time
 from pathlib import Path
@@ -32,7 +32,7 @@ from dgem.config import BIAS_TOLERANCES, CONFIDENCE, DT, STATIONARITY_ALPHA, TAR
 
 from . import analysis, conclusions
 from .campaign import PROFILES, RunSpec
-from .limit import answer_table, bias_phrase, pct, seeds_for
+from .limit import answer_table, bias_phrase, level_drift, pct, seeds_for
 from .conclusions import REPRODUCED, differences, verdict_table
 from .executor import Outcome, check_workers, execute
 from .figures import CAPTIONS, FIGURES
@@ -89,7 +89,8 @@ class Analysis:
     from the reference backend, ``answer`` (each backend's error at the
     paper's dt, from the joint fit of its law's answer ladder) and
     ``volume`` (eq. 48 against the volume-averaged stress at the answer
-    points, analysis.volume_table)."""
+    points, analysis.volume_table) and ``drift`` (tau's drift over the
+    window at each level of the answer ladder, limit.level_drift)."""
 
     runs: pd.DataFrame
     summary: pd.DataFrame
@@ -98,6 +99,7 @@ class Analysis:
     differences: pd.DataFrame
     answer: pd.DataFrame
     volume: pd.DataFrame
+    drift: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
 def analyse(outcomes: list[Outcome], registry, *, require_stationary: bool = True) -> Analysis:
@@ -111,13 +113,13 @@ def analyse(outcomes: list[Outcome], registry, *, require_stationary: bool = Tru
     campaign = runs[runs.role == "campaign"]
     summary = analysis.ensembles(campaign) if len(campaign) else empty
     if not len(summary):
-        return Analysis(runs, summary, empty, empty, empty, empty, analysis.volume_table(runs))
+        return Analysis(runs, summary, empty, empty, empty, empty, analysis.volume_table(runs), level_drift(runs))
     counted = summary[summary.stationary] if require_stationary else summary
     bagnold = analysis.bagnold_table(counted, campaign)
     backends = [b for b in registry if b in set(summary.backend)]
     ref = reference_of(registry)
     return Analysis(runs, summary, bagnold, verdict_table(counted, bagnold, backends, ref), differences(bagnold, ref),
-                    answer_table(runs), analysis.volume_table(runs))
+                    answer_table(runs), analysis.volume_table(runs), level_drift(runs))
 
 
 def headline(bagnold: pd.DataFrame) -> list[dict]:
@@ -159,7 +161,8 @@ def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s:
                              if o.reason else ""} for o in outcomes if not o.ok], columns=["run", "status", "reason"])
     written = []
     for name, df in (("summary", summary), ("runs", an.runs), ("bagnold", bagnold), ("verdicts", verdicts),
-                     ("differences", diffs), ("missing", missing), ("answer", an.answer), ("volume", an.volume)):
+                     ("differences", diffs), ("missing", missing), ("answer", an.answer), ("volume", an.volume),
+                     ("drift", an.drift)):
         written.append(atomic_write_text(out / f"{name}.csv", df.to_csv(index=False, float_format="%.6g")))
     texts = {}
     campaign = [o for o in outcomes if o.spec.role == "campaign"]
@@ -381,6 +384,38 @@ def _volume_view(volume: pd.DataFrame) -> pd.DataFrame:
         "variance ratio": [f"{x:.2g}" for x in volume.variance_ratio]})
 
 
+def _drift_text(drift: pd.DataFrame) -> str:
+    """What the answer ladder's drift, level by level, says (plain text)."""
+    if drift is None or not len(drift):
+        return "No answer ladder runs."
+    resolved = drift[drift.resolved]
+    largest = ""
+    if len(resolved):
+        r = resolved.loc[resolved.drift.abs().idxmax()]
+        largest = f", the largest {pct(r.drift, r.drift_ci)} ({r.model} {r.packing:g}, {r.backend}, dt0 x {r.level:g})"
+    return (f"Tau's drift between the halves of the steady window, over the seeds, at each level of the answer "
+            f"ladder: resolved at {len(resolved)} of {len(drift)} (cell, backend, level), where chance alone "
+            f"resolves about {len(drift) / 20:.2g} (each at 95%){largest}. A level's CI is "
+            f"±{100 * drift.drift_ci.min():.2g}% to ±{100 * drift.drift_ci.max():.2g}% (median "
+            f"±{100 * drift.drift_ci.median():.2g}%), so a level's own test cannot see a drift of the size of the "
+            "error sought; pooling a cell's levels and backends narrows it (the window test of the cell's answer "
+            "sentence). Every level is fitted: the fit compares backends and levels at one protocol.")
+
+
+def _drift_view(drift: pd.DataFrame) -> pd.DataFrame:
+    """The drift by level as shown: a row per cell and backend, a column per level (dt0 x k)."""
+    if drift is None or not len(drift):
+        return drift
+    view = drift.assign(cell=[f"{m[-1]} {p:g}, {r:g}/s" for m, p, r in zip(drift.model, drift.packing, drift.rate)],
+                        text=[pct(x, c) for x, c in zip(drift.drift, drift.drift_ci)])
+    keys = ["cell", "backend"]
+    table = view.pivot_table(index=keys, columns="level", values="text", aggfunc="first", sort=False)
+    table = table[sorted(table.columns)]
+    table.columns = [f"dt0 x {k:g}" for k in table.columns]
+    seeds = view.groupby(keys, sort=False).seeds.min().rename("seeds")
+    return table.join(seeds).reset_index()[[*keys, "seeds", *table.columns]].fillna("")
+
+
 def _uncertainty(summary: pd.DataFrame) -> str:
     """One paragraph: where the CIs come from and how far the block CIs are off."""
     if summary is None or not len(summary):
@@ -522,6 +557,9 @@ campaign time {elapsed_s:.0f} s; dgem-harness {__version__}, Python {platform.py
 <h2>Stationarity</h2>
 <p>{html.escape(stationary_text)}</p>
 {_table(drifting)}
+<h3>The answer ladder, level by level</h3>
+<p>{html.escape(_drift_text(an.drift))}</p>
+{_table(_drift_view(an.drift))}
 <h2>The paper's conclusions</h2>
 <p>Each verdict is computed from the numbers below by the rules at the end of this page (hover or read the
 evidence under each verdict).</p>

@@ -85,6 +85,11 @@ def test_quick_report_is_complete(quick):
     assert len(volume) == len(points) * len(set(ans.method)) and (volume.seeds == TEST_ANSWER_REPLICAS).all()
     assert np.isfinite(volume[["tau", "tau_volume", "moment_share", "variance_ratio"]].to_numpy()).all()
     assert "Eq. 48 and the volume average" in html
+    # tau's drift at every level of the answer ladder (cell, backend, level)
+    drift = pd.read_csv(rep / "drift.csv")
+    ladder = runs[runs.role == "answer"]
+    assert len(drift) == len(ladder.groupby(["model", "packing", "rate", "backend", "dt"]))
+    assert (drift.seeds == TEST_ANSWER_REPLICAS).all() and "The answer ladder, level by level" in html
     assert (ans.status == "fitted").all() and (ans.seeds == TEST_ANSWER_REPLICAS).all()
     assert np.isfinite(ans[["bias_rel", "bias_ci", "limit"]].to_numpy()).all() and (ans.bias_ci > 0).all()
     # each law's ladder: native Verlet anchors it at dt0/2; nothing above a backend's stability estimate

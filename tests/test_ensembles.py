@@ -206,6 +206,34 @@ def test_an_answer_cell_whose_window_still_evolves_says_so(share, drift, steady)
     assert ("its window is not steady" in _answer_text(ans)) is not steady
 
 
+def test_each_level_of_the_ladder_states_its_drift_and_only_a_real_one_is_resolved():
+    """limit.level_drift: a drift of tau over the window of 10% at one level
+    (verlet at dt0 x 2), at 2% scatter per run and 24 seeds, is resolved
+    there and measured to within 1%; the 14 other levels, with the same
+    scatter and no drift, resolve at the nominal 5%: over 20 draws (280
+    levels, 14 expected) between 4 and 27 (binomial, both tails under
+    0.1%)."""
+    from comparisons.limit import level_drift
+    from comparisons.report import _drift_text, _drift_view
+
+    runs = _answer_runs(0.0, 0.02)
+    hit = (runs.backend == "verlet") & np.isclose(runs.dt, 2e-5)
+    chance = 0
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        drifting = runs.assign(tau_drift=runs.tau * (np.where(hit, 0.10, 0.0) + 0.02 * rng.normal(size=len(runs))))
+        drift = level_drift(drifting)
+        assert len(drift) == 15 and (drift.seeds == 24).all()
+        real = (drift.backend == "verlet") & (drift.level == 2.0)
+        assert drift[real].resolved.all() and abs(float(drift[real].drift.iloc[0]) - 0.10) < 0.01
+        chance += int(drift[~real].resolved.sum())
+    assert 4 <= chance <= 27, chance
+    assert f"resolved at {int(drift.resolved.sum())} of 15" in _drift_text(drift)
+    view = _drift_view(drift)
+    assert len(view) == 4 and list(view.columns[-5:]) == [f"dt0 x {k:g}" for k in (0.5, 1, 2, 3, 4)]
+    assert level_drift(drifting.drop(columns="tau_drift")).empty
+
+
 def test_the_answer_states_the_estimator_with_the_narrower_errors():
     from comparisons.report import answer_estimator
 
