@@ -250,6 +250,11 @@ def _column(df: pd.DataFrame, name: str) -> pd.Series:
     return df[name] if name in df else pd.Series(np.nan, index=df.index)
 
 
+def _cells(table: pd.DataFrame) -> list[str]:
+    """Each row's answer cell as the report names it ("A 0.55, 10/s")."""
+    return [f"{m[-1]} {p:g}, {r:g}/s" for m, p, r in zip(table.model, table.packing, table.rate)]
+
+
 def _answer_view(ans: pd.DataFrame) -> pd.DataFrame:
     """The answer table as shown: per cell, backend and quantity, the bias at
     dt0 against the shared dt -> 0 limit with its checks."""
@@ -258,7 +263,7 @@ def _answer_view(ans: pd.DataFrame) -> pd.DataFrame:
     fitted = ans[ans.status == "fitted"]
     tol = f"dt_{round(100 * BIAS_TOLERANCES[0]):g}pct"
     return pd.DataFrame({
-        "cell": [f"{m[-1]} {p:g}, {r:g}/s" for m, p, r in zip(fitted.model, fitted.packing, fitted.rate)],
+        "cell": _cells(fitted),
         "quantity": fitted.quantity, "backend": fitted.method, "law": fitted.law,
         "levels (dt0)": fitted.levels, "seeds": fitted.seeds, "order": fitted.order,
         "dt -> 0 limit": [f"{x:.4g} ± {c:.2g}" for x, c in zip(fitted.limit, fitted.limit_ci)],
@@ -377,7 +382,7 @@ def _volume_view(volume: pd.DataFrame) -> pd.DataFrame:
     if volume is None or not len(volume):
         return volume
     return pd.DataFrame({
-        "cell": [f"{m[-1]} {p:g}, {r:g}/s" for m, p, r in zip(volume.model, volume.packing, volume.rate)],
+        "cell": _cells(volume),
         "backend": volume.backend, "seeds": volume.seeds,
         "tau, eq. 48": [f"{x:.4g}" for x in volume.tau], "tau, volume average": [f"{x:.4g}" for x in volume.tau_volume],
         "moment share": [pct(x, c) for x, c in zip(volume.moment_share, volume.moment_share_ci)],
@@ -406,8 +411,7 @@ def _drift_view(drift: pd.DataFrame) -> pd.DataFrame:
     """The drift by level as shown: a row per cell and backend, a column per level (dt0 x k)."""
     if drift is None or not len(drift):
         return drift
-    view = drift.assign(cell=[f"{m[-1]} {p:g}, {r:g}/s" for m, p, r in zip(drift.model, drift.packing, drift.rate)],
-                        text=[pct(x, c) for x, c in zip(drift.drift, drift.drift_ci)])
+    view = drift.assign(cell=_cells(drift), text=[pct(x, c) for x, c in zip(drift.drift, drift.drift_ci)])
     keys = ["cell", "backend"]
     table = view.pivot_table(index=keys, columns="level", values="text", aggfunc="first", sort=False)
     table = table[sorted(table.columns)]
