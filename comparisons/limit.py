@@ -49,7 +49,6 @@ from dgem import config
 from dgem.integrators import INTEGRATORS
 from dgem.io import atomic_write_text
 from dgem.builders import paper_cell
-from dgem.observables import A_FXL, A_FXU, A_KR, A_N
 from dgem.run import branch, start
 from dgem.stats import t_quantile
 
@@ -167,8 +166,9 @@ def pathwise(model: str, packing: float, rate: float, *, seed: int, strain0: flo
             code, _ = R.advance(int(round(horizon / dt)))
             if code != 0:
                 raise LimitError(f"pathwise: {m} at dt0 x {k:g} stopped with status {code}")
-            tau = h / (2 * V) * (R.accumulator[A_FXU] - R.accumulator[A_FXL]) / R.accumulator[A_N]
-            ends.append((R.scene_state(), tau, R.accumulator[A_KR] / R.accumulator[A_N]))
+            acc = R.accumulator
+            tau = h / (2 * V) * (acc["fxu"] - acc["fxl"]) / acc["steps"]
+            ends.append((R.scene_state(), tau, acc["kr_sum"] / acc["steps"]))
         (a, ta, ka), (b, tb, kb) = ends
         dx = a.x - b.x
         dx -= L * np.round(dx / L)

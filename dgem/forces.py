@@ -2,7 +2,7 @@
 
 Shared by both integrators; the law arrives as its compiled code
 (contact.Law.code) and the callers pass it through without reading it.  Also reduces, in the same pass, what the
-observables and the energy ledger need, into ``sums`` (indices ``S_*``).
+observables and the energy ledger need, into ``sums`` (a record of state.SUMS).
 """
 from __future__ import annotations
 
@@ -11,8 +11,7 @@ import math
 from numba import njit, prange
 
 from .contact import Overlap, Relative, Spring, _contact, _released_energy, _tangent
-from .state import (S_DF, S_FXL, S_FXU, S_FYL, S_FYU, S_NC, S_NCI, S_OVL, S_PB, S_PV, S_STALE, S_U, S_VXY,
-                    T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ,
+from .state import (T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ,
                     TOUCH_OPEN_AT_BUILD, Forces, History, Linearisation, Motion, PairOptions, Span, chunk_count,
                     rank_of, ranks)
 
@@ -29,7 +28,7 @@ def _state_forces(state, pairs, work, law, law_params, dt, update, sums):
     increment velocities), the history updated in place when ``update``, no
     force scale, no linearisation: Verlet's force evaluation and every
     integrator's set-up one.  ``work`` the integrator's state.Work, ``sums``
-    (N_SUMS,) the reductions."""
+    a record of state.SUMS, the reductions."""
     motion = Motion(state.vx, state.vy, state.w)
     history = History(pairs.hist, pairs.touch)
     _pair_forces(law, law_params, state, pairs, motion, motion, history, history,
@@ -95,8 +94,7 @@ def _pair_forces(law, law_params, state, pairs, motion, increment, start, end, o
     if options.need_scale:
         for q in range(n):
             fscale[q] = 0.0
-    for s in range(sums.shape[0]):
-        sums[s] = 0.0
+    _clear_sums(sums)
     need_tangent = linear.tan.shape[0] > 0
     nchunk = chunk_count(n)
     if nchunk == 1:
@@ -123,8 +121,7 @@ def _pair_forces(law, law_params, state, pairs, motion, increment, start, end, o
         first[c] = lo
     chunk_sums = chunks.sums
     for c in range(nchunk):
-        for s in range(sums.shape[0]):
-            chunk_sums[c, s] = 0.0
+        _clear_sums(chunk_sums[c])
     spilled = chunks.spilled
     if need_tangent:
         nt = 0
@@ -147,11 +144,7 @@ def _pair_forces(law, law_params, state, pairs, motion, increment, start, end, o
             tq[q] += spill[m, 2]
             if options.need_scale:
                 fscale[q] += spill[m, 3]
-        for s in range(sums.shape[0]):
-            if s == S_OVL:
-                sums[s] = max(sums[s], chunk_sums[c, s])
-            else:
-                sums[s] += chunk_sums[c, s]
+        _add_sums(sums, chunk_sums[c])
 
 
 @njit(cache=True, parallel=True)
@@ -203,7 +196,7 @@ def _pair_range(law, law_params, state, pairs, motion, increment, start, end, ou
     own0, own1 = span.own0, span.own1
     nt = span.row0
     m = span.spill0
-    vxy = 0.0  # the contact virial, in a register: added to sums[S_VXY] once, after the loop
+    vxy = 0.0  # the contact virial, in a register: added to sums.virial_xy once, after the loop
     for k in range(span.k0, span.k1):
         i = pi[k]
         j = pj[k]
@@ -215,7 +208,7 @@ def _pair_range(law, law_params, state, pairs, motion, increment, start, end, ou
             touched = touch_in[k]  # read before touch_out, which may be the same array
             if touched != 0 and update:
                 # a contact that just opened
-                sums[S_DF] += _released_energy(kernel, law_params, hist_in[k, 0], hist_in[k, 1])
+                sums.friction += _released_energy(kernel, law_params, hist_in[k, 0], hist_in[k, 1])
             touch_out[k] = 0
             if stale and touched != TOUCH_OPEN_AT_BUILD:
                 hist_out[k, 0] = hist_in[k, 0]
@@ -237,7 +230,7 @@ def _pair_range(law, law_params, state, pairs, motion, increment, start, end, ou
                 h0 = 0.0
                 h1 = 0.0
             elif h0 != 0.0 or h1 != 0.0:
-                sums[S_STALE] += 1.0
+                sums.stale += 1.0
         pair = Overlap(nx, ny, dx, dy, rinv, delta, r[i], r[j])
         force = _contact(kernel, law_params, pair, Relative(vx[i] - vx[j], vy[i] - vy[j], w[i], w[j]),
                          Relative(bx[i] - bx[j], by[i] - by[j], bw[i], bw[j]), Spring(h0, h1), dt, update)
@@ -294,33 +287,70 @@ def _pair_range(law, law_params, state, pairs, motion, increment, start, end, ou
             spill[m, 2] = tj
             spill[m, 3] = fm
             m += 1
-        sums[S_U] += force.u
-        sums[S_PV] += force.pv
-        sums[S_DF] += force.ddf
-        sums[S_NC] += 1.0
+        sums.elastic += force.u
+        sums.viscous_power += force.pv
+        sums.friction += force.ddf
+        sums.contacts += 1.0
         vxy += dy * fxk  # the contact part of the volume-averaged stress (observables.py)
         ovl = delta / min(r[i], r[j])
-        if ovl > sums[S_OVL]:
-            sums[S_OVL] = ovl
+        if ovl > sums.overlap_max:
+            sums.overlap_max = ovl
         ki = kind[i]
         kj = kind[j]
         if ki == 0 and kj == 0:
-            sums[S_NCI] += 1.0
+            sums.interior_contacts += 1.0
         elif kj != 0:
             # j is a boundary disc, i interior: force on i by the row
             _row_force(sums, kj, fxk, fyk, vx[j], vy[j])
         else:
             _row_force(sums, ki, -fxk, -fyk, vx[i], vy[i])
-    sums[S_VXY] += vxy
+    sums.virial_xy += vxy
     return nt, m - span.spill0
 
 
 @njit(cache=True, _nrt=False)
 def _row_force(sums, row, fxi, fyi, vxb, vyb):
     if row > 0:
-        sums[S_FXU] += fxi
-        sums[S_FYU] += fyi
+        sums.fxu += fxi
+        sums.fyu += fyi
     else:
-        sums[S_FXL] += fxi
-        sums[S_FYL] += fyi
-    sums[S_PB] += fxi * vxb + fyi * vyb
+        sums.fxl += fxi
+        sums.fyl += fyi
+    sums.row_power += fxi * vxb + fyi * vyb
+
+
+@njit(cache=True, _nrt=False)
+def _clear_sums(sums):
+    """Zero a record of state.SUMS."""
+    sums.elastic = 0.0
+    sums.viscous_power = 0.0
+    sums.friction = 0.0
+    sums.contacts = 0.0
+    sums.overlap_max = 0.0
+    sums.fxu = 0.0
+    sums.fyu = 0.0
+    sums.fxl = 0.0
+    sums.fyl = 0.0
+    sums.row_power = 0.0
+    sums.interior_contacts = 0.0
+    sums.stale = 0.0
+    sums.virial_xy = 0.0
+
+
+@njit(cache=True, _nrt=False)
+def _add_sums(sums, part):
+    """Add a chunk's record of state.SUMS into ``sums`` (the largest
+    overlap is a maximum)."""
+    sums.elastic += part.elastic
+    sums.viscous_power += part.viscous_power
+    sums.friction += part.friction
+    sums.contacts += part.contacts
+    sums.overlap_max = max(sums.overlap_max, part.overlap_max)
+    sums.fxu += part.fxu
+    sums.fyu += part.fyu
+    sums.fxl += part.fxl
+    sums.fyl += part.fyl
+    sums.row_power += part.row_power
+    sums.interior_contacts += part.interior_contacts
+    sums.stale += part.stale
+    sums.virial_xy += part.virial_xy

@@ -10,10 +10,9 @@ import math
 
 from numba import njit
 
-from .forces import S_NC, S_OVL
 from .integrators import _step
 from .integrators.status import NO_SOLVER_ARRAYS, OK, OVERFLOW
-from .observables import L_DF, L_DV, L_K, L_K0, L_TOUCHED, L_U, L_U0, L_W, _accumulate
+from .observables import _accumulate
 from .state import Pairs, State, StepParams, Work
 
 # loop status codes (integrator codes pass through)
@@ -71,8 +70,9 @@ def _advance(kernel, state: State, pairs: Pairs, work: Work, law, law_params, dt
     L period (m, 0 free); skin (m); rate shear rate (1/s); ``reynolds``:
     accumulate the Reynolds pass; the guards: ``max_overlap`` (fraction of a
     radius), ``growth`` (energy factor), ``fill`` (pair-list fill that asks
-    for growth).  ``sums``, ``accumulator``, ``ledger``: reductions, sample
-    accumulators and ledger (observables.py), updated in place.
+    for growth).  ``sums``, ``accumulator``, ``ledger``: records of
+    state.SUMS, observables.ACCUMULATOR and observables.LEDGER (the
+    reductions, the sample's accumulator and the ledger), updated in place.
 
     Returns ``(status, steps_done)``: status 0 when all steps were done,
     ``GROW`` / ``SEPARATED`` after a complete step, or an error code, in which
@@ -99,17 +99,17 @@ def _advance(kernel, state: State, pairs: Pairs, work: Work, law, law_params, dt
                 return ESCAPED, s
         _accumulate(state, pairs.slot, sums, dt, rate, reynolds, its, conv, ratio, matvecs, frozen, accumulator,
                     ledger, work.chunks.discs)
-        energy = ledger[L_K] + ledger[L_U]
+        energy = ledger.ke + ledger.elastic
         if not math.isfinite(energy):
             return NONFINITE, s
-        if sums[S_OVL] > max_overlap:
+        if sums.overlap_max > max_overlap:
             return OVERLAP, s
         # the energy now plus what the ledger says went out: more than growth
         # times what came in means the integrator made energy (docs/physics.md)
-        if energy + ledger[L_DV] + ledger[L_DF] > growth * (ledger[L_K0] + ledger[L_U0] + max(ledger[L_W],
-                                                                                              0.0)) + 1e-300:
+        if energy + ledger.diss_viscous + ledger.diss_friction > growth * (ledger.ke0 + ledger.elastic0
+                                                                           + max(ledger.work, 0.0)) + 1e-300:
             return ENERGY, s
-        if stop_at_separation and ledger[L_TOUCHED] > 0 and sums[S_NC] == 0:
+        if stop_at_separation and ledger.touched > 0 and sums.contacts == 0:
             return SEPARATED, s + 1
         if pairs.n[0] > fill * cap:
             return GROW, s + 1

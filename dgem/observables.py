@@ -1,10 +1,10 @@
 """Observables (docs/physics.md): per-step accumulation, per-sample values.
 
-Every step adds to an accumulator ``accumulator`` (indices ``A_*``) over the current
+Every step adds to an accumulator ``accumulator`` (a record of ACCUMULATOR) over the current
 sample interval; :func:`native_raw` reads it out as the per-sample raw
 quantities that every backend provides, and :func:`series_row` turns those
 into the sample's row (the one place where the stresses are evaluated).
-The energy ledger ``ledger`` (indices ``L_*``) is cumulative from t = 0.
+The energy ledger ``ledger`` (a record of LEDGER) is cumulative from t = 0.
 
 Sample quantities (all means over the sample's steps unless noted):
 
@@ -46,35 +46,33 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .forces import S_DF, S_FXL, S_FXU, S_FYL, S_FYU, S_NC, S_NCI, S_OVL, S_PB, S_PV, S_STALE, S_U, S_VXY
-from .state import D_KR, D_KT, D_RS, D_RST, State, chunk_count
+from .state import State, chunk_count, float_fields
 
-# accumulator over one sample interval
-A_N = 0  # steps
-A_FXU, A_FXL, A_FYU, A_FYL = 1, 2, 3, 4
-A_RS = 5  # sum m (v1 - gammadot y) v2
-A_RST = 6  # sum m v1 v2
-A_KT, A_KR = 7, 8  # kinetic energies (J)
-A_NC = 9  # touching contacts
-A_NCI = 10  # interior-interior contacts
-A_IT = 11  # force evaluations
-A_ITMAX = 12
-A_UNCONV = 13  # unconverged DGEM steps
-A_OVL = 14  # max overlap / smaller radius
-A_RES = 15  # largest final DGEM residual ratio
-A_STALE = 16  # contacts resumed from stale history
-A_MV = 17  # the Newton solver's preconditioned matrix-vector products
-A_FROZEN = 18  # ... and its contacts frozen open within a step
-A_VXY = 19  # sum over contacts of (y_i - y_j) f_x on i (N m)
-N_ACC = 20
+#: the accumulator over one sample interval, one record (state.record):
+#: sums over the sample's steps of what RAW_FIELDS names alike: ``steps``;
+#: the rows' forces on the interior ``fxu, fxl, fyu, fyl`` (N); the
+#: Reynolds sums ``rs, rst``; the kinetic energies ``kt_sum, kr_sum`` (J);
+#: the touching ``contacts`` and ``interior_contacts`` (interior-interior);
+#: ``its`` force evaluations; ``unconv`` unconverged DGEM steps; ``stale``
+#: contacts resumed from a stale history; ``matvecs`` the Newton solver's
+#: preconditioned matrix-vector products and ``frozen`` its contacts frozen
+#: open within a step; ``virial_xy`` sum over contacts of (y_i - y_j) f_x on
+#: i (N m); and maxima over them: ``itmax`` evaluations in a step,
+#: ``overlap_max`` over the smaller radius, ``resmax`` the largest final DGEM
+#: residual ratio
+ACCUMULATOR = float_fields("steps", "fxu", "fxl", "fyu", "fyl", "rs", "rst", "kt_sum", "kr_sum", "contacts",
+                      "interior_contacts", "its", "itmax", "unconv", "overlap_max", "resmax", "stale", "matvecs",
+                      "frozen", "virial_xy")
 
-# cumulative ledger
-L_W, L_DV, L_DF, L_JX, L_JY = 0, 1, 2, 3, 4
-L_PB, L_PV, L_FBX, L_FBY = 5, 6, 7, 8  # last evaluation's row power, dashpot power, row force
-L_K0, L_U0 = 9, 10  # initial kinetic and elastic energy
-L_TOUCHED = 11  # 1 once any contact was made (two-disc stop rule)
-L_K, L_U = 12, 13  # kinetic and elastic energy after the last step
-N_LED = 14
+#: the cumulative ledger, one record: ``work`` of the rows, ``diss_viscous``
+#: and ``diss_friction`` (J), the rows' impulse ``impulse_x, impulse_y`` (N
+#: s); the last evaluation's ``row_power``, dashpot ``viscous_power`` (W) and
+#: row force ``row_fx, row_fy`` (N), for the trapezoid rule; the initial
+#: kinetic and elastic energies ``ke0, elastic0``; ``touched`` 1 once any
+#: contact was made (the two-disc stop rule); the kinetic and elastic
+#: energies after the last step ``ke, elastic`` (J)
+LEDGER = float_fields("work", "diss_viscous", "diss_friction", "impulse_x", "impulse_y", "row_power", "viscous_power",
+                 "row_fx", "row_fy", "ke0", "elastic0", "touched", "ke", "elastic")
 
 
 @njit(cache=True, _nrt=False)
@@ -97,10 +95,11 @@ def _disc_range(m, inertia, vx, vy, w, y, kind, slot, rate, reynolds, t0, t1, ou
                 mv2 = m[q] * vy[q]
                 rs += (vx[q] - rate * y[q]) * mv2
                 rst += vx[q] * mv2
-    out[c, D_KT] = kt
-    out[c, D_KR] = kr
-    out[c, D_RS] = rs
-    out[c, D_RST] = rst
+    part = out[c]
+    part.kt = kt
+    part.kr = kr
+    part.rs = rs
+    part.rst = rst
 
 
 @njit(cache=True, parallel=True)
@@ -115,7 +114,7 @@ def _disc_parts(m, inertia, vx, vy, w, y, kind, slot, rate, reynolds, parts, out
 @njit(cache=True, _nrt=False)
 def _disc_sums(state: State, slot, rate, reynolds, out):
     """The sums of :func:`_disc_range` over every interior disc, returned as
-    ``(kt, kr, rs, rst)``; ``out`` (K, N_DISC_SUMS) scratch (Chunks.discs).
+    ``(kt, kr, rs, rst)``; ``out`` (K,) records of state.DISC_SUMS, scratch (Chunks.discs).
 
     A cell of one chunk sums in rank order.  A cell of several chunks
     (state.chunk_count) sums each chunk's ranks on its own thread and adds
@@ -129,15 +128,15 @@ def _disc_sums(state: State, slot, rate, reynolds, out):
     else:
         _disc_parts(state.m, state.inertia, state.vx, state.vy, state.w, state.y, state.kind, slot, rate, reynolds,
                     parts, out)
-    kt = out[0, D_KT]
-    kr = out[0, D_KR]
-    rs = out[0, D_RS]
-    rst = out[0, D_RST]
+    kt = out[0].kt
+    kr = out[0].kr
+    rs = out[0].rs
+    rst = out[0].rst
     for c in range(1, parts):
-        kt += out[c, D_KT]
-        kr += out[c, D_KR]
-        rs += out[c, D_RS]
-        rst += out[c, D_RST]
+        kt += out[c].kt
+        kr += out[c].kr
+        rs += out[c].rs
+        rst += out[c].rst
     return kt, kr, rs, rst
 
 
@@ -145,17 +144,21 @@ def _disc_sums(state: State, slot, rate, reynolds, out):
 def _ledger_start(state: State, slot, sums, ledger, discs):
     """Initialise the ledger from the set-up force evaluation (``slot``,
     ``discs`` as in :func:`_disc_sums`)."""
-    for s in range(ledger.shape[0]):
-        ledger[s] = 0.0
+    ledger.work = 0.0
+    ledger.diss_viscous = 0.0
+    ledger.diss_friction = 0.0
+    ledger.impulse_x = 0.0
+    ledger.impulse_y = 0.0
+    ledger.touched = 0.0
     kt, kr, _, _ = _disc_sums(state, slot, 0.0, False, discs)
-    ledger[L_K0] = kt + kr
-    ledger[L_U0] = sums[S_U]
-    ledger[L_K] = kt + kr
-    ledger[L_U] = sums[S_U]
-    ledger[L_PB] = sums[S_PB]
-    ledger[L_PV] = sums[S_PV]
-    ledger[L_FBX] = sums[S_FXU] + sums[S_FXL]
-    ledger[L_FBY] = sums[S_FYU] + sums[S_FYL]
+    ledger.ke0 = kt + kr
+    ledger.elastic0 = sums.elastic
+    ledger.ke = kt + kr
+    ledger.elastic = sums.elastic
+    ledger.row_power = sums.row_power
+    ledger.viscous_power = sums.viscous_power
+    ledger.row_fx = sums.fxu + sums.fxl
+    ledger.row_fy = sums.fyu + sums.fyl
 
 
 @njit(cache=True, _nrt=False)
@@ -163,45 +166,45 @@ def _accumulate(state: State, slot, sums, dt, rate, reynolds, its, converged, ra
                 ledger, discs):
     """Add one committed step to the sample accumulator and the ledger
     (the sums over discs by :func:`_disc_sums`, ``slot`` and ``discs`` as there)."""
-    fbx = sums[S_FXU] + sums[S_FXL]
-    fby = sums[S_FYU] + sums[S_FYL]
+    fbx = sums.fxu + sums.fxl
+    fby = sums.fyu + sums.fyl
     half = 0.5 * dt
-    ledger[L_W] += half * (ledger[L_PB] + sums[S_PB])
-    ledger[L_DV] += half * (ledger[L_PV] + sums[S_PV])
-    ledger[L_DF] += sums[S_DF]
-    ledger[L_JX] += half * (ledger[L_FBX] + fbx)
-    ledger[L_JY] += half * (ledger[L_FBY] + fby)
-    ledger[L_PB] = sums[S_PB]
-    ledger[L_PV] = sums[S_PV]
-    ledger[L_FBX] = fbx
-    ledger[L_FBY] = fby
-    if sums[S_NC] > 0:
-        ledger[L_TOUCHED] = 1.0
-    accumulator[A_N] += 1.0
-    accumulator[A_FXU] += sums[S_FXU]
-    accumulator[A_FXL] += sums[S_FXL]
-    accumulator[A_FYU] += sums[S_FYU]
-    accumulator[A_FYL] += sums[S_FYL]
-    accumulator[A_NC] += sums[S_NC]
-    accumulator[A_NCI] += sums[S_NCI]
-    accumulator[A_OVL] = max(accumulator[A_OVL], sums[S_OVL])
-    accumulator[A_IT] += its
-    accumulator[A_ITMAX] = max(accumulator[A_ITMAX], its)
+    ledger.work += half * (ledger.row_power + sums.row_power)
+    ledger.diss_viscous += half * (ledger.viscous_power + sums.viscous_power)
+    ledger.diss_friction += sums.friction
+    ledger.impulse_x += half * (ledger.row_fx + fbx)
+    ledger.impulse_y += half * (ledger.row_fy + fby)
+    ledger.row_power = sums.row_power
+    ledger.viscous_power = sums.viscous_power
+    ledger.row_fx = fbx
+    ledger.row_fy = fby
+    if sums.contacts > 0:
+        ledger.touched = 1.0
+    accumulator.steps += 1.0
+    accumulator.fxu += sums.fxu
+    accumulator.fxl += sums.fxl
+    accumulator.fyu += sums.fyu
+    accumulator.fyl += sums.fyl
+    accumulator.contacts += sums.contacts
+    accumulator.interior_contacts += sums.interior_contacts
+    accumulator.overlap_max = max(accumulator.overlap_max, sums.overlap_max)
+    accumulator.its += its
+    accumulator.itmax = max(accumulator.itmax, its)
     if not converged:
-        accumulator[A_UNCONV] += 1.0
-    accumulator[A_RES] = max(accumulator[A_RES], ratio)
-    accumulator[A_MV] += matvecs
-    accumulator[A_FROZEN] += frozen
-    accumulator[A_STALE] += sums[S_STALE]
-    accumulator[A_VXY] += sums[S_VXY]
+        accumulator.unconv += 1.0
+    accumulator.resmax = max(accumulator.resmax, ratio)
+    accumulator.matvecs += matvecs
+    accumulator.frozen += frozen
+    accumulator.stale += sums.stale
+    accumulator.virial_xy += sums.virial_xy
     kt, kr, rs, rst = _disc_sums(state, slot, rate, reynolds, discs)
     if reynolds:
-        accumulator[A_RS] += rs
-        accumulator[A_RST] += rst
-    accumulator[A_KT] += kt
-    accumulator[A_KR] += kr
-    ledger[L_K] = kt + kr
-    ledger[L_U] = sums[S_U]
+        accumulator.rs += rs
+        accumulator.rst += rst
+    accumulator.kt_sum += kt
+    accumulator.kr_sum += kr
+    ledger.ke = kt + kr
+    ledger.elastic = sums.elastic
 
 
 SERIES_COLUMNS = (
@@ -235,24 +238,21 @@ RAW_FIELDS = (
 )
 
 
-def native_raw(accumulator: np.ndarray, ledger: np.ndarray, state: State) -> dict[str, float]:
-    """Raw sample quantities of a native run from its accumulator, ledger and
-    state, its discs in the order of their ranks (the end values are sums
-    over them: _Runner.ranked_state)."""
+def native_raw(accumulator: np.void, ledger: np.void, state: State) -> dict[str, float]:
+    """Raw sample quantities of a native run from its accumulator and ledger
+    (records of ACCUMULATOR and LEDGER) and state, its discs in the order
+    of their ranks (the end values are sums over them: _Runner.ranked_state)."""
     inner = state.kind == 0
     return {
-        "steps": accumulator[A_N], "fxu": accumulator[A_FXU], "fxl": accumulator[A_FXL],
-        "fyu": accumulator[A_FYU], "fyl": accumulator[A_FYL],
-        "rs": accumulator[A_RS], "rst": accumulator[A_RST], "kt_sum": accumulator[A_KT], "kr_sum": accumulator[A_KR],
-        "contact_ends": accumulator[A_NC] + accumulator[A_NCI],  # 2 per disc-disc contact, 1 per disc-row contact
+        **{f: accumulator[f] for f in ("steps", "fxu", "fxl", "fyu", "fyl", "rs", "rst", "kt_sum", "kr_sum")},
+        "contact_ends": accumulator["contacts"] + accumulator["interior_contacts"],  # 2 per disc-disc contact, 1 per disc-row contact
         "ke_trans": float(0.5 * np.sum(state.m[inner] * (state.vx[inner] ** 2 + state.vy[inner] ** 2))),
         "ke_rot": float(0.5 * np.sum(state.inertia[inner] * state.w[inner] ** 2)),
         "px": float(np.sum(state.m[inner] * state.vx[inner])), "py": float(np.sum(state.m[inner] * state.vy[inner])),
-        "work": ledger[L_W], "elastic": ledger[L_U], "diss_viscous": ledger[L_DV], "diss_friction": ledger[L_DF],
-        "ke0": ledger[L_K0], "elastic0": ledger[L_U0], "impulse_x": ledger[L_JX], "impulse_y": ledger[L_JY],
-        "overlap_max": accumulator[A_OVL], "its": accumulator[A_IT], "itmax": accumulator[A_ITMAX],
-        "unconv": accumulator[A_UNCONV], "resmax": accumulator[A_RES], "stale": accumulator[A_STALE],
-        "matvecs": accumulator[A_MV], "frozen": accumulator[A_FROZEN], "virial_xy": accumulator[A_VXY],
+        **{f: ledger[f] for f in ("work", "elastic", "diss_viscous", "diss_friction", "ke0", "elastic0", "impulse_x",
+                                  "impulse_y")},
+        **{f: accumulator[f] for f in ("overlap_max", "its", "itmax", "unconv", "resmax", "stale", "matvecs", "frozen",
+                                       "virial_xy")},
         "moment_xy": float(np.sum(state.m[inner] * state.y[inner] * state.vx[inner])),
     }
 

@@ -33,14 +33,14 @@ from . import __version__, config, source_hash
 from .contact import LAWS
 from .integrators import INTEGRATORS, ParamError, _init
 from .loop import GROW, SEPARATED, STATUS_TEXT, _advance
-from .observables import N_ACC, N_LED, SERIES_COLUMNS, _ledger_start, native_raw, series_row
+from .observables import ACCUMULATOR, LEDGER, SERIES_COLUMNS, _ledger_start, native_raw, series_row
 from .runfolder import RunFolder
 from .scene import Scene, SceneError, particle_params
 from .scene import from_dict as scene_from_dict
 from .stability import omega_max, stiffest
 from .stats import precise_enough, window_row
 from .neighbours import _set_slots, memory_order
-from .state import N_SUMS, State, grow_pairs, make_pairs, make_work
+from .state import SUMS, State, grow_pairs, make_pairs, make_work, record, record_floats
 
 
 class RunError(ValueError):
@@ -410,9 +410,11 @@ class _Runner:
         self.state = _permuted(start, self.order)
         self.pairs = make_pairs(n)
         self.work = make_work(n, self.pairs.i.shape[0], self.implicit, self.krylov)
-        self.sums = np.zeros(N_SUMS)
-        self.accumulator = np.zeros(N_ACC)
-        self.ledger = np.zeros(N_LED)
+        # the reductions, the sample's accumulator and the ledger: one record
+        # each, which the kernels take (and update) by reference
+        self.sums = record(SUMS)
+        self.accumulator = record(ACCUMULATOR)
+        self.ledger = record(LEDGER)
         pp = particle_params(scene)
         self.skin = config.SKIN_FRACTION * float(2.0 * pp["r"].min())
         self.reynolds = "reynolds" in scene.observables
@@ -481,9 +483,9 @@ class _Runner:
         arrays = {f"st_{f}": getattr(self.state, f) for f in State._fields}
         arrays.update({f"nb_{f}": getattr(self.pairs, f)[:k] for f in ("i", "j", "off", "hist", "touch")})
         arrays.update(nb_xref=self.pairs.xref, nb_yref=self.pairs.yref, nb_nbuild=self.pairs.nbuild,
-                      nb_cap=np.array([self.pairs.i.shape[0]]), led=self.ledger, sums=self.sums,
+                      nb_cap=np.array([self.pairs.i.shape[0]]), led=record_floats(self.ledger), sums=record_floats(self.sums),
                       step=np.array([self.step]), rows=np.array(rows, dtype=np.float64).reshape(-1, len(SERIES_COLUMNS)),
-                      wall_s=np.array([wall_s]), key=np.array([key]), acc=self.accumulator, order=self.order,
+                      wall_s=np.array([wall_s]), key=np.array([key]), acc=record_floats(self.accumulator), order=self.order,
                       in_sample=np.array([in_sample]))
         if traj:
             arrays["traj"] = np.stack(traj)
@@ -516,8 +518,8 @@ class _Runner:
             pairs.nbuild[:] = z["nb_nbuild"]
             _set_slots(state.rank, pairs.slot, pairs.ordered)
             ledger, sums, accumulator = (np.array(z[n], dtype=float) for n in ("led", "sums", "acc"))
-            if (ledger.shape != self.ledger.shape or sums.shape != self.sums.shape
-                    or accumulator.shape != self.accumulator.shape):
+            if (ledger.shape != record_floats(self.ledger).shape or sums.shape != record_floats(self.sums).shape
+                    or accumulator.shape != record_floats(self.accumulator).shape):
                 raise ValueError("reduction arrays of another shape")
             step = int(z["step"][0])
             rows = [list(r) for r in z["rows"]]
@@ -528,7 +530,8 @@ class _Runner:
             return f"{RunFolder.CHECKPOINT} is damaged ({type(e).__name__})"
         self.state, self.pairs = state, pairs
         self.work = make_work(len(state.x), pairs.i.shape[0], self.implicit, self.krylov)
-        self.ledger[:], self.sums[:], self.accumulator[:] = ledger, sums, accumulator
+        for rec, values in ((self.ledger, ledger), (self.sums, sums), (self.accumulator, accumulator)):
+            record_floats(rec)[:] = values
         self.step = step
         return got
 
@@ -734,7 +737,7 @@ class _NativeRun:
         R, rc = self.runner, self.rc
         n = min(self.per_sample, self.total - (R.step - self.partial))
         if self.partial == 0:
-            R.accumulator[:] = 0.0
+            record_floats(R.accumulator)[:] = 0.0
         done, self.partial = self.partial, 0
         self.at_boundary = False
         chunk = max(1, config.ADVANCE_PARTICLE_STEPS // max(len(R.state.x), 1))

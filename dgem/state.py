@@ -66,26 +66,43 @@ T_NX, T_NY, T_KNN, T_KTT, T_KTN, T_SI, T_SJ, T_TI, T_TJ, T_FND, T_FTD, T_LI, T_L
 N_TAN = 13
 
 
-#: indices of the pair loop's per-evaluation reductions (forces._pair_forces)
-S_U = 0  # elastic energy of touching contacts (J)
-S_PV = 1  # viscous power of the applied damping (W)
-S_DF = 2  # frictional dissipation of this step's slip (J)
-S_NC = 3  # touching contacts
-S_OVL = 4  # largest overlap / smaller radius
-S_FXU = 5  # x force on interior discs exerted by the upper row (N)
-S_FYU = 6
-S_FXL = 7  # ... by the lower row
-S_FYL = 8
-S_PB = 9  # power the rows put in: sum F(row -> interior) . v_row (W)
-S_NCI = 10  # touching contacts between two interior discs
-S_STALE = 11  # contacts that started from stale history (liggghts law)
-S_VXY = 12  # sum over touching contacts of (y_i - y_j) times the x force on i (N m): -V times the contact stress
-N_SUMS = 13
+def float_fields(*names: str) -> np.dtype:
+    """A record dtype of float64 fields, in the order named."""
+    return np.dtype([(name, np.float64) for name in names])
 
-#: columns of Chunks.discs, each chunk's sums over its discs
-#: (observables._disc_sums): kinetic energies (J) and the Reynolds sums
-D_KT, D_KR, D_RS, D_RST = 0, 1, 2, 3
-N_DISC_SUMS = 4
+
+#: the pair loop's reductions over one force evaluation (forces._pair_forces),
+#: one record (a field per sum, all float64, in this order):
+#: ``elastic`` energy of the touching contacts (J); ``viscous_power`` of the
+#: applied damping (W); ``friction``: the frictional dissipation of this
+#: step's slip (J); ``contacts`` touching; ``overlap_max``: the largest
+#: overlap over the smaller radius; ``fxu, fyu``: the force on the
+#: interior discs by the upper row (N), ``fxl, fyl`` by the lower
+#: one; ``row_power``: the power the rows put in, sum F(row -> interior) .
+#: v_row (W); ``interior_contacts``: touching contacts between two interior
+#: discs; ``stale``: contacts that started from a stale history (the
+#: ``liggghts`` law); ``virial_xy``: the sum over touching contacts of
+#: (y_i - y_j) times the x force on i (N m), -V times the contact stress
+SUMS = float_fields("elastic", "viscous_power", "friction", "contacts", "overlap_max", "fxu", "fyu", "fxl",
+               "fyl", "row_power", "interior_contacts", "stale", "virial_xy")
+
+#: each chunk's sums over its discs (observables._disc_sums), one record:
+#: the translational and rotational kinetic energies (J) and the Reynolds
+#: sums rs = sum m (v1 - rate y) v2 and rst = sum m v1 v2 (kg m^2/s^2)
+DISC_SUMS = float_fields("kt", "kr", "rs", "rst")
+
+
+def record(dtype: np.dtype) -> np.void:
+    """A zeroed record of ``dtype`` (float64 fields): a view of a
+    one-element array, which a kernel takes by reference (numba's Record)
+    and updates in place, field by field."""
+    return np.zeros(1, dtype)[0]
+
+
+def record_floats(rec: np.void) -> np.ndarray:
+    """The fields of a :func:`record`, in their order, as one float64 array:
+    a view, so that writes go through (what a checkpoint stores)."""
+    return rec.base.view(np.float64)
 
 
 class Pairs(NamedTuple):
@@ -130,11 +147,11 @@ class Chunks(NamedTuple):
     once with the pair list so that a force evaluation allocates nothing.
 
     ``bounds`` (K+1,) first disc rank of each of the K = config.BUILD_CHUNKS
-    chunks; ``first`` (K+1,) each chunk's first pair; ``sums`` (K, N_SUMS)
-    each chunk's reductions; ``spill`` (C, 4) forces on discs of later
+    chunks; ``first`` (K+1,) each chunk's first pair; ``sums`` (K,) records of
+    SUMS, each chunk's reductions; ``spill`` (C, 4) forces on discs of later
     chunks, ``to`` (C,) their discs, ``spilled`` (K,) entries per chunk
-    (C = 0 for a cell of one chunk, which never spills); ``discs`` (K,
-    N_DISC_SUMS) each chunk's sums over its discs (observables._disc_sums).
+    (C = 0 for a cell of one chunk, which never spills); ``discs`` (K,)
+    records of DISC_SUMS, each chunk's sums over its discs (observables._disc_sums).
     """
 
     bounds: np.ndarray
@@ -189,13 +206,13 @@ class Forces(NamedTuple):
     """What one pass of the pair loop writes: ``fx, fy`` (N,) force (N),
     ``tq`` (N,) torque (N m), ``fscale`` (N,) the sum of contact force
     magnitudes per disc (N, filled when PairOptions.need_scale), ``sums``
-    (N_SUMS,) the reductions (``S_*``)."""
+    a record of SUMS, the reductions (read and written by field name)."""
 
     fx: np.ndarray
     fy: np.ndarray
     tq: np.ndarray
     fscale: np.ndarray
-    sums: np.ndarray
+    sums: np.void
 
 
 class PairOptions(NamedTuple):
@@ -271,9 +288,9 @@ def make_chunks(n: int, capacity: int) -> Chunks:
     """:class:`Chunks` for ``n`` discs and ``capacity`` pairs."""
     k = config.BUILD_CHUNKS
     c = capacity if chunk_count(n) > 1 else 0
-    return Chunks(bounds=np.zeros(k + 1, np.int64), first=np.zeros(k + 1, np.int64), sums=np.zeros((k, N_SUMS)),
+    return Chunks(bounds=np.zeros(k + 1, np.int64), first=np.zeros(k + 1, np.int64), sums=np.zeros(k, SUMS),
                   spill=np.zeros((c, 4)), to=np.zeros(c, np.int64), spilled=np.zeros(k, np.int64),
-                  discs=np.zeros((k, N_DISC_SUMS)))
+                  discs=np.zeros(k, DISC_SUMS))
 
 
 class Work(NamedTuple):

@@ -9,7 +9,7 @@ from dgem import builders, contact
 from dgem.integrators import dgem as dgem_int, verlet
 from dgem.run import make_state
 from dgem.scene import Material
-from dgem.state import Linearisation, N_SUMS, N_TAN, make_chunks, make_pairs, make_work
+from dgem.state import SUMS, Linearisation, N_TAN, make_chunks, make_pairs, make_work, record
 
 
 LAWS = ("kishino", "lammps", "liggghts")
@@ -60,7 +60,7 @@ def one_step_setup(law, method):
     L = scene.domain.length
     pairs = make_pairs(len(state.x))
     work = make_work(len(state.x), pairs.i.shape[0])
-    sums = np.zeros(N_SUMS)
+    sums = record(SUMS)
     lid = contact.LAWS[law].code
     skin = 0.002
     init = verlet._init if method == "verlet" else dgem_int._init

@@ -13,7 +13,7 @@ import pytest
 
 from dgem import contact, forces
 from dgem.scene import Material
-from dgem.state import Forces, History, Motion, N_SUMS, PairOptions, State, make_pairs
+from dgem.state import SUMS, Forces, History, Motion, PairOptions, State, make_pairs, record
 
 from . import reference as ref
 from .cells import LAWS, PRM, NO_LINEARISATION, ONE_CHUNK, random_contacts
@@ -122,7 +122,7 @@ def test_stale_shear_history_resumes_only_in_the_liggghts_law():
         hist = np.array([[0.0, 3e-6 * (5e4 if law == "kishino" else 1.0)]])
         touch = np.zeros(1, np.uint8)  # the pair is not touching at the step start
         fx, fy, tq, fs = np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)
-        sums = np.zeros(N_SUMS)
+        sums = record(SUMS)
         if law == "kishino":
             hist[0] = [hist[0, 1], 0.0]
         rest = Motion(z, z, z)

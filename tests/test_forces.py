@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from dgem import builders, config, contact, forces, neighbours
-from dgem.state import (Forces, History, Linearisation, Motion, N_SUMS, N_TAN, PairOptions, Span, make_chunks,
-                        make_pairs, make_work)
+from dgem.state import (SUMS, Forces, History, Linearisation, Motion, N_TAN, PairOptions, Span, make_chunks,
+                        make_pairs, make_work, record, record_floats)
 
 from . import reference as ref
 from .cells import LAWS, PRM, NO_LINEARISATION, ONE_CHUNK, overlapping_cell
@@ -38,7 +38,7 @@ def test_pair_forces_match_reference(law):
     F, T, newh, newt, tot = ref.pair_forces_ref(law, PRM, state.x, state.y, state.r, state.kind, v, state.w, b, bw,
                                                 1e-5, reference_pairs, hist0, touch0)
     work = make_work(len(state.x), pairs.i.shape[0])
-    sums = np.zeros(N_SUMS)
+    sums = record(SUMS)
     hist_out = np.zeros_like(pairs.hist)
     touch_out = np.zeros_like(pairs.touch)
     forces._pair_forces(contact.LAWS[law].code, PRM, state, pairs, Motion(state.vx, state.vy, state.w),
@@ -51,12 +51,12 @@ def test_pair_forces_match_reference(law):
     np.testing.assert_allclose(state.tq, T, atol=1e-12 * fs * 0.01)
     np.testing.assert_allclose(hist_out[:k], np.array([newh[q] for q in range(k)]), atol=1e-16)
     np.testing.assert_array_equal(touch_out[:k], [newt[q] for q in range(k)])
-    np.testing.assert_allclose([sums[forces.S_U], sums[forces.S_PV], sums[forces.S_DF], sums[forces.S_NC]],
+    np.testing.assert_allclose([sums["elastic"], sums["viscous_power"], sums["friction"], sums["contacts"]],
                                [tot["U"], tot["Pv"], tot["dDf"], tot["nc"]], rtol=1e-10)
-    np.testing.assert_allclose([sums[forces.S_FXU], sums[forces.S_FYU], sums[forces.S_FXL], sums[forces.S_FYL]],
+    np.testing.assert_allclose([sums["fxu"], sums["fyu"], sums["fxl"], sums["fyl"]],
                                [*tot["fu"], *tot["fl"]], atol=1e-12 * fs)
-    np.testing.assert_allclose(sums[forces.S_PB], tot["pb"], rtol=1e-10, atol=1e-14)
-    np.testing.assert_allclose(sums[forces.S_VXY], tot["vxy"], rtol=1e-10, atol=1e-12 * fs * state.r.max())
+    np.testing.assert_allclose(sums["row_power"], tot["pb"], rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(sums["virial_xy"], tot["vxy"], rtol=1e-10, atol=1e-12 * fs * state.r.max())
 
 
 @pytest.mark.parametrize("tangents", [False, True])
@@ -85,7 +85,7 @@ def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
 
     def evaluate(one_pass):
         out = dict(hist=np.zeros_like(pairs.hist), touch=np.zeros_like(pairs.touch), fx=np.zeros(n), fy=np.zeros(n),
-                   tq=np.zeros(n), fs=np.zeros(n), sums=np.zeros(N_SUMS), tan=np.zeros((k if tangents else 0, N_TAN)),
+                   tq=np.zeros(n), fs=np.zeros(n), sums=record(SUMS), tan=np.zeros((k if tangents else 0, N_TAN)),
                    tk=np.zeros(k, np.int64), ntan=np.zeros(1, np.int64))
         motion = Motion(state.vx, state.vy, state.w)
         args = (lid, law_params, state, pairs, motion, motion, History(pairs.hist, pairs.touch), History(out["hist"],
@@ -101,7 +101,7 @@ def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
         return out
 
     one = evaluate(True)
-    assert one["sums"][forces.S_NC] > 1000
+    assert one["sums"]["contacts"] > 1000
     chunked = []
     for threads in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
         numba.set_num_threads(threads)
@@ -116,7 +116,7 @@ def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
     for f in ("fx", "fy", "fs"):
         np.testing.assert_allclose(got[f], one[f], rtol=0, atol=1e-13 * scale)
     np.testing.assert_allclose(got["tq"], one["tq"], rtol=0, atol=1e-13 * scale * state.r.max())
-    np.testing.assert_allclose(got["sums"], one["sums"], rtol=1e-12, atol=1e-13 * scale)
+    np.testing.assert_allclose(record_floats(got["sums"]), record_floats(one["sums"]), rtol=1e-12, atol=1e-13 * scale)
     for other in chunked[1:]:
         for f in other:
             np.testing.assert_array_equal(other[f], got[f])

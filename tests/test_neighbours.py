@@ -9,7 +9,7 @@ import pytest
 
 from dgem import builders, config, neighbours, observables
 from dgem.integrators import verlet
-from dgem.state import N_DISC_SUMS, chunk_count, make_pairs
+from dgem.state import DISC_SUMS, chunk_count, make_pairs
 
 from . import reference as ref
 from .cells import cloud, overlapping_cell
@@ -240,7 +240,7 @@ def test_the_threaded_upkeep_of_a_large_cell_is_the_serial_one():
                         part[2] += (vx - 10.0 * float(state.y[q])) * (m * vy)
                         part[3] += vx * (m * vy)
                 want = part if c == 0 else want + part
-            got = observables._disc_sums(moved, slot, 10.0, True, np.zeros((config.BUILD_CHUNKS, N_DISC_SUMS)))
+            got = observables._disc_sums(moved, slot, 10.0, True, np.zeros(config.BUILD_CHUNKS, DISC_SUMS))
             assert parts > 1 and want[0] > 0 and want[1] > 0
             np.testing.assert_array_equal(np.array(got), want)
         finally:

@@ -15,7 +15,8 @@ from dgem.integrators import newton
 from dgem.run import run
 from dgem.runfolder import RunFolder
 from dgem.scene import Material
-from dgem.state import N_SUMS, T_KTN, Forces, History, Linearisation, Motion, PairOptions, make_pairs, make_work
+from dgem.state import (SUMS, T_KTN, Forces, History, Linearisation, Motion, PairOptions, make_pairs, make_work, record,
+                        record_floats)
 
 from . import reference as ref
 from .cells import overlapping_cell
@@ -59,7 +60,7 @@ def _evaluate(state, pairs, work, law, law_params, x, y, ux, uy, uth):
     the state's velocities); returns (fx, fy, tq) and leaves the
     linearisation in ``work``."""
     vx, vy, w = state.vx + CV * ux, state.vy + CV * uy, state.w + CV * uth
-    sums = np.zeros(N_SUMS)
+    sums = record(SUMS)
     fx, fy, tq, fs = (np.zeros(len(x)) for _ in range(4))
     forces._pair_forces(contact.LAWS[law].code, law_params, state._replace(x=x + ux, y=y + uy), pairs, Motion(vx, vy,
                                                                                                               w),
@@ -184,17 +185,16 @@ def test_newton_and_picard_agree_on_a_sheared_cell():
     picard_run.pairs = type(newton_run.pairs)(*(a.copy() for a in newton_run.pairs))
     picard_run.work = make_work(len(picard_run.state.x), picard_run.pairs.i.shape[0])
     picard_run.step = newton_run.step
-    picard_run.ledger[:] = newton_run.ledger  # the energy guard's ledger
+    record_floats(picard_run.ledger)[:] = record_floats(newton_run.ledger)  # the energy guard's ledger
     for r in runners.values():
-        r.accumulator[:] = 0.0
+        record_floats(r.accumulator)[:] = 0.0
         assert r.advance(300) == (0, 300)
         r.step += 300
-    from dgem.observables import A_FROZEN, A_IT, A_ITMAX, A_NC, A_RES, A_UNCONV
     for r in runners.values():
-        assert r.accumulator[A_UNCONV] == 0, (r.rc.method, r.accumulator[A_UNCONV], r.accumulator[A_FROZEN],
-                                              r.accumulator[A_RES], r.accumulator[A_ITMAX], r.accumulator[A_IT])
-    assert newton_run.accumulator[A_FROZEN] == 0
-    assert newton_run.accumulator[A_NC] / 300 > 25  # contacts per step
+        acc = r.accumulator
+        assert acc["unconv"] == 0, (r.rc.method, acc["unconv"], acc["frozen"], acc["resmax"], acc["itmax"], acc["its"])
+    assert newton_run.accumulator["frozen"] == 0
+    assert newton_run.accumulator["contacts"] / 300 > 25  # contacts per step
     d = 2 * newton_run.state.r.min()
     for c in ("x", "y"):
         assert np.abs(getattr(newton_run.state, c) - getattr(picard_run.state, c)).max() < 1e-9 * d

@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 
 from comparisons.analysis import volume_stress
-from dgem import builders, config, forces, observables, run
+from dgem import builders, config, observables, run
 from dgem.runfolder import RunFolder
-from dgem.state import N_DISC_SUMS, N_SUMS
+from dgem.state import DISC_SUMS, SUMS, record, record_floats
 
 from .cells import overlapping_cell
 
@@ -52,21 +52,21 @@ def test_a_scene_without_the_stress_observable_has_no_volume_average(tmp_path):
 
 def test_accumulate_matches_numpy():
     scene, state = overlapping_cell()
-    sums = np.arange(N_SUMS, dtype=float) + 1.0
-    accumulator = np.zeros(observables.N_ACC)
-    ledger = np.zeros(observables.N_LED)
+    sums = record(SUMS)
+    record_floats(sums)[:] = np.arange(len(SUMS.names)) + 1.0
+    accumulator = record(observables.ACCUMULATOR)
+    ledger = record(observables.LEDGER)
     rate, dt = 10.0, 1e-5
     observables._accumulate(state, np.arange(len(state.x)), sums, dt, rate, True, 3, False, 0.25, 7, 1, accumulator,
-                            ledger, np.zeros((config.BUILD_CHUNKS, N_DISC_SUMS)))
+                            ledger, np.zeros(config.BUILD_CHUNKS, DISC_SUMS))
     inner = state.kind == 0
     m = state.m[inner]
-    np.testing.assert_allclose(accumulator[observables.A_RS],
+    np.testing.assert_allclose(accumulator["rs"],
                                np.sum(m * (state.vx[inner] - rate * state.y[inner]) * state.vy[inner]))
-    np.testing.assert_allclose(accumulator[observables.A_RST], np.sum(m * state.vx[inner] * state.vy[inner]))
-    np.testing.assert_allclose(accumulator[observables.A_KT],
+    np.testing.assert_allclose(accumulator["rst"], np.sum(m * state.vx[inner] * state.vy[inner]))
+    np.testing.assert_allclose(accumulator["kt_sum"],
                                0.5 * np.sum(m * (state.vx[inner] ** 2 + state.vy[inner] ** 2)))
-    np.testing.assert_allclose(accumulator[observables.A_KR], 0.5 * np.sum(state.inertia[inner] * state.w[inner] ** 2))
-    assert (accumulator[observables.A_UNCONV] == 1 and accumulator[observables.A_IT] == 3
-            and accumulator[observables.A_RES] == 0.25)
-    np.testing.assert_allclose(ledger[observables.L_W], 0.5 * dt * sums[forces.S_PB])
-    np.testing.assert_allclose(ledger[observables.L_DF], sums[forces.S_DF])
+    np.testing.assert_allclose(accumulator["kr_sum"], 0.5 * np.sum(state.inertia[inner] * state.w[inner] ** 2))
+    assert accumulator["unconv"] == 1 and accumulator["its"] == 3 and accumulator["resmax"] == 0.25
+    np.testing.assert_allclose(ledger["work"], 0.5 * dt * sums["row_power"])
+    np.testing.assert_allclose(ledger["diss_friction"], sums["friction"])

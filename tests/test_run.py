@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dgem import builders, config, observables, run
+from dgem import builders, config, run
 from dgem import run as run_mod
-from dgem.observables import L_DV, SERIES_COLUMNS
+from dgem.observables import SERIES_COLUMNS
 from dgem.runfolder import RunFolder, array_digest
 
 REQUIRED = ("t", "strain", "tau", "sigma_yy", "tau_R", "tau_R_total", "ke_trans", "ke_rot", "work", "elastic",
@@ -411,7 +411,7 @@ def test_no_result_depends_on_which_slot_holds_which_disc(method):
     assert most >= 3, "no disc had three contacts: the force sums' order is not exercised"
     builds.append(int(moved.pairs.nbuild[0]))
     assert np.all(np.diff(builds) > 0), f"no rebuild after a renumbering: {builds}"
-    assert memory.accumulator[observables.A_NC] > 0
+    assert memory.accumulator["contacts"] > 0
     assert not np.array_equal(memory.state.x, listed.state.x), "the slots hold the same discs: nothing tested"
 
 
@@ -442,7 +442,7 @@ def test_a_cell_of_several_chunks_holds_its_bits_in_any_slots_and_threads(method
     finally:
         run_mod.set_threads(numba.config.NUMBA_NUM_THREADS)
     assert _same_bits([R for R, _ in runs])
-    assert runs[0][0].accumulator[observables.A_NC] > 1000
+    assert runs[0][0].accumulator["contacts"] > 1000
 
 
 @pytest.mark.parametrize("law", ["lammps", "liggghts", "kishino"])
@@ -470,7 +470,7 @@ def test_the_frictionless_kernel_holds_the_general_kernels_bits(law, method):
     for f in ("x", "y", "vx", "vy", "w", "fx", "fy"):
         assert np.array_equal(getattr(a, f), getattr(b, f)), f
     assert np.array_equal(general.accumulator, special.accumulator) and np.array_equal(general.ledger, special.ledger)
-    assert general.accumulator[observables.A_NC] > 0 and general.ledger[L_DV] > 0  # contacts made, the dashpot worked
+    assert general.accumulator["contacts"] > 0 and general.ledger["diss_viscous"] > 0  # contacts made, the dashpot worked
 
 
 def test_memory_order_keeps_contact_partners_close():
