@@ -17,7 +17,7 @@ change to be resolved.  A verdict that combines several comparisons (over
 packings, over quantities) widens each CI to a family-wise 95%
 (Bonferroni, :func:`family`), so that one of many is not called resolved
 by chance.  The tests feed synthetic tables for which each verdict must
-come out "not reproduced" (tests/test_verdicts.py).
+come out "not reproduced" (tests/test_conclusions.py).
 """
 from __future__ import annotations
 

@@ -211,7 +211,7 @@ BLOCKS = 10
 CONFIDENCE = 0.95
 #: adaptive run length (run.until_ci): the stop rule is checked from the
 #: sample at which the steady window holds this many samples (four per block:
-#: shorter windows stop on CIs that understate more, tests/test_ensembles.py)
+#: shorter windows stop on CIs that understate more, tests/test_analysis.py)
 UNTIL_CI_MIN_SAMPLES = 4 * BLOCKS
 #: strips across the gap for the packing and velocity profiles
 PROFILE_BINS = 8

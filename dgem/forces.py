@@ -11,8 +11,7 @@ import math
 from numba import njit, prange
 
 from .contact import Overlap, Relative, Spring, _contact, _released_energy, _tangent
-from .state import (T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ,
-                    TOUCH_OPEN_AT_BUILD, Forces, History, Linearisation, Motion, PairOptions, Span, chunk_count,
+from .state import (TOUCH_OPEN_AT_BUILD, Forces, History, Linearisation, Motion, PairOptions, Span, chunk_count,
                     rank_of, ranks)
 
 
@@ -244,19 +243,20 @@ def _pair_range(law, law_params, state, pairs, motion, increment, start, end, ou
             ft = nx * force.fty - ny * force.ftx  # along t = (-n_y, n_x)
             stiff = _tangent(kernel, law_params, pair, force, ft, cv)
             tk[nt] = k
-            tan[nt, T_NX] = nx
-            tan[nt, T_NY] = ny
-            tan[nt, T_KNN] = stiff.knn
-            tan[nt, T_KTT] = stiff.ktt
-            tan[nt, T_KTN] = stiff.ktn
-            tan[nt, T_SI] = stiff.si
-            tan[nt, T_SJ] = stiff.sj
-            tan[nt, T_TI] = stiff.ti
-            tan[nt, T_TJ] = stiff.tj
-            tan[nt, T_FND] = fn * rinv
-            tan[nt, T_FTD] = ft * rinv
-            tan[nt, T_LI] = ft * stiff.ld / r[i]  # the levers' change with the overlap
-            tan[nt, T_LJ] = ft * stiff.ld / r[j]
+            row = tan[nt]
+            row.nx = nx
+            row.ny = ny
+            row.knn = stiff.knn
+            row.ktt = stiff.ktt
+            row.ktn = stiff.ktn
+            row.si = stiff.si
+            row.sj = stiff.sj
+            row.ti = stiff.ti
+            row.tj = stiff.tj
+            row.fnd = fn * rinv
+            row.ftd = ft * rinv
+            row.li = ft * stiff.ld / r[i]  # the levers' change with the overlap
+            row.lj = ft * stiff.ld / r[j]
             nt += 1
         fxk = fn * nx + force.ftx
         fyk = fn * ny + force.fty

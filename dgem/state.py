@@ -57,18 +57,17 @@ class State(NamedTuple):
 #: is still apart at the next force evaluation (the engines' rule, docs/engines.md)
 TOUCH_OPEN_AT_BUILD = 2
 
-#: fields of a contact's linearisation, one row of ``Work.tan`` per touching
-#: contact (written by forces._pair_forces from contact._tangent): the normal,
-#: the stiffnesses knn, ktt, ktn (N/m), the arc factors si, sj of the
-#: tangential increment, the torque levers over the radius ti, tj, fn / d and
-#: ft / d (N/m), and the levers' change with the overlap li, lj (N/m)
-T_NX, T_NY, T_KNN, T_KTT, T_KTN, T_SI, T_SJ, T_TI, T_TJ, T_FND, T_FTD, T_LI, T_LJ = range(13)
-N_TAN = 13
-
-
 def float_fields(*names: str) -> np.dtype:
     """A record dtype of float64 fields, in the order named."""
     return np.dtype([(name, np.float64) for name in names])
+
+
+#: a contact's linearisation, one record of ``Work.tan`` per touching contact
+#: (written by forces._pair_forces from contact._tangent): the normal nx,
+#: ny, the stiffnesses knn, ktt, ktn (N/m), the arc factors si, sj of the
+#: tangential increment, the torque levers over the radius ti, tj, fn / d
+#: fnd and ft / d ftd (N/m), and the levers' change with the overlap li, lj (N/m)
+TANGENT = float_fields("nx", "ny", "knn", "ktt", "ktn", "si", "sj", "ti", "tj", "fnd", "ftd", "li", "lj")
 
 
 #: the pair loop's reductions over one force evaluation (forces._pair_forces),
@@ -232,7 +231,7 @@ class PairOptions(NamedTuple):
 
 class Linearisation(NamedTuple):
     """The Newton solver's view of the contacts (forces._pair_forces):
-    ``mask`` (C,) frozen contacts; when ``tan`` (C, N_TAN) has rows, each
+    ``mask`` (C,) frozen contacts; when ``tan`` (C,) records of TANGENT has rows, each
     touching contact's linearisation (fields ``T_*``) goes to a row of it, its
     pair to ``tk`` (C,) and their count to ``ntan`` (1,); ``cv`` (1/s) the end
     velocity's derivative by the increment."""
@@ -304,8 +303,8 @@ class Work(NamedTuple):
     f0t`` (N,) the step-start force and torque (HHT); ``kdisc`` (N,) each
     disc's summed contact stiffness (N/m, its residual's round-off); ``mask`` (C,) frozen
     contacts, ``flips`` (C,) status changes within the step, ``prev`` (C,)
-    status at the last evaluation; the contact linearisations ``tan`` (C,
-    N_TAN), ``tk`` (C,) their pairs, ``ntan`` (1,); vectors of the
+    status at the last evaluation; the contact linearisations ``tan`` (C,)
+    records of TANGENT, ``tk`` (C,) their pairs, ``ntan`` (1,); vectors of the
     3N unknowns ``(x, y, r theta)`` per disc: the mass term ``mdiag`` (N/m;
     rows 1), residual ``res``, correction
     ``sol``, scratch ``tmp``, ``tmp2``; ``pinv`` (N, 9) the inverse 3x3
@@ -386,7 +385,7 @@ def make_work(n: int, capacity: int, implicit: bool = True, krylov: int = 0) -> 
                 hist=np.zeros((ci, 2)), touch=np.zeros(ci, np.uint8), fscale=z(),
                 f0x=np.zeros(nk), f0y=np.zeros(nk), f0t=np.zeros(nk), kdisc=np.zeros(nk), mask=np.zeros(ck, np.uint8),
                 flips=np.zeros(ck, np.uint8),
-                prev=np.zeros(ck, np.uint8), tan=np.zeros((ck, N_TAN)), tk=np.zeros(ck, np.int64),
+                prev=np.zeros(ck, np.uint8), tan=np.zeros(ck, TANGENT), tk=np.zeros(ck, np.int64),
                 ntan=np.zeros(1, np.int64), mdiag=v(), res=v(), sol=v(), tmp=v(), tmp2=v(), pinv=np.zeros((nk, 9)),
                 basis=np.zeros((krylov + 1 if krylov else 0, 3 * nk)),
                 hess=np.zeros((krylov + 1 if krylov else 0, krylov)), rot=np.zeros((krylov + 1 if krylov else 0, 3)),

@@ -9,13 +9,13 @@ from dgem import builders, contact
 from dgem.integrators import dgem as dgem_int, verlet
 from dgem.run import make_state
 from dgem.scene import Material
-from dgem.state import SUMS, Linearisation, N_TAN, make_chunks, make_pairs, make_work, record
+from dgem.state import SUMS, TANGENT, Linearisation, make_chunks, make_pairs, make_work, record
 
 
 LAWS = ("kishino", "lammps", "liggghts")
 PRM = contact.law_params(Material())
 #: the pair loop's Newton-only argument, off: no frozen contacts, no linearisation
-NO_LINEARISATION = Linearisation(np.zeros(0, np.uint8), np.zeros((0, N_TAN)), np.zeros(0, np.int64),
+NO_LINEARISATION = Linearisation(np.zeros(0, np.uint8), np.zeros(0, TANGENT), np.zeros(0, np.int64),
                                  np.zeros(1, np.int64), 0.0)
 ONE_CHUNK = make_chunks(1, 0)  # the scratch of a cell of one chunk
 

@@ -228,8 +228,6 @@ def step_matrix_ref(tan, tk, pi, pj, kind, r, m, inertia, ca, kscale):
     li, lj on the arcs):
     ``K = knn b_n b_n^T + (ft/d) b_n b_t^T - (fn/d) b_t b_t^T
     + (b_t - c)(ktt b_s + ktn b_n)^T - g b_n^T``."""
-    from dgem import state as fo
-
     n = len(r)
     free = np.asarray(kind) == 0
     S = np.zeros((3 * n, 3 * n))
@@ -243,11 +241,11 @@ def step_matrix_ref(tan, tk, pi, pj, kind, r, m, inertia, ca, kscale):
     for c in range(len(tk)):
         t = tan[c]
         i, j = pi[tk[c]], pj[tk[c]]
-        nv = np.array([t[fo.T_NX], t[fo.T_NY]])
+        nv = np.array([t["nx"], t["ny"]])
         tv = np.array([-nv[1], nv[0]])
         bn, bt, bs, lev, g = (np.zeros(3 * n) for _ in range(5))
-        for q, sign, s_arc, t_arc, l_arc in ((i, 1.0, t[fo.T_SI], t[fo.T_TI], t[fo.T_LI]),
-                                             (j, -1.0, t[fo.T_SJ], t[fo.T_TJ], t[fo.T_LJ])):
+        for q, sign, s_arc, t_arc, l_arc in ((i, 1.0, t["si"], t["ti"], t["li"]),
+                                             (j, -1.0, t["sj"], t["tj"], t["lj"])):
             if not free[q]:
                 continue
             bn[3 * q:3 * q + 2] = sign * nv
@@ -256,6 +254,6 @@ def step_matrix_ref(tan, tk, pi, pj, kind, r, m, inertia, ca, kscale):
             bs[3 * q + 2] = -s_arc
             lev[3 * q + 2] = t_arc
             g[3 * q + 2] = l_arc
-        K += t[fo.T_KNN] * np.outer(bn, bn) + t[fo.T_FTD] * np.outer(bn, bt) - t[fo.T_FND] * np.outer(bt, bt)
-        K += np.outer(bt - lev, t[fo.T_KTT] * bs + t[fo.T_KTN] * bn) - np.outer(g, bn)
+        K += t["knn"] * np.outer(bn, bn) + t["ftd"] * np.outer(bn, bt) - t["fnd"] * np.outer(bt, bt)
+        K += np.outer(bt - lev, t["ktt"] * bs + t["ktn"] * bn) - np.outer(g, bn)
     return S + kscale * K

@@ -77,7 +77,7 @@ def test_long_run_statistics(results):
     # the ledger: native methods only (the engines report no dissipation);
     # a residual below 10% of the work at these dt, and Verlet's first order
     # in dt (its energy error per collision is the restitution error, first
-    # order: test_two_disc) shows as growth with dt, above the reference's
+    # order: test_two_body) shows as growth with dt, above the reference's
     native = lr[lr.method.isin(["verlet", "dgem-1e-6"])]
     assert native.ledger_residual_per_work.between(0, 0.1).all()
     assert lr[lr.method == "lammps"].ledger_residual_per_work.isna().all()

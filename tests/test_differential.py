@@ -41,7 +41,7 @@ def _differential(name: str):
     def test(scene):
         # the dynamics are compared, not the guards: the energy and overlap
         # guards measure different things in the two codes (docs/physics.md)
-        # and are tested on their own (tests/test_baselines.py)
+        # and are tested on their own (tests/test_engine.py)
         with tempfile.TemporaryDirectory() as out, pytest.MonkeyPatch.context() as mp:
             mp.setattr(config, "ENERGY_GROWTH_FACTOR", 1e100)  # finite: inf * 0 would warn
             mp.setattr(config, "MAX_OVERLAP_FRACTION", math.inf)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from dgem import builders, config, contact, forces, neighbours
-from dgem.state import (SUMS, Forces, History, Linearisation, Motion, N_TAN, PairOptions, Span, make_chunks,
+from dgem.state import (SUMS, TANGENT, Forces, History, Linearisation, Motion, PairOptions, Span, make_chunks,
                         make_pairs, make_work, record, record_floats)
 
 from . import reference as ref
@@ -85,7 +85,7 @@ def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
 
     def evaluate(one_pass):
         out = dict(hist=np.zeros_like(pairs.hist), touch=np.zeros_like(pairs.touch), fx=np.zeros(n), fy=np.zeros(n),
-                   tq=np.zeros(n), fs=np.zeros(n), sums=record(SUMS), tan=np.zeros((k if tangents else 0, N_TAN)),
+                   tq=np.zeros(n), fs=np.zeros(n), sums=record(SUMS), tan=np.zeros(k if tangents else 0, TANGENT),
                    tk=np.zeros(k, np.int64), ntan=np.zeros(1, np.int64))
         motion = Motion(state.vx, state.vy, state.w)
         args = (lid, law_params, state, pairs, motion, motion, History(pairs.hist, pairs.touch), History(out["hist"],

@@ -15,7 +15,7 @@ from dgem.integrators import newton
 from dgem.run import run
 from dgem.runfolder import RunFolder
 from dgem.scene import Material
-from dgem.state import (SUMS, T_KTN, Forces, History, Linearisation, Motion, PairOptions, make_pairs, make_work, record,
+from dgem.state import (SUMS, Forces, History, Linearisation, Motion, PairOptions, make_pairs, make_work, record,
                         record_floats)
 
 from . import reference as ref
@@ -82,7 +82,7 @@ def test_step_matrix_preconditioner_and_gmres_match_dense_numpy(law):
     state, pairs, work, L = _linearised(law)
     nt = int(work.ntan[0])
     assert nt > 20
-    sliding = np.count_nonzero(work.tan[:nt, T_KTN])
+    sliding = np.count_nonzero(work.tan[:nt]["ktn"])
     assert 3 <= sliding <= nt - 3  # both branches of the linearisation are in the matrix
     kscale = 0.9  # an HHT weight: the contact part alone is scaled
     S = _dense(state, pairs, work, kscale)
@@ -158,7 +158,7 @@ def test_linearisation_matches_finite_differences_of_the_contact_forces(law, fri
     err = np.abs(K - fd).max() / scale
     assert err < (1e-6 if not friction else 1e-3), err
     if friction:
-        assert np.count_nonzero(work.tan[:nt, T_KTN]) >= 3  # sliding contacts are in it
+        assert np.count_nonzero(work.tan[:nt]["ktn"]) >= 3  # sliding contacts are in it
 
 
 def test_newton_and_picard_agree_on_a_sheared_cell():

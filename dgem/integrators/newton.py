@@ -57,8 +57,7 @@ from numba import njit
 
 from ..config import DGEM_ROUNDOFF, NEWTON_BACKTRACKS
 from ..forces import _trial_forces
-from ..state import (T_FND, T_FTD, T_KNN, T_KTN, T_KTT, T_LI, T_LJ, T_NX, T_NY, T_SI, T_SJ, T_TI, T_TJ, Pairs,
-                     State, StepParams, Work)
+from ..state import Pairs, State, StepParams, Work
 from .dgem import _begin
 from .status import NO_SOLVER_ARRAYS, OK, OVERFLOW
 
@@ -68,20 +67,22 @@ def _response(tan, c, ux, uy, ai, aj):
     """Change of contact ``c``'s force on disc i for a relative translation
     (ux, uy) (m) of i against j and arc increments ai, aj (m) of both discs:
     returns (dfx, dfy, dti, dtj) N, the force on i (j gets -dfx, -dfy) and
-    the changes of both torques divided by the radius."""
-    nx = tan[c, T_NX]
-    ny = tan[c, T_NY]
+    the changes of both torques divided by the radius (``tan`` (C,)
+    records of state.TANGENT)."""
+    row = tan[c]
+    nx = row.nx
+    ny = row.ny
     tx = -ny
     ty = nx
     un = nx * ux + ny * uy
     ut = tx * ux + ty * uy
-    s = ut - (tan[c, T_SI] * ai + tan[c, T_SJ] * aj)
-    dfn = -tan[c, T_KNN] * un
-    dft = -tan[c, T_KTT] * s - tan[c, T_KTN] * un
-    an = dfn - tan[c, T_FTD] * ut  # the tangential force turns with n
-    at = dft + tan[c, T_FND] * ut  # ... and so does the normal force
-    return (nx * an + tx * at, ny * an + ty * at, -tan[c, T_TI] * dft + tan[c, T_LI] * un,
-            -tan[c, T_TJ] * dft + tan[c, T_LJ] * un)
+    s = ut - (row.si * ai + row.sj * aj)
+    dfn = -row.knn * un
+    dft = -row.ktt * s - row.ktn * un
+    an = dfn - row.ftd * ut  # the tangential force turns with n
+    at = dft + row.fnd * ut  # ... and so does the normal force
+    return (nx * an + tx * at, ny * an + ty * at, -row.ti * dft + row.li * un,
+            -row.tj * dft + row.lj * un)
 
 
 @njit(cache=True, _nrt=False)
@@ -92,7 +93,8 @@ def _disc_stiffness(state: State, pairs: Pairs, work: Work):
         work.kdisc[q] = 0.0
     for c in range(work.ntan[0]):
         k = work.tk[c]
-        kc = work.tan[c, T_KNN] + work.tan[c, T_KTT] + abs(work.tan[c, T_KTN])
+        row = work.tan[c]
+        kc = row.knn + row.ktt + abs(row.ktn)
         work.kdisc[pairs.i[k]] += kc
         work.kdisc[pairs.j[k]] += kc
 
@@ -166,17 +168,18 @@ def _block_jacobi(state: State, pairs: Pairs, work: Work, kscale):
     tan = work.tan
     for c in range(work.ntan[0]):
         k = work.tk[c]
-        nx = tan[c, T_NX]
-        ny = tan[c, T_NY]
+        row = tan[c]
+        nx = row.nx
+        ny = row.ny
         tx = -ny
         ty = nx
-        knn = tan[c, T_KNN]
-        ktt = tan[c, T_KTT]
-        ktn = tan[c, T_KTN]
-        ftd = tan[c, T_FTD]
+        knn = row.knn
+        ktt = row.ktt
+        ktn = row.ktn
+        ftd = row.ftd
         # the translational block, the same for both discs (docs/dgem-step.md):
         # knn n n' + ftd n t' + (ktt - fnd) t t' + ktn t n'
-        kg = ktt - tan[c, T_FND]
+        kg = ktt - row.fnd
         bxx = kscale * (knn * nx * nx + ftd * nx * tx + kg * tx * tx + ktn * tx * nx)
         bxy = kscale * (knn * nx * ny + ftd * nx * ty + kg * tx * ty + ktn * tx * ny)
         byx = kscale * (knn * ny * nx + ftd * ny * tx + kg * ty * tx + ktn * ty * nx)
@@ -186,9 +189,9 @@ def _block_jacobi(state: State, pairs: Pairs, work: Work, kscale):
             if state.kind[q] != 0:
                 continue
             sgn = 1.0 if side == 0 else -1.0  # the arc couples with the opposite sign on j
-            sa = tan[c, T_SI] if side == 0 else tan[c, T_SJ]
-            ta = tan[c, T_TI] if side == 0 else tan[c, T_TJ]
-            la = tan[c, T_LI] if side == 0 else tan[c, T_LJ]
+            sa = row.si if side == 0 else row.sj
+            ta = row.ti if side == 0 else row.tj
+            la = row.li if side == 0 else row.lj
             blk[q, 0] += bxx
             blk[q, 1] += bxy
             blk[q, 3] += byx
