@@ -4,6 +4,8 @@ large cell against the serial one.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -245,3 +247,51 @@ def test_the_threaded_upkeep_of_a_large_cell_is_the_serial_one():
             np.testing.assert_array_equal(np.array(got), want)
         finally:
             numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+
+
+def _touching(x, y, r, kind, L):
+    """Every touching pair (i < j, not both boundary discs) by brute force, the
+    minimum image in x (m): a set of (i, j)."""
+    i, j = np.triu_indices(len(x), 1)
+    keep = (kind[i] == 0) | (kind[j] == 0)
+    i, j = i[keep], j[keep]
+    dx = x[i] - x[j]
+    dx -= L * np.round(dx / L)
+    dy = y[i] - y[j]
+    hit = dx * dx + dy * dy < (r[i] + r[j]) ** 2
+    return set(zip(i[hit].tolist(), j[hit].tolist()))
+
+
+def _listed_touching(state, pairs):
+    """The touching pairs as the list sees them (its own image of j)."""
+    k = int(pairs.n[0])
+    i, j, off = pairs.i[:k], pairs.j[:k], pairs.off[:k]
+    dx = state.x[i] - (state.x[j] + off)
+    dy = state.y[i] - state.y[j]
+    hit = dx * dx + dy * dy < (state.r[i] + state.r[j]) ** 2
+    return {(min(a, b), max(a, b)) for a, b in zip(i[hit].tolist(), j[hit].tolist())}
+
+
+@pytest.mark.parametrize("method, steps", [("verlet", 3000), ("dgem", 400)])
+def test_no_contact_is_ever_missed_between_rebuilds(method, steps):
+    """The list is rebuilt once some disc has moved skin / 2 (LAMMPS' rule;
+    the implicit step tests its predicted end positions): Model B at 0.55
+    sheared at 100/s with the interior's velocities doubled, checked against
+    brute force after every step: each touching pair is in the list, at the
+    image of j it touches through."""
+    from dgem import run
+
+    base = builders.paper_cell("paper-B", 0.55, 100.0, strain=1.0, seed=3, law="kishino")
+    p = base.particles
+    fast = np.where(np.asarray(p.wall) == 0, 2.0, 1.0)
+    scene = base.replace(particles=dataclasses.replace(p, vx=tuple(fast * np.asarray(p.vx)),
+                                                       vy=tuple(fast * np.asarray(p.vy))))
+    R = run.start(scene, method)
+    seen = 0
+    for _ in range(steps):
+        assert R.advance(1) == (0, 1)
+        R.step += 1
+        want = _touching(R.state.x, R.state.y, R.state.r, R.state.kind, scene.domain.length)
+        assert want == _listed_touching(R.state, R.pairs), f"step {R.step}"
+        seen += len(want)
+    assert seen > 10 * steps and R.pairs.nbuild[0] > steps / 20  # contacts and rebuilds throughout
