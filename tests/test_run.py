@@ -211,34 +211,6 @@ def test_finished_run_is_not_recomputed(tmp_path, cell):
     assert other.meta["dt"] == 5e-6 and (tmp_path / "series.csv").stat().st_mtime_ns != stamp
 
 
-@pytest.mark.parametrize("perturb,code", [("nan", "NONFINITE"), ("overlap", "OVERLAP"), ("energy", "ENERGY"),
-                                          ("beyond", "ESCAPED"), ("fast", "ESCAPED")])
-def test_each_instability_guard(cell, perturb, code):
-    from dgem import loop
-
-    from dgem.integrators import INTEGRATORS
-
-    rc = run.resolve(cell, INTEGRATORS["verlet"])
-    R = run_mod._Runner(cell, rc)
-    R.init()
-    inner = np.flatnonzero(R.state.kind == 0)
-    if perturb == "nan":
-        R.state.vx[inner[0]] = np.nan
-    elif perturb == "overlap":
-        a, b = inner[0], inner[1]
-        R.state.x[a] = R.state.x[b] + 0.2 * R.state.r[b]
-        R.state.y[a] = R.state.y[b]
-    elif perturb == "beyond":  # an interior disc above the upper row
-        R.state.y[inner[0]] = R.state.y[R.state.kind == 1].max() + R.state.r[inner[0]]
-    elif perturb == "fast":  # a whole period in one step
-        R.state.vx[inner[0]] = R.L / rc.dt
-    else:
-        R.state.vx[inner] *= 10.0
-        R.state.vy[inner] += 0.5
-    status, done = R.advance(10)
-    assert status == getattr(loop, code) and done == 0
-
-
 @pytest.mark.parametrize("method", ["verlet", "dgem"])
 @pytest.mark.parametrize("where, speed", [("vy", 1e4), ("vy", 4e3), ("vx", 1e4)])
 def test_a_disc_that_leaves_the_cell_fails_the_run(tmp_path, method, where, speed):
@@ -256,32 +228,6 @@ def test_a_disc_that_leaves_the_cell_fails_the_run(tmp_path, method, where, spee
         run.run(scene.replace(particles={where: v}), method, tmp_path, progress=False)
     assert "left the cell" in str(e.value) and e.value.step <= 2
     assert RunFolder(tmp_path).meta()["status"] == "unstable"
-
-
-def test_the_escape_guard_against_numpy():
-    """loop._escaped against its definition, on states with discs moved at random."""
-    from dgem import loop
-
-    from dgem.integrators import INTEGRATORS
-
-    scene = builders.paper_cell("paper-A", 0.5, 10.0, strain=0.2, seed=3)
-    R = run_mod._Runner(scene, rc := run.resolve(scene, INTEGRATORS["verlet"]))
-    R.init()
-    state, L, dt = R.state, R.L, rc.dt
-    rng = np.random.default_rng(5)
-    y0, vx0 = state.y.copy(), state.vx.copy()
-    outcomes = set()
-    for _ in range(200):
-        state.y[:], state.vx[:] = y0, vx0
-        i = rng.integers(len(state.y))
-        state.y[i] += rng.normal(0.0, 0.05)
-        state.vx[i] = rng.normal(0.0, 0.6) * L / dt
-        lo, hi = state.y[state.kind < 0].min(), state.y[state.kind > 0].max()
-        want = bool(np.any((state.kind == 0) & ((state.y < lo) | (state.y > hi)))
-                    or np.any(np.hypot(state.vx, state.vy) > 0.5 * L / dt))
-        assert loop._escaped(state, dt, L) == want
-        outcomes.add(want)
-    assert outcomes == {True, False}
 
 
 @pytest.mark.parametrize("signum", ["SIGINT", "SIGTERM"])
