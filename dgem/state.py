@@ -82,8 +82,8 @@ TANGENT = float_fields("nx", "ny", "knn", "ktt", "ktn", "si", "sj", "ti", "tj", 
 #: discs; ``stale``: contacts that started from a stale history (the
 #: ``liggghts`` law); ``virial_xy``: the sum over touching contacts of
 #: (y_i - y_j) times the x force on i (N m), -V times the contact stress
-SUMS = float_fields("elastic", "viscous_power", "friction", "contacts", "overlap_max", "fxu", "fyu", "fxl",
-               "fyl", "row_power", "interior_contacts", "stale", "virial_xy")
+SUMS = float_fields("elastic", "viscous_power", "friction", "contacts", "overlap_max", "fxu", "fyu", "fxl", "fyl",
+                    "row_power", "interior_contacts", "stale", "virial_xy")
 
 #: each chunk's sums over its discs (observables._disc_sums), one record:
 #: the translational and rotational kinetic energies (J) and the Reynolds
@@ -231,10 +231,10 @@ class PairOptions(NamedTuple):
 
 class Linearisation(NamedTuple):
     """The Newton solver's view of the contacts (forces._pair_forces):
-    ``mask`` (C,) frozen contacts; when ``tan`` (C,) records of TANGENT has rows, each
-    touching contact's linearisation (fields ``T_*``) goes to a row of it, its
-    pair to ``tk`` (C,) and their count to ``ntan`` (1,); ``cv`` (1/s) the end
-    velocity's derivative by the increment."""
+    ``mask`` (C,) frozen contacts; when ``tan`` ((C,) records of TANGENT) is
+    not empty, each touching contact's linearisation goes to a record of it,
+    its pair to ``tk`` (C,) and their count to ``ntan`` (1,); ``cv`` (1/s) the
+    end velocity's derivative by the increment."""
 
     mask: np.ndarray
     tan: np.ndarray
