@@ -32,8 +32,8 @@ def test_verlet_allocates_no_solver_scratch():
         work = make_work(n, cap, integrator.implicit, integrator.krylov)
         sizes = {f: getattr(work, f).size for f in work._fields if f != "chunks"}
         assert sizes["fscale"] == n
-        implicit = {f for f in ("x0", "vx0", "ax0", "dx", "bx", "hist", "touch")}
-        newton = {f for f in ("f0x", "kdisc", "mask", "tan", "tk", "mdiag", "res", "pinv", "basis", "hess", "rot")}
+        implicit = ("x0", "vx0", "ax0", "dx", "bx", "hist", "touch")
+        newton = ("f0x", "kdisc", "mask", "tan", "tk", "mdiag", "res", "pinv", "basis", "hess", "rot")
         assert all(sizes[f] > 0 for f in implicit) == integrator.implicit, name
         assert all(sizes[f] == 0 for f in implicit) == (not integrator.implicit), name
         assert all(sizes[f] > 0 for f in newton) == (integrator.krylov > 0), name
