@@ -123,10 +123,14 @@ class Ladder:
                                      f"on this cell ({limit:.4g} s = {limit / config.DT:.3g} x dt0)")
 
     def specs(self) -> list[RunSpec]:
-        """Every run: method x level x seed, the same seeds everywhere."""
+        """Every run: seed x method x level, the same seeds everywhere.
+
+        Seed-major, because the executor starts runs in this order: a ladder
+        stopped part-way then holds whole seeds (every method and level of
+        one seed), which are the replicas its tables count."""
         return [RunSpec(self.model, self.packing, self.rate, self.backend(m), self.strain, seed=s,
                         dt=config.DT * k, role="ladder")
-                for m in self.methods for k in sorted(self.levels) for s in self.seeds]
+                for s in self.seeds for m in self.methods for k in sorted(self.levels)]
 
 
 def pathwise(model: str, packing: float, rate: float, *, seed: int, strain0: float,

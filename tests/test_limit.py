@@ -295,6 +295,8 @@ def test_limit_runs_a_ladder_and_writes_its_report(tmp_path):
     runs = pd.read_csv(tmp_path / "rep" / "runs.csv")
     assert len(runs) == 12 and set(runs.method) == {"verlet", "dgem"}
     assert sorted(set(runs.level)) == [1.0, 2.0] and set(runs.seed) == {1, 2, 3}
+    # run seed by seed, so that a ladder stopped part-way keeps whole seeds
+    assert list(runs.seed) == sorted(runs.seed)
     lim = pd.read_csv(tmp_path / "rep" / "limits.csv")
     assert (lim.seeds[lim.quantity == "tau"] == 3).all()
     text = (tmp_path / "rep" / "summary.md").read_text()
