@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from dgem import builders, contact
-from dgem.integrators import dgem as dgem_int, verlet
+from dgem.integrators import picard, verlet
 from dgem.run import make_state
 from dgem.scene import Material
 from dgem.state import SUMS, TANGENT, Linearisation, make_chunks, make_pairs, make_work, record
@@ -63,6 +63,6 @@ def one_step_setup(law, method):
     sums = record(SUMS)
     lid = contact.LAWS[law].code
     skin = 0.002
-    init = verlet._init if method == "verlet" else dgem_int._init
+    init = verlet._init if method == "verlet" else picard._init
     assert init(state, pairs, work, lid, PRM, 1e-5, L, skin, sums) == 0
     return scene, state, pairs, work, sums, lid, L, skin

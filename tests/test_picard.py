@@ -1,4 +1,4 @@
-"""dgem/integrators/dgem.py: one step of the paper's fixed point (eq. 38) against
+"""dgem/integrators/picard.py: one step of the paper's fixed point (eq. 38) against
 its NumPy reference.
 
 Tolerances: the kernels and references do the same arithmetic in a different
@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dgem.integrators import dgem as dgem_int
+from dgem.integrators import picard
 
 from . import reference as ref
 from .cells import LAWS, PRM, one_step_setup
@@ -36,7 +36,7 @@ def test_dgem_step_matches_reference(law):
     dX[~inner, 0] = xw[~inner] - X0[~inner, 0]
     dX[~inner, 1] = 0.0
     dth[~inner] = 0.0
-    code, its, conv, ratio = dgem_int._step(state, pairs, work, lid, PRM, dt, L, skin, 1, tol, max_iter, sums)
+    code, its, conv, ratio = picard._step(state, pairs, work, lid, PRM, dt, L, skin, 1, tol, max_iter, sums)
     assert code == 0 and conv
     assert 2 <= its < 50
     # the reference takes exactly the kernel's number of force evaluations

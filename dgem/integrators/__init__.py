@@ -30,7 +30,7 @@ from .. import config
 from ..registry import Registry
 from ..stability import explicit_limit, fixed_point_limit, newmark_limit
 from ..state import Pairs, State, StepParams, Work
-from . import dgem as _dgem
+from . import picard as _picard
 from . import newton as _newton
 from . import verlet as _verlet
 
@@ -170,7 +170,7 @@ def _init(kernel, state: State, pairs: Pairs, work: Work, law, law_params, dt, L
     """Set-up force evaluation of integrator ``kernel``; returns a status."""
     if kernel == VERLET:
         return _verlet._init(state, pairs, work, law, law_params, dt, L, skin, sums)
-    return _dgem._init(state, pairs, work, law, law_params, dt, L, skin, sums)
+    return _picard._init(state, pairs, work, law, law_params, dt, L, skin, sums)
 
 
 @njit(cache=True, inline="always")
@@ -183,7 +183,7 @@ def _step(kernel, state: State, pairs: Pairs, work: Work, law, law_params, dt, L
     if kernel == VERLET:
         return _verlet._step(state, pairs, work, law, law_params, dt, L, skin, step, sums), 1, True, 0.0, 0, 0
     if kernel == PICARD:
-        code, its, conv, ratio = _dgem._step(state, pairs, work, law, law_params, dt, L, skin, step, params.tol,
+        code, its, conv, ratio = _picard._step(state, pairs, work, law, law_params, dt, L, skin, step, params.tol,
                                              params.max_iter, sums)
         return code, its, conv, ratio, 0, 0
     return _newton._step(state, pairs, work, law, law_params, dt, L, skin, step, params, sums)

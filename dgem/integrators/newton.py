@@ -58,7 +58,7 @@ from numba import njit
 from ..config import DGEM_ROUNDOFF, NEWTON_BACKTRACKS
 from ..forces import _trial_forces
 from ..state import Pairs, State, StepParams, Work
-from .dgem import _begin
+from .picard import _begin
 from .status import NO_SOLVER_ARRAYS, OK, OVERFLOW
 
 

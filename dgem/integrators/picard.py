@@ -1,4 +1,4 @@
-"""Dynamic Granular Element Method step (paper section 2.2, eqs. 26-38), in 2D.
+"""The DGEM step by the paper's fixed point (``dgem-picard``; section 2.2, eqs. 26-38), in 2D.
 
 Per disc the generalised displacement is ``X = (x, y, r theta)`` with mass
 matrix ``diag(m, m, 2/5 m)``; equivalently the rotational row is written
