@@ -5,8 +5,6 @@ import contextlib
 import os
 import re
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
@@ -14,18 +12,7 @@ from baselines.engine import available
 from dgem import scene
 from dgem.runfolder import RunFolder
 
-DGEM = [sys.executable, "-m", "harness"]
-
-
-def _as_from_a_terminal():
-    """Popen's preexec_fn: SIGINT at its default, as a terminal's foreground
-    job has it.  A command started in the background of a shell without job
-    control (CI, nohup) inherits SIGINT ignored, and dgem, like every Unix
-    program, then leaves it ignored; the SIGINT tests need a Ctrl-C to land."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
+from .console import DGEM, as_from_a_terminal
 
 def _dgem(*args, cwd=None):
     return subprocess.run([*DGEM, *map(str, args)], capture_output=True, text=True, cwd=cwd,
@@ -241,29 +228,6 @@ def test_help_shows_percent_signs_as_typed():
         assert res.exit_code == 0 and "95% CI" in res.output and "%%" not in res.output, res.output
 
 
-@pytest.mark.parametrize("signum", ["SIGINT", "SIGTERM"])
-def test_a_signal_during_start_up_is_one_line(signum):
-    """The imports take seconds: a signal then used to print a
-    KeyboardInterrupt traceback (SIGINT) or end dgem without a word (SIGTERM)."""
-    import signal
-    import time
-
-    p = subprocess.Popen([*DGEM, "scene", "paper-A", "--packing", "0.5", "--rate", "10"], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, preexec_fn=_as_from_a_terminal)
-    # wait until the entry point runs (it catches SIGTERM: bit 14 of the kernel's mask of caught signals),
-    # not a fixed time, which a loaded machine can spend before the interpreter is up
-    deadline = time.time() + 60
-    while time.time() < deadline and p.poll() is None:
-        caught = [ln for ln in Path(f"/proc/{p.pid}/status").read_text().splitlines() if ln.startswith("SigCgt:")]
-        if caught and int(caught[0].split()[1], 16) >> (signal.SIGTERM - 1) & 1:
-            break
-        time.sleep(0.005)
-    p.send_signal(getattr(signal, signum))
-    out, err = p.communicate(timeout=60)
-    assert p.returncode == 130 and out == "", err
-    assert err == f"error: interrupted ({signum}) during start-up; nothing was run\n"
-
-
 @pytest.mark.skipif(not available("liggghts"), reason="LIGGGHTS is not installed on this machine")
 @pytest.mark.parametrize("signum", ["SIGINT", "SIGTERM"])
 def test_an_interrupted_engine_run_says_nothing_is_kept(tmp_path, signum):
@@ -277,7 +241,7 @@ def test_an_interrupted_engine_run_says_nothing_is_kept(tmp_path, signum):
     (tmp_path / "a.toml").write_text(good)
     p = subprocess.Popen([*DGEM, "run", str(tmp_path / "a.toml"), "--method", "liggghts", "--out",
                           str(tmp_path / "o"), "-q"], stderr=subprocess.PIPE, text=True,
-                         preexec_fn=_as_from_a_terminal)
+                         preexec_fn=as_from_a_terminal)
     deadline = time.time() + 60
     while not (tmp_path / "o" / "engine").exists() and time.time() < deadline:
         time.sleep(0.05)
@@ -367,49 +331,6 @@ def test_a_full_disk_has_its_own_exit_status_and_names_the_file(tmp_path):
     assert p.returncode == 5, p.stderr
     assert p.stderr.startswith(f"error: {disk / 'run'}/") and p.stderr.endswith(": No space left on device\n")
     assert none_left.returncode == 5 and none_left.stderr == f"error: {disk / 'run2'}/.lock: No space left on device\n"
-
-
-@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the swallowed exception itself
-def test_a_start_up_signal_that_a_c_callback_swallows_still_stops_the_command(monkeypatch, capsys):
-    """A signal whose handler runs inside a C callback during the imports
-    (numba's and llvmlite's use them) raises there, where the exception is
-    swallowed, and the imports go on: the command used to run and exit 0.
-    Here the "import" of the command line calls libc's qsort back into
-    Python, and the signal arrives inside that callback."""
-    import ctypes
-    import os
-    import signal
-    import types
-
-    from harness import entry
-
-    monkeypatch.setattr(entry, "_received", [])
-    compare = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p)
-    calls = []
-
-    def one_comparison(a, b):
-        if not calls:  # one signal in all
-            calls.append(1)
-            os.kill(os.getpid(), signal.SIGTERM)  # its handler runs here, in the callback
-        return 0
-
-    class Loading(types.ModuleType):
-        def __getattr__(self, name):
-            values = (ctypes.c_int * 2)(2, 1)
-            ctypes.CDLL(None).qsort(values, 2, ctypes.sizeof(ctypes.c_int), compare(one_comparison))
-            return lambda: pytest.fail("the command ran after the signal")
-
-    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    monkeypatch.setitem(sys.modules, "harness.cli", Loading("harness.cli"))
-    try:
-        with pytest.raises(SystemExit) as info:
-            entry.main()
-    finally:
-        for s, handler in saved.items():
-            signal.signal(s, handler)
-    assert calls and entry._received == [signal.SIGTERM]
-    assert info.value.code == 130
-    assert capsys.readouterr().err.splitlines()[-1] == "error: interrupted (SIGTERM) during start-up; nothing was run"
 
 
 @pytest.mark.parametrize("args, words", [
