@@ -153,7 +153,7 @@ def _run_engine(scene: Scene, desc: Engine, rc, exe: str, key: str, folder, disc
         "steps_requested": deck.total, "steps_per_sample": deck.every, "engine": desc.name, "engine_executable": exe,
         "deck": {"input": deck.script, "data": deck.data}, "engine_dir": str(work), "iterations_mean": 1.0,
         "unconverged_steps": 0, "resumed": False}
-    nan_ledger = {"ke0": _kinetic0(scene), "elastic0": math.nan}
+    nan_ledger = {"ke0": kinetic0(scene), "elastic0": math.nan}
     if proc.returncode != 0:
         _failed_engine(folder, scene, desc.name, base, work / desc.runner.LOG, proc, deck.every, rc.dt, nan_ledger)
     th, raws, series, status = _engine_samples(scene, desc, deck, work, rc.dt, nan_ledger)
@@ -518,7 +518,9 @@ def _read(path: Path, engine: str, scene: Scene):
     return fr
 
 
-def _kinetic0(scene: Scene) -> float:
+def kinetic0(scene: Scene) -> float:
+    """Kinetic energy (J) of the scene's interior discs at the start
+    (translation and spin; the rows are driven, not counted)."""
     p = scene.particles.arrays()
     pp = particle_params(scene)
     inner = p["wall"] == 0

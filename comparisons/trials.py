@@ -21,9 +21,9 @@ import numpy as np
 
 from baselines.backend import Backend
 from baselines.common import EngineError
+from baselines.engine import kinetic0
 from dgem import config
 from dgem.run import RunFailed
-from dgem.scene import particle_params
 
 UNCONVERGED_MAX = 0.01
 
@@ -37,14 +37,6 @@ def run_method(scene, backend: Backend, folder: Path, *, dt: float | None = None
         return None, e.reason
     except EngineError as e:  # the folder is named in the message: keep the reason only
         return None, re.sub(r"\s*\(log kept in [^)]*\)|; log kept in [^)]*", "", str(e))[:100]
-
-
-def kinetic0(scene) -> float:
-    """Kinetic energy (J) of the scene's interior discs at the start."""
-    p, pp = scene.particles.arrays(), particle_params(scene)
-    inner = p["wall"] == 0
-    return float(np.sum(0.5 * pp["m"][inner] * (p["vx"][inner] ** 2 + p["vy"][inner] ** 2)
-                        + 0.5 * pp["inertia"][inner] * p["omega"][inner] ** 2))
 
 
 def judge(res, scene) -> tuple[bool, str]:

@@ -505,7 +505,7 @@ def test_strong_dashpots_inside_the_damped_limit_trip_no_guard(tmp_path):
     native = run.run(scene, "verlet", tmp_path / "n", progress=False)
     assert native.status == "completed"
     s = native.series
-    energy = (s.ke_trans + s.ke_rot + s.elastic).to_numpy() / engine._kinetic0(scene)
+    energy = (s.ke_trans + s.ke_rot + s.elastic).to_numpy() / engine.kinetic0(scene)
     # passive (no rows): K + U never rises above its start (measured: 1.0, then down to 0.017); the guard allows 2
     assert energy.max() <= 1.0 + 1e-6 and energy[-1] < 0.1
     eng = engine.run(scene, "lammps", tmp_path / "e")
