@@ -47,7 +47,7 @@ def resolve_backends(names: list[str] | None, default: tuple[str, ...], registry
         return default
     bad = [n for n in names if n not in registry]
     if bad:
-        raise CompareError(f"backend = {bad[0]!r}: unknown (allowed: {', '.join(registry)})")
+        raise CompareError(f"backends = {bad[0]!r}: unknown backend (allowed: {', '.join(registry)})")
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
         raise CompareError(f"backends: {', '.join(twice)} named more than once")

@@ -111,8 +111,13 @@ def test_the_report_states_the_strain_an_adaptive_campaign_saved():
 def test_bad_profile_and_backend():
     with pytest.raises(CompareError, match=r"profile = 'huge': unknown profile \(allowed: quick, full, fixed-time, answer\)"):
         specs_for("huge", BACKENDS)
-    with pytest.raises(CompareError, match=r"backend = 'pfc3d': unknown"):
+    with pytest.raises(CompareError, match=r"^backends = 'pfc3d': unknown backend \(allowed: dgem, verlet,"):
         specs_for("quick", BACKENDS, ["dgem", "pfc3d"])
+    # the command line names the flag typed
+    p = subprocess.run([sys.executable, "-m", "harness", "compare", "--backends", "dgem,pfc3d"], capture_output=True,
+                       text=True)
+    assert p.returncode == 2 and p.stderr.startswith("error: --backends = 'pfc3d': unknown backend (allowed: ")
+    assert len(p.stderr.splitlines()) == 1
     p = subprocess.run([sys.executable, "-m", "harness", "compare", "--profile", "huge"], capture_output=True,
                        text=True)
     assert p.returncode == 2 and "unknown profile" in p.stderr and "Traceback" not in p.stderr
