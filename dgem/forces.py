@@ -78,10 +78,11 @@ def _pair_forces(law, law_params, state, pairs, motion, increment, start, end, o
     adds their forces to its own discs at once; a force on a disc of a later
     chunk waits in a spill list, added after every chunk is done, in chunk
     order, and each chunk's reductions are added in chunk order.  So the
-    result depends neither on how many threads run the chunks (in parallel,
-    except when linearisations are written: their rows follow the chunk
-    order) nor on which slots hold the discs: every sum runs in an order
-    of ranks.
+    result depends neither on how many threads run the chunks (in parallel)
+    nor on which slots hold the discs: every sum runs in an order of ranks.
+    Chunk c's linearisation rows are ``linear.tan[first[c]:first[c] +
+    rows[c]]`` (chunks.first, chunks.rows; :func:`dgem.state.tangent_rows`),
+    read chunk after chunk: the pairs' order.
     """
     n = state.x.shape[0]
     npairs = pairs.n[0]
@@ -101,6 +102,11 @@ def _pair_forces(law, law_params, state, pairs, motion, increment, start, end, o
                             Span(0, npairs, 0, n, 0, 0), chunks)  # one chunk: no spill
         if need_tangent:
             linear.ntan[0] = nt
+            chunks.first[0] = 0
+            chunks.first[1] = npairs
+            chunks.bounds[0] = 0
+            chunks.bounds[1] = n
+            chunks.rows[0] = nt
         return
     rank = ranks(state, pairs)
     bounds = chunks.bounds
@@ -122,17 +128,21 @@ def _pair_forces(law, law_params, state, pairs, motion, increment, start, end, o
     for c in range(nchunk):
         _clear_sums(chunk_sums[c])
     spilled = chunks.spilled
-    if need_tangent:
-        nt = 0
+    if need_tangent and chunks.threads[0] <= 1:
+        # the Newton solver on one thread: the chunks in one loop (the same bits, no parallel loop's start)
         for c in range(nchunk):
             got = _pair_range(law, law_params, state, pairs, motion, increment, start, end,
                               Forces(fx, fy, tq, fscale, chunk_sums[c]), options, linear,
-                              Span(first[c], first[c + 1], bounds[c], bounds[c + 1], first[c], nt), chunks)
-            nt = got[0]
+                              Span(first[c], first[c + 1], bounds[c], bounds[c + 1], first[c], first[c]), chunks)
+            chunks.rows[c] = got[0] - first[c]
             spilled[c] = got[1]
-        linear.ntan[0] = nt
     else:
         _pair_chunks(law, law_params, state, pairs, motion, increment, start, end, out, options, linear, chunks)
+    if need_tangent:
+        nt = 0
+        for c in range(nchunk):
+            nt += chunks.rows[c]
+        linear.ntan[0] = nt
     spill = chunks.spill  # a chunk's entries from its first pair's index on
     spill_to = chunks.to
     for c in range(nchunk):
@@ -149,9 +159,11 @@ def _pair_forces(law, law_params, state, pairs, motion, increment, start, end, o
 @njit(cache=True, parallel=True)
 def _pair_chunks(law, law_params, state, pairs, motion, increment, start, end, out, options, linear, chunks):
     """:func:`_pair_range` of each chunk c (pairs chunks.first[c]..first[c+1]-1,
-    discs of ranks chunks.bounds[c]..bounds[c+1]-1) without linearisations,
-    its reductions into chunks.sums[c] and its spill count into
-    chunks.spilled[c], the chunks over threads (prange); the arguments as
+    discs of ranks chunks.bounds[c]..bounds[c+1]-1), its reductions into
+    chunks.sums[c], its spill count into chunks.spilled[c] and, when
+    linearisations are written, its rows into ``linear.tan`` from row
+    chunks.first[c] on (a chunk has at most one row per pair) and their count
+    into chunks.rows[c]; the chunks over threads (prange); the arguments as
     :func:`_pair_forces`'s."""
     # The arrays the loop writes are read out of their structs first: with
     # ``chunks.spilled[c] = ...`` inside the prange (numba 0.68) the run's bits
@@ -160,11 +172,13 @@ def _pair_chunks(law, law_params, state, pairs, motion, increment, start, end, o
     bounds = chunks.bounds
     chunk_sums = chunks.sums
     spilled = chunks.spilled
+    rows = chunks.rows
     fx, fy, tq, fscale = out.fx, out.fy, out.tq, out.fscale
     for c in prange(chunk_count(state.x.shape[0])):
         got = _pair_range(law, law_params, state, pairs, motion, increment, start, end,
                           Forces(fx, fy, tq, fscale, chunk_sums[c]), options, linear,
-                          Span(first[c], first[c + 1], bounds[c], bounds[c + 1], first[c], 0), chunks)
+                          Span(first[c], first[c + 1], bounds[c], bounds[c + 1], first[c], first[c]), chunks)
+        rows[c] = got[0] - first[c]
         spilled[c] = got[1]
 
 

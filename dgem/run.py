@@ -326,9 +326,9 @@ def max_threads() -> int:
 
 def set_threads(threads: int) -> None:
     """Threads of the native kernels that run in parallel (the neighbour
-    build and the pair loop above 2 config.BUILD_CHUNK_DISCS discs,
-    docs/architecture.md "Threads"): 1 up to :func:`max_threads`.  No
-    result depends on it."""
+    build, the pair loop and the Newton solver's linear algebra above 2
+    config.BUILD_CHUNK_DISCS discs, docs/architecture.md "Threads"): 1 up
+    to :func:`max_threads`.  No result depends on it."""
     import numba
 
     top = max_threads()
@@ -469,6 +469,7 @@ class _Runner:
 
     def advance(self, nsteps: int) -> tuple[int, int]:
         rc = self.rc
+        self.work.chunks.threads[0] = kernel_threads()  # the Newton solver's chunked passes (state.Chunks)
         return _advance(self.kernel, self.state, self.pairs, self.work, self.law, self.law_params, rc.dt, self.L,
                         self.skin, self.step_params, self.step, nsteps, float(self.scene.boundary.rate), self.reynolds,
                         bool(self.scene.run.stop_at_separation), config.MAX_OVERLAP_FRACTION,

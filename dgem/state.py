@@ -150,7 +150,13 @@ class Chunks(NamedTuple):
     SUMS, each chunk's reductions; ``spill`` (C, 4) forces on discs of later
     chunks, ``to`` (C,) their discs, ``spilled`` (K,) entries per chunk
     (C = 0 for a cell of one chunk, which never spills); ``discs`` (K,)
-    records of DISC_SUMS, each chunk's sums over its discs (observables._disc_sums).
+    records of DISC_SUMS, each chunk's sums over its discs (observables._disc_sums);
+    ``rows`` (K,) each chunk's linearisation rows of the last evaluation
+    that wrote them, which start at its first pair's index (tangent_rows);
+    ``dots`` (K,) each chunk's part of a dot product (the Newton solver's);
+    ``threads`` (1,) the threads the Newton solver's chunked passes may run
+    on (run._Runner sets it before each advance: numba's count cannot be
+    read in a cached kernel; no bit depends on it).
     """
 
     bounds: np.ndarray
@@ -160,6 +166,9 @@ class Chunks(NamedTuple):
     to: np.ndarray
     spilled: np.ndarray
     discs: np.ndarray
+    rows: np.ndarray
+    dots: np.ndarray
+    threads: np.ndarray
 
 
 class StepParams(NamedTuple):
@@ -233,8 +242,9 @@ class Linearisation(NamedTuple):
     """The Newton solver's view of the contacts (forces._pair_forces):
     ``mask`` (C,) frozen contacts; when ``tan`` ((C,) records of TANGENT) is
     not empty, each touching contact's linearisation goes to a record of it,
-    its pair to ``tk`` (C,) and their count to ``ntan`` (1,); ``cv`` (1/s) the
-    end velocity's derivative by the increment."""
+    its pair to ``tk`` (C,) and their count to ``ntan`` (1,), each chunk's
+    from its first pair's index on (Chunks.rows, tangent_rows); ``cv`` (1/s)
+    the end velocity's derivative by the increment."""
 
     mask: np.ndarray
     tan: np.ndarray
@@ -289,7 +299,16 @@ def make_chunks(n: int, capacity: int) -> Chunks:
     c = capacity if chunk_count(n) > 1 else 0
     return Chunks(bounds=np.zeros(k + 1, np.int64), first=np.zeros(k + 1, np.int64), sums=np.zeros(k, SUMS),
                   spill=np.zeros((c, 4)), to=np.zeros(c, np.int64), spilled=np.zeros(k, np.int64),
-                  discs=np.zeros(k, DISC_SUMS))
+                  discs=np.zeros(k, DISC_SUMS), rows=np.zeros(k, np.int64),
+                  dots=np.zeros(k), threads=np.ones(1, np.int64))
+
+
+def tangent_rows(n: int, chunks: Chunks) -> np.ndarray:
+    """Indices of the linearisation rows (Work.tan, Work.tk) the last
+    evaluation of a cell of ``n`` discs wrote, in the pairs' order: chunk
+    c's ``rows[c]`` rows from its first pair's index ``first[c]`` on."""
+    return np.concatenate([np.arange(chunks.first[c], chunks.first[c] + chunks.rows[c])
+                           for c in range(chunk_count(n))]).astype(np.int64)
 
 
 class Work(NamedTuple):

@@ -257,3 +257,40 @@ def step_matrix_ref(tan, tk, pi, pj, kind, r, m, inertia, ca, kscale):
         K += t["knn"] * np.outer(bn, bn) + t["ftd"] * np.outer(bn, bt) - t["fnd"] * np.outer(bt, bt)
         K += np.outer(bt - lev, t["ktt"] * bs + t["ktn"] * bn) - np.outer(g, bn)
     return S + kscale * K
+
+
+def step_product_ref(tan, tk, pi, pj, kind, r, m, inertia, ca, kscale, v):
+    """``S v`` for the step matrix of :func:`step_matrix_ref`, assembled row
+    by row on the six unknowns of each contact's two discs (for cells too
+    large for the dense matrix)."""
+    free = np.asarray(kind) == 0
+    n = len(r)
+    diag = np.ones(3 * n)
+    diag[0::3] = np.where(free, m * ca, 1.0)
+    diag[1::3] = np.where(free, m * ca, 1.0)
+    diag[2::3] = np.where(free, inertia / np.asarray(r) ** 2 * ca, 1.0)
+    out = diag * v
+    for c in range(len(tk)):
+        t = tan[c]
+        i, j = pi[tk[c]], pj[tk[c]]
+        idx = np.r_[3 * i:3 * i + 3, 3 * j:3 * j + 3]
+        nv = np.array([t["nx"], t["ny"]])
+        tv = np.array([-nv[1], nv[0]])
+        bn, bt, bs, lev, g = (np.zeros(6) for _ in range(5))
+        for side, (q, sign, s_arc, t_arc, l_arc) in enumerate(((i, 1.0, t["si"], t["ti"], t["li"]),
+                                                               (j, -1.0, t["sj"], t["tj"], t["lj"]))):
+            if not free[q]:
+                continue
+            o = 3 * side
+            bn[o:o + 2] = sign * nv
+            bt[o:o + 2] = sign * tv
+            bs[o:o + 2] = sign * tv
+            bs[o + 2] = -s_arc
+            lev[o + 2] = t_arc
+            g[o + 2] = l_arc
+        local = v[idx]
+        kv = (t["knn"] * bn * (bn @ local) + t["ftd"] * bn * (bt @ local) - t["fnd"] * bt * (bt @ local)
+              + (bt - lev) * ((t["ktt"] * bs + t["ktn"] * bn) @ local) - g * (bn @ local))
+        rows_free = np.repeat([free[i], free[j]], 3)
+        out[idx] += kscale * np.where(rows_free, kv, 0.0)
+    return out

@@ -12,7 +12,7 @@ import pytest
 
 from dgem import builders, config, contact, forces, neighbours
 from dgem.state import (SUMS, TANGENT, Forces, History, Linearisation, Motion, PairOptions, Span, make_chunks,
-                        make_pairs, make_work, record, record_floats)
+                        make_pairs, make_work, record, record_floats, tangent_rows)
 
 from . import reference as ref
 from .cells import LAWS, PRM, NO_LINEARISATION, ONE_CHUNK, overlapping_cell
@@ -62,8 +62,9 @@ def test_pair_forces_match_reference(law):
 @pytest.mark.parametrize("tangents", [False, True])
 def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
     """Above 2 x BUILD_CHUNK_DISCS discs the pair loop runs the build's chunks
-    (in parallel without linearisations) and adds the forces on a later
-    chunk's discs afterwards: the same history, linearisations and touch
+    (in parallel; with linearisations, in plain loops on one thread) and
+    adds the forces on a later chunk's discs afterwards: the same history,
+    linearisations (in the pairs' order) and touch
     flags as one pass over all pairs (forces._pair_range), bit for bit;
     forces and sums to round-off (another order at the chunk edges); and
     the same bits on 1 and 2 threads."""
@@ -83,7 +84,7 @@ def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
     n = len(state.x)
     assert n >= 2 * config.BUILD_CHUNK_DISCS, "one chunk: the chunked loop is not exercised"
 
-    def evaluate(one_pass):
+    def evaluate(one_pass, threads=1):
         out = dict(hist=np.zeros_like(pairs.hist), touch=np.zeros_like(pairs.touch), fx=np.zeros(n), fy=np.zeros(n),
                    tq=np.zeros(n), fs=np.zeros(n), sums=record(SUMS), tan=np.zeros(k if tangents else 0, TANGENT),
                    tk=np.zeros(k, np.int64), ntan=np.zeros(1, np.int64))
@@ -96,8 +97,14 @@ def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
             nt, spilled = forces._pair_range(*args, Span(0, k, 0, n, 0, 0), ONE_CHUNK)
             assert spilled == 0
             out["ntan"][0] = nt
+            rows = np.arange(nt)
         else:
-            forces._pair_forces(*args, make_chunks(n, pairs.i.shape[0]))
+            chunks = make_chunks(n, pairs.i.shape[0])
+            chunks.threads[0] = threads  # the linearised pass: in plain loops on one thread, else in parallel
+            forces._pair_forces(*args, chunks)
+            rows = tangent_rows(n, chunks)
+        # each chunk's rows start at its first pair: compared in the pairs' order
+        out["tan"], out["tk"] = out["tan"][rows] if tangents else out["tan"], out["tk"][rows]
         return out
 
     one = evaluate(True)
@@ -106,7 +113,7 @@ def test_chunked_pair_forces_match_one_chunk_on_any_thread_count(tangents):
     for threads in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
         numba.set_num_threads(threads)
         try:
-            chunked.append(evaluate(False))
+            chunked.append(evaluate(False, threads))
         finally:
             numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     got = chunked[0]

@@ -15,8 +15,8 @@ from dgem.integrators import newton
 from dgem.run import run
 from dgem.runfolder import RunFolder
 from dgem.scene import Material
-from dgem.state import (SUMS, Forces, History, Linearisation, Motion, PairOptions, make_pairs, make_work, record,
-                        record_floats)
+from dgem.state import (SUMS, Forces, History, Linearisation, Motion, PairOptions, chunk_count, make_pairs, make_work,
+                        record, record_floats, tangent_rows)
 
 from . import reference as ref
 from .cells import overlapping_cell
@@ -269,3 +269,57 @@ def test_verlet_allocates_no_implicit_scratch_and_an_implicit_step_refuses_it():
         code, done = R.advance(1)
         assert (code, done) == (NO_SOLVER_ARRAYS, 0), method
         np.testing.assert_array_equal(R.state.x, x)
+
+
+def test_a_cell_of_several_chunks_solves_on_any_thread_count_with_the_same_bits():
+    """Above one chunk the linearised pair pass, the step matrix's product,
+    the dot products and GMRES's updates run over the chunks, on threads
+    when there are several: one thread and two give the same bits, the
+    linearisation rows are every touching contact in the pairs' order, and
+    the product matches a NumPy assembly of the step matrix."""
+    import numba
+
+    from dgem import run as run_mod
+
+    scene = builders.scaled_cell(5000, 0.7, 10.0, seed=8)
+    runner = run_mod._Runner(scene, run_mod.resolve(scene, INTEGRATORS["dgem"]))
+    runner.init()
+    assert runner.advance(3)[0] == 0
+    state, pairs, work = runner.state, runner.pairs, runner.work
+    n = len(state.x)
+    assert chunk_count(n) > 1, "one chunk: nothing is split"
+    rows = tangent_rows(n, work.chunks)
+    k = int(pairs.n[0])
+    touching = np.flatnonzero(work.touch[:k] != 0)
+    assert len(rows) == work.ntan[0] > 1000 and np.array_equal(work.tk[rows], touching)
+    ca = 1.0 / (BETA * runner.rc.dt ** 2)
+    newton._mass_term(state, work, ca)
+    newton._block_jacobi(state, pairs, work, 1.0)
+    v = np.random.default_rng(5).standard_normal(3 * n)
+    out = {}
+    threads = sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)})
+    try:
+        for t in threads:
+            numba.set_num_threads(t)
+            work.chunks.threads[0] = t
+            product = np.zeros(3 * n)
+            newton._matvec(state, pairs, work, 1.0, v, product)
+            dot = newton._dot(v, product, pairs.slot, True, work.chunks)
+            work.res[:] = v
+            mv = newton._gmres(state, pairs, work, 1.0, 1e-8, 60)
+            out[t] = (product, dot, work.sol.copy(), mv)
+    finally:
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    one = out[1]
+    for t in threads:
+        assert np.array_equal(out[t][0], one[0]) and out[t][1] == one[1] and np.array_equal(out[t][2], one[2])
+        assert out[t][3] == one[3]
+    want = ref.step_product_ref(work.tan[rows], work.tk[rows], pairs.i, pairs.j, state.kind, state.r, state.m,
+                                state.inertia, ca, 1.0, v)
+    np.testing.assert_allclose(one[0], want, rtol=0, atol=1e-12 * np.abs(want).max())
+    assert one[1] == pytest.approx(float(v @ one[0]), rel=1e-12)
+    # the solve: (S x - v) small against v (GMRES to eta 1e-8)
+    residual = ref.step_product_ref(work.tan[rows], work.tk[rows], pairs.i, pairs.j, state.kind, state.r, state.m,
+                                    state.inertia, ca, 1.0, one[2]) - v
+    assert np.linalg.norm(residual) <= 1e-7 * np.linalg.norm(v)
+

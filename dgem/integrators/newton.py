@@ -53,11 +53,11 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from numba import njit, prange
 
 from ..config import DGEM_ROUNDOFF, NEWTON_BACKTRACKS
 from ..forces import _trial_forces
-from ..state import Pairs, State, StepParams, Work
+from ..state import Pairs, State, StepParams, Work, chunk_count, rank_of, ranks
 from .picard import _begin
 from .status import NO_SOLVER_ARRAYS, OK, OVERFLOW
 
@@ -91,12 +91,14 @@ def _disc_stiffness(state: State, pairs: Pairs, work: Work):
     (N/m) of the last evaluation."""
     for q in range(state.x.shape[0]):
         work.kdisc[q] = 0.0
-    for c in range(work.ntan[0]):
-        k = work.tk[c]
-        row = work.tan[c]
-        kc = row.knn + row.ktt + abs(row.ktn)
-        work.kdisc[pairs.i[k]] += kc
-        work.kdisc[pairs.j[k]] += kc
+    chunks = work.chunks
+    for part in range(chunk_count(state.x.shape[0])):  # the rows in the pairs' order (forces._pair_forces)
+        for c in range(chunks.first[part], chunks.first[part] + chunks.rows[part]):
+            k = work.tk[c]
+            row = work.tan[c]
+            kc = row.knn + row.ktt + abs(row.ktn)
+            work.kdisc[pairs.i[k]] += kc
+            work.kdisc[pairs.j[k]] += kc
 
 
 @njit(cache=True, _nrt=False)
@@ -115,42 +117,143 @@ def _mass_term(state: State, work: Work, ca):
             work.mdiag[3 * q + 2] = 1.0
 
 
+@njit(cache=True, _nrt=False, inline="always")
+def _row_product(state: State, pairs: Pairs, tan, tk, kscale, v, c):
+    """Linearisation row ``c`` (of Work.tan, Work.tk)'s part of :func:`_matvec`:
+    its discs i and j, whether each is free (a boundary disc's rows are the
+    identity), and ``kscale`` times the change of the force on i (x, y; N)
+    and of both torques over the radius (N) for the unknowns ``v``."""
+    k = tk[c]
+    i = pairs.i[k]
+    j = pairs.j[k]
+    fi = state.kind[i] == 0
+    fj = state.kind[j] == 0
+    ux = 0.0
+    uy = 0.0
+    ai = 0.0
+    aj = 0.0
+    if fi:
+        ux += v[3 * i]
+        uy += v[3 * i + 1]
+        ai = v[3 * i + 2]
+    if fj:
+        ux -= v[3 * j]
+        uy -= v[3 * j + 1]
+        aj = v[3 * j + 2]
+    gx, gy, gi, gj = _response(tan, c, ux, uy, ai, aj)
+    return i, j, fi, fj, kscale * gx, kscale * gy, kscale * gi, kscale * gj
+
+
 @njit(cache=True, _nrt=False)
 def _matvec(state: State, pairs: Pairs, work: Work, kscale, v, out):
     """``out = (work.mdiag + kscale K) v`` over the 3N unknowns (x, y, r theta
     per disc; rows: identity), K the contact stiffness of the last
-    evaluation's linearisation (N/m)."""
+    evaluation's linearisation (N/m).
+
+    Each disc's entries take the mass term, then its rows' products in the
+    rows' order (the pairs' order).  On several threads, in a cell of
+    several chunks (:func:`_matvec_chunks`), in that same order: the same
+    bits on any thread count."""
+    chunks = work.chunks
+    nchunk = chunk_count(state.x.shape[0])
+    if nchunk > 1 and chunks.threads[0] > 1:
+        _matvec_chunks(state, pairs, chunks, work.tan, work.tk, work.mdiag, kscale, v, out)
+        return
     md = work.mdiag
     for a in range(v.shape[0]):
         out[a] = md[a] * v[a]
-    tan = work.tan
-    for c in range(work.ntan[0]):
-        k = work.tk[c]
-        i = pairs.i[k]
-        j = pairs.j[k]
-        fi = state.kind[i] == 0
-        fj = state.kind[j] == 0
-        ux = 0.0
-        uy = 0.0
-        ai = 0.0
-        aj = 0.0
-        if fi:
-            ux += v[3 * i]
-            uy += v[3 * i + 1]
-            ai = v[3 * i + 2]
-        if fj:
-            ux -= v[3 * j]
-            uy -= v[3 * j + 1]
-            aj = v[3 * j + 2]
-        gx, gy, gi, gj = _response(tan, c, ux, uy, ai, aj)
-        if fi:
-            out[3 * i] -= kscale * gx
-            out[3 * i + 1] -= kscale * gy
-            out[3 * i + 2] -= kscale * gi
-        if fj:
-            out[3 * j] += kscale * gx
-            out[3 * j + 1] += kscale * gy
-            out[3 * j + 2] -= kscale * gj
+    for part in range(nchunk):
+        for c in range(chunks.first[part], chunks.first[part] + chunks.rows[part]):
+            i, j, fi, fj, gx, gy, gi, gj = _row_product(state, pairs, work.tan, work.tk, kscale, v, c)
+            if fi:
+                out[3 * i] -= gx
+                out[3 * i + 1] -= gy
+                out[3 * i + 2] -= gi
+            if fj:
+                out[3 * j] += gx
+                out[3 * j + 1] += gy
+                out[3 * j + 2] -= gj
+
+
+@njit(cache=True, _nrt=False)
+def _matvec_part(state: State, pairs: Pairs, chunks, tan, tk, mdiag, kscale, v, out, part, own):
+    """Chunk ``part``'s share of :func:`_matvec_chunks`.  ``own`` False: the
+    mass term of its own discs (ranks bounds[part]..bounds[part+1]-1), and
+    its rows' products on later chunks' discs written to the spill list from
+    entry first[part] on (chunks.spill columns 0-2, chunks.to), their count
+    to chunks.spilled[part]; ``own`` True: its rows' products on its own
+    discs, added in the rows' order.  (The smaller rank of a row's pair is
+    always the chunk's own: at most one spill per row.)  Work's fields come
+    loose: a parallel loop takes no struct that holds another."""
+    own0 = chunks.bounds[part]
+    own1 = chunks.bounds[part + 1]
+    rank = ranks(state, pairs)
+    first = chunks.first[part]
+    if not own:
+        if pairs.ordered[0] != 0:  # rank = slot: the own discs' entries in one run
+            for a in range(3 * own0, 3 * own1):
+                out[a] = mdiag[a] * v[a]
+        else:
+            for t in range(own0, own1):
+                q = pairs.slot[t]
+                out[3 * q] = mdiag[3 * q] * v[3 * q]
+                out[3 * q + 1] = mdiag[3 * q + 1] * v[3 * q + 1]
+                out[3 * q + 2] = mdiag[3 * q + 2] * v[3 * q + 2]
+    spill = chunks.spill
+    spill_to = chunks.to
+    m = first
+    for c in range(first, first + chunks.rows[part]):
+        k = tk[c]
+        mine_i = rank_of(rank, pairs.i[k]) < own1
+        mine_j = rank_of(rank, pairs.j[k]) < own1
+        if not own and mine_i and mine_j:
+            continue
+        i, j, fi, fj, gx, gy, gi, gj = _row_product(state, pairs, tan, tk, kscale, v, c)
+        if fi and mine_i == own:
+            if own:
+                out[3 * i] -= gx
+                out[3 * i + 1] -= gy
+                out[3 * i + 2] -= gi
+            else:
+                spill_to[m] = i
+                spill[m, 0] = -gx
+                spill[m, 1] = -gy
+                spill[m, 2] = -gi
+                m += 1
+        if fj and mine_j == own:
+            if own:
+                out[3 * j] += gx
+                out[3 * j + 1] += gy
+                out[3 * j + 2] -= gj
+            else:
+                spill_to[m] = j
+                spill[m, 0] = gx
+                spill[m, 1] = gy
+                spill[m, 2] = -gj
+                m += 1
+    return m - first
+
+
+@njit(cache=True, parallel=True)
+def _matvec_chunks(state: State, pairs: Pairs, chunks, tan, tk, mdiag, kscale, v, out):
+    """:func:`_matvec` over threads, in three passes that keep its order of
+    sums: each chunk's mass terms and products on later chunks' discs
+    (spilled; few: the pairs across a chunk's edge), then the spilled ones
+    added in chunk order, then each chunk's products on its own discs.  A
+    disc of chunk c thus takes its mass term, the rows of earlier chunks
+    and then those of its own, each in the rows' order, as in one loop."""
+    spilled = chunks.spilled  # read out of its struct first (as forces._pair_chunks)
+    nchunk = chunk_count(state.x.shape[0])
+    for part in prange(nchunk):
+        spilled[part] = _matvec_part(state, pairs, chunks, tan, tk, mdiag, kscale, v, out, part, False)
+    for part in range(nchunk):
+        for m in range(chunks.first[part], chunks.first[part] + spilled[part]):
+            q = chunks.to[m]
+            out[3 * q] += chunks.spill[m, 0]
+            out[3 * q + 1] += chunks.spill[m, 1]
+            out[3 * q + 2] += chunks.spill[m, 2]
+    for part in prange(nchunk):
+        _matvec_part(state, pairs, chunks, tan, tk, mdiag, kscale, v, out, part, True)
 
 
 @njit(cache=True, _nrt=False)
@@ -166,41 +269,43 @@ def _block_jacobi(state: State, pairs: Pairs, work: Work, kscale):
         blk[q, 4] = work.mdiag[3 * q + 1]
         blk[q, 8] = work.mdiag[3 * q + 2]
     tan = work.tan
-    for c in range(work.ntan[0]):
-        k = work.tk[c]
-        row = tan[c]
-        nx = row.nx
-        ny = row.ny
-        tx = -ny
-        ty = nx
-        knn = row.knn
-        ktt = row.ktt
-        ktn = row.ktn
-        ftd = row.ftd
-        # the translational block, the same for both discs (docs/dgem-step.md):
-        # knn n n' + ftd n t' + (ktt - fnd) t t' + ktn t n'
-        kg = ktt - row.fnd
-        bxx = kscale * (knn * nx * nx + ftd * nx * tx + kg * tx * tx + ktn * tx * nx)
-        bxy = kscale * (knn * nx * ny + ftd * nx * ty + kg * tx * ty + ktn * tx * ny)
-        byx = kscale * (knn * ny * nx + ftd * ny * tx + kg * ty * tx + ktn * ty * nx)
-        byy = kscale * (knn * ny * ny + ftd * ny * ty + kg * ty * ty + ktn * ty * ny)
-        for side in range(2):
-            q = pairs.i[k] if side == 0 else pairs.j[k]
-            if state.kind[q] != 0:
-                continue
-            sgn = 1.0 if side == 0 else -1.0  # the arc couples with the opposite sign on j
-            sa = row.si if side == 0 else row.sj
-            ta = row.ti if side == 0 else row.tj
-            la = row.li if side == 0 else row.lj
-            blk[q, 0] += bxx
-            blk[q, 1] += bxy
-            blk[q, 3] += byx
-            blk[q, 4] += byy
-            blk[q, 2] -= sgn * kscale * ktt * sa * tx
-            blk[q, 5] -= sgn * kscale * ktt * sa * ty
-            blk[q, 6] -= sgn * kscale * (ta * ktt * tx + (ta * ktn + la) * nx)
-            blk[q, 7] -= sgn * kscale * (ta * ktt * ty + (ta * ktn + la) * ny)
-            blk[q, 8] += kscale * ta * ktt * sa
+    chunks = work.chunks
+    for part in range(chunk_count(n)):  # the rows in the pairs' order
+        for c in range(chunks.first[part], chunks.first[part] + chunks.rows[part]):
+            k = work.tk[c]
+            row = tan[c]
+            nx = row.nx
+            ny = row.ny
+            tx = -ny
+            ty = nx
+            knn = row.knn
+            ktt = row.ktt
+            ktn = row.ktn
+            ftd = row.ftd
+            # the translational block, the same for both discs (docs/dgem-step.md):
+            # knn n n' + ftd n t' + (ktt - fnd) t t' + ktn t n'
+            kg = ktt - row.fnd
+            bxx = kscale * (knn * nx * nx + ftd * nx * tx + kg * tx * tx + ktn * tx * nx)
+            bxy = kscale * (knn * nx * ny + ftd * nx * ty + kg * tx * ty + ktn * tx * ny)
+            byx = kscale * (knn * ny * nx + ftd * ny * tx + kg * ty * tx + ktn * ty * nx)
+            byy = kscale * (knn * ny * ny + ftd * ny * ty + kg * ty * ty + ktn * ty * ny)
+            for side in range(2):
+                q = pairs.i[k] if side == 0 else pairs.j[k]
+                if state.kind[q] != 0:
+                    continue
+                sgn = 1.0 if side == 0 else -1.0  # the arc couples with the opposite sign on j
+                sa = row.si if side == 0 else row.sj
+                ta = row.ti if side == 0 else row.tj
+                la = row.li if side == 0 else row.lj
+                blk[q, 0] += bxx
+                blk[q, 1] += bxy
+                blk[q, 3] += byx
+                blk[q, 4] += byy
+                blk[q, 2] -= sgn * kscale * ktt * sa * tx
+                blk[q, 5] -= sgn * kscale * ktt * sa * ty
+                blk[q, 6] -= sgn * kscale * (ta * ktt * tx + (ta * ktn + la) * nx)
+                blk[q, 7] -= sgn * kscale * (ta * ktt * ty + (ta * ktn + la) * ny)
+                blk[q, 8] += kscale * ta * ktt * sa
     for q in range(n):
         a = blk[q, 0]
         b = blk[q, 1]
@@ -234,10 +339,9 @@ def _block_jacobi(state: State, pairs: Pairs, work: Work, kscale):
         blk[q, 8] = (a * e - b * d) * s
 
 
-@njit(cache=True, _nrt=False)
-def _precondition(pinv, v, out):
-    """``out = P^-1 v`` with the block-Jacobi inverse ``pinv`` (N, 9)."""
-    for q in range(pinv.shape[0]):
+@njit(cache=True, _nrt=False, inline="always")
+def _precondition_range(pinv, v, out, q0, q1):
+    for q in range(q0, q1):
         a = v[3 * q]
         b = v[3 * q + 1]
         c = v[3 * q + 2]
@@ -246,35 +350,66 @@ def _precondition(pinv, v, out):
         out[3 * q + 2] = pinv[q, 6] * a + pinv[q, 7] * b + pinv[q, 8] * c
 
 
-@njit(cache=True, _nrt=False)
-def _dot(u, v, slot, ordered):
-    """``u . v`` of two vectors of the 3N unknowns (3 per disc), summed in
-    the order of ranks: entry p of that order (the disc of rank p // 3,
-    component p % 3) goes to partial sum p % 4, the last 3N mod 4 entries to
-    the first.  ``slot`` (N,) the slot of each rank (Pairs.slot);
-    ``ordered``: every slot holds its rank, and the entries are read in
-    place.  A fixed order, so the same bits on any machine and in any slots,
-    and four independent chains for speed."""
+@njit(cache=True, parallel=True)
+def _precondition_threads(pinv, v, out):
+    n = pinv.shape[0]
+    nchunk = chunk_count(n)
+    for c in prange(nchunk):
+        _precondition_range(pinv, v, out, c * n // nchunk, (c + 1) * n // nchunk)
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _precondition(pinv, v, out, threads):
+    """``out = P^-1 v`` with the block-Jacobi inverse ``pinv`` (N, 9), each
+    disc's block alone (over threads when ``threads``: the same bits)."""
+    if threads:
+        _precondition_threads(pinv, v, out)
+    else:
+        _precondition_range(pinv, v, out, 0, pinv.shape[0])
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _dot_lanes(u, v):
+    """``u . v`` with entry p added to partial sum p % 4, the last
+    (length mod 4) entries to the first (four independent chains)."""
     n = u.shape[0]
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
     s3 = 0.0
+    a = 0
+    while a + 4 <= n:
+        s0 += u[a] * v[a]
+        s1 += u[a + 1] * v[a + 1]
+        s2 += u[a + 2] * v[a + 2]
+        s3 += u[a + 3] * v[a + 3]
+        a += 4
+    while a < n:
+        s0 += u[a] * v[a]
+        a += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit(cache=True, _nrt=False)
+def _dot_range(u, v, slot, ordered, t0, t1):
+    """``u . v`` over the entries of the discs of ranks t0..t1-1 (3 each, of
+    two vectors of the 3N unknowns), summed in the order of ranks: entry p
+    of that range (the disc of rank t0 + p // 3, component p % 3) goes to
+    partial sum p % 4, the last (3 (t1 - t0)) mod 4 entries to the first.
+    ``slot`` (N,) the slot of each rank (Pairs.slot); ``ordered``: every
+    slot holds its rank, and the entries are read in place.  A fixed order,
+    so the same bits on any machine and in any slots."""
     if ordered:
-        a = 0
-        while a + 4 <= n:
-            s0 += u[a] * v[a]
-            s1 += u[a + 1] * v[a + 1]
-            s2 += u[a + 2] * v[a + 2]
-            s3 += u[a + 3] * v[a + 3]
-            a += 4
-        while a < n:
-            s0 += u[a] * v[a]
-            a += 1
-        return (s0 + s1) + (s2 + s3)
-    n4 = n - n % 4
+        # a view from 0: the loop from a start known only at run time ran at half the speed
+        return _dot_lanes(u[3 * t0:3 * t1], v[3 * t0:3 * t1])
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    count = 3 * (t1 - t0)
+    n4 = count - count % 4
     p = 0
-    for t in range(slot.shape[0]):
+    for t in range(t0, t1):
         b = 3 * slot[t]
         for c in range(3):
             e = u[b + c] * v[b + c]
@@ -291,10 +426,139 @@ def _dot(u, v, slot, ordered):
     return (s0 + s1) + (s2 + s3)
 
 
+@njit(cache=True, parallel=True)
+def _dot_chunks(u, v, slot, ordered, parts):
+    """``parts[c]`` = :func:`_dot_range` over chunk c's ranks (c n // K to
+    (c + 1) n // K, as the pair loop's chunks), the chunks over threads."""
+    n = slot.shape[0]
+    nchunk = chunk_count(n)
+    for c in prange(nchunk):
+        parts[c] = _dot_range(u, v, slot, ordered, c * n // nchunk, (c + 1) * n // nchunk)
+
+
 @njit(cache=True, _nrt=False)
-def _norm(v, slot, ordered):
+def _dot(u, v, slot, ordered, chunks):
+    """``u . v`` of two vectors of the 3N unknowns in the order of ranks
+    (:func:`_dot_range`): over all N discs in a cell of one chunk; above
+    one, each chunk's sum (into ``chunks.dots``; over threads when
+    ``chunks.threads`` says so), then their sum in chunk order.  The same
+    bits on any thread count."""
+    n = slot.shape[0]
+    nchunk = chunk_count(n)
+    if nchunk == 1:
+        return _dot_range(u, v, slot, ordered, 0, n)
+    parts = chunks.dots
+    if chunks.threads[0] > 1:
+        _dot_chunks(u, v, slot, ordered, parts)
+    else:
+        for c in range(nchunk):
+            parts[c] = _dot_range(u, v, slot, ordered, c * n // nchunk, (c + 1) * n // nchunk)
+    total = 0.0
+    for c in range(nchunk):
+        total += parts[c]
+    return total
+
+
+@njit(cache=True, _nrt=False)
+def _norm(v, slot, ordered, chunks):
     """The 2-norm of ``v`` (arguments of :func:`_dot`)."""
-    return math.sqrt(_dot(v, v, slot, ordered))
+    return math.sqrt(_dot(v, v, slot, ordered, chunks))
+
+
+# GMRES's vector updates, elementwise: over threads (``threads``) in a cell
+# of several chunks on several threads, the same bits as in one loop (no
+# entry depends on another); in one loop otherwise (a parallel loop's start
+# costs more than a paper cell's whole update)
+
+@njit(cache=True, parallel=True)
+def _sub_scaled_threads(y, h, x):
+    for a in prange(y.shape[0]):
+        y[a] -= h * x[a]
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _sub_scaled(y, h, x, threads):
+    """``y -= h x``."""
+    if threads:
+        _sub_scaled_threads(y, h, x)
+        return
+    for a in range(y.shape[0]):
+        y[a] -= h * x[a]
+
+
+@njit(cache=True, parallel=True)
+def _divide_threads(y, x, d):
+    for a in prange(y.shape[0]):
+        y[a] = x[a] / d
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _divide(y, x, d, threads):
+    """``y = x / d`` (y may be x)."""
+    if threads:
+        _divide_threads(y, x, d)
+        return
+    for a in range(y.shape[0]):
+        y[a] = x[a] / d
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _combine_range(y, basis, coef, used, a0, a1):
+    for a in range(a0, a1):
+        y[a] = 0.0
+    for q in range(used):  # row by row: the basis is read in its memory order
+        w = coef[q, 2]
+        for a in range(a0, a1):
+            y[a] += basis[q, a] * w
+
+
+@njit(cache=True, parallel=True)
+def _combine_threads(y, basis, coef, used):
+    n = y.shape[0]
+    parts = 8
+    for c in prange(parts):
+        _combine_range(y, basis, coef, used, c * n // parts, (c + 1) * n // parts)
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _combine(y, basis, coef, used, threads):
+    """``y = sum_q basis[q] coef[q, 2]`` over q < used, each entry summed in q order."""
+    if threads:
+        _combine_threads(y, basis, coef, used)
+    else:
+        _combine_range(y, basis, coef, used, 0, y.shape[0])
+
+
+@njit(cache=True, parallel=True)
+def _add_threads(y, x):
+    for a in prange(y.shape[0]):
+        y[a] += x[a]
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _add(y, x, threads):
+    """``y += x``."""
+    if threads:
+        _add_threads(y, x)
+        return
+    for a in range(y.shape[0]):
+        y[a] += x[a]
+
+
+@njit(cache=True, parallel=True)
+def _subtract_from_threads(y, x):
+    for a in prange(y.shape[0]):
+        y[a] = x[a] - y[a]
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _subtract_from(y, x, threads):
+    """``y = x - y``."""
+    if threads:
+        _subtract_from_threads(y, x)
+        return
+    for a in range(y.shape[0]):
+        y[a] = x[a] - y[a]
 
 
 @njit(cache=True, _nrt=False)
@@ -318,34 +582,33 @@ def _gmres(state: State, pairs: Pairs, work: Work, kscale, eta, max_matvec):
         r[a] = b[a]
     slot = pairs.slot
     ordered = pairs.ordered[0] != 0
-    bnorm = _norm(b, slot, ordered)
+    chunks = work.chunks
+    threads = chunk_count(state.x.shape[0]) > 1 and chunks.threads[0] > 1
+    bnorm = _norm(b, slot, ordered, chunks)
     if bnorm == 0.0:
         return 0
     target = eta * bnorm
     beta = bnorm
     mv = 0
     while True:
-        for a in range(n3):
-            V[0, a] = r[a] / beta
+        _divide(V[0], r, beta, threads)
         for q in range(m + 1):
             rot[q, 2] = 0.0
         rot[0, 2] = beta
         used = 0
         done = False
         for k in range(m):
-            _precondition(work.pinv, V[k], z)
+            _precondition(work.pinv, V[k], z, threads)
             _matvec(state, pairs, work, kscale, z, V[k + 1])
             mv += 1
             for q in range(k + 1):  # modified Gram-Schmidt
-                h = _dot(V[q], V[k + 1], slot, ordered)
+                h = _dot(V[q], V[k + 1], slot, ordered, chunks)
                 H[q, k] = h
-                for a in range(n3):
-                    V[k + 1, a] -= h * V[q, a]
-            hn = _norm(V[k + 1], slot, ordered)
+                _sub_scaled(V[k + 1], h, V[q], threads)
+            hn = _norm(V[k + 1], slot, ordered, chunks)
             H[k + 1, k] = hn
             if hn > 0.0:
-                for a in range(n3):
-                    V[k + 1, a] /= hn
+                _divide(V[k + 1], V[k + 1], hn, threads)
             for q in range(k):  # earlier rotations on the new column
                 t = rot[q, 0] * H[q, k] + rot[q, 1] * H[q + 1, k]
                 H[q + 1, k] = -rot[q, 1] * H[q, k] + rot[q, 0] * H[q + 1, k]
@@ -368,22 +631,15 @@ def _gmres(state: State, pairs: Pairs, work: Work, kscale, eta, max_matvec):
             for p in range(q + 1, used):
                 total -= H[q, p] * rot[p, 2]
             rot[q, 2] = total / H[q, q]
-        for a in range(n3):
-            r[a] = 0.0
-        for q in range(used):
-            y = rot[q, 2]
-            for a in range(n3):
-                r[a] += V[q, a] * y
-        _precondition(work.pinv, r, z)
-        for a in range(n3):
-            x[a] += z[a]
+        _combine(r, V, rot, used, threads)
+        _precondition(work.pinv, r, z, threads)
+        _add(x, z, threads)
         if done:
             return mv
         _matvec(state, pairs, work, kscale, x, r)  # restart from the true residual
         mv += 1
-        for a in range(n3):
-            r[a] = b[a] - r[a]
-        beta = _norm(r, slot, ordered)
+        _subtract_from(r, b, threads)
+        beta = _norm(r, slot, ordered, chunks)
         if beta <= target or mv >= max_matvec:
             return mv
 
@@ -442,10 +698,12 @@ def _balance_momentum(state: State, pairs: Pairs, work: Work, ca):
     is not zero and the shift would undo part of the Newton correction (the
     mean mode would converge as the fixed point does), so nothing is done.
     ``ca = 1 / (beta dt^2)``."""
-    for c in range(work.ntan[0]):
-        k = work.tk[c]
-        if state.kind[pairs.i[k]] != 0 or state.kind[pairs.j[k]] != 0:
-            return
+    chunks = work.chunks
+    for part in range(chunk_count(state.x.shape[0])):
+        for c in range(chunks.first[part], chunks.first[part] + chunks.rows[part]):
+            k = work.tk[c]
+            if state.kind[pairs.i[k]] != 0 or state.kind[pairs.j[k]] != 0:
+                return
     mass = 0.0
     ex = 0.0
     ey = 0.0
@@ -632,7 +890,7 @@ def _step(state: State, pairs: Pairs, work: Work, law, law_params, dt, L, skin, 
         # opening or closing any contact is halved (at most NEWTON_BACKTRACKS
         # times) and the halved point evaluated; a status change raises it
         # legitimately (a new contact's force), and the status rules handle it
-        rnorm = _norm(work.res, pairs.slot, pairs.ordered[0] != 0)
+        rnorm = _norm(work.res, pairs.slot, pairs.ordered[0] != 0, work.chunks)
         if it > 1 and rnorm > rnorm_last and halvings < NEWTON_BACKTRACKS and \
                 not _status_changed(work, npairs):
             length *= 0.5
