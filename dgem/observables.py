@@ -78,9 +78,9 @@ LEDGER = float_fields("work", "diss_viscous", "diss_friction", "impulse_x", "imp
 @njit(cache=True, _nrt=False)
 def _disc_range(m, inertia, vx, vy, w, y, kind, slot, rate, reynolds, t0, t1, out, c):
     """Sums over the interior discs of ranks t0..t1-1, in rank order, into
-    row c of ``out`` (columns ``D_*``): translational and rotational kinetic
-    energy (J) and, when ``reynolds``, sum m (v1 - rate y) v2 and sum m v1 v2
-    (kg m^2/s^2).  Arrays (N,) of State; ``slot`` (N,) the slot of each rank
+    ``out[c]`` (a record of state.DISC_SUMS): translational and rotational
+    kinetic energy ``kt, kr`` (J) and, when ``reynolds``, ``rs`` = sum m (v1 -
+    rate y) v2 and ``rst`` = sum m v1 v2 (kg m^2/s^2).  Arrays (N,) of State; ``slot`` (N,) the slot of each rank
     (Pairs.slot); rate (1/s)."""
     kt = 0.0
     kr = 0.0
