@@ -55,7 +55,7 @@ import math
 
 from numba import njit, prange
 
-from ..config import DGEM_ROUNDOFF, NEWTON_BACKTRACKS
+from ..config import BUILD_CHUNKS, DGEM_ROUNDOFF, NEWTON_BACKTRACKS
 from ..forces import _trial_forces
 from ..state import Pairs, State, StepParams, Work, chunk_count, rank_of, ranks
 from .picard import _begin
@@ -515,7 +515,7 @@ def _combine_range(y, basis, coef, used, a0, a1):
 @njit(cache=True, parallel=True)
 def _combine_threads(y, basis, coef, used):
     n = y.shape[0]
-    parts = 8
+    parts = BUILD_CHUNKS  # any split: each entry alone
     for c in prange(parts):
         _combine_range(y, basis, coef, used, c * n // parts, (c + 1) * n // parts)
 
