@@ -28,9 +28,9 @@ from .campaign import FIG5  # noqa: E402
 _SPEED = Normalize(0.0, 1.0)  # snapshot colours: speed over the wall speed
 
 
-def _save(fig, out: Path, name: str, table: pd.DataFrame) -> None:
+def _save(fig, out: Path, name: str, table: pd.DataFrame, rect=(0, 0, 1, 1)) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
+    fig.tight_layout(rect=rect)
     fig.savefig(out / f"{name}.png", dpi=110)
     plt.close(fig)
     table.to_csv(out / f"{name}.csv", index=False, float_format="%.6g")
@@ -369,6 +369,63 @@ def invariance(summary, bagnold, outcomes, out, backends):
     _save(fig, out, "invariance", pd.DataFrame(rows))
     return ("tau / gammadot^2 and the clustering index in each strain window, replica means with 95% CIs, one "
             "line per rate (gt_c: gammadot times the binary contact time); verdict 10 tests the collapse.")
+
+
+#: the answer figure's rows: the quantity (the stated tau estimator first) and its axis label
+_ANSWER_ROWS = {"tau": "tau (eq. 48)", "tau_volume": "tau (volume average)", "ratio": "tau_R / tau"}
+
+
+def answer_fit(levels: pd.DataFrame, answer: pd.DataFrame, quantity: str, out: Path, backends) -> str:
+    """The answer ladder per answer cell: each backend's steady mean over its
+    contact law's shared dt -> 0 limit, q_m(dt) / q0 - 1 in %, against dt /
+    dt0, measured at every level (95% CI over seeds, the limit's own
+    uncertainty included) with the fitted curve ``b k + c k^2`` of the joint
+    fit (comparisons.limit.joint_fit); the paper's dt dotted, +-1% shaded.
+    One column per cell; rows: steady tau by ``quantity`` (the estimator the
+    answer states) and tau_R / tau.  Writes ``answer_fit.png`` and
+    ``answer_fit.csv`` (the plotted points) and returns a short text."""
+    quantities = [quantity, "ratio"]
+    d = levels[levels.quantity.isin(quantities)]
+    cells = list(dict.fromkeys(zip(d.model, d.packing, d.rate)))
+    if not cells:
+        raise ValueError("no fitted answer ladder")
+    fig, axes = plt.subplots(len(quantities), len(cells), figsize=(3.6 * len(cells), 3.2 * len(quantities)),
+                             squeeze=False, sharex=True)
+    fitted = answer[answer.status == "fitted"] if "status" in answer else answer.iloc[0:0]
+    for col, (model, packing, rate) in enumerate(cells):
+        for row, q in enumerate(quantities):
+            ax = axes[row, col]
+            g = d[(d.model == model) & (d.packing == packing) & (d.rate == rate) & (d.quantity == q)]
+            shown = _backends(g.rename(columns={"method": "backend"}), backends)
+            ax.axhspan(-1.0, 1.0, color="0.9", lw=0)
+            ax.axhline(0.0, color="0.5", lw=0.6)
+            ax.axvline(1.0, color="0.5", ls=":", lw=0.8)
+            for b in shown:
+                gb = g[g.method == b].sort_values("level")
+                c, mk = backends[b].color, backends[b].marker
+                ax.errorbar(gb.level * (1 + _offset(shown, b, 0.02)), 100 * gb.measured_rel,
+                            yerr=100 * gb.measured_ci, fmt=mk, color=c, ms=4, capsize=2, label=backends[b].label)
+                f = fitted[(fitted.model == model) & (fitted.packing == packing) & (fitted.rate == rate)
+                           & (fitted.quantity == q) & (fitted.method == b)]
+                if len(f):
+                    k = np.linspace(0.0, float(gb.level.max()), 60)
+                    ax.plot(k, 100 * (f.slope_rel.iloc[0] * k + f.curvature_rel.iloc[0] * k**2), "-", color=c,
+                             lw=0.9)
+            ax.set_title(f"{model} {packing:g}, {rate:g}/s" if row == 0 else "", fontsize=9)
+            if col == 0:
+                ax.set_ylabel(f"{_ANSWER_ROWS.get(q, q)}: q(dt) / q0 - 1 (%)", fontsize=8)
+            if row == len(quantities) - 1:
+                ax.set_xlabel("dt / dt0")
+            ax.set_xlim(0.0, float(d.level.max()) * 1.08)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    legend_rows = (len(labels) + 3) // 4
+    if handles:
+        fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=min(len(labels), 4), frameon=False)
+    _save(fig, out, "answer_fit", d.sort_values(["model", "packing", "rate", "quantity", "law", "method", "level"]),
+          rect=(0, 0.035 * legend_rows, 1, 1))
+    return ("Each backend's steady mean over its contact law's dt -> 0 limit, at every level of the answer ladder "
+            "(95% CI over seeds), with the joint fit's curve; dotted: the paper's dt; shaded: ±1%. The error at "
+            "the paper's dt is the curve's value at dt / dt0 = 1 (the answer table gives it with its CI).")
 
 
 FIGURES = {"fig05": fig05, "fig06": fig06, "fig07": fig07, "fig08": fig08, "fig09": fig09, "fig10": fig10,

@@ -434,6 +434,61 @@ def _largest_dt(q0: np.ndarray, coef: np.ndarray, orders, methods, method: str, 
     return point, bound
 
 
+@dataclass(frozen=True)
+class _Joint:
+    """One quantity's joint fit (:func:`_joint`): the (method, level) cells,
+    the complete seeds' values (seeds x cells), the order per method, the
+    per-seed coefficients of the chosen design (intercept first) and the
+    lack-of-fit test; ``status`` says why not, where it cannot be made
+    (then ``X`` and ``coef`` are None)."""
+    methods: tuple[str, ...]
+    cells: list
+    Y: np.ndarray
+    per: dict
+    status: str = "fitted"
+    orders: dict | None = None
+    X: np.ndarray | None = None
+    coef: np.ndarray | None = None
+
+    @property
+    def q0(self) -> np.ndarray:
+        return self.coef[:, 0]
+
+    def departure(self, method: str, k: float) -> np.ndarray:
+        """Per seed: ``method``'s fitted q(k) - q0."""
+        return _polynomial(self.coef, self.orders, self.methods, method, k)
+
+    def column(self, method: str, power: int) -> int:
+        """Index in ``coef`` of ``method``'s coefficient of k^power (power <= its order)."""
+        return 1 + sum(self.orders[m] for m in self.methods[:self.methods.index(method)]) + power - 1
+
+
+def _joint(runs: pd.DataFrame, methods: tuple[str, ...], q: str) -> _Joint:
+    """The joint fit of quantity ``q`` over ``methods`` (see :func:`joint_fit`)."""
+    wide = runs[runs.method.isin(methods)].pivot_table(index="seed", columns=["method", "level"], values=q,
+                                                        aggfunc="first")
+    cells = [(m, float(k)) for m, k in wide.columns]
+    Y = wide.to_numpy(float)
+    Y = Y[np.isfinite(Y).all(axis=1)]
+    per = {m: sorted(k for mm, k in cells if mm == m) for m in methods}
+    if len(Y) < 3 or any(len(per[m]) < 2 for m in methods):
+        return _Joint(methods, cells, Y, per, "not estimated: fewer than 3 complete seeds or 2 levels")
+    # the order: per method, its quadratic term where resolved in the all-quadratic fit
+    orders = {m: 1 for m in methods}
+    full = {m: 2 if len(per[m]) >= 3 else 1 for m in methods}
+    Xf = _joint_design(cells, methods, full)
+    if np.linalg.matrix_rank(Xf) == Xf.shape[1] and Xf.shape[0] > Xf.shape[1]:
+        cf = _coefficients(Xf, Y)
+        bonf = 1.0 - (1.0 - config.CONFIDENCE) / len(methods)
+        for m in methods:
+            if full[m] == 2:
+                j = 1 + sum(full[mm] for mm in methods[:methods.index(m)]) + 1
+                c, cci = _mean_ci(cf[:, j], bonf)
+                orders[m] = 2 if abs(c) > cci else 1
+    X = _joint_design(cells, methods, orders)
+    return _Joint(methods, cells, Y, per, "fitted", orders, X, _coefficients(X, Y))
+
+
 def joint_fit(runs: pd.DataFrame, methods: tuple[str, ...] | None = None, quantities=QUANTITIES,
               tolerances=config.BIAS_TOLERANCES) -> pd.DataFrame:
     """Each method's explicit error at the paper's dt, from its dt dependence.
@@ -456,42 +511,25 @@ def joint_fit(runs: pd.DataFrame, methods: tuple[str, ...] | None = None, quanti
     finest level beside the fitted one (``direct_rel`` and ``fitted_rel``,
     with ``agrees`` when their per-seed difference is not resolved).  Per
     method and quantity: ``bias_rel`` = ``q_m(dt0) / q0 - 1`` and its 95%
-    CI (ratio estimator over the seeds), ``resolved`` family-wise over the
-    whole table (Bonferroni), and, for every tolerance, the largest level
-    at which |bias| is within it (point estimate and the level where the
-    upper 95% bound reaches it; the largest level run where it never
+    CI (ratio estimator over the seeds), the mean curve's coefficients
+    relative to the limit (``slope_rel`` b / q0 and ``curvature_rel`` c / q0,
+    0 at order 1: ``bias_rel`` is their sum), ``resolved`` family-wise over
+    the whole table (Bonferroni), and, for every tolerance, the largest
+    level at which |bias| is within it (point estimate and the level where
+    the upper 95% bound reaches it; the largest level run where it never
     does, ``*_beyond``)."""
     methods = tuple(methods or sorted(set(runs.method)))
     rows = []
     for q in quantities:
-        wide = runs[runs.method.isin(methods)].pivot_table(index="seed", columns=["method", "level"], values=q,
-                                                            aggfunc="first")
-        cells = [(m, float(k)) for m, k in wide.columns]
-        Y = wide.to_numpy(float)
-        Y = Y[np.isfinite(Y).all(axis=1)]
-        n = len(Y)
-        per = {m: sorted(k for mm, k in cells if mm == m) for m in methods}
-        if n < 3 or any(len(per[m]) < 2 for m in methods):
-            rows += [{"quantity": q, "method": m, "seeds": n, "levels": " ".join(f"{k:g}" for k in per[m]),
-                      "status": "not estimated: fewer than 3 complete seeds or 2 levels"} for m in methods]
+        fit = _joint(runs, methods, q)
+        if fit.status != "fitted":
+            rows += [{"quantity": q, "method": m, "seeds": len(fit.Y), "levels": " ".join(f"{k:g}" for k in fit.per[m]),
+                      "status": fit.status} for m in methods]
             continue
-        # the order: per method, its quadratic term where resolved in the all-quadratic fit
-        orders = {m: 1 for m in methods}
-        full = {m: 2 if len(per[m]) >= 3 else 1 for m in methods}
-        Xf = _joint_design(cells, methods, full)
-        if np.linalg.matrix_rank(Xf) == Xf.shape[1] and Xf.shape[0] > Xf.shape[1]:
-            cf = _coefficients(Xf, Y)
-            bonf = 1.0 - (1.0 - config.CONFIDENCE) / len(methods)
-            for m in methods:
-                if full[m] == 2:
-                    j = 1 + sum(full[mm] for mm in methods[:methods.index(m)]) + 1
-                    c, cci = _mean_ci(cf[:, j], bonf)
-                    orders[m] = 2 if abs(c) > cci else 1
-        X = _joint_design(cells, methods, orders)
-        coef = _coefficients(X, Y)
-        q0 = coef[:, 0]
+        cells, Y, per, orders, coef, q0 = fit.cells, fit.Y, fit.per, fit.orders, fit.coef, fit.q0
+        n = len(Y)
         limit, limit_ci = _mean_ci(q0)
-        lof, lof_dof = _lack_of_fit(X, Y)
+        lof, lof_dof = _lack_of_fit(fit.X, Y)
         # what pairing the seeds buys: the median correlation of one seed's runs across (method, level) cells
         corr = np.corrcoef(Y, rowvar=False)
         pairing = float(np.nanmedian(corr[np.triu_indices_from(corr, 1)])) if n > 2 else math.nan
@@ -501,18 +539,21 @@ def joint_fit(runs: pd.DataFrame, methods: tuple[str, ...] | None = None, quanti
             idx = [i for i, c in enumerate(cells) if c[0] == m]
             own = per_seed_fit(np.asarray([cells[i][1] for i in idx]), Y[:, idx], orders[m])
             own_d, own_ci, _ = ratio_of_means(own[:, 0], q0)
-            e1 = _polynomial(coef, orders, methods, m, 1.0)
+            e1 = fit.departure(m, 1.0)
             bias, bias_ci, _ = ratio_of_means(q0 + e1, q0)
+            q0_mean = float(q0.mean())
+            slope = float(coef[:, fit.column(m, 1)].mean() / q0_mean) if q0_mean else math.nan
+            curvature = (float(coef[:, fit.column(m, 2)].mean() / q0_mean) if q0_mean else math.nan) \
+                if orders[m] == 2 else 0.0
             row = {"quantity": q, "method": m, "seeds": n, "levels": " ".join(f"{k:g}" for k in per[m]),
                    "order": orders[m], "status": "fitted", "limit": limit, "limit_ci": limit_ci,
-                   "bias_rel": bias, "bias_ci": bias_ci, "slope_rel": float(coef[:, 1 + sum(
-                       orders[mm] for mm in methods[:methods.index(m)])].mean() / limit) if limit else math.nan,
+                   "bias_rel": bias, "bias_ci": bias_ci, "slope_rel": slope, "curvature_rel": curvature,
                    "lack_of_fit_p": lof, "lack_of_fit_dof": lof_dof, "seed_correlation": pairing,
                    "own_limit_rel": own_d, "own_limit_ci": own_ci}
             # the direct check: dt0 against the finest level, measured and fitted
             if 1.0 in per[m] and fine[m] < 1.0:
                 y1, yf = Y[:, cells.index((m, 1.0))], Y[:, cells.index((m, fine[m]))]
-                ef = _polynomial(coef, orders, methods, m, fine[m])
+                ef = fit.departure(m, fine[m])
                 direct, direct_ci, _ = ratio_of_means(y1, yf)
                 fitted, fitted_ci, _ = ratio_of_means(q0 + e1, q0 + ef)
                 gap, gap_ci = _mean_ci(((y1 - yf) - (e1 - ef)) / yf.mean())
@@ -531,6 +572,27 @@ def joint_fit(runs: pd.DataFrame, methods: tuple[str, ...] | None = None, quanti
         # the shared limit: each method's own intercept against the joint one, family-wise over the methods
         out["shared"] = ~(out.own_limit_rel.abs() > _bonferroni(len(methods)) * out.own_limit_ci)
     return family_resolved(out)
+
+
+def joint_levels(runs: pd.DataFrame, methods: tuple[str, ...] | None = None, quantities=QUANTITIES) -> pd.DataFrame:
+    """The joint fit of :func:`joint_fit` level by level: per quantity,
+    method and level run, over the same complete seeds, the measured mean
+    over the shared limit (``measured_rel`` = <q_m(k)> / <q0> - 1) and the
+    fitted one (``fitted_rel``), each with its 95% CI (ratio estimator over
+    the seeds: the limit's own uncertainty included).  What the answer's
+    figure draws."""
+    methods = tuple(methods or sorted(set(runs.method)))
+    rows = []
+    for q in quantities:
+        fit = _joint(runs, methods, q)
+        if fit.status != "fitted":
+            continue
+        for i, (m, k) in enumerate(fit.cells):
+            measured, measured_ci, n = ratio_of_means(fit.Y[:, i], fit.q0)
+            fitted, fitted_ci, _ = ratio_of_means(fit.q0 + fit.departure(m, k), fit.q0)
+            rows.append({"quantity": q, "method": m, "level": k, "seeds": n, "measured_rel": measured,
+                         "measured_ci": measured_ci, "fitted_rel": fitted, "fitted_ci": fitted_ci})
+    return pd.DataFrame(rows)
 
 
 def _bonferroni(family: int) -> float:
@@ -558,10 +620,9 @@ def answer_table(runs: pd.DataFrame, quantities=("tau", "tau_volume", "ratio")) 
     tau by both estimators: eq. 48 (``tau``) and the volume average
     (``tau_volume``, analysis.volume_stress).  Every row of a cell carries
     its :func:`window_steadiness`."""
-    ladder = runs[runs.role == "answer"].rename(columns={"backend": "method"})
+    ladder = _answer_ladder(runs)
     if not len(ladder):
         return pd.DataFrame()
-    ladder = ladder.assign(level=np.round(ladder["dt"] / config.DT, 12))
     quantities = tuple(q for q in quantities if q in ladder)  # runs made before a quantity existed lack it
     parts = []
     windows = {cell: window_steadiness(g) for cell, g in ladder.groupby(["model", "packing", "rate"], sort=False)}
@@ -577,6 +638,32 @@ def answer_table(runs: pd.DataFrame, quantities=("tau", "tau_volume", "ratio")) 
             fit[name] = value
         parts.append(fit)
     return family_resolved(pd.concat(parts, ignore_index=True))
+
+
+def _answer_ladder(runs: pd.DataFrame) -> pd.DataFrame:
+    """The answer ladder's runs (role ``answer``), named as the ladder's
+    functions take them: ``method`` (the backend) and ``level`` (dt / dt0)."""
+    ladder = runs[runs.role == "answer"].rename(columns={"backend": "method"})
+    return ladder.assign(level=np.round(ladder["dt"] / config.DT, 12))
+
+
+def answer_levels(runs: pd.DataFrame, quantities=("tau", "tau_volume", "ratio")) -> pd.DataFrame:
+    """:func:`answer_table`'s fits level by level (:func:`joint_levels`):
+    per answer point, contact law, quantity, backend and level, the
+    measured and the fitted mean over the law's shared limit, with CIs."""
+    ladder = _answer_ladder(runs)
+    if not len(ladder):
+        return pd.DataFrame()
+    quantities = tuple(q for q in quantities if q in ladder)
+    parts = []
+    for (model, packing, rate, law), g in ladder.groupby(["model", "packing", "rate", "law"], sort=False):
+        part = joint_levels(g, tuple(dict.fromkeys(g.method)), quantities=quantities)
+        if len(part):
+            parts.append(part.assign(model=model, packing=packing, rate=rate, law=law))
+    if not parts:
+        return pd.DataFrame()
+    out = pd.concat(parts, ignore_index=True)
+    return out[["model", "packing", "rate", "law", *[c for c in out if c not in ("model", "packing", "rate", "law")]]]
 
 
 def _seed_ratio(runs: pd.DataFrame, excess: pd.Series) -> tuple[float, float]:

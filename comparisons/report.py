@@ -32,10 +32,10 @@ from dgem.config import BIAS_TOLERANCES, CONFIDENCE, DT, STATIONARITY_ALPHA, TAR
 
 from . import analysis, conclusions
 from .campaign import PROFILES, RunSpec
-from .limit import answer_table, bias_phrase, level_drift, pct, seeds_for
+from .limit import answer_levels, answer_table, bias_phrase, level_drift, pct, seeds_for
 from .conclusions import REPRODUCED, differences, verdict_table
 from .executor import Outcome, check_workers, execute
-from .figures import CAPTIONS, FIGURES
+from .figures import CAPTIONS, FIGURES, answer_fit
 
 
 class CompareError(ValueError):
@@ -100,6 +100,7 @@ class Analysis:
     answer: pd.DataFrame
     volume: pd.DataFrame
     drift: pd.DataFrame = field(default_factory=pd.DataFrame)
+    answer_levels: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
 def analyse(outcomes: list[Outcome], registry, *, require_stationary: bool = True) -> Analysis:
@@ -113,13 +114,14 @@ def analyse(outcomes: list[Outcome], registry, *, require_stationary: bool = Tru
     campaign = runs[runs.role == "campaign"]
     summary = analysis.ensembles(campaign) if len(campaign) else empty
     if not len(summary):
-        return Analysis(runs, summary, empty, empty, empty, empty, analysis.volume_table(runs), level_drift(runs))
+        return Analysis(runs, summary, empty, empty, empty, empty, analysis.volume_table(runs), level_drift(runs),
+                        answer_levels(runs))
     counted = summary[summary.stationary] if require_stationary else summary
     bagnold = analysis.bagnold_table(counted, campaign)
     backends = [b for b in registry if b in set(summary.backend)]
     ref = reference_of(registry)
     return Analysis(runs, summary, bagnold, verdict_table(counted, bagnold, backends, ref), differences(bagnold, ref),
-                    answer_table(runs), analysis.volume_table(runs), level_drift(runs))
+                    answer_table(runs), analysis.volume_table(runs), level_drift(runs), answer_levels(runs))
 
 
 def headline(bagnold: pd.DataFrame) -> list[dict]:
@@ -165,6 +167,17 @@ def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s:
                      ("drift", an.drift)):
         written.append(atomic_write_text(out / f"{name}.csv", df.to_csv(index=False, float_format="%.6g")))
     texts = {}
+    for ext in ("png", "csv"):
+        (out / f"answer_fit.{ext}").unlink(missing_ok=True)
+    if len(an.answer_levels):
+        try:
+            ran = {o.spec.backend.name: o.spec.backend for o in outcomes}  # reference-<law> anchors included
+            styles = {**{b: ran[b] for b in registry if b in ran}, **ran}
+            texts["answer_fit"] = answer_fit(an.answer_levels, an.answer, answer_estimator(an.answer)[0], out,
+                                             styles)
+        except Exception as e:  # as for the paper's figures: a figure must not lose the report
+            texts["answer_fit"] = f"(figure not drawn: {type(e).__name__}: {e})"
+        written += [out / f"answer_fit.{ext}" for ext in ("png", "csv") if (out / f"answer_fit.{ext}").exists()]
     campaign = [o for o in outcomes if o.spec.role == "campaign"]
     if len(summary):
         for name, fn in FIGURES.items():
@@ -359,6 +372,15 @@ def _answer_text(ans: pd.DataFrame) -> str:
     return f"<ul class='answer'>{''.join(items)}</ul><p>{html.escape(lead)}</p>"
 
 
+def _answer_figure(texts: dict) -> str:
+    """The answer ladder's figure (figures.answer_fit) under the answer table, where it was drawn."""
+    if "answer_fit" not in texts:
+        return ""
+    img = "<img src='answer_fit.png' alt='answer_fit'>" if not texts["answer_fit"].startswith("(figure not") else ""
+    return (f"<h3 id='answer_fit'>The answer ladder: each backend against its law's dt -> 0 limit</h3>{img}"
+            f"<p>{html.escape(texts['answer_fit'])}</p><p><a href='answer_fit.csv'>answer_fit.csv</a></p>")
+
+
 def _volume_text(volume: pd.DataFrame) -> str:
     """What the comparison of eq. 48 with the volume average says (plain text)."""
     if volume is None or not len(volume):
@@ -551,6 +573,7 @@ campaign time {elapsed_s:.0f} s; dgem-harness {__version__}, Python {platform.py
 <h2>The answer: each backend's error at the paper's dt</h2>
 {_answer_text(an.answer)}
 {_table(_answer_view(an.answer))}
+{_answer_figure(texts)}
 <h2>Eq. 48 and the volume average</h2>
 <p>{html.escape(_volume_text(an.volume))}</p>
 {_table(_volume_view(an.volume))}

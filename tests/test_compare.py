@@ -25,7 +25,7 @@ from comparisons.campaign import PROFILES
 from comparisons.conclusions import AGREEMENT, CONCLUSIONS, INVARIANCE
 from comparisons.executor import execute
 from comparisons.figures import FIGURES
-from comparisons.report import compare, specs_for
+from comparisons.report import answer_estimator, compare, specs_for
 from harness.registry import BACKENDS
 
 STORED = Path(__file__).parent / "regression" / "quick_headline.json"
@@ -99,6 +99,11 @@ def test_quick_report_is_complete(quick):
         assert (levels[0] == 0.5) == (BACKENDS[method].solver == "verlet" if method in BACKENDS else True)
         assert max(levels) == (4.0 if method == "dgem" else 3.0), (method, levels)
     assert "The answer: each backend's error at the paper's dt" in html
+    # the answer's figure: every level each backend ran, for the stated estimator and tau_R / tau
+    plotted = pd.read_csv(rep / "answer_fit.csv")
+    assert "answer_fit.png" in html and (rep / "answer_fit.png").stat().st_size > 10_000
+    assert set(plotted.quantity) == {"ratio", answer_estimator(ans)[0]}
+    assert len(plotted) == 2 * len(ladder.groupby(["model", "packing", "rate", "backend", "dt"]))
     first = html[:html.index("<h2>Uncertainty")]
     assert all(f"<b>{b}</b>: tau at the paper's dt" in first for b in ran)
     # stationarity: every point tested, the drifting ones listed and left out of the fits

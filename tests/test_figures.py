@@ -121,3 +121,34 @@ def test_invariance_has_one_row_per_window_of_each_rate_of_the_pair(tmp_path):
     # window centres across the run's strain
     assert sorted(set(table.strain)) == pytest.approx([(k + 0.5) / WINDOWS * 20.0 for k in range(WINDOWS)])
     assert _is_image(tmp_path / "invariance.png")
+
+
+def test_answer_fit_draws_the_stated_estimator_and_the_ratio(tmp_path):
+    """The answer figure plots every level of the stated tau estimator and of
+    tau_R / tau, for every cell, law and backend, and nothing else (the
+    other estimator stays in the table); a backend outside the registry
+    (a law's reference Verlet) is drawn from the style it ran with."""
+    from comparisons.campaign import QUICK
+    rows, fits = [], []
+    for packing in (0.4, 0.55):
+        for law, methods in (("kishino", ("dgem", "verlet")), ("liggghts", ("liggghts", "reference-liggghts"))):
+            for q in ("tau", "tau_volume", "ratio"):
+                for m in methods:
+                    for k in (0.5, 1.0, 2.0, 3.0):
+                        rows.append({"model": "paper-A", "packing": packing, "rate": 10.0, "law": law,
+                                     "quantity": q, "method": m, "level": k, "seeds": 24,
+                                     "measured_rel": 0.01 * k, "measured_ci": 0.02, "fitted_rel": 0.01 * k,
+                                     "fitted_ci": 0.01})
+                    fits.append({"model": "paper-A", "packing": packing, "rate": 10.0, "law": law, "quantity": q,
+                                 "method": m, "status": "fitted", "slope_rel": 0.01, "curvature_rel": 0.0})
+    levels, answer = pd.DataFrame(rows), pd.DataFrame(fits)
+    styles = {**{b: BACKENDS[b] for b in ("dgem", "verlet", "liggghts")},
+              "reference-liggghts": QUICK.reference_backend("liggghts")}
+    text = figures.answer_fit(levels, answer, "tau_volume", tmp_path, styles)
+    plotted = pd.read_csv(tmp_path / "answer_fit.csv")
+    assert set(plotted.quantity) == {"tau_volume", "ratio"}
+    assert len(plotted) == len(levels[levels.quantity != "tau"])
+    assert set(plotted.method) == {"dgem", "verlet", "liggghts", "reference-liggghts"}
+    assert _is_image(tmp_path / "answer_fit.png") and "dt / dt0 = 1" in text
+    with pytest.raises(ValueError, match="no fitted answer ladder"):
+        figures.answer_fit(levels[levels.quantity == "sigma_yy"], answer, "tau", tmp_path, styles)

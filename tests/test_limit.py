@@ -246,6 +246,39 @@ def test_joint_fit_takes_a_resolved_curvature_and_flags_a_misfit():
     assert fit.loc["verlet"].lack_of_fit_p < 1e-3 and not fit.loc["verlet"].agrees
 
 
+def test_joint_levels_are_the_fit_level_by_level():
+    """The answer figure's numbers: at each (method, level) the measured mean
+    over the fitted limit is that ratio of the seeds' means, the fitted one
+    lies on the curve slope_rel k + curvature_rel k^2, and at dt0 it is the
+    bias joint_fit reports.  On a quadratic Verlet error (1% k + 2% k^2) the
+    measured and fitted levels agree within their CIs; a seed missing one
+    cell leaves every cell (pairs stay paired)."""
+    rng = np.random.default_rng(37)
+    rows = []
+    for s in range(200):
+        for m, (b, c) in {"verlet": (0.01, 0.02), "dgem": (0.0, 0.0)}.items():
+            for k in (0.25, 0.5, 1, 2, 3):
+                rows.append({"method": m, "level": k, "seed": s, "wall_s": 1.0 / k,
+                             "tau": 0.08 * (1 + b * k + c * k * k) * (1 + 0.05 * rng.standard_normal())})
+    runs = pd.DataFrame(rows)
+    runs = runs[~((runs.seed == 0) & (runs.method == "dgem") & (runs.level == 2))]
+    fit = limit.joint_fit(runs, ("verlet", "dgem"), quantities=("tau",), tolerances=()).set_index("method")
+    levels = limit.joint_levels(runs, ("verlet", "dgem"), quantities=("tau",))
+    assert len(levels) == 10 and (levels.seeds == 199).all()
+    complete = runs[runs.seed != 0]
+    q0 = np.asarray(limit._joint(complete, ("verlet", "dgem"), "tau").q0)
+    for r in levels.itertuples():
+        f = fit.loc[r.method]
+        y = complete[(complete.method == r.method) & (complete.level == r.level)].sort_values("seed").tau
+        assert r.measured_rel == pytest.approx(y.mean() / q0.mean() - 1, abs=1e-12)
+        assert r.fitted_rel == pytest.approx(f.slope_rel * r.level + f.curvature_rel * r.level**2, abs=1e-12)
+        assert abs(r.measured_rel - r.fitted_rel) <= 2 * r.measured_ci
+    assert fit.loc["verlet"].curvature_rel == pytest.approx(0.02, abs=0.006) and fit.loc["dgem"].curvature_rel == 0
+    at_dt0 = levels[levels.level == 1].set_index("method")
+    assert np.allclose(at_dt0.fitted_rel, fit.bias_rel.loc[at_dt0.index], atol=1e-12)
+    assert np.allclose(at_dt0.fitted_ci, fit.bias_ci.loc[at_dt0.index], atol=1e-12)
+
+
 def test_joint_fit_largest_dt_within_a_tolerance():
     """A bias of exactly 2% per dt0, nearly noiseless: within 1% up to
     dt0/2 and within 3% up to 1.5 dt0; 10% is never reached inside the
