@@ -372,7 +372,8 @@ def invariance(summary, bagnold, outcomes, out, backends):
 
 
 #: the answer figure's rows: the quantity (the stated tau estimator first) and its axis label
-_ANSWER_ROWS = {"tau": "tau (eq. 48)", "tau_volume": "tau (volume average)", "ratio": "tau_R / tau"}
+_ANSWER_ROWS = {"tau": "tau (eq. 48)", "tau_volume": "tau (volume average)", "ratio": "tau_R / tau",
+                "clustering": "clustering K"}
 
 
 def answer_fit(levels: pd.DataFrame, answer: pd.DataFrame, quantity: str, out: Path, backends) -> str:
@@ -382,9 +383,9 @@ def answer_fit(levels: pd.DataFrame, answer: pd.DataFrame, quantity: str, out: P
     uncertainty included) with the fitted curve ``b k + c k^2`` of the joint
     fit (comparisons.limit.joint_fit); the paper's dt dotted, +-1% shaded.
     One column per cell; rows: steady tau by ``quantity`` (the estimator the
-    answer states) and tau_R / tau.  Writes ``answer_fit.png`` and
+    answer states), tau_R / tau and the clustering index.  Writes ``answer_fit.png`` and
     ``answer_fit.csv`` (the plotted points) and returns a short text."""
-    quantities = [quantity, "ratio"]
+    quantities = [quantity, "ratio", "clustering"]
     d = levels[levels.quantity.isin(quantities)]
     cells = list(dict.fromkeys(zip(d.model, d.packing, d.rate)))
     if not cells:

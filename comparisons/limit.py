@@ -58,6 +58,9 @@ from .executor import execute
 
 #: the steady quantities the ladder compares (columns of analysis.summarize)
 QUANTITIES = ("tau", "tau_volume", "ratio", "coordination", "ke_density_trans", "ke_density_rot", "sigma_yy")
+#: the answer table's quantities: steady tau by eq. 48 and by the volume
+#: average, tau_R / tau and the clustering index (issue 27's "other answers")
+ANSWER_QUANTITIES = ("tau", "tau_volume", "ratio", "clustering")
 
 
 class LimitError(ValueError):
@@ -610,12 +613,13 @@ def family_resolved(fit: pd.DataFrame) -> pd.DataFrame:
     return fit.assign(resolved=fitted & (fit.bias_rel.abs() > _bonferroni(int(fitted.sum())) * fit.bias_ci))
 
 
-def answer_table(runs: pd.DataFrame, quantities=("tau", "tau_volume", "ratio")) -> pd.DataFrame:
+def answer_table(runs: pd.DataFrame, quantities=ANSWER_QUANTITIES) -> pd.DataFrame:
     """The answer of ``make compare``: per answer point and contact law, every
     backend of that law in the answer ladder (runs with role ``answer``: one
     row per run, as :func:`comparisons.analysis.summarize` gives them)
     fitted jointly (:func:`joint_fit`), each backend's bias at dt0 read off
-    the shared fit; ``resolved`` family-wise over the whole table; and each
+    the shared fit (every quantity of ``ANSWER_QUANTITIES``); ``resolved``
+    family-wise over the whole table; and each
     backend's mean energy-ledger residual at dt0 (native backends).  Steady
     tau by both estimators: eq. 48 (``tau``) and the volume average
     (``tau_volume``, analysis.volume_stress).  Every row of a cell carries
@@ -647,7 +651,7 @@ def _answer_ladder(runs: pd.DataFrame) -> pd.DataFrame:
     return ladder.assign(level=np.round(ladder["dt"] / config.DT, 12))
 
 
-def answer_levels(runs: pd.DataFrame, quantities=("tau", "tau_volume", "ratio")) -> pd.DataFrame:
+def answer_levels(runs: pd.DataFrame, quantities=ANSWER_QUANTITIES) -> pd.DataFrame:
     """:func:`answer_table`'s fits level by level (:func:`joint_levels`):
     per answer point, contact law, quantity, backend and level, the
     measured and the fitted mean over the law's shared limit, with CIs."""
@@ -703,8 +707,10 @@ def level_drift(runs: pd.DataFrame) -> pd.DataFrame:
     the answer ladder (runs with role ``answer``), tau's drift between the
     halves of the steady window over tau, mean(tau_drift) / mean(tau) over
     the seeds (:func:`_seed_ratio`), with its CI and whether it is resolved
-    (each at 95%, so about one level in twenty resolves by chance alone).
-    Empty without answer runs or drift columns."""
+    (each at 95%, so about one level in twenty resolves by chance alone);
+    and the energy ledger's residual per unit of boundary work over the
+    run (``energy_residual``: the mean of ``energy_residual_rel`` over the
+    seeds, with its CI; NaN for a backend without a ledger).  Empty without answer runs or drift columns."""
     if runs is None or not len(runs) or not {"role", "tau_drift", "dt"} <= set(runs):
         return pd.DataFrame()
     ladder = runs[runs.role == "answer"]
@@ -712,9 +718,11 @@ def level_drift(runs: pd.DataFrame) -> pd.DataFrame:
     for (model, packing, rate, backend, dt), g in ladder.groupby(["model", "packing", "rate", "backend", "dt"],
                                                                  sort=False):
         drift, ci = _seed_ratio(g, g.tau_drift)
+        residual, residual_ci = _mean_ci(g.energy_residual_rel if "energy_residual_rel" in g else [])
         rows.append({"model": model, "packing": packing, "rate": rate, "backend": backend,
                      "level": round(float(dt) / config.DT, 12), "seeds": int(g.seed.nunique()), "drift": drift,
-                     "drift_ci": ci, "resolved": bool(abs(drift) > ci)})
+                     "drift_ci": ci, "resolved": bool(abs(drift) > ci), "energy_residual": residual,
+                     "energy_residual_ci": residual_ci})
     return pd.DataFrame(rows)
 
 

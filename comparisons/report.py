@@ -442,6 +442,23 @@ def _drift_view(drift: pd.DataFrame) -> pd.DataFrame:
     return table.join(seeds).reset_index()[[*keys, "seeds", *table.columns]].fillna("")
 
 
+def _ledger_view(drift: pd.DataFrame) -> pd.DataFrame:
+    """The energy ledger's residual by level as shown (native backends: the
+    engines keep no ledger): a row per cell and backend, a column per level,
+    each the mean over the seeds in % of the boundary work with its CI."""
+    if drift is None or "energy_residual" not in drift:
+        return pd.DataFrame()
+    kept = drift[np.isfinite(drift.energy_residual)]
+    if not len(kept):
+        return pd.DataFrame()
+    view = kept.assign(cell=_cells(kept), text=[f"{100 * x:.3g} ± {100 * c:.2g}%" for x, c in
+                                                zip(kept.energy_residual, kept.energy_residual_ci)])
+    table = view.pivot_table(index=["cell", "backend"], columns="level", values="text", aggfunc="first", sort=False)
+    table = table[sorted(table.columns)]
+    table.columns = [f"dt0 x {k:g}" for k in table.columns]
+    return table.reset_index().fillna("")
+
+
 def _uncertainty(summary: pd.DataFrame) -> str:
     """One paragraph: where the CIs come from and how far the block CIs are off."""
     if summary is None or not len(summary):
@@ -587,6 +604,9 @@ campaign time {elapsed_s:.0f} s; dgem-harness {__version__}, Python {platform.py
 <h3>The answer ladder, level by level</h3>
 <p>{html.escape(_drift_text(an.drift))}</p>
 {_table(_drift_view(an.drift))}
+<p>The energy ledger's residual, |boundary work - dissipation - change of energy| / boundary work over the whole
+run, at each level (mean over the seeds, 95% CI; the native backends, which keep the ledger):</p>
+{_table(_ledger_view(an.drift))}
 <h2>The paper's conclusions</h2>
 <p>Each verdict is computed from the numbers below by the rules at the end of this page (hover or read the
 evidence under each verdict).</p>

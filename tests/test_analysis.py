@@ -277,3 +277,26 @@ def test_stationarity_flags_a_drift_and_keeps_its_false_alarm_rate():
     assert hits >= 48
     row = analysis.stationarity(_replicas(0.3, 0.01, rng=rng))
     assert "+30%" in row["drift_in"] and row["tau_drift_p"] < 1e-3
+
+
+def test_each_level_states_its_energy_residual():
+    """limit.level_drift carries the ledger's residual per level: the mean of
+    the runs' energy_residual_rel over the seeds with its t CI (here 1% per
+    dt0, exactly, so a zero-width CI), NaN where a backend keeps no ledger;
+    the report's view shows the levels of the backends with one."""
+    from comparisons.limit import level_drift
+    from comparisons.report import _ledger_view
+
+    runs = _answer_runs(0.0, 0.02).assign(tau_drift=0.0)
+    runs.loc[runs.backend == "lammps", "energy_residual_rel"] = np.nan  # an engine: no ledger
+    noisy = runs.backend == "dgem"
+    runs.loc[noisy, "energy_residual_rel"] *= 1.0 + 0.1 * np.random.default_rng(5).normal(size=int(noisy.sum()))
+    drift = level_drift(runs).set_index(["backend", "level"])
+    assert drift.loc[("verlet", 2.0)].energy_residual == pytest.approx(0.02)
+    assert drift.loc[("verlet", 2.0)].energy_residual_ci == pytest.approx(0.0, abs=1e-15)
+    d = runs[noisy & np.isclose(runs.dt, 3e-5)].energy_residual_rel
+    assert drift.loc[("dgem", 3.0)].energy_residual_ci == pytest.approx(
+        stats.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / math.sqrt(len(d)))
+    assert drift.loc[("lammps", 1.0)][["energy_residual", "energy_residual_ci"]].isna().all()
+    view = _ledger_view(drift.reset_index())
+    assert set(view.backend) == {"verlet", "dgem", "verlet-lammps"} and "2 ± 0%" in set(view["dt0 x 2"])

@@ -78,8 +78,9 @@ def test_quick_report_is_complete(quick):
     ans = pd.read_csv(rep / "answer.csv")
     points = PROFILES["quick"].answer_points
     ran = {o.spec.backend.name for o in outcomes if o.ok and o.spec.role == "campaign"}
-    assert set(ans.quantity) == {"tau", "tau_volume", "ratio"}  # steady tau by both estimators, and tau_R / tau
-    assert ran <= set(ans.method) and len(ans) == 3 * len(points) * len(set(ans.method))
+    # steady tau by both estimators, tau_R / tau and the clustering index
+    assert set(ans.quantity) == {"tau", "tau_volume", "ratio", "clustering"}
+    assert ran <= set(ans.method) and len(ans) == 4 * len(points) * len(set(ans.method))
     # eq. 48 against the volume average at each answer point, every backend of the ladder
     volume = pd.read_csv(rep / "volume.csv")
     assert len(volume) == len(points) * len(set(ans.method)) and (volume.seeds == TEST_ANSWER_REPLICAS).all()
@@ -99,11 +100,11 @@ def test_quick_report_is_complete(quick):
         assert (levels[0] == 0.5) == (BACKENDS[method].solver == "verlet" if method in BACKENDS else True)
         assert max(levels) == (4.0 if method == "dgem" else 3.0), (method, levels)
     assert "The answer: each backend's error at the paper's dt" in html
-    # the answer's figure: every level each backend ran, for the stated estimator and tau_R / tau
+    # the answer's figure: every level each backend ran, for the stated estimator, tau_R / tau and K
     plotted = pd.read_csv(rep / "answer_fit.csv")
     assert "answer_fit.png" in html and (rep / "answer_fit.png").stat().st_size > 10_000
-    assert set(plotted.quantity) == {"ratio", answer_estimator(ans)[0]}
-    assert len(plotted) == 2 * len(ladder.groupby(["model", "packing", "rate", "backend", "dt"]))
+    assert set(plotted.quantity) == {"ratio", "clustering", answer_estimator(ans)[0]}
+    assert len(plotted) == 3 * len(ladder.groupby(["model", "packing", "rate", "backend", "dt"]))
     first = html[:html.index("<h2>Uncertainty")]
     assert all(f"<b>{b}</b>: tau at the paper's dt" in first for b in ran)
     # stationarity: every point tested, the drifting ones listed and left out of the fits

@@ -124,15 +124,15 @@ def test_invariance_has_one_row_per_window_of_each_rate_of_the_pair(tmp_path):
 
 
 def test_answer_fit_draws_the_stated_estimator_and_the_ratio(tmp_path):
-    """The answer figure plots every level of the stated tau estimator and of
-    tau_R / tau, for every cell, law and backend, and nothing else (the
-    other estimator stays in the table); a backend outside the registry
+    """The answer figure plots every level of the stated tau estimator, of
+    tau_R / tau and of the clustering index, for every cell, law and
+    backend, and nothing else (the other estimator stays in the table); a backend outside the registry
     (a law's reference Verlet) is drawn from the style it ran with."""
     from comparisons.campaign import QUICK
     rows, fits = [], []
     for packing in (0.4, 0.55):
         for law, methods in (("kishino", ("dgem", "verlet")), ("liggghts", ("liggghts", "reference-liggghts"))):
-            for q in ("tau", "tau_volume", "ratio"):
+            for q in ("tau", "tau_volume", "ratio", "clustering"):
                 for m in methods:
                     for k in (0.5, 1.0, 2.0, 3.0):
                         rows.append({"model": "paper-A", "packing": packing, "rate": 10.0, "law": law,
@@ -146,7 +146,7 @@ def test_answer_fit_draws_the_stated_estimator_and_the_ratio(tmp_path):
               "reference-liggghts": QUICK.reference_backend("liggghts")}
     text = figures.answer_fit(levels, answer, "tau_volume", tmp_path, styles)
     plotted = pd.read_csv(tmp_path / "answer_fit.csv")
-    assert set(plotted.quantity) == {"tau_volume", "ratio"}
+    assert set(plotted.quantity) == {"tau_volume", "ratio", "clustering"}
     assert len(plotted) == len(levels[levels.quantity != "tau"])
     assert set(plotted.method) == {"dgem", "verlet", "liggghts", "reference-liggghts"}
     assert _is_image(tmp_path / "answer_fit.png") and "dt / dt0 = 1" in text
