@@ -124,9 +124,11 @@ class Backend:
         """Hash of its solver's sources (part of every run key it makes)."""
         return source_hash(tuple(self.descriptor.sources))
 
-    def key(self, scene: Scene, *, dt: float | None = None) -> str:
-        """The run key of ``scene`` under this backend (every parameter in it)."""
-        return run_key(self.with_law(scene), resolve(scene, self.descriptor, dt=dt, params=dict(self.params)))
+    def key(self, scene: Scene, *, dt: float | None = None, allow_unstable_dt: bool = False) -> str:
+        """The run key of ``scene`` under this backend (every parameter in it);
+        ``allow_unstable_dt``: a dt above the stability estimate has one too."""
+        return run_key(self.with_law(scene), resolve(scene, self.descriptor, dt=dt, params=dict(self.params),
+                                                     allow_unstable_dt=allow_unstable_dt))
 
     def run(self, scene: Scene, out: str | Path, *, dt: float | None = None, allow_unstable_dt: bool = False,
             force: bool = False, progress: bool = False) -> RunResult:

@@ -86,9 +86,13 @@ class RunSpec:
     seed: int = config.DEFAULT_SEED
     dt: float = config.DT
     friction_deg: float | None = None
-    role: str = "campaign"  # or "answer": a run of the answer ladder
+    #: "campaign"; "answer": a run of the answer ladder; "probe": the ladder's
+    #: first level above a backend's stability estimate, run once and never fitted
+    role: str = "campaign"
     #: adaptive length (``run.until_ci``; 0: the whole strain): ``strain`` is then a cap
     until_ci: float = 0.0
+    #: run although dt is above the backend's stability estimate (probes only)
+    allow_unstable_dt: bool = False
 
     def scene(self) -> Scene:
         mat = None if self.friction_deg is None else dataclasses.replace(Material(), friction_deg=self.friction_deg)
@@ -98,7 +102,7 @@ class RunSpec:
                                                         "until_ci": self.until_ci})
 
     def key(self, scene: Scene | None = None) -> str:
-        return self.backend.key(scene or self.scene())
+        return self.backend.key(scene or self.scene(), allow_unstable_dt=self.allow_unstable_dt)
 
     def label(self) -> str:
         dt = "" if self.dt == config.DT else f" dt={self.dt:g}"
@@ -167,13 +171,15 @@ class Profile:
                      replicas: int | None = None) -> list[RunSpec]:
         """The answer ladder: at every answer point, every chosen backend at
         dt0 x each answer level up to its stability estimate on the cell
-        (dashpots included, from the first seed's scene: a level above it is
-        not run, and the report's levels say so), and per contact law its
+        (dashpots included, from the first seed's scene), and per contact law its
         native Verlet (the chosen backend that is one, else
         :meth:`reference_backend`) also at the fine level; seeds
         1..``replicas`` (default: the profile's answer replicas) at every
         level.  The level-1 runs of seeds the campaign has are its own runs
-        (the same run keys)."""
+        (the same run keys).  The first answer level above a backend's
+        estimate runs once, seed 1, as a *probe* (role ``probe``, the estimate
+        waived): never fitted, it is judged by the stability criterion and
+        reported (``report.probe_table``)."""
         chosen = [registry[b] for b in (self.backends(registry) if backends is None else backends)]
         reps = replicas if replicas is not None else (self.answer_replicas or self.replicas)
         if isinstance(reps, bool) or not isinstance(reps, int) or not 3 <= reps <= 100_000:
@@ -195,10 +201,14 @@ class Profile:
             for b in ladder:
                 limit = b.dt_limit(b.with_law(scene))
                 levels = [k for k in self.answer_levels if config.DT * k <= limit]
+                above = [k for k in self.answer_levels if config.DT * k > limit]
                 if b.name in anchors:
                     levels = [self.answer_fine, *levels]
                 out += [RunSpec(m, p, r, b, strain, seed=seed, dt=config.DT * k, role="answer")
                         for k in levels for seed in range(1, reps + 1)]
+                if above:  # does the estimate hold? one seed, once (report.probe_table judges it)
+                    out.append(RunSpec(m, p, r, b, strain, seed=1, dt=config.DT * above[0], role="probe",
+                                       allow_unstable_dt=True))
         return out
 
 

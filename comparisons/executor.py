@@ -118,7 +118,7 @@ def run_one(spec: RunSpec, cache: str, threads: int | None = None) -> Outcome:
         redone = "finished, but without tau in every sample or a trajectory" if force else \
             (why or "incomplete (no finished run)")
     try:
-        res = spec.backend.run(scene, path, force=force)
+        res = spec.backend.run(scene, path, force=force, allow_unstable_dt=spec.allow_unstable_dt)
         entry_ok(path, key, code)  # checked in full once and recorded: the next campaign does not read it again
         return Outcome(spec, key, path, "completed", f"redone: {redone}" if redone else "",
                        wall_s=float(res.meta["wall_s"]))

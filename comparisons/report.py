@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import platform
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -36,6 +37,7 @@ from .limit import answer_levels, answer_table, bias_phrase, level_drift, pct, s
 from .conclusions import REPRODUCED, differences, verdict_table
 from .executor import Outcome, check_workers, execute
 from .figures import CAPTIONS, FIGURES, answer_fit
+from .trials import judge
 
 
 class CompareError(ValueError):
@@ -101,27 +103,70 @@ class Analysis:
     volume: pd.DataFrame
     drift: pd.DataFrame = field(default_factory=pd.DataFrame)
     answer_levels: pd.DataFrame = field(default_factory=pd.DataFrame)
+    probes: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
 def analyse(outcomes: list[Outcome], registry, *, require_stationary: bool = True) -> Analysis:
     """Every table of the report from the campaign's outcomes.  Points that
     are not stationary are left out of the fits and verdicts when
     ``require_stationary`` (they stay in ``summary``, flagged)."""
-    runs = analysis.summarize(outcomes)
+    probes = probe_table(outcomes)
+    runs = analysis.summarize([o for o in outcomes if o.spec.role != "probe"])  # a probe is never fitted
     empty = pd.DataFrame()
     if not len(runs):
-        return Analysis(runs, empty, empty, empty, empty, empty, empty)
+        return Analysis(runs, empty, empty, empty, empty, empty, empty, probes=probes)
     campaign = runs[runs.role == "campaign"]
     summary = analysis.ensembles(campaign) if len(campaign) else empty
     if not len(summary):
         return Analysis(runs, summary, empty, empty, empty, empty, analysis.volume_table(runs), level_drift(runs),
-                        answer_levels(runs))
+                        answer_levels(runs), probes)
     counted = summary[summary.stationary] if require_stationary else summary
     bagnold = analysis.bagnold_table(counted, campaign)
     backends = [b for b in registry if b in set(summary.backend)]
     ref = reference_of(registry)
     return Analysis(runs, summary, bagnold, verdict_table(counted, bagnold, backends, ref), differences(bagnold, ref),
-                    answer_table(runs), analysis.volume_table(runs), level_drift(runs), answer_levels(runs))
+                    answer_table(runs), analysis.volume_table(runs), level_drift(runs), answer_levels(runs), probes)
+
+
+def probe_table(outcomes: list[Outcome]) -> pd.DataFrame:
+    """The answer ladder's probes (role ``probe``: each backend's first
+    level above its stability estimate, seed 1, run once): per cell and
+    backend, the level and the estimate (both in dt0), and whether the run
+    is stable by the stability criterion of ``trials.judge`` (the run guards,
+    then finite samples, bounded kinetic energy, converged steps), with the
+    reason where it is not.  A probe is never fitted."""
+    rows = []
+    for o in outcomes:
+        if o.spec.role != "probe" or o.status == "unavailable":
+            continue
+        spec = o.spec
+        scene = spec.backend.with_law(spec.scene())
+        if o.ok:
+            try:
+                folder = RunFolder(o.path)
+                stable, why = judge(SimpleNamespace(series=folder.series(), meta=folder.meta()), scene)
+            except (OSError, ValueError, KeyError) as e:
+                stable, why = False, f"its run folder is unreadable: {type(e).__name__}: {e}"
+        else:
+            stable, why = False, (o.reason.splitlines() or [o.status])[0]
+        rows.append({"model": spec.model, "packing": spec.packing, "rate": spec.rate, "backend": spec.backend.name,
+                     "seed": spec.seed, "level": round(spec.dt / DT, 12),
+                     "estimate": spec.backend.dt_limit(scene) / DT, "stable": bool(stable), "reason": why})
+    return pd.DataFrame(rows, columns=["model", "packing", "rate", "backend", "seed", "level", "estimate", "stable",
+                                       "reason"])
+
+
+def _probe_text(probes: pd.DataFrame) -> str:
+    """What the probes say (plain text)."""
+    if probes is None or not len(probes):
+        return ""
+    unstable = int((~probes.stable).sum())
+    held = ("every one is unstable: the estimate holds" if unstable == len(probes) else
+            f"{unstable} are unstable; the others ran stable by the criterion, so the estimate is conservative "
+            "there (" + "; ".join(f"{r.backend} at {r.level:g} dt0 in {c}" for r, c in
+                                   zip(probes[probes.stable].itertuples(), _cells(probes[probes.stable]))) + ")")
+    return (f"Above its stability estimate, each backend ran the ladder's next level once (seed 1), never fitted: "
+            f"{len(probes)} probes, {held}.")
 
 
 def headline(bagnold: pd.DataFrame) -> list[dict]:
@@ -160,11 +205,12 @@ def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s:
     an = analyse(outcomes, registry, require_stationary=require_stationary)
     summary, bagnold, verdicts, diffs = an.summary, an.bagnold, an.verdicts, an.differences
     missing = pd.DataFrame([{"run": o.spec.label(), "status": o.status, "reason": o.reason.splitlines()[0]
-                             if o.reason else ""} for o in outcomes if not o.ok], columns=["run", "status", "reason"])
+                             if o.reason else ""} for o in outcomes if not o.ok and o.spec.role != "probe"],
+                           columns=["run", "status", "reason"])  # a failed probe is a result (probes.csv)
     written = []
     for name, df in (("summary", summary), ("runs", an.runs), ("bagnold", bagnold), ("verdicts", verdicts),
                      ("differences", diffs), ("missing", missing), ("answer", an.answer), ("volume", an.volume),
-                     ("drift", an.drift)):
+                     ("drift", an.drift), ("probes", an.probes)):
         written.append(atomic_write_text(out / f"{name}.csv", df.to_csv(index=False, float_format="%.6g")))
     texts = {}
     for ext in ("png", "csv"):
@@ -370,6 +416,16 @@ def _answer_text(ans: pd.DataFrame) -> str:
             f"{tau.seed_correlation.median():.2f} (pairing the seeds removes about that fraction of a "
             "difference's variance). " + why)
     return f"<ul class='answer'>{''.join(items)}</ul><p>{html.escape(lead)}</p>"
+
+
+def _probe_view(probes: pd.DataFrame) -> pd.DataFrame:
+    """The probes as shown: cell, backend, level and estimate (dt0), verdict."""
+    if probes is None or not len(probes):
+        return pd.DataFrame()
+    return pd.DataFrame({"cell": _cells(probes), "backend": probes.backend, "level (dt0)": probes.level,
+                         "stability estimate (dt0)": [f"{e:.3g}" for e in probes.estimate],
+                         "run": ["stable" if ok else f"unstable: {why}" for ok, why in
+                                 zip(probes.stable, probes.reason)]})
 
 
 def _answer_figure(texts: dict) -> str:
@@ -591,6 +647,8 @@ campaign time {elapsed_s:.0f} s; dgem-harness {__version__}, Python {platform.py
 {_answer_text(an.answer)}
 {_table(_answer_view(an.answer))}
 {_answer_figure(texts)}
+<p>{html.escape(_probe_text(an.probes))}</p>
+{_table(_probe_view(an.probes))}
 <h2>Eq. 48 and the volume average</h2>
 <p>{html.escape(_volume_text(an.volume))}</p>
 {_table(_volume_view(an.volume))}

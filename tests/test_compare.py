@@ -48,7 +48,8 @@ def test_quick_report_is_complete(quick):
     root, index, outcomes = quick
     assert index == root / "reports" / "index.html" and index.exists()
     # everything runs, except an engine this machine lacks (reported as such)
-    bad = [(o.spec.label(), o.reason) for o in outcomes if not (o.ok or o.status == "unavailable")]
+    bad = [(o.spec.label(), o.reason) for o in outcomes
+           if not (o.ok or o.status == "unavailable" or o.spec.role == "probe")]  # a probe may fail: its result
     assert not bad, bad
     assert len(outcomes) == len(specs_for("quick", BACKENDS, replicas=TEST_REPLICAS,
                                           answer_replicas=TEST_ANSWER_REPLICAS))
@@ -101,6 +102,12 @@ def test_quick_report_is_complete(quick):
         assert max(levels) == (4.0 if method == "dgem" else 3.0), (method, levels)
     assert "The answer: each backend's error at the paper's dt" in html
     # the answer's figure: every level each backend ran, for the stated estimator, tau_R / tau and K
+    # each backend's first level above its stability estimate, run once and judged, never fitted
+    probes = pd.read_csv(rep / "probes.csv")
+    assert len(probes) == sum(o.spec.role == "probe" and o.status != "unavailable" for o in outcomes) > 0
+    assert (probes.level > probes.estimate).all()
+    assert not any(((ladder.backend == r.backend) & np.isclose(ladder.dt, r.level * 1e-5)).any()
+                   for r in probes.itertuples())
     plotted = pd.read_csv(rep / "answer_fit.csv")
     assert "answer_fit.png" in html and (rep / "answer_fit.png").stat().st_size > 10_000
     assert set(plotted.quantity) == {"ratio", "clustering", answer_estimator(ans)[0]}

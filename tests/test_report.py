@@ -121,3 +121,44 @@ def test_bad_profile_and_backend():
     p = subprocess.run([sys.executable, "-m", "harness", "compare", "--profile", "huge"], capture_output=True,
                        text=True)
     assert p.returncode == 2 and "unknown profile" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_a_probe_is_judged_by_the_stability_criterion_and_never_fitted(tmp_path):
+    """The answer ladder's probes (each backend's first level above its
+    stability estimate, seed 1): real runs at 4 dt0 on A 0.55 (strain 1) are
+    judged by trials.judge from their run folders; the same folder with its
+    kinetic energy raised past the energy put in is unstable, with that
+    reason; a probe the run guards stopped is unstable with the guard's
+    first line.  None of them reaches the runs the fits read, nor
+    missing.csv; probes.csv lists them."""
+    import dataclasses
+
+    from comparisons.campaign import PROFILES
+    from comparisons.executor import Outcome
+    from comparisons.report import _probe_text, probe_table
+
+    profile = dataclasses.replace(PROFILES["quick"], strain={"paper-A": 1.0}, points=(),
+                                  answer_points=(("paper-A", 0.55, 10.0),))
+    probes = [s for s in profile.answer_specs(BACKENDS, ("verlet", "lammps"), replicas=3) if s.role == "probe"]
+    outcomes = execute(probes, tmp_path / "cache", workers=0, progress=False)
+    assert [o.status for o in outcomes] == ["completed"] * len(probes)
+    table = probe_table(outcomes)
+    assert list(table.backend) == [s.backend.name for s in probes] and (table.level == 4.0).all()
+    assert (table.estimate.between(3.0, 4.0)).all()
+    for row in table.itertuples():
+        assert row.stable == (row.reason == "")
+    hot = RunFolder(outcomes[0].path)
+    series = hot.series()
+    series["ke_trans"] = 1e6 * (series.ke_trans + 1.0)
+    hot.write_series(series)
+    failed = Outcome(probes[1], outcomes[1].key, outcomes[1].path, "failed", "unstable: overlap 0.9 r at step 12\nmore")
+    judged = probe_table([outcomes[0], failed])
+    assert list(judged.stable) == [False, False]
+    assert judged.reason.iloc[0] == "kinetic energy grew beyond the energy put in"
+    assert judged.reason.iloc[1] == "unstable: overlap 0.9 r at step 12"
+    assert "2 probes, every one is unstable" in _probe_text(judged)
+    an = analyse(outcomes, BACKENDS)
+    assert not len(an.runs) and len(an.probes) == len(probes)
+    rep = tmp_path / "reports"
+    write_report([outcomes[0], failed], rep, profile="quick", elapsed_s=1.0, registry=BACKENDS)
+    assert pd.read_csv(rep / "missing.csv").empty and len(pd.read_csv(rep / "probes.csv")) == 2
