@@ -33,8 +33,9 @@ Profiles:
     point counted, to see whether that protocol alone produces a limit.
 
 The answer table (every profile but fixed-time): at each answer point, every
-backend runs its *answer ladder*, dt0 x ``config.ANSWER_LEVELS`` up to its
-stability estimate on the cell, and per contact law its native Verlet also
+backend runs its *answer ladder*, dt0 x ``config.ANSWER_LEVELS`` (the levels
+above its stability estimate on the cell with the estimate waived, fitted
+only where every seed ran them stable), and per contact law its native Verlet also
 runs dt0 x ``config.ANSWER_FINE``; the same seeds (1..answer replicas) at
 every level.  ``comparisons.limit.answer_table`` fits every backend of one
 law jointly, their dt -> 0 limit shared, and reads each one's error at dt0
@@ -86,12 +87,11 @@ class RunSpec:
     seed: int = config.DEFAULT_SEED
     dt: float = config.DT
     friction_deg: float | None = None
-    #: "campaign"; "answer": a run of the answer ladder; "probe": the ladder's
-    #: first level above a backend's stability estimate, run once and never fitted
-    role: str = "campaign"
+    role: str = "campaign"  # or "answer": a run of the answer ladder
     #: adaptive length (``run.until_ci``; 0: the whole strain): ``strain`` is then a cap
     until_ci: float = 0.0
-    #: run although dt is above the backend's stability estimate (probes only)
+    #: run although dt is above the backend's stability estimate (the answer
+    #: ladder's levels above it, which the report judges run by run)
     allow_unstable_dt: bool = False
 
     def scene(self) -> Scene:
@@ -170,16 +170,17 @@ class Profile:
     def answer_specs(self, registry: Registry, backends: tuple[str, ...] | None = None, *,
                      replicas: int | None = None) -> list[RunSpec]:
         """The answer ladder: at every answer point, every chosen backend at
-        dt0 x each answer level up to its stability estimate on the cell
-        (dashpots included, from the first seed's scene), and per contact law its
-        native Verlet (the chosen backend that is one, else
-        :meth:`reference_backend`) also at the fine level; seeds
-        1..``replicas`` (default: the profile's answer replicas) at every
-        level.  The level-1 runs of seeds the campaign has are its own runs
-        (the same run keys).  The first answer level above a backend's
-        estimate runs once, seed 1, as a *probe* (role ``probe``, the estimate
-        waived): never fitted, it is judged by the stability criterion and
-        reported (``report.probe_table``)."""
+        dt0 x each answer level, and per contact law its native Verlet (the
+        chosen backend that is one, else :meth:`reference_backend`) also at
+        the fine level; seeds 1..``replicas`` (default: the profile's answer
+        replicas) at every level.  The level-1 runs of seeds the campaign has
+        are its own runs (the same run keys).  A level above the backend's
+        stability estimate on the cell (dashpots included, from the first
+        seed's scene) runs with the estimate waived: the estimate is a
+        linear bound, conservative where collisions last a few steps, and a
+        level where the bias is large is what the fit needs most.  The report
+        fits such a level only where every seed's run of it is stable by the
+        stability criterion (``report.above_estimate``)."""
         chosen = [registry[b] for b in (self.backends(registry) if backends is None else backends)]
         reps = replicas if replicas is not None else (self.answer_replicas or self.replicas)
         if isinstance(reps, bool) or not isinstance(reps, int) or not 3 <= reps <= 100_000:
@@ -200,15 +201,10 @@ class Profile:
             scene = RunSpec(m, p, r, chosen[0], strain).scene()
             for b in ladder:
                 limit = b.dt_limit(b.with_law(scene))
-                levels = [k for k in self.answer_levels if config.DT * k <= limit]
-                above = [k for k in self.answer_levels if config.DT * k > limit]
-                if b.name in anchors:
-                    levels = [self.answer_fine, *levels]
-                out += [RunSpec(m, p, r, b, strain, seed=seed, dt=config.DT * k, role="answer")
+                levels = [self.answer_fine, *self.answer_levels] if b.name in anchors else list(self.answer_levels)
+                out += [RunSpec(m, p, r, b, strain, seed=seed, dt=config.DT * k, role="answer",
+                                allow_unstable_dt=config.DT * k > limit)
                         for k in levels for seed in range(1, reps + 1)]
-                if above:  # does the estimate hold? one seed, once (report.probe_table judges it)
-                    out.append(RunSpec(m, p, r, b, strain, seed=1, dt=config.DT * above[0], role="probe",
-                                       allow_unstable_dt=True))
         return out
 
 

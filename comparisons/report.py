@@ -103,43 +103,51 @@ class Analysis:
     volume: pd.DataFrame
     drift: pd.DataFrame = field(default_factory=pd.DataFrame)
     answer_levels: pd.DataFrame = field(default_factory=pd.DataFrame)
-    probes: pd.DataFrame = field(default_factory=pd.DataFrame)
+    above: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
 def analyse(outcomes: list[Outcome], registry, *, require_stationary: bool = True) -> Analysis:
     """Every table of the report from the campaign's outcomes.  Points that
     are not stationary are left out of the fits and verdicts when
     ``require_stationary`` (they stay in ``summary``, flagged)."""
-    probes = probe_table(outcomes)
-    runs = analysis.summarize([o for o in outcomes if o.spec.role != "probe"])  # a probe is never fitted
+    above = above_estimate(outcomes)
+    runs = analysis.summarize(outcomes)
     empty = pd.DataFrame()
     if not len(runs):
-        return Analysis(runs, empty, empty, empty, empty, empty, empty, probes=probes)
+        return Analysis(runs, empty, empty, empty, empty, empty, empty, above=above)
+    fitted = _fitted_levels(runs, above)
     campaign = runs[runs.role == "campaign"]
     summary = analysis.ensembles(campaign) if len(campaign) else empty
     if not len(summary):
-        return Analysis(runs, summary, empty, empty, empty, empty, analysis.volume_table(runs), level_drift(runs),
-                        answer_levels(runs), probes)
+        return Analysis(runs, summary, empty, empty, empty, answer_table(fitted), analysis.volume_table(runs),
+                        level_drift(fitted), answer_levels(fitted), above)
     counted = summary[summary.stationary] if require_stationary else summary
     bagnold = analysis.bagnold_table(counted, campaign)
     backends = [b for b in registry if b in set(summary.backend)]
     ref = reference_of(registry)
     return Analysis(runs, summary, bagnold, verdict_table(counted, bagnold, backends, ref), differences(bagnold, ref),
-                    answer_table(runs), analysis.volume_table(runs), level_drift(runs), answer_levels(runs), probes)
+                    answer_table(fitted), analysis.volume_table(runs), level_drift(fitted), answer_levels(fitted), above)
 
 
-def probe_table(outcomes: list[Outcome]) -> pd.DataFrame:
-    """The answer ladder's probes (role ``probe``: each backend's first
-    level above its stability estimate, seed 1, run once): per cell and
-    backend, the level and the estimate (both in dt0), and whether the run
-    is stable by the stability criterion of ``trials.judge`` (the run guards,
-    then finite samples, bounded kinetic energy, converged steps), with the
-    reason where it is not.  A probe is never fitted."""
-    rows = []
+#: what identifies a level of the answer ladder: its cell, backend and dt
+_LEVEL = ["model", "packing", "rate", "backend", "dt"]
+
+
+def above_estimate(outcomes: list[Outcome]) -> pd.DataFrame:
+    """The answer ladder's levels above each backend's stability estimate
+    (runs with the estimate waived, ``RunSpec.allow_unstable_dt``): per
+    cell, backend and level, the seeds run and the seeds stable by the
+    stability criterion of ``trials.judge`` (the run guards, then finite
+    samples, kinetic energy bounded by the energy put in, converged steps,
+    judged from each run folder), the estimate and the level (dt0), the
+    first reason a run is not stable, and ``fitted``: every seed stable (a
+    level where any seed is not lies beyond the backend's stable range on
+    the cell, and none of its runs is fitted)."""
+    runs = {}
     for o in outcomes:
-        if o.spec.role != "probe" or o.status == "unavailable":
-            continue
         spec = o.spec
+        if spec.role != "answer" or not spec.allow_unstable_dt or o.status == "unavailable":
+            continue
         scene = spec.backend.with_law(spec.scene())
         if o.ok:
             try:
@@ -149,24 +157,39 @@ def probe_table(outcomes: list[Outcome]) -> pd.DataFrame:
                 stable, why = False, f"its run folder is unreadable: {type(e).__name__}: {e}"
         else:
             stable, why = False, (o.reason.splitlines() or [o.status])[0]
-        rows.append({"model": spec.model, "packing": spec.packing, "rate": spec.rate, "backend": spec.backend.name,
-                     "seed": spec.seed, "level": round(spec.dt / DT, 12),
-                     "estimate": spec.backend.dt_limit(scene) / DT, "stable": bool(stable), "reason": why})
-    return pd.DataFrame(rows, columns=["model", "packing", "rate", "backend", "seed", "level", "estimate", "stable",
-                                       "reason"])
+        key = (spec.model, spec.packing, spec.rate, spec.backend.name, spec.dt)
+        level = runs.setdefault(key, {"seeds": 0, "stable": 0, "reason": "",
+                                      "estimate": spec.backend.dt_limit(scene) / DT})
+        level["seeds"] += 1
+        level["stable"] += int(stable)
+        if not stable and not level["reason"]:
+            level["reason"] = f"seed {spec.seed}: {why}"
+    rows = [{**dict(zip(_LEVEL, key)), "level": round(key[-1] / DT, 12), **v, "fitted": v["stable"] == v["seeds"]}
+            for key, v in runs.items()]
+    return pd.DataFrame(rows, columns=[*_LEVEL, "level", "seeds", "stable", "reason", "estimate", "fitted"])
 
 
-def _probe_text(probes: pd.DataFrame) -> str:
-    """What the probes say (plain text)."""
-    if probes is None or not len(probes):
+def _fitted_levels(runs: pd.DataFrame, above: pd.DataFrame) -> pd.DataFrame:
+    """``runs`` without the answer levels above an estimate that some seed did not run stable."""
+    out = above[~above.fitted]
+    if not len(out) or "role" not in runs:
+        return runs
+    dropped = runs.role.eq("answer") & pd.MultiIndex.from_frame(runs[_LEVEL]).isin(
+        pd.MultiIndex.from_frame(out[_LEVEL]))
+    return runs[~dropped]
+
+
+def _above_text(above: pd.DataFrame) -> str:
+    """What the levels above the stability estimates say (plain text)."""
+    if above is None or not len(above):
         return ""
-    unstable = int((~probes.stable).sum())
-    held = ("every one is unstable: the estimate holds" if unstable == len(probes) else
-            f"{unstable} are unstable; the others ran stable by the criterion, so the estimate is conservative "
-            "there (" + "; ".join(f"{r.backend} at {r.level:g} dt0 in {c}" for r, c in
-                                   zip(probes[probes.stable].itertuples(), _cells(probes[probes.stable]))) + ")")
-    return (f"Above its stability estimate, each backend ran the ladder's next level once (seed 1), never fitted: "
-            f"{len(probes)} probes, {held}.")
+    kept = above[above.fitted]
+    return (f"The answer ladder's levels above a backend's stability estimate run with the estimate waived, and "
+            f"each is fitted only where every seed's run is stable by the stability criterion: {len(kept)} of "
+            f"{len(above)} such levels are"
+            + ("" if len(kept) < len(above) else " all") + " fitted"
+            + (f"; {len(above) - len(kept)} lie beyond the backend's stable range in their cell and are not fitted"
+               if len(kept) < len(above) else "") + ".")
 
 
 def headline(bagnold: pd.DataFrame) -> list[dict]:
@@ -205,12 +228,12 @@ def write_report(outcomes: list[Outcome], out: Path, *, profile: str, elapsed_s:
     an = analyse(outcomes, registry, require_stationary=require_stationary)
     summary, bagnold, verdicts, diffs = an.summary, an.bagnold, an.verdicts, an.differences
     missing = pd.DataFrame([{"run": o.spec.label(), "status": o.status, "reason": o.reason.splitlines()[0]
-                             if o.reason else ""} for o in outcomes if not o.ok and o.spec.role != "probe"],
-                           columns=["run", "status", "reason"])  # a failed probe is a result (probes.csv)
+                             if o.reason else ""} for o in outcomes if not o.ok and not o.spec.allow_unstable_dt],
+                           columns=["run", "status", "reason"])  # above an estimate, a failure is a result
     written = []
     for name, df in (("summary", summary), ("runs", an.runs), ("bagnold", bagnold), ("verdicts", verdicts),
                      ("differences", diffs), ("missing", missing), ("answer", an.answer), ("volume", an.volume),
-                     ("drift", an.drift), ("probes", an.probes)):
+                     ("drift", an.drift), ("above_estimate", an.above)):
         written.append(atomic_write_text(out / f"{name}.csv", df.to_csv(index=False, float_format="%.6g")))
     texts = {}
     for ext in ("png", "csv"):
@@ -418,14 +441,14 @@ def _answer_text(ans: pd.DataFrame) -> str:
     return f"<ul class='answer'>{''.join(items)}</ul><p>{html.escape(lead)}</p>"
 
 
-def _probe_view(probes: pd.DataFrame) -> pd.DataFrame:
-    """The probes as shown: cell, backend, level and estimate (dt0), verdict."""
-    if probes is None or not len(probes):
+def _above_view(above: pd.DataFrame) -> pd.DataFrame:
+    """The levels above an estimate as shown: cell, backend, level and estimate (dt0), seeds stable, fitted."""
+    if above is None or not len(above):
         return pd.DataFrame()
-    return pd.DataFrame({"cell": _cells(probes), "backend": probes.backend, "level (dt0)": probes.level,
-                         "stability estimate (dt0)": [f"{e:.3g}" for e in probes.estimate],
-                         "run": ["stable" if ok else f"unstable: {why}" for ok, why in
-                                 zip(probes.stable, probes.reason)]})
+    return pd.DataFrame({"cell": _cells(above), "backend": above.backend, "level (dt0)": above.level,
+                         "stability estimate (dt0)": [f"{e:.3g}" for e in above.estimate],
+                         "seeds stable": [f"{k} of {n}" for k, n in zip(above.stable, above.seeds)],
+                         "fitted": ["yes" if ok else f"no ({why})" for ok, why in zip(above.fitted, above.reason)]})
 
 
 def _answer_figure(texts: dict) -> str:
@@ -647,8 +670,8 @@ campaign time {elapsed_s:.0f} s; dgem-harness {__version__}, Python {platform.py
 {_answer_text(an.answer)}
 {_table(_answer_view(an.answer))}
 {_answer_figure(texts)}
-<p>{html.escape(_probe_text(an.probes))}</p>
-{_table(_probe_view(an.probes))}
+<p>{html.escape(_above_text(an.above))}</p>
+{_table(_above_view(an.above))}
 <h2>Eq. 48 and the volume average</h2>
 <p>{html.escape(_volume_text(an.volume))}</p>
 {_table(_volume_view(an.volume))}

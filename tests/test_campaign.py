@@ -63,31 +63,29 @@ def test_an_adaptive_campaign_stops_only_native_runs():
     assert len(keyed) > 2
 
 
-def test_the_answer_ladder_probes_the_first_level_above_each_estimate():
-    """At each answer point every backend runs the answer levels up to its
-    stability estimate with every seed, and the next level once (seed 1,
-    role probe, the estimate waived): Verlet and the engines (estimate 3.41
-    dt0 on the paper's cells), the lammps law's reference Verlet among them,
-    probe 4 dt0; DGEM (7.4 dt0) runs all four
-    levels and probes none.  A probe's run key is the key of that dt."""
+def test_the_answer_ladder_runs_every_level_waiving_the_estimate_above_it():
+    """At each answer point every backend runs every answer level with every
+    seed (its law's native Verlet also the fine level); a level above the
+    backend's stability estimate on the cell runs with the estimate waived:
+    Verlet, the engines and the lammps law's reference Verlet (estimate
+    3.41 dt0 on the paper's cells) at 4 dt0, none of DGEM's (7.4 dt0).  Such
+    a run's key is its dt's key; without the waiver the key is refused."""
     from dgem import config
 
     profile = PROFILES["quick"]
     specs = profile.answer_specs(BACKENDS, ("dgem", "verlet", "lammps"), replicas=3)
-    probes = [s for s in specs if s.role == "probe"]
-    assert {(s.model, s.packing, s.backend.name) for s in probes} == {
-        (m, p, b) for (m, p, _) in profile.answer_points for b in ("verlet", "lammps", "reference-lammps")}
-    assert all(s.seed == 1 and s.allow_unstable_dt and s.dt == pytest.approx(4 * config.DT) for s in probes)
-    for s in probes:
-        assert s.backend.dt_limit(s.backend.with_law(s.scene())) < s.dt
-        answered = {round(x.dt / config.DT, 6) for x in specs if x.role == "answer" and x.backend == s.backend
-                    and x.packing == s.packing}
-        assert max(answered) == 3.0 and all(x.dt <= s.backend.dt_limit(s.backend.with_law(x.scene()))
-                                            for x in specs if x.role == "answer" and x.backend == s.backend
-                                            and x.packing == s.packing and x.seed == 1)
-    dgem = {round(x.dt / config.DT, 6) for x in specs if x.backend.name == "dgem"}
-    assert dgem == {1.0, 2.0, 3.0, 4.0} and not any(s.backend.name == "dgem" for s in probes)
-    probe = probes[0]
-    assert probe.key() == probe.backend.key(probe.scene(), allow_unstable_dt=True)
-    with pytest.raises(ValueError, match="above the verlet stability estimate|above the lammps stability estimate"):
-        probe.backend.key(probe.scene())
+    assert all(s.role == "answer" for s in specs)
+    for s in specs:
+        assert s.allow_unstable_dt == (s.dt > s.backend.dt_limit(s.backend.with_law(s.scene())))
+    waived = [s for s in specs if s.allow_unstable_dt]
+    assert {(s.model, s.packing, s.backend.name, s.seed) for s in waived} == {
+        (m, p, b, seed) for (m, p, _) in profile.answer_points for b in ("verlet", "lammps", "reference-lammps")
+        for seed in (1, 2, 3)}
+    assert all(s.dt == pytest.approx(4 * config.DT) for s in waived)
+    for b, fine in (("dgem", ()), ("verlet", (0.5,)), ("lammps", ()), ("reference-lammps", (0.5,))):
+        levels = {round(x.dt / config.DT, 6) for x in specs if x.backend.name == b}
+        assert levels == {*fine, 1.0, 2.0, 3.0, 4.0}, (b, levels)
+    run = waived[0]
+    assert run.key() == run.backend.key(run.scene(), allow_unstable_dt=True)
+    with pytest.raises(ValueError, match="above the (verlet|lammps) stability estimate"):
+        run.backend.key(run.scene())

@@ -48,8 +48,8 @@ def test_quick_report_is_complete(quick):
     root, index, outcomes = quick
     assert index == root / "reports" / "index.html" and index.exists()
     # everything runs, except an engine this machine lacks (reported as such)
-    bad = [(o.spec.label(), o.reason) for o in outcomes
-           if not (o.ok or o.status == "unavailable" or o.spec.role == "probe")]  # a probe may fail: its result
+    bad = [(o.spec.label(), o.reason) for o in outcomes  # above a stability estimate, a failure is a result
+           if not (o.ok or o.status == "unavailable" or o.spec.allow_unstable_dt)]
     assert not bad, bad
     assert len(outcomes) == len(specs_for("quick", BACKENDS, replicas=TEST_REPLICAS,
                                           answer_replicas=TEST_ANSWER_REPLICAS))
@@ -90,28 +90,29 @@ def test_quick_report_is_complete(quick):
     # tau's drift at every level of the answer ladder (cell, backend, level)
     drift = pd.read_csv(rep / "drift.csv")
     ladder = runs[runs.role == "answer"]
-    assert len(drift) == len(ladder.groupby(["model", "packing", "rate", "backend", "dt"]))
+    above = pd.read_csv(rep / "above_estimate.csv")  # the levels above an estimate some seed did not run stable
+    levels_fitted = len(ladder.groupby(["model", "packing", "rate", "backend", "dt"])) - int((~above.fitted).sum())
+    assert len(drift) == levels_fitted
     assert (drift.seeds == TEST_ANSWER_REPLICAS).all() and "The answer ladder, level by level" in html
     assert (ans.status == "fitted").all() and (ans.seeds == TEST_ANSWER_REPLICAS).all()
     assert np.isfinite(ans[["bias_rel", "bias_ci", "limit"]].to_numpy()).all() and (ans.bias_ci > 0).all()
-    # each law's ladder: native Verlet anchors it at dt0/2; nothing above a backend's stability estimate
+    # each law's ladder: native Verlet anchors it at dt0/2; 4 dt0 only where every seed ran it stable
     tau = ans[ans.quantity == "tau"].set_index(["model", "packing", "method"])
     for (model, packing, method), r in tau.iterrows():
         levels = [float(k) for k in r.levels.split()]
         assert (levels[0] == 0.5) == (BACKENDS[method].solver == "verlet" if method in BACKENDS else True)
-        assert max(levels) == (4.0 if method == "dgem" else 3.0), (method, levels)
+        assert max(levels) in (3.0, 4.0) and (max(levels) == 4.0 or method != "dgem"), (method, levels)
     assert "The answer: each backend's error at the paper's dt" in html
-    # the answer's figure: every level each backend ran, for the stated estimator, tau_R / tau and K
-    # each backend's first level above its stability estimate, run once and judged, never fitted
-    probes = pd.read_csv(rep / "probes.csv")
-    assert len(probes) == sum(o.spec.role == "probe" and o.status != "unavailable" for o in outcomes) > 0
-    assert (probes.level > probes.estimate).all()
-    assert not any(((ladder.backend == r.backend) & np.isclose(ladder.dt, r.level * 1e-5)).any()
-                   for r in probes.itertuples())
+    # the levels above a stability estimate, judged run by run; fitted only where every seed ran stable
+    waived = [o for o in outcomes if o.spec.allow_unstable_dt and o.status != "unavailable"]
+    assert above.seeds.sum() == len(waived) > 0 and (above.level > above.estimate).all()
+    for r in above.itertuples():
+        assert (str(f"{r.level:g}") in tau.loc[(r.model, r.packing, r.backend)].levels.split()) == r.fitted
+    # the answer's figure: every level fitted, for the stated estimator, tau_R / tau and K
     plotted = pd.read_csv(rep / "answer_fit.csv")
     assert "answer_fit.png" in html and (rep / "answer_fit.png").stat().st_size > 10_000
     assert set(plotted.quantity) == {"ratio", "clustering", answer_estimator(ans)[0]}
-    assert len(plotted) == 3 * len(ladder.groupby(["model", "packing", "rate", "backend", "dt"]))
+    assert len(plotted) == 3 * levels_fitted
     first = html[:html.index("<h2>Uncertainty")]
     assert all(f"<b>{b}</b>: tau at the paper's dt" in first for b in ran)
     # stationarity: every point tested, the drifting ones listed and left out of the fits

@@ -123,42 +123,47 @@ def test_bad_profile_and_backend():
     assert p.returncode == 2 and "unknown profile" in p.stderr and "Traceback" not in p.stderr
 
 
-def test_a_probe_is_judged_by_the_stability_criterion_and_never_fitted(tmp_path):
-    """The answer ladder's probes (each backend's first level above its
-    stability estimate, seed 1): real runs at 4 dt0 on A 0.55 (strain 1) are
-    judged by trials.judge from their run folders; the same folder with its
-    kinetic energy raised past the energy put in is unstable, with that
-    reason; a probe the run guards stopped is unstable with the guard's
-    first line.  None of them reaches the runs the fits read, nor
-    missing.csv; probes.csv lists them."""
+def test_a_level_above_the_estimate_is_fitted_only_where_every_seed_ran_it_stable(tmp_path):
+    """The answer ladder's levels above a stability estimate (A 0.55, strain
+    1, Verlet and LAMMPS at 4 dt0, three seeds): judged run by run from
+    the run folders by trials.judge; all stable, the level is fitted.  One
+    seed's folder with its kinetic energy raised past the energy put in
+    makes that level unstable, with the seed and the reason: it leaves the
+    fit (the other backend's level stays), and neither it nor a failed run
+    above an estimate is listed as missing."""
     import dataclasses
 
     from comparisons.campaign import PROFILES
     from comparisons.executor import Outcome
-    from comparisons.report import _probe_text, probe_table
+    from comparisons.report import _above_text, above_estimate
 
     profile = dataclasses.replace(PROFILES["quick"], strain={"paper-A": 1.0}, points=(),
                                   answer_points=(("paper-A", 0.55, 10.0),))
-    probes = [s for s in profile.answer_specs(BACKENDS, ("verlet", "lammps"), replicas=3) if s.role == "probe"]
-    outcomes = execute(probes, tmp_path / "cache", workers=0, progress=False)
-    assert [o.status for o in outcomes] == ["completed"] * len(probes)
-    table = probe_table(outcomes)
-    assert list(table.backend) == [s.backend.name for s in probes] and (table.level == 4.0).all()
-    assert (table.estimate.between(3.0, 4.0)).all()
-    for row in table.itertuples():
-        assert row.stable == (row.reason == "")
-    hot = RunFolder(outcomes[0].path)
-    series = hot.series()
-    series["ke_trans"] = 1e6 * (series.ke_trans + 1.0)
-    hot.write_series(series)
-    failed = Outcome(probes[1], outcomes[1].key, outcomes[1].path, "failed", "unstable: overlap 0.9 r at step 12\nmore")
-    judged = probe_table([outcomes[0], failed])
-    assert list(judged.stable) == [False, False]
-    assert judged.reason.iloc[0] == "kinetic energy grew beyond the energy put in"
-    assert judged.reason.iloc[1] == "unstable: overlap 0.9 r at step 12"
-    assert "2 probes, every one is unstable" in _probe_text(judged)
+    specs = profile.answer_specs(BACKENDS, ("verlet", "lammps"), replicas=3)
+    outcomes = execute(specs, tmp_path / "cache", workers=2, progress=False)
+    assert all(o.ok for o in outcomes)
+    above = above_estimate(outcomes)
+    assert set(above.backend) == {"verlet", "lammps", "reference-lammps"} and (above.level == 4.0).all()
+    assert (above.seeds == 3).all() and above.fitted.all() and above.estimate.between(3.0, 4.0).all()
     an = analyse(outcomes, BACKENDS)
-    assert not len(an.runs) and len(an.probes) == len(probes)
+    assert "4" in an.answer.set_index("method").loc["verlet"].levels.iloc[0].split()
+    hot = next(o for o in outcomes if o.spec.backend.name == "verlet" and o.spec.allow_unstable_dt and o.spec.seed == 2)
+    folder = RunFolder(hot.path)
+    series = folder.series()
+    series["ke_trans"] = 1e6 * (series.ke_trans + 1.0)
+    folder.write_series(series)
+    above = above_estimate(outcomes).set_index("backend")
+    assert not above.loc["verlet"].fitted and above.loc["verlet"].stable == 2
+    assert above.loc["verlet"].reason == "seed 2: kinetic energy grew beyond the energy put in"
+    assert above.loc["lammps"].fitted and "2 of 3 such levels are fitted" in _above_text(above.reset_index())
+    an = analyse(outcomes, BACKENDS)
+    levels = an.answer.set_index("method").levels
+    assert levels.loc["verlet"].iloc[0] == "0.5 1 2 3" and levels.loc["lammps"].iloc[0] == "1 2 3 4"
+    assert len(an.runs[an.runs.backend == "verlet"]) == 15  # runs.csv keeps every run
+    failed = [Outcome(o.spec, o.key, o.path, "failed", "unstable: overlap 0.9 r at step 12\nmore")
+              if o is hot else o for o in outcomes]
+    assert above_estimate(failed).set_index("backend").loc["verlet"].reason == \
+        "seed 2: unstable: overlap 0.9 r at step 12"
     rep = tmp_path / "reports"
-    write_report([outcomes[0], failed], rep, profile="quick", elapsed_s=1.0, registry=BACKENDS)
-    assert pd.read_csv(rep / "missing.csv").empty and len(pd.read_csv(rep / "probes.csv")) == 2
+    write_report(failed, rep, profile="quick", elapsed_s=1.0, registry=BACKENDS)
+    assert pd.read_csv(rep / "missing.csv").empty and len(pd.read_csv(rep / "above_estimate.csv")) == 3
