@@ -25,7 +25,8 @@ Profiles:
     strain 40, and native Verlet with each engine's law as extra backends.
     Hours on 2 cores; use ``--scheduler`` to spread it over a Dask cluster.
 ``answer`` (``make compare PROFILE=answer``): the full profile's answer
-    table without the rest of Table 1 (the same runs, so the same numbers).
+    table without the rest of Table 1 (the same runs, so the same numbers),
+    and without dgem-hht (no target of the answer names it).
 ``fixed-time`` (``make compare PROFILE=fixed-time``): the paper does not say
     how long it ran; if it ran the same time at every rate, faster runs
     reached more strain.  Model B at 0.4 and 0.55 over 2-100/s, 2 s of
@@ -124,6 +125,8 @@ class Profile:
     answer_points: tuple[tuple[str, float, float], ...] = ()
     #: seeds of the answer ladder (1..answer_replicas; None: the profile's replicas)
     answer_replicas: int | None = None
+    #: per answer cell (model, packing): its own seeds, where its spread needs more
+    answer_replicas_at: dict = field(default_factory=dict)
     #: the answer ladder's levels (multiples of the paper's dt) and fine level
     answer_levels: tuple[float, ...] = config.ANSWER_LEVELS
     answer_fine: float = config.ANSWER_FINE
@@ -173,7 +176,8 @@ class Profile:
         dt0 x each answer level, and per contact law its native Verlet (the
         chosen backend that is one, else :meth:`reference_backend`) also at
         the fine level; seeds 1..``replicas`` (default: the profile's answer
-        replicas) at every level.  The level-1 runs of seeds the campaign has
+        replicas, or the cell's own in ``answer_replicas_at``) at every
+        level.  The level-1 runs of seeds the campaign has
         are its own runs (the same run keys).  A level above the backend's
         stability estimate on the cell (dashpots included, from the first
         seed's scene) runs with the estimate waived: the estimate is a
@@ -188,6 +192,7 @@ class Profile:
                              "need at least 3 seeds)")
         out = []
         for (m, p, r) in self.answer_points:
+            cell_reps = reps if replicas is not None else self.answer_replicas_at.get((m, p), reps)
             strain = self.run_strain(m, r)
             ladder = list(chosen)
             anchors = {}
@@ -204,7 +209,7 @@ class Profile:
                 levels = [self.answer_fine, *self.answer_levels] if b.name in anchors else list(self.answer_levels)
                 out += [RunSpec(m, p, r, b, strain, seed=seed, dt=config.DT * k, role="answer",
                                 allow_unstable_dt=config.DT * k > limit)
-                        for k in levels for seed in range(1, reps + 1)]
+                        for k in levels for seed in range(1, cell_reps + 1)]
         return out
 
 
@@ -246,8 +251,11 @@ FULL = Profile(
     replicas=4,
     answer_points=ANSWER_POINTS,
     answer_replicas=16,
+    # the per-seed spread at strain 40 (16 seeds, 2026-12-24): +-1% at dt0 for Verlet and DGEM takes about 52
+    # seeds at A 0.4 and 43 at A 0.55; the other cells keep 16 (their targets are +-2%)
+    answer_replicas_at={("paper-A", 0.4): 56, ("paper-A", 0.55): 48},
     description="the whole of Table 1, strain 40, 4 seeds per point, and the answer ladder at its five cells "
-                "with 16 seeds (many hours on 2 cores: a Dask cluster)")
+                "with 16 seeds (56 at A 0.4, 48 at A 0.55; many hours on 2 cores: a Dask cluster)")
 
 FIXED_TIME = Profile(
     name="fixed-time", strain={},
@@ -261,9 +269,10 @@ FIXED_TIME = Profile(
                 "stationary or not; about 15 minutes on 2 cores")
 
 ANSWER = dataclasses.replace(
-    FULL, name="answer", points=ANSWER_POINTS,
+    FULL, name="answer", points=ANSWER_POINTS, tag="answer",
     description="the full profile's answer table alone: its five answer cells (strain 40) and their answer "
-                "ladders (16 seeds), without the rest of Table 1")
+                "ladders (16 seeds; 56 at A 0.4, 48 at A 0.55), with the backends of its targets (the full "
+                "profile's but dgem-hht), without the rest of Table 1")
 
 PROFILES = {p.name: p for p in (QUICK, FULL, FIXED_TIME, ANSWER)}
 

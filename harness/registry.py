@@ -20,7 +20,7 @@ from __future__ import annotations
 from baselines.backend import Backend
 from dgem.registry import Registry
 
-CAMPAIGNS = ("quick", "full")
+CAMPAIGNS = ("quick", "full", "answer")
 STRESS = ("stress", "stress-quick")
 
 BACKENDS = Registry("backend", [
@@ -39,7 +39,7 @@ BACKENDS = Registry("backend", [
     Backend("verlet-lammps", "verlet", "lammps", label="native DEM, lammps law", color="C4", marker="D",
             tags=CAMPAIGNS),
     Backend("verlet-liggghts", "verlet", "liggghts", label="native DEM, liggghts law", color="C5", marker="P",
-            tags=("full",)),
+            tags=("full", "answer")),
     # the same equations by the paper's own fixed-point iteration (eq. 38)
     Backend("dgem-picard", "dgem-picard", "kishino", label="DGEM, eq. 38 fixed point", color="C9", marker="x",
             tags=(*STRESS, "bench", "bench-quick", "scaled")),

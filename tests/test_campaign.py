@@ -25,12 +25,17 @@ def test_full_profile_is_the_paper_grid():
     cells = {(s.model, s.packing) for s in specs}
     for model, packing in sorted(cells):
         RunSpec(model, packing, 10.0, BACKENDS["dgem"], 1.0).scene()
-    # the answer profile is the full profile's answer table: the same runs, hence the same numbers
-    # (compared by what defines a run, of which the run key is a function: keying ~2000 specs builds every scene)
-    full = {_defines(s) for s in specs if s.role == "answer" or (s.model, s.packing, s.rate) in
-            PROFILES["full"].answer_points}
+    # the answer profile is the full profile's answer table without dgem-hht: the same runs, hence the same
+    # numbers (compared by what defines a run, of which the run key is a function: keying ~2000 specs builds
+    # every scene); A 0.4 and A 0.55 with more seeds than the other cells
+    full = {_defines(s) for s in specs if (s.role == "answer" or (s.model, s.packing, s.rate) in
+                                           PROFILES["full"].answer_points) and s.backend.name != "dgem-hht"}
     answer = specs_for("answer", BACKENDS)
     assert answer and {_defines(s) for s in answer} == full
+    seeds = {(s.model, s.packing): s.seed for s in sorted(answer, key=lambda s: s.seed) if s.role == "answer"}
+    assert seeds == {("paper-A", 0.4): 56, ("paper-A", 0.55): 48, ("paper-A", 0.7): 16, ("paper-B", 0.4): 16,
+                     ("paper-B", 0.55): 16}
+    assert {s.seed for s in specs_for("answer", BACKENDS, answer_replicas=5) if s.role == "answer"} == set(range(1, 6))
 
 
 def test_fixed_time_profile_runs_the_same_time_at_every_rate():
