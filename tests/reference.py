@@ -294,3 +294,42 @@ def step_product_ref(tan, tk, pi, pj, kind, r, m, inertia, ca, kscale, v):
         rows_free = np.repeat([free[i], free[j]], 3)
         out[idx] += kscale * np.where(rows_free, kv, 0.0)
     return out
+
+
+def newmark_trial_ref(x0, y0, vx0, vy0, w0, ax0, ay0, aw0, dx, dy, dth, kind, dt, beta, gamma):
+    """The Newton step's trial state (newton._trial_state), vectorised:
+    positions X0 + dX, the Newmark accelerations and velocities of the free
+    discs (rows keep theirs: None), and the increment velocities dX / dt."""
+    ca, cv0, ca0 = 1.0 / (beta * dt * dt), 1.0 / (beta * dt), 0.5 / beta - 1.0
+    free = np.asarray(kind) == 0
+    a = [ca * d - cv0 * v - ca0 * a0 for d, v, a0 in ((dx, vx0, ax0), (dy, vy0, ay0), (dth, w0, aw0))]
+    v = [v0 + dt * ((1.0 - gamma) * a0 + gamma * an) for v0, a0, an in ((vx0, ax0, a[0]), (vy0, ay0, a[1]),
+                                                                         (w0, aw0, a[2]))]
+    return {"x": x0 + dx, "y": y0 + dy, "free": free, "ax": a[0], "ay": a[1], "aw": a[2], "vx": v[0], "vy": v[1],
+            "w": v[2], "bx": dx / dt, "by": dy / dt, "bw": dth / dt}
+
+
+def newton_residual_ref(fx, fy, tq, f0x, f0y, f0t, ax, ay, aw, m, inertia, r, kind, x, y, dx, dy, dth, vx0, vy0, w0,
+                        ax0, ay0, aw0, fscale, kdisc, tol, alpha, dt, beta, roundoff):
+    """The Newton step's residual rows and stopping test (newton._residual),
+    vectorised: R = (1 + alpha) F - alpha F0 - M A per row (x, y, torque / r;
+    0 for the rows), every free disc within tol (fscale + |M A|) plus the
+    round-off floor, and the largest residual, force scale and floor scale."""
+    ca, cv0, ca0 = 1.0 / (beta * dt * dt), 1.0 / (beta * dt), 0.5 / beta - 1.0
+    free = np.asarray(kind) == 0
+    k = 1.0 + alpha
+    res = np.zeros((len(r), 3))
+    res[:, 0] = k * fx - alpha * f0x - m * ax
+    res[:, 1] = k * fy - alpha * f0y - m * ay
+    res[:, 2] = (k * tq - alpha * f0t - inertia * aw) / r
+    res[~free] = 0.0
+    worst = np.abs(res).max(axis=1)
+    ki = m * (ca * np.maximum(abs(dx), abs(dy)) + cv0 * np.maximum(abs(vx0), abs(vy0))
+              + ca0 * np.maximum(abs(ax0), abs(ay0)))
+    kr = inertia / r * (ca * abs(dth) + cv0 * abs(w0) + ca0 * abs(aw0))
+    kq = np.maximum(ki, kr)
+    aq = np.maximum.reduce([m * abs(ax), m * abs(ay), inertia / r * abs(aw)])
+    bound = tol * (fscale + aq) + roundoff * (kq + kdisc * (abs(x) + abs(y)))
+    each = bool(np.all(worst[free] <= bound[free]))
+    return res.ravel(), each, float(worst[free].max(initial=0.0)), float(fscale[free].max(initial=0.0)), \
+        float(kq[free].max(initial=0.0))

@@ -323,3 +323,75 @@ def test_a_cell_of_several_chunks_solves_on_any_thread_count_with_the_same_bits(
                                     state.inertia, ca, 1.0, one[2]) - v
     assert np.linalg.norm(residual) <= 1e-7 * np.linalg.norm(v)
 
+
+
+def test_the_per_disc_passes_match_numpy_on_any_thread_count():
+    """A Newton iteration's per-disc passes on a cell of several chunks: the
+    trial state, the residual with its stopping test and maxima, and the
+    increment's update equal their vectorised NumPy statements
+    (reference.newmark_trial_ref, newton_residual_ref) on a random
+    increment, with the same bits on one thread and two."""
+    import numba
+
+    from dgem import run as run_mod
+    from dgem.config import DGEM_ROUNDOFF
+
+    scene = builders.scaled_cell(5000, 0.7, 10.0, seed=8)
+    runner = run_mod._Runner(scene, run_mod.resolve(scene, INTEGRATORS["dgem"]))
+    runner.init()
+    assert runner.advance(2)[0] == 0
+    state, work, dt = runner.state, runner.work, runner.rc.dt
+    n = len(state.x)
+    assert chunk_count(n) > 1
+    rng = np.random.default_rng(9)
+    start = {a: getattr(work, a).copy() for a in ("x0", "y0", "vx0", "vy0", "w0", "ax0", "ay0", "aw0")}
+    increment = {a: 1e-7 * rng.standard_normal(n) for a in ("dx", "dy", "dth")}
+    sol = rng.standard_normal(3 * n)
+    alpha, tol = -0.05, 1e-6
+    ca, cv0, ca0 = 1.0 / (BETA * dt * dt), 1.0 / (BETA * dt), 0.5 / BETA - 1.0
+    out = {}
+    try:
+        for t in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
+            numba.set_num_threads(t)
+            work.chunks.threads[0] = t
+            for a, v in increment.items():
+                getattr(work, a)[:] = v
+            for a in ("x", "y", "vx", "vy", "w", "ax", "ay", "aw"):  # every output written anew
+                getattr(state, a)[:] = np.nan
+            for a in ("bx", "by", "bw", "res"):
+                getattr(work, a)[:] = np.nan
+            newton._trial_state(state, work, dt, ca, cv0, ca0, GAMMA)
+            trial = {a: getattr(state, a).copy() for a in ("x", "y", "vx", "vy", "w", "ax", "ay", "aw")}
+            trial |= {a: getattr(work, a).copy() for a in ("bx", "by", "bw")}
+            test = newton._residual(state, work, tol, alpha, ca, cv0, ca0)
+            res = work.res.copy()
+            work.sol[:] = sol
+            newton._move_increment(state, work, -0.5)
+            out[t] = (trial, test, res, [getattr(work, a).copy() for a in ("dx", "dy", "dth")])
+    finally:
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        work.chunks.threads[0] = 1
+    one = out[1]
+    for t, (trial, test, res, moved) in out.items():
+        assert all(np.array_equal(trial[a], one[0][a], equal_nan=True) for a in trial) and test == one[1]
+        assert np.array_equal(res, one[2]) and all(np.array_equal(a, b) for a, b in zip(moved, one[3]))
+    trial, test, res, moved = one
+    assert np.isfinite(trial["x"]).all() and np.isfinite(res).all()
+    want = ref.newmark_trial_ref(*start.values(), *increment.values(), state.kind, dt, BETA, GAMMA)
+    free = want["free"]
+    for a in ("x", "y", "bx", "by", "bw"):
+        np.testing.assert_allclose(trial[a][free] if a[0] == "b" else trial[a], want[a][free] if a[0] == "b"
+                                   else want[a], rtol=1e-14, atol=0)
+    for a in ("vx", "vy", "w", "ax", "ay", "aw"):
+        np.testing.assert_allclose(trial[a][free], want[a][free], rtol=1e-12, atol=1e-12 * np.abs(want[a]).max())
+    wres, each, rmax, smax, kmax = ref.newton_residual_ref(
+        state.fx, state.fy, state.tq, work.f0x, work.f0y, work.f0t, trial["ax"], trial["ay"], trial["aw"], state.m,
+        state.inertia, state.r, state.kind, trial["x"], trial["y"], *increment.values(), start["vx0"],
+        start["vy0"], start["w0"], start["ax0"], start["ay0"], start["aw0"], work.fscale, work.kdisc, tol, alpha, dt,
+        BETA, DGEM_ROUNDOFF)
+    np.testing.assert_allclose(res, wres, rtol=1e-12, atol=1e-12 * np.abs(wres).max())
+    assert test[0] == each and test[1:] == pytest.approx((rmax, smax, kmax), rel=1e-12)
+    for a, m in zip(("dx", "dy", "dth"), moved):
+        step = sol[{"dx": 0, "dy": 1, "dth": 2}[a]::3] * (1.0 / state.r if a == "dth" else 1.0)
+        np.testing.assert_allclose(m[free], increment[a][free] - 0.5 * step[free], rtol=1e-14, atol=1e-22)
+        assert np.array_equal(m[~free], increment[a][~free])

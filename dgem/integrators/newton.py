@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit, prange
 
 from ..config import BUILD_CHUNKS, DGEM_ROUNDOFF, NEWTON_BACKTRACKS
@@ -724,55 +725,101 @@ def _balance_momentum(state: State, pairs: Pairs, work: Work, ca):
             work.sol[3 * q + 1] += cy
 
 
+# The per-disc passes of a Newton iteration (trial state, residual,
+# increment): over threads in a cell of several chunks on several threads,
+# each chunk's discs apart; the same bits as one loop (no disc depends on
+# another, and the residual's maxima and its every-disc test do not depend
+# on the order).  A parallel loop cannot take Work (it holds Chunks), and
+# its stores through a struct's field are lost (numba 0.68: ``state.x[q] =``
+# in a parallel loop's body, inlined code included, does not reach the
+# caller's array), so these take the arrays they write as tuples, named
+# where they are unpacked.
+
+@njit(cache=True, inline="always")
+def _start_arrays(work: Work):
+    """The step's start and increment arrays, in :func:`_trial_range`'s order."""
+    return (work.x0, work.y0, work.vx0, work.vy0, work.w0, work.ax0, work.ay0, work.aw0, work.dx, work.dy,
+            work.dth, work.bx, work.by, work.bw)
+
+
+@njit(cache=True, inline="always")
+def _threaded(state: State, work: Work) -> bool:
+    """Do the per-disc passes run over threads (several chunks and threads)?"""
+    return chunk_count(state.x.shape[0]) > 1 and work.chunks.threads[0] > 1
+
+
+@njit(cache=True, inline="always")
+def _motion_arrays(state: State):
+    """The discs' positions, velocities and accelerations, in :func:`_trial_range`'s order."""
+    return (state.x, state.y, state.vx, state.vy, state.w, state.ax, state.ay, state.aw)
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _trial_range(kind, motion, start, dt, ca, cv0, ca0, gamma, q0, q1):
+    x, y, vx, vy, w, ax, ay, aw = motion
+    x0, y0, vx0, vy0, w0, ax0, ay0, aw0, dx, dy, dth, bx, by, bw = start
+    for q in range(q0, q1):
+        x[q] = x0[q] + dx[q]
+        y[q] = y0[q] + dy[q]
+        if kind[q] == 0:
+            ax[q] = ca * dx[q] - cv0 * vx0[q] - ca0 * ax0[q]
+            ay[q] = ca * dy[q] - cv0 * vy0[q] - ca0 * ay0[q]
+            aw[q] = ca * dth[q] - cv0 * w0[q] - ca0 * aw0[q]
+            vx[q] = vx0[q] + dt * ((1.0 - gamma) * ax0[q] + gamma * ax[q])
+            vy[q] = vy0[q] + dt * ((1.0 - gamma) * ay0[q] + gamma * ay[q])
+            w[q] = w0[q] + dt * ((1.0 - gamma) * aw0[q] + gamma * aw[q])
+            bx[q] = dx[q] / dt
+            by[q] = dy[q] / dt
+            bw[q] = dth[q] / dt
+
+
+@njit(cache=True, parallel=True)
+def _trial_threads(kind, motion, start, dt, ca, cv0, ca0, gamma):
+    n = kind.shape[0]
+    nchunk = chunk_count(n)
+    for c in prange(nchunk):
+        _trial_range(kind, motion, start, dt, ca, cv0, ca0, gamma, c * n // nchunk, (c + 1) * n // nchunk)
+
+
 @njit(cache=True)
 def _trial_state(state: State, work: Work, dt, ca, cv0, ca0, gamma):
     """The discs at the trial increment ``work.dx, dy, dth``: positions,
     the scheme's accelerations and velocities (eqs. 26-27, Newmark), and the
     increment velocities ``work.bx, by, bw`` the contact springs advance by."""
-    for q in range(state.x.shape[0]):
-        state.x[q] = work.x0[q] + work.dx[q]
-        state.y[q] = work.y0[q] + work.dy[q]
-        if state.kind[q] == 0:
-            state.ax[q] = ca * work.dx[q] - cv0 * work.vx0[q] - ca0 * work.ax0[q]
-            state.ay[q] = ca * work.dy[q] - cv0 * work.vy0[q] - ca0 * work.ay0[q]
-            state.aw[q] = ca * work.dth[q] - cv0 * work.w0[q] - ca0 * work.aw0[q]
-            state.vx[q] = work.vx0[q] + dt * ((1.0 - gamma) * work.ax0[q] + gamma * state.ax[q])
-            state.vy[q] = work.vy0[q] + dt * ((1.0 - gamma) * work.ay0[q] + gamma * state.ay[q])
-            state.w[q] = work.w0[q] + dt * ((1.0 - gamma) * work.aw0[q] + gamma * state.aw[q])
-            work.bx[q] = work.dx[q] / dt
-            work.by[q] = work.dy[q] / dt
-            work.bw[q] = work.dth[q] / dt
+    if _threaded(state, work):
+        _trial_threads(state.kind, _motion_arrays(state), _start_arrays(work), dt, ca, cv0, ca0, gamma)
+    else:
+        _trial_range(state.kind, _motion_arrays(state), _start_arrays(work), dt, ca, cv0, ca0, gamma, 0,
+                     state.x.shape[0])
 
 
-@njit(cache=True)
-def _residual(state: State, work: Work, tol, alpha, ca, cv0, ca0):
-    """The residual of the trial point, ``work.res`` (N per row: x, y and
-    torque / r), and the stopping tests.  Returns (every disc within its
-    tolerance, largest residual, largest force scale, largest round-off
-    scale)."""
+@njit(cache=True, _nrt=False, inline="always")
+def _residual_range(state: State, start, loads, res, tol, alpha, ca, cv0, ca0, q0, q1):
+    x0, y0, vx0, vy0, w0, ax0, ay0, aw0, dx, dy, dth, bx, by, bw = start
+    f0x, f0y, f0t, fscale, kdisc = loads
     kscale = 1.0 + alpha
     rmax = 0.0
     smax = 0.0
     kmax = 0.0
     each = True
-    for q in range(state.x.shape[0]):
+    for q in range(q0, q1):
         if state.kind[q] != 0:
-            work.res[3 * q] = 0.0
-            work.res[3 * q + 1] = 0.0
-            work.res[3 * q + 2] = 0.0
+            res[3 * q] = 0.0
+            res[3 * q + 1] = 0.0
+            res[3 * q + 2] = 0.0
             continue
         m = state.m[q]
         rq = state.r[q]
-        rx = kscale * state.fx[q] - alpha * work.f0x[q] - m * state.ax[q]
-        ry = kscale * state.fy[q] - alpha * work.f0y[q] - m * state.ay[q]
-        rt = (kscale * state.tq[q] - alpha * work.f0t[q] - state.inertia[q] * state.aw[q]) / rq
-        work.res[3 * q] = rx
-        work.res[3 * q + 1] = ry
-        work.res[3 * q + 2] = rt
+        rx = kscale * state.fx[q] - alpha * f0x[q] - m * state.ax[q]
+        ry = kscale * state.fy[q] - alpha * f0y[q] - m * state.ay[q]
+        rt = (kscale * state.tq[q] - alpha * f0t[q] - state.inertia[q] * state.aw[q]) / rq
+        res[3 * q] = rx
+        res[3 * q + 1] = ry
+        res[3 * q + 2] = rt
         rq_max = max(abs(rx), abs(ry), abs(rt))
-        ki = m * (ca * max(abs(work.dx[q]), abs(work.dy[q])) + cv0 * max(abs(work.vx0[q]), abs(work.vy0[q]))
-                  + ca0 * max(abs(work.ax0[q]), abs(work.ay0[q])))
-        kr = state.inertia[q] / rq * (ca * abs(work.dth[q]) + cv0 * abs(work.w0[q]) + ca0 * abs(work.aw0[q]))
+        ki = m * (ca * max(abs(dx[q]), abs(dy[q])) + cv0 * max(abs(vx0[q]), abs(vy0[q]))
+                  + ca0 * max(abs(ax0[q]), abs(ay0[q])))
+        kr = state.inertia[q] / rq * (ca * abs(dth[q]) + cv0 * abs(w0[q]) + ca0 * abs(aw0[q]))
         # the disc's load: its contact forces and its inertial force M A;
         # round-off: the terms eq. 31 cancels and the contact forces'
         # rounding with the positions (stiffness times the positions'
@@ -782,13 +829,68 @@ def _residual(state: State, work: Work, tol, alpha, ca, cv0, ca0):
         # collision of 1/dt steps adds up (docs/dgem-step.md)
         kq = max(ki, kr)
         aq = max(m * abs(state.ax[q]), m * abs(state.ay[q]), state.inertia[q] / rq * abs(state.aw[q]))
-        if rq_max > (tol * (work.fscale[q] + aq)
-                     + DGEM_ROUNDOFF * (kq + work.kdisc[q] * (abs(state.x[q]) + abs(state.y[q])))):
+        if rq_max > (tol * (fscale[q] + aq)
+                     + DGEM_ROUNDOFF * (kq + kdisc[q] * (abs(state.x[q]) + abs(state.y[q])))):
             each = False
         rmax = max(rmax, rq_max)
-        smax = max(smax, work.fscale[q])
+        smax = max(smax, fscale[q])
         kmax = max(kmax, kq)
     return each, rmax, smax, kmax
+
+
+@njit(cache=True, parallel=True)
+def _residual_threads(state: State, start, loads, res, tol, alpha, ca, cv0, ca0, parts):
+    n = state.x.shape[0]
+    nchunk = parts.shape[0]
+    for c in prange(nchunk):
+        each, rmax, smax, kmax = _residual_range(state, start, loads, res, tol, alpha, ca, cv0, ca0,
+                                                 c * n // nchunk, (c + 1) * n // nchunk)
+        parts[c, 0] = 1.0 if each else 0.0
+        parts[c, 1] = rmax
+        parts[c, 2] = smax
+        parts[c, 3] = kmax
+
+
+@njit(cache=True)
+def _residual(state: State, work: Work, tol, alpha, ca, cv0, ca0):
+    """The residual of the trial point, ``work.res`` (N per row: x, y and
+    torque / r), and the stopping tests.  Returns (every disc within its
+    tolerance, largest residual, largest force scale, largest round-off
+    scale)."""
+    loads = (work.f0x, work.f0y, work.f0t, work.fscale, work.kdisc)
+    n = state.x.shape[0]
+    if not _threaded(state, work):
+        return _residual_range(state, _start_arrays(work), loads, work.res, tol, alpha, ca, cv0, ca0, 0, n)
+    parts = np.empty((chunk_count(n), 4))
+    _residual_threads(state, _start_arrays(work), loads, work.res, tol, alpha, ca, cv0, ca0, parts)
+    each = True
+    rmax = 0.0
+    smax = 0.0
+    kmax = 0.0
+    for c in range(parts.shape[0]):
+        each = each and parts[c, 0] != 0.0
+        rmax = max(rmax, parts[c, 1])
+        smax = max(smax, parts[c, 2])
+        kmax = max(kmax, parts[c, 3])
+    return each, rmax, smax, kmax
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _move_range(state: State, increment, sol, length, q0, q1):
+    dx, dy, dth = increment
+    for q in range(q0, q1):
+        if state.kind[q] == 0:
+            dx[q] += length * sol[3 * q]
+            dy[q] += length * sol[3 * q + 1]
+            dth[q] += length * sol[3 * q + 2] / state.r[q]
+
+
+@njit(cache=True, parallel=True)
+def _move_threads(state: State, increment, sol, length):
+    n = state.x.shape[0]
+    nchunk = chunk_count(n)
+    for c in prange(nchunk):
+        _move_range(state, increment, sol, length, c * n // nchunk, (c + 1) * n // nchunk)
 
 
 @njit(cache=True)
@@ -796,11 +898,11 @@ def _move_increment(state: State, work: Work, length):
     """``work.dx, dy, dth`` += ``length`` times the correction ``work.sol``
     (rows x, y, r theta): 1 applies a Newton correction, -1/2, -1/4, ...
     take back part of it (backtracking)."""
-    for q in range(state.x.shape[0]):
-        if state.kind[q] == 0:
-            work.dx[q] += length * work.sol[3 * q]
-            work.dy[q] += length * work.sol[3 * q + 1]
-            work.dth[q] += length * work.sol[3 * q + 2] / state.r[q]
+    increment = (work.dx, work.dy, work.dth)
+    if _threaded(state, work):
+        _move_threads(state, increment, work.sol, length)
+    else:
+        _move_range(state, increment, work.sol, length, 0, state.x.shape[0])
 
 
 @njit(cache=True)
