@@ -262,8 +262,9 @@ PATHWISE_LEVELS = (0.25, 1 / 16, 1 / 64)
 #: and more wherever a contact was made)
 PATHWISE_ROUNDOFF = 1e-8
 #: the answer ladder of ``make compare`` (comparisons.campaign): every backend at
-#: dt0 x each level inside its stability estimate on the cell, and per contact
-#: law its native Verlet also at the fine level, which anchors the joint fit
+#: dt0 x each level (a level above its stability estimate on the cell is fitted
+#: only where every seed ran it stable), and per contact law its native Verlet
+#: also at the fine level, which anchors the joint fit
 ANSWER_LEVELS = (1.0, 2.0, 3.0, 4.0)
 ANSWER_FINE = 0.5
 #: the explicit error (comparisons.limit.joint_fit): the tolerances on |bias|
