@@ -361,8 +361,9 @@ def compare_cmd(profile, backends, runs, reports, scheduler, workers, replicas, 
         _fail(str(e))
     bad = [o for o in outcomes if not o.ok]
     click.echo(f"{len(outcomes) - len(bad)} of {len(outcomes)} runs available; report: {index}")
-    for o in bad:
-        click.echo(f"missing: {o.spec.label()}: {o.status}: {o.reason.splitlines()[0] if o.reason else ''}",
+    for o in bad:  # above a stability estimate a failed run is a result (the report's above_estimate.csv)
+        what = "unstable above its stability estimate (not fitted)" if o.spec.allow_unstable_dt else "missing"
+        click.echo(f"{what}: {o.spec.label()}: {o.status}: {o.reason.splitlines()[0] if o.reason else ''}",
                    err=True)
 
 
