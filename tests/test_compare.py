@@ -114,7 +114,8 @@ def test_quick_report_is_complete(quick):
     assert set(plotted.quantity) == {"ratio", "clustering", answer_estimator(ans)[0]}
     assert len(plotted) == 3 * levels_fitted
     first = html[:html.index("<h2>Uncertainty")]
-    assert all(f"<b>{b}</b>: tau at the paper's dt" in first for b in ran)
+    stated = "tau" if answer_estimator(ans)[0] == "tau" else "volume-averaged tau"  # the narrower estimator
+    assert all(f"<b>{b}</b>: {stated} at the paper's dt" in first for b in ran), stated
     # stationarity: every point tested, the drifting ones listed and left out of the fits
     summary = pd.read_csv(rep / "summary.csv")
     assert summary.stationary.dtype == bool and "Stationarity" in html
