@@ -222,19 +222,24 @@ def test_joint_fit_negative_control_and_injected_bias():
     assert abs(own - 0.03) <= 2 * fit.loc["verlet"].own_limit_ci
 
 
+def _quadratic(rng, seeds):
+    """Runs of two methods sharing the limit 0.08: Verlet's error 1% k + 2% k^2,
+    DGEM's none, 5% noise per run, levels 0.25-3."""
+    rows = []
+    for s in range(seeds):
+        for m, (b, c) in {"verlet": (0.01, 0.02), "dgem": (0.0, 0.0)}.items():
+            for k in (0.25, 0.5, 1, 2, 3):
+                rows.append({"method": m, "level": k, "seed": s, "wall_s": 1.0 / k,
+                             "tau": 0.08 * (1 + b * k + c * k * k) * (1 + 0.05 * rng.standard_normal())})
+    return pd.DataFrame(rows)
+
+
 def test_joint_fit_takes_a_resolved_curvature_and_flags_a_misfit():
     """Verlet's error quadratic in dt (1% dt0^-1 + 2% dt0^-2): order 2 for
     Verlet, 1 for DGEM, the bias at dt0 (3%) recovered.  A level that jumps
     off any polynomial (+8% at dt0 only) fails the lack-of-fit test and the
     direct difference disagrees with the fitted one."""
-    rng = np.random.default_rng(29)
-    rows = []
-    for s in range(300):
-        for m, (b, c) in {"verlet": (0.01, 0.02), "dgem": (0.0, 0.0)}.items():
-            for k in (0.25, 0.5, 1, 2, 3):
-                rows.append({"method": m, "level": k, "seed": s, "wall_s": 1.0 / k,
-                             "tau": 0.08 * (1 + b * k + c * k * k) * (1 + 0.05 * rng.standard_normal())})
-    runs = pd.DataFrame(rows)
+    runs = _quadratic(np.random.default_rng(29), 300)
     fit = limit.joint_fit(runs, ("verlet", "dgem"), quantities=("tau",), tolerances=()).set_index("method")
     assert fit.loc["verlet"].order == 2 and fit.loc["dgem"].order == 1
     assert abs(fit.loc["verlet"].bias_rel - 0.03) <= fit.loc["verlet"].bias_ci
@@ -253,14 +258,7 @@ def test_joint_levels_are_the_fit_level_by_level():
     bias joint_fit reports.  On a quadratic Verlet error (1% k + 2% k^2) the
     measured and fitted levels agree within their CIs; a seed missing one
     cell leaves every cell (pairs stay paired)."""
-    rng = np.random.default_rng(37)
-    rows = []
-    for s in range(200):
-        for m, (b, c) in {"verlet": (0.01, 0.02), "dgem": (0.0, 0.0)}.items():
-            for k in (0.25, 0.5, 1, 2, 3):
-                rows.append({"method": m, "level": k, "seed": s, "wall_s": 1.0 / k,
-                             "tau": 0.08 * (1 + b * k + c * k * k) * (1 + 0.05 * rng.standard_normal())})
-    runs = pd.DataFrame(rows)
+    runs = _quadratic(np.random.default_rng(37), 200)
     runs = runs[~((runs.seed == 0) & (runs.method == "dgem") & (runs.level == 2))]
     fit = limit.joint_fit(runs, ("verlet", "dgem"), quantities=("tau",), tolerances=()).set_index("method")
     levels = limit.joint_levels(runs, ("verlet", "dgem"), quantities=("tau",))
