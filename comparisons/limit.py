@@ -59,7 +59,7 @@ from .executor import execute
 #: the steady quantities the ladder compares (columns of analysis.summarize)
 QUANTITIES = ("tau", "tau_volume", "ratio", "coordination", "ke_density_trans", "ke_density_rot", "sigma_yy")
 #: the answer table's quantities: steady tau by eq. 48 and by the volume
-#: average, tau_R / tau and the clustering index (issue 27's "other answers")
+#: average, tau_R / tau and the clustering index
 ANSWER_QUANTITIES = ("tau", "tau_volume", "ratio", "clustering")
 
 
@@ -440,10 +440,10 @@ def _largest_dt(q0: np.ndarray, coef: np.ndarray, orders, methods, method: str, 
 @dataclass(frozen=True)
 class _Joint:
     """One quantity's joint fit (:func:`_joint`): the (method, level) cells,
-    the complete seeds' values (seeds x cells), the order per method, the
-    per-seed coefficients of the chosen design (intercept first) and the
-    lack-of-fit test; ``status`` says why not, where it cannot be made
-    (then ``X`` and ``coef`` are None)."""
+    the complete seeds' values (seeds x cells), the levels per method, the
+    order per method, the chosen design and its per-seed coefficients
+    (intercept first); ``status`` says why not, where it cannot be made
+    (then ``orders``, ``X`` and ``coef`` are None)."""
     methods: tuple[str, ...]
     cells: list
     Y: np.ndarray
