@@ -125,7 +125,10 @@ class Profile:
     answer_points: tuple[tuple[str, float, float], ...] = ()
     #: seeds of the answer ladder (1..answer_replicas; None: the profile's replicas)
     answer_replicas: int | None = None
-    #: per answer cell (model, packing): its own seeds, where its spread needs more
+    #: the answer ladder's own seeds where its spread and targets call for them: keyed by
+    #: (model, packing, law) for the backends of one contact law (the unit of the joint fit,
+    #: whose seeds must be the same for all its backends), or by (model, packing) for the
+    #: whole cell; the more specific key wins
     answer_replicas_at: dict = field(default_factory=dict)
     #: the answer ladder's levels (multiples of the paper's dt) and fine level
     answer_levels: tuple[float, ...] = config.ANSWER_LEVELS
@@ -176,8 +179,9 @@ class Profile:
         dt0 x each answer level, and per contact law its native Verlet (the
         chosen backend that is one, else :meth:`reference_backend`) also at
         the fine level; seeds 1..``replicas`` (default: the profile's answer
-        replicas, or the cell's own in ``answer_replicas_at``) at every
-        level.  The level-1 runs of seeds the campaign has
+        replicas, or the cell's or the cell and law's own in
+        ``answer_replicas_at``) at every level: the backends of one law
+        share their seeds, as their joint fit needs.  The level-1 runs of seeds the campaign has
         are its own runs (the same run keys).  A level above the backend's
         stability estimate on the cell (dashpots included, from the first
         seed's scene) runs with the estimate waived: the estimate is a
@@ -207,9 +211,11 @@ class Profile:
             for b in ladder:
                 limit = b.dt_limit(b.with_law(scene))
                 levels = [self.answer_fine, *self.answer_levels] if b.name in anchors else list(self.answer_levels)
+                seeds = cell_reps if replicas is not None else self.answer_replicas_at.get((m, p, b.contact_law),
+                                                                                          cell_reps)
                 out += [RunSpec(m, p, r, b, strain, seed=seed, dt=config.DT * k, role="answer",
                                 allow_unstable_dt=config.DT * k > limit)
-                        for k in levels for seed in range(1, cell_reps + 1)]
+                        for k in levels for seed in range(1, seeds + 1)]
         return out
 
 
@@ -251,11 +257,18 @@ FULL = Profile(
     replicas=4,
     answer_points=ANSWER_POINTS,
     answer_replicas=16,
-    # the per-seed spread at strain 40 (16 seeds, 2026-12-24): +-1% at dt0 for Verlet and DGEM takes about 52
-    # seeds at A 0.4 and 43 at A 0.55; the other cells keep 16 (their targets are +-2%)
-    answer_replicas_at={("paper-A", 0.4): 56, ("paper-A", 0.55): 48},
+    # seeds per cell and law sized from the per-seed spread at strain 40 (2026-12-24: 16 seeds, 56 at A 0.4, 48 at
+    # A 0.55) for each law's targets, the CI shrinking as 1/sqrt(seeds): the kishino law (Verlet, DGEM) +-1% at
+    # A 0.4 and A 0.55, +-2% elsewhere (A 0.7 needs 48 for DGEM and about 74 for Verlet fitted to 3 dt0); the
+    # engines' laws +-2% at A 0.4 and A 0.55, +-4% elsewhere; 16 where unnamed
+    answer_replicas_at={("paper-A", 0.4): 32, ("paper-A", 0.4, "kishino"): 56,
+                        ("paper-A", 0.55): 32, ("paper-A", 0.55, "kishino"): 48,
+                        ("paper-A", 0.7): 12, ("paper-A", 0.7, "kishino"): 64,
+                        ("paper-B", 0.4, "kishino"): 24, ("paper-B", 0.4, "liggghts"): 12,
+                        ("paper-B", 0.55, "lammps"): 12, ("paper-B", 0.55, "liggghts"): 12},
     description="the whole of Table 1, strain 40, 4 seeds per point, and the answer ladder at its five cells "
-                "with 16 seeds (56 at A 0.4, 48 at A 0.55; many hours on 2 cores: a Dask cluster)")
+                "with 12 to 64 seeds per cell and contact law (56 for Verlet and DGEM at A 0.4, 48 at A 0.55, 64 "
+                "at A 0.7; many hours on 2 cores: a Dask cluster)")
 
 FIXED_TIME = Profile(
     name="fixed-time", strain={},
@@ -271,7 +284,7 @@ FIXED_TIME = Profile(
 ANSWER = dataclasses.replace(
     FULL, name="answer", points=ANSWER_POINTS, tag="answer",
     description="the full profile's answer table alone: its five answer cells (strain 40) and their answer "
-                "ladders (16 seeds; 56 at A 0.4, 48 at A 0.55), with the backends of its targets (the full "
+                "ladders (12 to 64 seeds per cell and contact law), with the backends of its targets (the full "
                 "profile's but dgem-hht), without the rest of Table 1")
 
 PROFILES = {p.name: p for p in (QUICK, FULL, FIXED_TIME, ANSWER)}

@@ -32,9 +32,23 @@ def test_full_profile_is_the_paper_grid():
                                            PROFILES["full"].answer_points) and s.backend.name != "dgem-hht"}
     answer = specs_for("answer", BACKENDS)
     assert answer and {_defines(s) for s in answer} == full
-    seeds = {(s.model, s.packing): s.seed for s in sorted(answer, key=lambda s: s.seed) if s.role == "answer"}
-    assert seeds == {("paper-A", 0.4): 56, ("paper-A", 0.55): 48, ("paper-A", 0.7): 16, ("paper-B", 0.4): 16,
-                     ("paper-B", 0.55): 16}
+    # seeds per cell and contact law: every backend of one law the same seeds (its joint fit needs them)
+    seeds = {}
+    for s in answer:
+        if s.role == "answer":
+            seeds.setdefault((s.model, s.packing, s.backend.contact_law), {}).setdefault(s.backend.name, set()).add(s.seed)
+    counts = {}
+    for cell, per in seeds.items():
+        (shared,) = {frozenset(v) for v in per.values()}
+        assert shared == set(range(1, len(shared) + 1))
+        counts[cell] = len(shared)
+    assert counts == {("paper-A", 0.4, "kishino"): 56, ("paper-A", 0.4, "lammps"): 32, ("paper-A", 0.4, "liggghts"): 32,
+                      ("paper-A", 0.55, "kishino"): 48, ("paper-A", 0.55, "lammps"): 32,
+                      ("paper-A", 0.55, "liggghts"): 32,
+                      ("paper-A", 0.7, "kishino"): 64, ("paper-A", 0.7, "lammps"): 12, ("paper-A", 0.7, "liggghts"): 12,
+                      ("paper-B", 0.4, "kishino"): 24, ("paper-B", 0.4, "lammps"): 16, ("paper-B", 0.4, "liggghts"): 12,
+                      ("paper-B", 0.55, "kishino"): 16, ("paper-B", 0.55, "lammps"): 12,
+                      ("paper-B", 0.55, "liggghts"): 12}
     assert {s.seed for s in specs_for("answer", BACKENDS, answer_replicas=5) if s.role == "answer"} == set(range(1, 6))
 
 
