@@ -154,7 +154,9 @@ class Chunks(NamedTuple):
     ``rows`` (K,) each chunk's linearisation rows of the last evaluation
     that wrote them, which start at its first pair's index (tangent_rows);
     ``dots`` (K,) each chunk's part of a dot product (the Newton solver's);
-    ``threads`` (1,) the threads the Newton solver's chunked passes may run
+    ``stops`` (K, 4) each chunk's part of the Newton stopping test (every
+    disc within its tolerance as 1 or 0, the largest residual, force scale
+    and round-off scale); ``threads`` (1,) the threads the Newton solver's chunked passes may run
     on (run._Runner sets it before each advance: numba's count cannot be
     read in a cached kernel; no bit depends on it).
     """
@@ -168,6 +170,7 @@ class Chunks(NamedTuple):
     discs: np.ndarray
     rows: np.ndarray
     dots: np.ndarray
+    stops: np.ndarray
     threads: np.ndarray
 
 
@@ -300,7 +303,7 @@ def make_chunks(n: int, capacity: int) -> Chunks:
     return Chunks(bounds=np.zeros(k + 1, np.int64), first=np.zeros(k + 1, np.int64), sums=np.zeros(k, SUMS),
                   spill=np.zeros((c, 4)), to=np.zeros(c, np.int64), spilled=np.zeros(k, np.int64),
                   discs=np.zeros(k, DISC_SUMS), rows=np.zeros(k, np.int64),
-                  dots=np.zeros(k), threads=np.ones(1, np.int64))
+                  dots=np.zeros(k), stops=np.zeros((k, 4)), threads=np.ones(1, np.int64))
 
 
 def tangent_rows(n: int, chunks: Chunks) -> np.ndarray:

@@ -53,7 +53,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit, prange
 
 from ..config import BUILD_CHUNKS, DGEM_ROUNDOFF, NEWTON_BACKTRACKS
@@ -733,7 +732,10 @@ def _balance_momentum(state: State, pairs: Pairs, work: Work, ca):
 # its stores through a struct's field are lost (numba 0.68: ``state.x[q] =``
 # in a parallel loop's body, inlined code included, does not reach the
 # caller's array), so these take the arrays they write as tuples, named
-# where they are unpacked.
+# where they are unpacked.  Their callers compile without reference
+# counting (``_nrt=False``, scratch in Chunks): with it, a call into a
+# parallel loop kept the tuples' reference counts on the one-chunk path too,
+# and a paper cell's Newton step took 1.7x as long.
 
 @njit(cache=True, inline="always")
 def _start_arrays(work: Work):
@@ -781,7 +783,7 @@ def _trial_threads(kind, motion, start, dt, ca, cv0, ca0, gamma):
         _trial_range(kind, motion, start, dt, ca, cv0, ca0, gamma, c * n // nchunk, (c + 1) * n // nchunk)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _trial_state(state: State, work: Work, dt, ca, cv0, ca0, gamma):
     """The discs at the trial increment ``work.dx, dy, dth``: positions,
     the scheme's accelerations and velocities (eqs. 26-27, Newmark), and the
@@ -851,7 +853,7 @@ def _residual_threads(state: State, start, loads, res, tol, alpha, ca, cv0, ca0,
         parts[c, 3] = kmax
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _residual(state: State, work: Work, tol, alpha, ca, cv0, ca0):
     """The residual of the trial point, ``work.res`` (N per row: x, y and
     torque / r), and the stopping tests.  Returns (every disc within its
@@ -861,7 +863,7 @@ def _residual(state: State, work: Work, tol, alpha, ca, cv0, ca0):
     n = state.x.shape[0]
     if not _threaded(state, work):
         return _residual_range(state, _start_arrays(work), loads, work.res, tol, alpha, ca, cv0, ca0, 0, n)
-    parts = np.empty((chunk_count(n), 4))
+    parts = work.chunks.stops[:chunk_count(n)]
     _residual_threads(state, _start_arrays(work), loads, work.res, tol, alpha, ca, cv0, ca0, parts)
     each = True
     rmax = 0.0
@@ -893,7 +895,7 @@ def _move_threads(state: State, increment, sol, length):
         _move_range(state, increment, sol, length, c * n // nchunk, (c + 1) * n // nchunk)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _move_increment(state: State, work: Work, length):
     """``work.dx, dy, dth`` += ``length`` times the correction ``work.sol``
     (rows x, y, r theta): 1 applies a Newton correction, -1/2, -1/4, ...
