@@ -276,7 +276,8 @@ def run_summary(folder: Path, start: float | None = None) -> dict:
         m = block_mean(steady(s[col], start))
         out[col], out[col + "_ci"] = m.mean, m.ci
     # the volume average (virial theorem) beside eq. 48; their difference is G's growth, zero when steady
-    m = block_mean(steady(volume_stress(s, run.state("initial"), float(meta["region_area"])), start))
+    volume = volume_stress(s, run.state("initial"), float(meta["region_area"]))
+    m = block_mean(steady(volume, start))
     out["tau_volume"], out["tau_volume_ci"] = m.mean, m.ci
     out["moment_rate_rel"] = (out["tau"] - out["tau_volume"]) / out["tau"] if out["tau"] else math.nan
     direct = (s["tau_R_total"] + s["tau_contact"]) if "tau_contact" in s else pd.Series(np.nan, index=s.index)
@@ -286,6 +287,9 @@ def run_summary(folder: Path, start: float | None = None) -> dict:
         q1 = block_mean(s[col].to_numpy(float)[_rows(n, start, mid)], BLOCKS // 2)
         q2 = block_mean(s[col].to_numpy(float)[_rows(n, mid, 1.0)], BLOCKS // 2)
         out[col + "_drift"], out[col + "_drift_ci"] = q2.mean - q1.mean, math.hypot(q1.ci, q2.ci)
+    # the volume average's too: the answer asks of either estimator whether its bias is the same in both halves
+    q1, q2 = (block_mean(volume[_rows(n, lo, hi)], BLOCKS // 2) for lo, hi in ((start, mid), (mid, 1.0)))
+    out["tau_volume_drift"], out["tau_volume_drift_ci"] = q2.mean - q1.mean, math.hypot(q1.ci, q2.ci)
     out["clustering_drift"] = cell.profiles(mid, 1.0)["clustering"] - cell.profiles(start, mid)["clustering"]
     out["clustering_drift_ci"] = math.nan  # no within-run CI: replicas give it
     out.update(_ledger_window(s, start))

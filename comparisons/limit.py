@@ -238,6 +238,22 @@ def ratio_of_means(a: np.ndarray, b: np.ndarray) -> tuple[float, float, int]:
     return float(R - 1.0), _t(n - 1) * float(z.std(ddof=1)) / math.sqrt(n), n
 
 
+def ratio_difference(a2: np.ndarray, b2: np.ndarray, a1: np.ndarray, b1: np.ndarray) -> tuple[float, float, int]:
+    """``mean(a2) / mean(b2) - mean(a1) / mean(b1)`` over paired replicas
+    (seeds where all four are finite) and its CI half-width, from the replica
+    spread of the difference of the two ratios' linearisations (as
+    :func:`ratio_of_means`); n."""
+    v = [np.asarray(x, float) for x in (a2, b2, a1, b1)]
+    ok = np.logical_and.reduce([np.isfinite(x) for x in v])
+    a2, b2, a1, b1 = (x[ok] for x in v)
+    n = len(a2)
+    if n < 2 or b2.mean() == 0.0 or b1.mean() == 0.0:
+        return math.nan, math.nan, n
+    R2, R1 = a2.mean() / b2.mean(), a1.mean() / b1.mean()
+    z = (a2 - R2 * b2) / b2.mean() - (a1 - R1 * b1) / b1.mean()
+    return float(R2 - R1), _t(n - 1) * float(z.std(ddof=1)) / math.sqrt(n), n
+
+
 def per_seed_fit(levels: np.ndarray, values: np.ndarray, order: int) -> np.ndarray:
     """Least-squares coefficients ``(q0, b, [c])`` of ``q(k) = q0 + b k + c k^2``
     for each row of ``values`` (seeds x levels, k the dt levels), one fixed
@@ -466,8 +482,9 @@ class _Joint:
         return 1 + sum(self.orders[m] for m in self.methods[:self.methods.index(method)]) + power - 1
 
 
-def _joint(runs: pd.DataFrame, methods: tuple[str, ...], q: str) -> _Joint:
-    """The joint fit of quantity ``q`` over ``methods`` (see :func:`joint_fit`)."""
+def _joint(runs: pd.DataFrame, methods: tuple[str, ...], q: str, orders: dict | None = None) -> _Joint:
+    """The joint fit of quantity ``q`` over ``methods`` (see :func:`joint_fit`);
+    ``orders``: each method's polynomial order, else chosen by the order test."""
     wide = runs[runs.method.isin(methods)].pivot_table(index="seed", columns=["method", "level"], values=q,
                                                         aggfunc="first")
     cells = [(m, float(k)) for m, k in wide.columns]
@@ -476,6 +493,9 @@ def _joint(runs: pd.DataFrame, methods: tuple[str, ...], q: str) -> _Joint:
     per = {m: sorted(k for mm, k in cells if mm == m) for m in methods}
     if len(Y) < 3 or any(len(per[m]) < 2 for m in methods):
         return _Joint(methods, cells, Y, per, "not estimated: fewer than 3 complete seeds or 2 levels")
+    if orders is not None:
+        X = _joint_design(cells, methods, orders)
+        return _Joint(methods, cells, Y, per, "fitted", orders, X, _coefficients(X, Y))
     # the order: per method, its quadratic term where resolved in the all-quadratic fit
     orders = {m: 1 for m in methods}
     full = {m: 2 if len(per[m]) >= 3 else 1 for m in methods}
@@ -537,6 +557,7 @@ def joint_fit(runs: pd.DataFrame, methods: tuple[str, ...] | None = None, quanti
         corr = np.corrcoef(Y, rowvar=False)
         pairing = float(np.nanmedian(corr[np.triu_indices_from(corr, 1)])) if n > 2 else math.nan
         fine = {m: per[m][0] for m in methods}
+        halves = _halves(runs, methods, q, orders)
         walls = runs[runs.method.isin(methods)].groupby(["method", "level"])["wall_s"].mean()
         for m in methods:
             idx = [i for i, c in enumerate(cells) if c[0] == m]
@@ -552,7 +573,7 @@ def joint_fit(runs: pd.DataFrame, methods: tuple[str, ...] | None = None, quanti
                    "order": orders[m], "status": "fitted", "limit": limit, "limit_ci": limit_ci,
                    "bias_rel": bias, "bias_ci": bias_ci, "slope_rel": slope, "curvature_rel": curvature,
                    "lack_of_fit_p": lof, "lack_of_fit_dof": lof_dof, "seed_correlation": pairing,
-                   "own_limit_rel": own_d, "own_limit_ci": own_ci}
+                   "own_limit_rel": own_d, "own_limit_ci": own_ci, **(halves or {}).get(m, {})}
             # the direct check: dt0 against the finest level, measured and fitted
             if 1.0 in per[m] and fine[m] < 1.0:
                 y1, yf = Y[:, cells.index((m, 1.0))], Y[:, cells.index((m, fine[m]))]
@@ -575,6 +596,34 @@ def joint_fit(runs: pd.DataFrame, methods: tuple[str, ...] | None = None, quanti
         # the shared limit: each method's own intercept against the joint one, family-wise over the methods
         out["shared"] = ~(out.own_limit_rel.abs() > _bonferroni(len(methods)) * out.own_limit_ci)
     return family_resolved(out)
+
+
+def _halves(runs: pd.DataFrame, methods: tuple[str, ...], q: str, orders: dict) -> dict | None:
+    """Per method, its bias at dt0 fitted on each half of the steady window
+    alone, with the whole window's orders: ``first_rel``, ``second_rel``
+    and their paired difference over the seeds, ``change_rel`` with its CI
+    (``change_ci``).  A half's mean is ``q -+ q_drift / 2`` (analysis.run_summary:
+    the drift is the second half's mean less the first's, and the halves
+    hold the same samples, to one).  An error of the steady state is the
+    same in both halves; where it changes, the window still holds a
+    transient that depends on dt (one level or method settling later than
+    another), and the window's error is not the steady one.  None where
+    the runs lack ``q``'s drift."""
+    drift = q + "_drift"
+    if drift not in runs:
+        return None
+    runs = runs[np.isfinite(runs[q].astype(float)) & np.isfinite(runs[drift].astype(float))]
+    first, second = (_joint(runs.assign(**{q: runs[q] + sign * 0.5 * runs[drift]}), methods, q, orders)
+                     for sign in (-1.0, 1.0))
+    if first.status != "fitted" or second.status != "fitted":
+        return None
+    out = {}
+    for m in methods:
+        a1, a2 = first.q0 + first.departure(m, 1.0), second.q0 + second.departure(m, 1.0)
+        change, change_ci, _ = ratio_difference(a2, second.q0, a1, first.q0)
+        out[m] = {"first_rel": ratio_of_means(a1, first.q0)[0], "second_rel": ratio_of_means(a2, second.q0)[0],
+                  "change_rel": change, "change_ci": change_ci}
+    return out
 
 
 def joint_levels(runs: pd.DataFrame, methods: tuple[str, ...] | None = None, quantities=QUANTITIES) -> pd.DataFrame:
@@ -606,11 +655,25 @@ def _bonferroni(family: int) -> float:
 
 def family_resolved(fit: pd.DataFrame) -> pd.DataFrame:
     """``resolved``: a fitted bias whose CI, widened family-wise over every
-    fitted row of the table (Bonferroni), excludes 0."""
+    fitted row of the table (Bonferroni), excludes 0; ``steady``: unless
+    the change of the bias between the halves of the steady window
+    (:func:`_halves`) is resolved the same way, family-wise over the rows
+    that have it (a row without it counts as steady)."""
     if "bias_ci" not in fit:
-        return fit.assign(resolved=False)
+        return fit.assign(resolved=False, steady=True)
     fitted = fit.status == "fitted"
-    return fit.assign(resolved=fitted & (fit.bias_rel.abs() > _bonferroni(int(fitted.sum())) * fit.bias_ci))
+    fit = fit.assign(resolved=fitted & (fit.bias_rel.abs() > _bonferroni(int(fitted.sum())) * fit.bias_ci))
+    if "change_ci" not in fit:
+        return fit.assign(steady=True)
+    tested = fitted & np.isfinite(fit.change_ci.astype(float))
+    return fit.assign(steady=~(tested & (fit.change_rel.abs() > _bonferroni(int(tested.sum())) * fit.change_ci)))
+
+
+def stated(row) -> bool:
+    """Whether a fitted row of :func:`joint_fit` states its bias at dt0: the
+    limit shared, the lack of fit not resolved at 5%, and the bias steady
+    over the window (:func:`family_resolved`)."""
+    return bool(row.shared and not row.lack_of_fit_p < 1.0 - config.CONFIDENCE and getattr(row, "steady", True))
 
 
 def answer_table(runs: pd.DataFrame, quantities=ANSWER_QUANTITIES) -> pd.DataFrame:
@@ -778,7 +841,8 @@ def _dt_text(row, tol: float) -> str:
 def bias_phrase(row) -> str:
     """What a fitted row of :func:`joint_fit` says of its bias at dt0: the
     value and CI (and whether resolved), or why no error is stated (the
-    limit not shared, the fit failing its lack-of-fit test)."""
+    limit not shared, the fit failing its lack-of-fit test, the bias not
+    steady over the window)."""
     if not row.shared:
         return (f"its own dt -> 0 limit differs from the shared one by {pct(row.own_limit_rel, row.own_limit_ci)}, "
                 "so no error is stated")
@@ -787,6 +851,10 @@ def bias_phrase(row) -> str:
         return (f"the fit fails its lack-of-fit test (p = {row.lack_of_fit_p:.2g}), so no error is stated"
                 + (f"; directly, dt0 against dt0 x {row.fine_level:g}: {pct(direct, row.direct_ci)}"
                    if isinstance(direct, float) and math.isfinite(direct) else ""))
+    if not getattr(row, "steady", True):
+        return (f"its error changes across the steady window (first half {100 * row.first_rel:+.2f}%, second half "
+                f"{100 * row.second_rel:+.2f}%: {pct(row.change_rel, row.change_ci)}, resolved), so no steady-state "
+                "error is stated")
     return pct(row.bias_rel, row.bias_ci) + (" (resolved)" if row.resolved else " (not resolved)")
 
 
@@ -804,7 +872,7 @@ def answer_sentences(ladder: Ladder, bias: pd.DataFrame, levels: pd.DataFrame) -
         lv = levels[(levels.method == r.method) & (np.isclose(levels.level, 1.0))]
         ledger = (f"; its energy ledger misses {100 * abs(float(lv.energy_residual_rel.iloc[0])):.2g}% of the "
                   "boundary work there" if len(lv) else "")
-        if not r.shared or r.lack_of_fit_p < 1.0 - config.CONFIDENCE:
+        if not stated(r):
             out.append(f"**{r.method}**: tau at the paper's dt: {bias_phrase(r)}{ledger}.")
             continue
         size = (f"differs from the shared dt -> 0 limit by {bias_phrase(r)}" if r.resolved

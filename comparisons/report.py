@@ -29,11 +29,11 @@ from dgem.io import atomic_write_json, atomic_write_text, sha256_file
 from dgem.run import versions
 from dgem.runfolder import RunFolder
 
-from dgem.config import BIAS_TOLERANCES, CONFIDENCE, DT, STATIONARITY_ALPHA, TARGET_RESOLUTION
+from dgem.config import BIAS_TOLERANCES, DT, STATIONARITY_ALPHA, TARGET_RESOLUTION
 
 from . import analysis, conclusions
 from .campaign import PROFILES, RunSpec
-from .limit import answer_levels, answer_table, bias_phrase, level_drift, pct, seeds_for
+from .limit import answer_levels, answer_table, bias_phrase, level_drift, pct, seeds_for, stated
 from .conclusions import REPRODUCED, differences, verdict_table
 from .executor import Outcome, check_workers, execute
 from .figures import CAPTIONS, FIGURES, answer_fit
@@ -359,6 +359,12 @@ def _answer_view(ans: pd.DataFrame) -> pd.DataFrame:
                           zip(_column(fitted, "window_steady").fillna(True), _column(fitted, "window_share"),
                               _column(fitted, "window_share_ci"), _column(fitted, "window_drift"),
                               _column(fitted, "window_drift_ci"))],
+        "error in each half of the window (change)": [
+            "n/a" if not math.isfinite(c) else f"{100 * f:+.2f}% / {100 * g:+.2f}% ({pct(c, ci)}"
+            + ("" if ok else ", resolved: not steady") + ")"
+            for f, g, c, ci, ok in zip(_column(fitted, "first_rel"), _column(fitted, "second_rel"),
+                                       _column(fitted, "change_rel"), _column(fitted, "change_ci"),
+                                       _column(fitted, "steady").fillna(True))],
         f"dt within {100 * BIAS_TOLERANCES[0]:g}% (dt0)": [("≥" if beyond else "") + f"{b / DT:.2g}" for b, beyond in
                                                           zip(fitted[tol + "_bound"], fitted[tol + "_beyond"])]})
 
@@ -395,10 +401,11 @@ def _unsteady(row) -> str:
     return " [its window is not steady: " + ", ".join(parts) + " of tau; a longer run is the cure]"
 
 
-def _answer_text(ans: pd.DataFrame) -> str:
+def _answer_text(ans: pd.DataFrame, runs: pd.DataFrame | None = None) -> str:
     """The answer on the first screen: one sentence per backend over the
     answer cells (HTML), by the estimator of :func:`answer_estimator`, then
-    how it was obtained."""
+    how it was obtained and what the target resolution would cost
+    (:func:`_target_cost`, from the ladder's ``runs``)."""
     if ans is None or not len(ans):
         return "<p>No answer ladder in this campaign (the profile names no answer points).</p>"
     quantity, why = answer_estimator(ans)
@@ -408,7 +415,7 @@ def _answer_text(ans: pd.DataFrame) -> str:
     items = []
     for backend, g in tau.groupby("method", sort=False):
         cells = [f"{r.model[-1]} {r.packing:g}: {bias_phrase(r)}{_unsteady(r)}" for r in g.itertuples()]
-        ok = g[g.shared & ~(g.lack_of_fit_p < 1.0 - CONFIDENCE)]
+        ok = g[[stated(r) for r in g.itertuples()]]
         bound = (f"; every error not resolved is within {100 * float((ok.bias_rel.abs() + ok.bias_ci).max()):.2g}%"
                  if len(ok) and not ok.resolved.all() else "")
         ledger = g.energy_residual_rel.dropna()
@@ -425,20 +432,67 @@ def _answer_text(ans: pd.DataFrame) -> str:
         items.append(f"<li><b>{html.escape(backend)}</b>: {name} at the paper's dt ({DT:g} s) against the dt -> 0 limit "
                      f"of its contact law: {html.escape('; '.join(cells))}{html.escape(bound)}"
                      f"{html.escape(ledger_text)}{html.escape(reach_text)}.</li>")
-    n = int(tau.seeds.max()) if len(tau) else 0
+    n = int(tau.seeds.median()) if len(tau) else 0
+    seeds = f"{n}" if not len(tau) or tau.seeds.min() == tau.seeds.max() else \
+        f"{int(tau.seeds.min())} to {int(tau.seeds.max())} (median {n})"
     width = tau.bias_ci.median() if len(tau) else math.nan
     rel_sd = width * math.sqrt(n) / 1.96 if n else math.nan
     lead = ("Error = the backend's steady tau at the paper's dt over the dt -> 0 limit of its contact law, minus 1 "
             "(95% CI over seeds). Every backend of one law runs the answer ladder (dt0 x "
-            f"{', '.join(f'{k:g}' for k in sorted(set(float(x) for lv in ans.levels for x in str(lv).split())))}, up "
-            "to its stability estimate, the same seeds at every level); they are fitted jointly, the limit shared, "
+            f"{', '.join(f'{k:g}' for k in sorted(set(float(x) for lv in ans.levels for x in str(lv).split())))}; a "
+            "level above its stability estimate fitted only where every seed ran it stable; the same seeds for "
+            "every level and backend of a law); they are fitted jointly, the limit shared, "
             "and each error is read off the fit at dt0 (comparisons/limit.py). 'Resolved' is family-wise over the "
-            f"table. Median resolution ±{100 * width:.2g}% with {n} seeds; ±{TARGET_RESOLUTION:g}% would take about "
-            f"{seeds_for(rel_sd, TARGET_RESOLUTION / 100) if math.isfinite(rel_sd) else 'n/a'} seeds (the Dask path). "
+            f"table. Median resolution ±{100 * width:.2g}% with {seeds} seeds; ±{TARGET_RESOLUTION:g}% would take about "
+            f"{seeds_for(rel_sd, TARGET_RESOLUTION / 100) if math.isfinite(rel_sd) else 'n/a'} seeds at the median "
+            f"row{_target_cost(tau, runs)}. "
             f"One seed's runs correlate across levels and backends by a median r = "
             f"{tau.seed_correlation.median():.2f} (pairing the seeds removes about that fraction of a "
-            "difference's variance). " + why)
+            "difference's variance). " + _steadiness_text(tau) + why)
     return f"<ul class='answer'>{''.join(items)}</ul><p>{html.escape(lead)}</p>"
+
+
+def _target_cost(tau: pd.DataFrame, runs: pd.DataFrame | None) -> str:
+    """What ±TARGET_RESOLUTION for every stated row of ``tau`` would take:
+    per cell and law, the seeds its widest row needs (the CI shrinking as
+    1/sqrt(seeds)), and the core time of that many seeds at this campaign's
+    run time per seed of the cell and law's ladder."""
+    if runs is None or not len(tau) or not {"role", "law", "wall_s"} <= set(runs):
+        return ""
+    ladder = runs[runs.role == "answer"]
+    need, core = {}, 0.0
+    for (m, p, r, law), g in tau.groupby(["model", "packing", "rate", "law"]):
+        ok = g[[stated(row) for row in g.itertuples()]]
+        if not len(ok):
+            continue
+        seeds = int(math.ceil(float((ok.seeds * (ok.bias_ci / (TARGET_RESOLUTION / 100)) ** 2).max())))
+        part = ladder[(ladder.model == m) & np.isclose(ladder.packing, p) & np.isclose(ladder.rate, r)
+                      & (ladder.law == law)]
+        if not len(part) or not part.seed.nunique():
+            continue
+        need[f"{m[-1]} {p:g} {law}"] = seeds
+        core += seeds * float(part.wall_s.sum()) / part.seed.nunique()
+    if not need:
+        return ""
+    widest = max(need, key=need.get)
+    return (f"; for every stated error, about {need[widest]} seeds in the widest cell and law ({widest}) and "
+            f"{core / 3600:.2g} core-hours in all at this campaign's run times, each cell and law with the seeds its "
+            "widest row needs (a Dask cluster: --scheduler)")
+
+
+def _steadiness_text(tau: pd.DataFrame) -> str:
+    """How steady the stated errors are over the window: the change of each
+    between the window's halves (limit.joint_fit), its median resolution and
+    the rows where it is resolved (those state no error)."""
+    if "change_ci" not in tau or not np.isfinite(tau.change_ci.astype(float)).any():
+        return ""
+    moved = tau[~tau.steady.astype(bool)]
+    which = ("none is resolved (family-wise)" if not len(moved) else
+             f"{len(moved)} resolved ({', '.join(f'{m} at {c}' for m, c in zip(moved.method, _cells(moved)))}), "
+             "which state no error")
+    return (f"Each error fitted on each half of the steady window alone: their difference, the change of the "
+            f"error across the window, is resolved to a median ±{100 * float(tau.change_ci.median()):.2g}%; "
+            f"{which}. ")
 
 
 def _above_view(above: pd.DataFrame) -> pd.DataFrame:
@@ -667,7 +721,7 @@ vertical-align:top}}.ok{{background:#dfd}}.bad{{background:#fdd}}.warn{{backgrou
 campaign time {elapsed_s:.0f} s; dgem-harness {__version__}, Python {platform.python_version()},
 {time.strftime("%Y-%m-%d %H:%M")}.  Backends: {", ".join(backends)}.</p>
 <h2>The answer: each backend's error at the paper's dt</h2>
-{_answer_text(an.answer)}
+{_answer_text(an.answer, an.runs)}
 {_table(_answer_view(an.answer))}
 {_answer_figure(texts)}
 <p>{html.escape(_above_text(an.above))}</p>

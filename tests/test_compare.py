@@ -96,6 +96,10 @@ def test_quick_report_is_complete(quick):
     assert (drift.seeds == TEST_ANSWER_REPLICAS).all() and "The answer ladder, level by level" in html
     assert (ans.status == "fitted").all() and (ans.seeds == TEST_ANSWER_REPLICAS).all()
     assert np.isfinite(ans[["bias_rel", "bias_ci", "limit"]].to_numpy()).all() and (ans.bias_ci > 0).all()
+    # both estimators of tau fitted on each half of the window too: is each error a steady one?
+    halves = ans[ans.quantity.isin(["tau", "tau_volume"])]
+    assert np.isfinite(halves[["first_rel", "second_rel", "change_rel", "change_ci"]].to_numpy()).all()
+    assert "error in each half of the window" in html
     # each law's ladder: native Verlet anchors it at dt0/2; 4 dt0 only where every seed ran it stable
     tau = ans[ans.quantity == "tau"].set_index(["model", "packing", "method"])
     for (model, packing, method), r in tau.iterrows():

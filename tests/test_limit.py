@@ -290,6 +290,64 @@ def test_joint_fit_largest_dt_within_a_tolerance():
     assert r.dt_3pct_wall_s == pytest.approx(1.0 / (r.dt_3pct_bound / DT0), rel=1e-6)
 
 
+def _halves(rng, seeds, first, second, sd=0.1):
+    """Runs of Verlet (no error) and DGEM whose bias at dt0 is ``first`` in
+    the first half of the steady window and ``second`` in the second, linear
+    in dt; each half's mean with its own noise, as a run summary holds
+    them: tau the window's mean, tau_drift the second half's less the first's."""
+    rows = []
+    for s in range(seeds):
+        for m in ("verlet", "dgem"):
+            for k in (0.5, 1, 2, 3):
+                b1, b2 = (first, second) if m == "dgem" else (0.0, 0.0)
+                h1, h2 = (0.08 * (1 + b * k) * (1 + sd * rng.standard_normal()) for b in (b1, b2))
+                rows.append({"method": m, "level": k, "seed": s, "wall_s": 1.0 / k, "tau": 0.5 * (h1 + h2),
+                             "tau_drift": h2 - h1})
+    return pd.DataFrame(rows)
+
+
+def test_the_bias_of_each_window_half_is_fitted_and_a_change_is_caught():
+    """A bias the same in both halves of the window (+2% at dt0, 48 seeds):
+    the CI of its change between the halves covers 0 in 91-98% of 200
+    ensembles (binomial sd 1.5%) and both rows are called steady
+    (Bonferroni over the two) in at least 90%; the halves' biases are the
+    window's, to the noise.  A bias of 4% in the first half and 0 in the
+    second (a transient that depends on dt): the change is recovered within
+    its CI, the row is not steady, and no steady-state error is stated."""
+    rng = np.random.default_rng(41)
+    covered, steady = [], []
+    for _ in range(200):
+        fit = limit.joint_fit(_halves(rng, 48, 0.02, 0.02), ("verlet", "dgem"), quantities=("tau",),
+                              tolerances=()).set_index("method")
+        r = fit.loc["dgem"]
+        covered.append(abs(r.change_rel) <= r.change_ci)
+        steady.append(bool(fit.steady.all()))
+    assert 0.91 <= np.mean(covered) <= 0.98, np.mean(covered)
+    assert np.mean(steady) >= 0.90, np.mean(steady)
+    fit = limit.joint_fit(_halves(rng, 400, 0.04, 0.0, sd=0.05), ("verlet", "dgem"), quantities=("tau",),
+                          tolerances=()).set_index("method")
+    r = fit.loc["dgem"]
+    assert abs(r.change_rel + 0.04) <= r.change_ci and not r.steady and fit.loc["verlet"].steady
+    assert r.first_rel == pytest.approx(0.04, abs=0.01) and r.second_rel == pytest.approx(0.0, abs=0.01)
+    assert r.bias_rel == pytest.approx(0.02, abs=0.01)  # the window's: the halves' mean
+    assert not limit.stated(r) and "no steady-state error is stated" in limit.bias_phrase(r)
+    assert limit.stated(fit.loc["verlet"])
+
+
+def test_ratio_difference_against_known_ratios():
+    """The difference of two paired ratios of means, 5% and 2% above 1: its
+    CI covers the true 3% in 91-99% of 300 draws."""
+    rng = np.random.default_rng(43)
+    hits = 0
+    for _ in range(300):
+        b1, b2 = (1.0 + 0.2 * rng.standard_normal(60) for _ in range(2))
+        a2, a1 = 1.05 * b2 * (1 + 0.1 * rng.standard_normal(60)), 1.02 * b1 * (1 + 0.1 * rng.standard_normal(60))
+        d, ci, n = limit.ratio_difference(a2, b2, a1, b1)
+        hits += abs(d - 0.03) <= ci
+        assert n == 60
+    assert 0.91 <= hits / 300 <= 0.99
+
+
 def test_ratio_of_means_against_a_known_ratio():
     rng = np.random.default_rng(3)
     hits = 0
