@@ -199,6 +199,21 @@ def test_joint_fit_covers_the_known_bias_at_dt0():
     assert 0.01 <= np.mean(rejected) <= 0.10, np.mean(rejected)
 
 
+def test_joint_fit_covers_the_known_bias_with_the_answer_profiles_fewest_seeds():
+    """As above with 12 seeds, the fewest a cell and law of the answer
+    profile runs (the engines' laws at A 0.7 and Model B), levels 0.5-4:
+    over 200 ensembles each method's 95% CI covers its true bias 91-98% of
+    the time (binomial sd 1.5%)."""
+    rng = np.random.default_rng(5)
+    cover = {"verlet": [], "dgem": []}
+    for _ in range(200):
+        runs = _synthetic(rng, 12, (0.5, 1, 2, 3, 4), (0.08, 0.08), (-0.02, 0.005), sd=0.2, common=0.1)
+        for r in limit.joint_fit(runs, ("verlet", "dgem"), quantities=("tau",), tolerances=()).itertuples():
+            cover[r.method].append(abs(r.bias_rel - {"verlet": -0.02, "dgem": 0.005}[r.method]) <= r.bias_ci)
+    for m, hits in cover.items():
+        assert 0.91 <= np.mean(hits) <= 0.98, (m, np.mean(hits))
+
+
 def test_joint_fit_negative_control_and_injected_bias():
     """Two methods that are one integrator (no dt dependence, one limit):
     nothing resolved, family-wise, in at least 93% of 200 ensembles.  A bias
